@@ -1,0 +1,1 @@
+//! CAN bus abstraction and backends.

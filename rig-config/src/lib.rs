@@ -1,0 +1,167 @@
+//! Typed, validated configuration of the steering rig.
+//!
+//! Every parameter that the seed (the dissertation) names lives here as a named field with
+//! its SI unit in the name, never as a constant in code. A configuration is TOML read through
+//! serde; unknown keys are rejected, and every value is range-checked by [`Validate`]. An error
+//! names the file, the key, the value and what is allowed.
+//!
+//! The seed's parameter tables ship as presets ([`presets`]). A config file may start from a
+//! preset and override single keys:
+//!
+//! ```toml
+//! preset = "seed-ch2-assistive"
+//! [mechanics]
+//! torque_sensor_stiffness_nm_per_rad = 800.0
+//! ```
+//!
+//! The rig's CAN protocol is written once, as a DBC file, in `dbc/rig.dbc` ([`RIG_DBC`]).
+
+mod error;
+pub mod presets;
+mod sections;
+mod validate;
+
+pub use error::{ConfigError, Issue};
+pub use sections::*;
+pub use validate::{Checker, Validate};
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The rig's CAN protocol as a DBC file (ids, layouts, scale factors, cycle times, units).
+pub const RIG_DBC: &str = include_str!("../dbc/rig.dbc");
+
+/// The whole configuration of one rig (or one simulated run).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigConfig {
+    /// Where the rig lives on the host: its iceoryx2 domain.
+    pub rig: RigSection,
+    /// Which CAN bus the rig's processes use.
+    pub bus: BusSection,
+    /// Wheel, torque sensor, column and belt (seed Eq. 2.1-2.2c, Table 2.1).
+    pub mechanics: Mechanics,
+    /// The DC motor and its H-bridge (seed Eq. 3.4-3.5, Table 3.1).
+    pub motor: Motor,
+    /// The simulated driver of the emulator (seed Eq. 2.2a, 2.3a, 2.24).
+    pub driver: Driver,
+    /// The automation's impedance dynamics (seed Eq. 2.3b, Table 2.1).
+    pub automation: Automation,
+    /// Sensor resolution, noise and update rates (seed Table 3.1).
+    pub sensors: Sensors,
+    /// Behaviour of the CAN nodes' firmware: cycle times and watchdogs.
+    pub nodes: Nodes,
+    /// The vehicle (bicycle model, seed Eq. 4.4-4.6, Table 4.1).
+    pub vehicle: Vehicle,
+    /// Grip-force normalisation and its impedance levels (seed Eq. 3.3, §3.2.3).
+    pub grip: Grip,
+    /// The NMPC impedance modulator (seed §2.3, Table 2.1 / 4.1).
+    pub nmpc: Nmpc,
+}
+
+impl RigConfig {
+    /// Parses a configuration from TOML text. `origin` names the text in errors (a file path,
+    /// or `preset:NAME`). A top-level `preset = "NAME"` key starts from that preset and lets
+    /// the text override any key of it.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Parse {
+            file: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        let merged = match table.remove("preset") {
+            None => table,
+            Some(toml::Value::String(name)) => {
+                let base = presets::preset_table(&name).ok_or_else(|| ConfigError::UnknownPreset {
+                    file: origin.to_string(),
+                    name: name.clone(),
+                    known: presets::names().join(", "),
+                })??;
+                let mut base = base;
+                merge(&mut base, table);
+                base
+            }
+            Some(other) => {
+                return Err(ConfigError::Invalid {
+                    file: origin.to_string(),
+                    issues: vec![Issue {
+                        key: "preset".into(),
+                        value: other.to_string(),
+                        allowed: format!("a preset name: one of {}", presets::names().join(", ")),
+                    }],
+                });
+            }
+        };
+        let cfg: RigConfig = RigConfig::deserialize(merged).map_err(|e| ConfigError::Parse {
+            file: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.check(origin)?;
+        Ok(cfg)
+    }
+
+    /// Reads and parses a configuration file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: origin.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &origin)
+    }
+
+    /// One of the shipped presets, by name (see [`presets::names`]).
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
+        let text = presets::preset_text(name).ok_or_else(|| ConfigError::UnknownPreset {
+            file: format!("preset:{name}"),
+            name: name.to_string(),
+            known: presets::names().join(", "),
+        })?;
+        Self::from_toml_str(text, &format!("preset:{name}"))
+    }
+
+    /// Validates every section; `origin` names the source in the error.
+    pub fn check(&self, origin: &str) -> Result<(), ConfigError> {
+        let mut c = Checker::new();
+        self.validate(&mut c);
+        c.finish(origin)
+    }
+
+    /// Serialises the configuration back to TOML (for run headers and `rig config show`).
+    pub fn to_toml_string(&self) -> Result<String, ConfigError> {
+        toml::to_string(self).map_err(|e| ConfigError::Serialize(e.to_string()))
+    }
+}
+
+impl Validate for RigConfig {
+    fn validate(&self, c: &mut Checker) {
+        c.section("rig", |c| self.rig.validate(c));
+        c.section("bus", |c| self.bus.validate(c));
+        c.section("mechanics", |c| self.mechanics.validate(c));
+        c.section("motor", |c| self.motor.validate(c));
+        c.section("driver", |c| self.driver.validate(c));
+        c.section("automation", |c| self.automation.validate(c));
+        c.section("sensors", |c| self.sensors.validate(c));
+        c.section("nodes", |c| self.nodes.validate(c));
+        c.section("vehicle", |c| self.vehicle.validate(c));
+        c.section("grip", |c| self.grip.validate(c));
+        c.section("nmpc", |c| self.nmpc.validate(c));
+    }
+}
+
+/// Deep-merges `over` into `base`: tables merge key by key, any other value replaces. A
+/// table that names a `backend` (an enum variant) replaces the base's table whole, so that
+/// switching the bus backend does not inherit the other backend's keys.
+pub(crate) fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o))
+                if b.get("backend") == o.get("backend") || !o.contains_key("backend") =>
+            {
+                merge(b, o)
+            }
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Helpers shared by the rig's multi-process integration tests.
