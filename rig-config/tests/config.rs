@@ -1,0 +1,168 @@
+//! Loading, presets and validation errors of the rig's configuration.
+
+use rig_config::{BusSection, ConfigError, RigConfig, presets};
+use std::io::Write;
+
+#[test]
+fn every_shipped_preset_loads_and_validates() {
+    for name in presets::names() {
+        let cfg = RigConfig::preset(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(cfg.rig.name, name, "preset {name} names itself");
+        // Round trip through TOML gives the same configuration.
+        let text = cfg.to_toml_string().unwrap();
+        let back = RigConfig::from_toml_str(&text, "roundtrip").unwrap();
+        assert_eq!(back, cfg, "{name} survives a TOML round trip");
+    }
+}
+
+#[test]
+fn presets_carry_the_seed_tables() {
+    let a = RigConfig::preset("seed-ch2-assistive").unwrap();
+    let s = RigConfig::preset("seed-ch2-active-safety").unwrap();
+    // Table 2.1: shared values.
+    for c in [&a, &s] {
+        assert_eq!(c.mechanics.torque_sensor_stiffness_nm_per_rad, 1000.0);
+        assert_eq!(c.mechanics.wheel_inertia_kg_m2, 1e-2);
+        assert_eq!(c.mechanics.column_inertia_kg_m2, 1e-2);
+        assert_eq!(c.mechanics.motor_inertia_kg_m2, 1e-3);
+        assert_eq!(c.driver.arm_inertia_kg_m2, 1e-3);
+        assert_eq!(c.mechanics.belt_ratio, 1.0);
+        assert_eq!(c.automation.alpha_stiffness_per_s, -1.0);
+        assert_eq!(c.nmpc.horizon_steps, 10);
+        assert_eq!(c.nmpc.sample_time_s, 1e-2);
+        assert_eq!(c.nmpc.max_iterations, 12);
+        assert_eq!(c.nmpc.kkt_tolerance, 5e-2);
+    }
+    // Table 2.1: mode-dependent values.
+    assert_eq!(a.automation.beta_stiffness, 0.1);
+    assert_eq!(s.automation.beta_stiffness, 1.0);
+    assert_eq!((a.driver.mean_damping_nms_per_rad, a.driver.mean_stiffness_nm_per_rad), (0.5, 1.0));
+    assert_eq!((s.driver.mean_damping_nms_per_rad, s.driver.mean_stiffness_nm_per_rad), (0.1, 0.1));
+    // Table 4.1.
+    let h = RigConfig::preset("seed-ch4-assistive").unwrap();
+    let l = RigConfig::preset("seed-ch4-active-safety").unwrap();
+    assert_eq!(h.driver.mean_stiffness_nm_per_rad, 3.0);
+    assert_eq!(l.driver.mean_stiffness_nm_per_rad, 0.5);
+    assert_eq!(l.driver.mean_damping_nms_per_rad, 0.2);
+    assert_eq!(h.nmpc.sample_time_s, 0.002);
+    assert_eq!(h.nmpc.control_horizon_steps, 2);
+    assert_eq!(h.vehicle.speed_m_per_s, 20.0);
+    assert_eq!(h.vehicle.mass_kg, 1385.0);
+    // Table 3.1: the real rig's belt and bus.
+    let hw = RigConfig::preset("rig-hardware").unwrap();
+    assert_eq!(hw.mechanics.belt_ratio, 4.8);
+    assert_eq!(hw.bus, BusSection::Socketcan { interface: "can0".into() });
+    // §3.2.3's five grip levels.
+    assert_eq!(a.grip.levels.len(), 5);
+    assert_eq!(a.grip.levels[4].damping_nms_per_rad, 1.0);
+}
+
+#[test]
+fn out_of_range_value_names_file_key_value_and_range() {
+    let text = "preset = \"seed-ch2-assistive\"\n[mechanics]\ntorque_sensor_stiffness_nm_per_rad = -5.0\n";
+    let err = RigConfig::from_toml_str(text, "my-rig.toml").unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, ConfigError::Invalid { .. }), "{msg}");
+    assert!(msg.contains("my-rig.toml"), "{msg}");
+    assert!(msg.contains("mechanics.torque_sensor_stiffness_nm_per_rad"), "{msg}");
+    assert!(msg.contains("-5"), "{msg}");
+    assert!(msg.contains("[0.001, 10000000]"), "{msg}");
+    assert_eq!(err.issues().len(), 1);
+}
+
+#[test]
+fn every_invalid_value_is_reported_not_only_the_first() {
+    let text = "preset = \"seed-ch2-assistive\"\n[motor]\nresistance_ohm = 0.0\n[automation]\nalpha_damping_per_s = 1.0\n[rig]\ndomain = \"Has Spaces\"\n";
+    let err = RigConfig::from_toml_str(text, "x.toml").unwrap_err();
+    let keys: Vec<_> = err.issues().iter().map(|i| i.key.as_str()).collect();
+    assert_eq!(keys, ["rig.domain", "motor.resistance_ohm", "automation.alpha_damping_per_s"]);
+}
+
+#[test]
+fn mistyped_value_names_file_and_key() {
+    let text = "preset = \"seed-ch2-assistive\"\n[mechanics]\nbelt_ratio = \"four\"\n";
+    let msg = RigConfig::from_toml_str(text, "typo.toml").unwrap_err().to_string();
+    assert!(msg.contains("typo.toml"), "{msg}");
+    assert!(msg.contains("belt_ratio"), "{msg}");
+}
+
+#[test]
+fn unknown_key_is_rejected_with_its_name() {
+    let text = "preset = \"seed-ch2-assistive\"\n[mechanics]\nbelt_ration = 2.0\n";
+    let msg = RigConfig::from_toml_str(text, "typo.toml").unwrap_err().to_string();
+    assert!(msg.contains("belt_ration"), "{msg}");
+}
+
+#[test]
+fn unknown_preset_lists_the_known_ones() {
+    let msg = RigConfig::from_toml_str("preset = \"nope\"", "p.toml").unwrap_err().to_string();
+    assert!(msg.contains("\"nope\"") && msg.contains("seed-ch2-assistive"), "{msg}");
+}
+
+#[test]
+fn missing_section_without_preset_is_an_error_naming_it() {
+    let msg = RigConfig::from_toml_str("[rig]\nname = \"x\"\ndomain = \"x\"\n", "bare.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("bare.toml") && msg.contains("bus"), "{msg}");
+}
+
+#[test]
+fn switching_the_bus_backend_does_not_inherit_the_other_backends_keys() {
+    let text = "preset = \"seed-ch2-assistive\"\n[bus]\nbackend = \"socketcand\"\nhost = \"127.0.0.1\"\nport = 29536\nbus = \"can0\"\n";
+    let cfg = RigConfig::from_toml_str(text, "remote.toml").unwrap();
+    assert!(matches!(cfg.bus, BusSection::Socketcand { port: 29536, .. }));
+}
+
+#[test]
+fn load_reads_a_file_and_names_it_in_errors() {
+    let dir = std::env::temp_dir().join(format!("rig-config-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("rig.toml");
+    let mut f = std::fs::File::create(&path).unwrap();
+    writeln!(f, "preset = \"rig-hardware\"\n[nodes]\nmotor_watchdog_cycles = 0").unwrap();
+    drop(f);
+    let msg = RigConfig::load(&path).unwrap_err().to_string();
+    assert!(msg.contains(&path.display().to_string()), "{msg}");
+    assert!(msg.contains("nodes.motor_watchdog_cycles = 0"), "{msg}");
+    let missing = RigConfig::load(&dir.join("absent.toml")).unwrap_err().to_string();
+    assert!(missing.contains("absent.toml") && missing.contains("cannot read"), "{missing}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn grip_levels_must_ascend_and_end_at_one() {
+    let text = "preset = \"seed-ch2-assistive\"\n[grip]\ncalibration_min_n = 5.0\ncalibration_max_n = 60.0\nlevels = [ { name = \"a\", upper = 0.5, damping_nms_per_rad = 0.1, stiffness_nm_per_rad = 0.1 }, { name = \"b\", upper = 0.4, damping_nms_per_rad = 0.1, stiffness_nm_per_rad = 0.1 } ]\n";
+    let err = RigConfig::from_toml_str(text, "g.toml").unwrap_err();
+    let keys: Vec<_> = err.issues().iter().map(|i| i.key.as_str()).collect();
+    assert!(keys.contains(&"grip.levels[1].upper"), "{keys:?}");
+    assert!(keys.contains(&"grip.levels"), "{keys:?}");
+}
+
+proptest::proptest! {
+    /// The loader never panics, whatever text it is given.
+    #[test]
+    fn loader_never_panics_on_arbitrary_text(s in "\\PC{0,200}") {
+        let _ = RigConfig::from_toml_str(&s, "fuzz.toml");
+    }
+
+    /// Any non-finite or negative stiffness is rejected, never accepted.
+    #[test]
+    fn negative_stiffness_always_rejected(k in -1e6f64..0.0) {
+        let text = format!("preset = \"seed-ch2-assistive\"\n[driver]\nmean_stiffness_nm_per_rad = {k:?}\n");
+        let err = RigConfig::from_toml_str(&text, "p.toml").unwrap_err();
+        proptest::prop_assert_eq!(err.issues().len(), 1);
+    }
+}
+
+#[test]
+#[ignore = "prints sample error messages: cargo test -p rig-config -- --ignored --nocapture"]
+fn show_error_messages() {
+    for text in [
+        "preset = \"seed-ch2-assistive\"\n[mechanics]\nbelt_ratio = \"four\"\n",
+        "preset = \"seed-ch2-assistive\"\n[mechanics]\nbelt_ration = 2.0\n",
+        "preset = \"seed-ch2-assistive\"\n[motor]\nresistance_ohm = 0.0\n",
+    ] {
+        println!("{}\n", RigConfig::from_toml_str(text, "example.toml").unwrap_err());
+    }
+}

@@ -1,0 +1,127 @@
+//! The optimal-control problem interface the solver is generic over.
+//!
+//! # Discretisation and sign conventions
+//!
+//! A problem is a continuous-time OCP (seed Eq. 6.1)
+//!
+//! ```text
+//! min  φ(t+T, x(t+T)) + ∫ L(τ, x, u) dτ     s.t.  ẋ = f(τ, x, u),  C(τ, x, u) = 0
+//! ```
+//!
+//! discretised by forward Euler on the *prediction* grid `τ_k = t + k·Δτ`, `Δτ = T(t)/N`
+//! (seed Eq. 6.2). With the Hamiltonian
+//!
+//! ```text
+//! H(τ, x, u, λ) = L(τ, x, u) + λᵀ f(τ, x, u) + μᵀ C(τ, x, u)
+//! ```
+//!
+//! where the stage vector `u ∈ ℝ^NU` stacks the real inputs, any slack / dummy inputs and the
+//! equality multipliers `μ`, the solver evaluates the discrete KKT conditions (seed Eq. 6.2-6.8,
+//! 2.16a-f) as
+//!
+//! ```text
+//! x_0 = x(t),                 x_{k+1} = x_k + Δτ f(τ_k, x_k, u_k)            (forward rollout)
+//! λ_N = ∂φ/∂x(τ_N, x_N),      λ_k = λ_{k+1} + Δτ ∂H/∂x(τ_k, x_k, u_k, λ_{k+1}) (backward rollout)
+//! F_k = ∂H/∂u(τ_k, x_k, u_k, λ_{k+1}),  k = 0 … N−1,     F = [F_0; …; F_{N−1}]
+//! ```
+//!
+//! Two places where this departs from the seed's printed text, on purpose:
+//!
+//! * Eq. 2.16c / 6.4 evaluate `∂H/∂x` with `λ^{(k)}`; the exact gradient of the Euler-discretised
+//!   cost needs `λ^{(k+1)}` there (and in `∂H/∂u`), which is what AutoGenU does and what is used
+//!   here. With it, for an unconstrained problem `F = (1/Δτ)·∇_U J` exactly (tested in
+//!   `tests/kkt_gradient.rs`); with multipliers, `F = (1/Δτ)·∇_{(u,μ)} J_aug` where
+//!   `J_aug = φ + Σ Δτ (L + μᵀC)`.
+//! * Eq. 6.5 writes `λ_N = φ`; it is the *gradient* `∂φ/∂x`.
+//!
+//! The multiplier rows of `∂H/∂u` are just `C_k` (seed Eq. 2.16f), so equality constraints need
+//! no separate callback. Slack inputs should carry a small linear cost (`−r·s`, the dummy-input
+//! trick of the C/GMRES literature) so that `F_U` stays non-singular.
+//!
+//! Parameters `p` of `f(x, u, p, t)` (exogenous signals such as intents, the driver's
+//! impedance, weights) live in the implementing type itself: mutate them between updates via
+//! [`crate::Cgmres::problem_mut`]; time-varying references are functions of `t`.
+//!
+//! The forward-Euler prediction model must be stable at the prediction step `Δτ`: the seed's
+//! full wheel-column model is not at `Δτ ≥ 1 ms` (see the crate README); supply a reduced
+//! prediction model.
+
+/// A discretisable optimal-control problem with `NX` states and `NU` stage unknowns
+/// (inputs + slack/dummy inputs + equality multipliers), see the [module docs](crate::problem).
+///
+/// Implementations must not allocate, panic or block: they are called `(k_max + 3)·N` times per
+/// update from the real-time path. Non-finite outputs are detected by the solver and reported as
+/// [`crate::CgmresError::NonFinite`].
+pub trait OcpProblem<const NX: usize, const NU: usize> {
+    /// Continuous-time dynamics `dx = f(t, x, u)` (seed Eq. 2.5a without the stray `x +`,
+    /// Eq. 2.11 / 6.2 before discretisation). `u` is the full stage vector; ignore the
+    /// slack and multiplier entries.
+    fn dynamics(&self, t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]);
+
+    /// `∂H/∂x (t, x, u, λ)` for the costate recursion (seed Eq. 2.16c / 6.4); `lambda` is the
+    /// costate of the *next* stage, `λ_{k+1}`.
+    fn hx(&self, t: f64, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hx: &mut [f64; NX]);
+
+    /// `∂H/∂u (t, x, u, λ)` including slack terms and, in the multiplier rows, the equality
+    /// constraints `C(t, x, u)` (seed Eq. 2.16e-f / 6.6-6.7).
+    fn hu(&self, t: f64, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hu: &mut [f64; NU]);
+
+    /// Terminal-cost gradient `∂φ/∂x (t, x)` (seed Eq. 6.5, read as a gradient).
+    fn terminal_gradient(&self, t: f64, x: &[f64; NX], phix: &mut [f64; NX]);
+
+    /// Both `∂H/∂x` and `∂H/∂u` at the same point. The default calls [`Self::hx`] and
+    /// [`Self::hu`]; override it to share sub-expressions (the backward rollout calls this for
+    /// every stage `k ≥ 1`).
+    fn hx_hu(
+        &self,
+        t: f64,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        lambda: &[f64; NX],
+        hx: &mut [f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        self.hx(t, x, u, lambda, hx);
+        self.hu(t, x, u, lambda, hu);
+    }
+}
+
+/// Optional cost values of an [`OcpProblem`], for verification (finite-difference gradient
+/// checks) and monitoring; the solver itself never calls these.
+pub trait OcpCost<const NX: usize, const NU: usize>: OcpProblem<NX, NU> {
+    /// Stage Lagrangian `L(t, x, u) + μᵀ C(t, x, u)` (multiplier rows of `u` times the
+    /// constraints); for unconstrained problems just `L`.
+    fn stage_lagrangian(&self, t: f64, x: &[f64; NX], u: &[f64; NU]) -> f64;
+    /// Terminal cost `φ(t, x)`.
+    fn terminal_cost(&self, t: f64, x: &[f64; NX]) -> f64;
+}
+
+/// The Euler-discretised augmented cost `J_aug(U) = φ(τ_N, x_N) + Σ_k Δτ (L + μᵀC)(τ_k, x_k, u_k)`
+/// of seed Eq. 6.1 along the forward rollout from `x0` at time `t` with step `dtau`.
+///
+/// `u` is the stacked stage vector (length `N·NU`, any trailing partial stage is ignored).
+/// Allocates nothing; verification helper, not used by the solver.
+pub fn discretised_cost<P, const NX: usize, const NU: usize>(
+    problem: &P,
+    t: f64,
+    dtau: f64,
+    x0: &[f64; NX],
+    u: &[f64],
+) -> f64
+where
+    P: OcpCost<NX, NU> + ?Sized,
+{
+    let (stages, _) = u.as_chunks::<NU>();
+    let mut x = *x0;
+    let mut dx = [0.0; NX];
+    let mut j = 0.0;
+    for (k, uk) in stages.iter().enumerate() {
+        let tk = t + k as f64 * dtau;
+        j += dtau * problem.stage_lagrangian(tk, &x, uk);
+        problem.dynamics(tk, &x, uk, &mut dx);
+        for (xi, dxi) in x.iter_mut().zip(dx.iter()) {
+            *xi += dtau * dxi;
+        }
+    }
+    j + problem.terminal_cost(t + stages.len() as f64 * dtau, &x)
+}
