@@ -18,10 +18,12 @@
 
 mod error;
 pub mod presets;
+mod nmpc;
 mod sections;
 mod validate;
 
 pub use error::{ConfigError, Issue};
+pub use nmpc::*;
 pub use sections::*;
 pub use validate::{Checker, Validate};
 
