@@ -114,6 +114,12 @@ pub struct Mechanics {
     pub belt_ratio: f64,
     /// Mechanical end stops of the wheel, ± this angle.
     pub wheel_angle_limit_rad: f64,
+    /// Stiffness of the wheel's end stops (a one-sided spring engaged beyond
+    /// ±`wheel_angle_limit_rad`). Not in the seed. 0 disables the stops.
+    pub end_stop_stiffness_nm_per_rad: f64,
+    /// Damping of the wheel's end stops while engaged (the stop only pushes, never pulls).
+    /// Not in the seed.
+    pub end_stop_damping_nms_per_rad: f64,
 }
 
 impl Validate for Mechanics {
@@ -132,6 +138,8 @@ impl Validate for Mechanics {
         c.non_negative("column_stiffness_nm_per_rad", self.column_stiffness_nm_per_rad);
         c.range("belt_ratio", self.belt_ratio, 0.01, 100.0);
         c.range("wheel_angle_limit_rad", self.wheel_angle_limit_rad, 0.1, 50.0);
+        c.range("end_stop_stiffness_nm_per_rad", self.end_stop_stiffness_nm_per_rad, 0.0, 1e7);
+        c.range("end_stop_damping_nms_per_rad", self.end_stop_damping_nms_per_rad, 0.0, 1e5);
     }
 }
 
@@ -203,6 +211,14 @@ pub struct Driver {
     pub grip_force_at_zero_stiffness_n: f64,
     /// Grip force added per N·m/rad of arm stiffness (grip-impedance relation of the emulator).
     pub grip_force_per_stiffness_n_rad_per_nm: f64,
+    /// T_1 of seed Eq. 2.24: time before the intent starts to move (§2.4: 1 s).
+    pub intent_delay_s: f64,
+    /// T_2 of seed Eq. 2.24: duration of each half-cosine transition (§2.4: 5 s).
+    pub intent_transition_s: f64,
+    /// T_3 of seed Eq. 2.24: time the intent holds its amplitude (§2.4: 2 s).
+    pub intent_hold_s: f64,
+    /// W of seed Eq. 2.24: amplitude of the intent (§2.4: 1 rad); its sign is the direction.
+    pub intent_amplitude_rad: f64,
 }
 
 impl Validate for Driver {
@@ -223,6 +239,10 @@ impl Validate for Driver {
             "grip_force_per_stiffness_n_rad_per_nm",
             self.grip_force_per_stiffness_n_rad_per_nm,
         );
+        c.range("intent_delay_s", self.intent_delay_s, 0.0, 1e6);
+        c.range("intent_transition_s", self.intent_transition_s, 1e-3, 1e6);
+        c.range("intent_hold_s", self.intent_hold_s, 0.0, 1e6);
+        c.range("intent_amplitude_rad", self.intent_amplitude_rad, -50.0, 50.0);
     }
 }
 
@@ -414,32 +434,5 @@ impl Validate for Grip {
         if let Some(last) = self.levels.last() {
             c.require(last.upper == 1.0, "levels", last.upper, "the last level's upper bound = 1");
         }
-    }
-}
-
-/// The NMPC impedance modulator (seed §2.3; Table 2.1 for chapter 2, Table 4.1 for
-/// chapter 4). The solver issue extends this section.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Nmpc {
-    /// N_p: prediction horizon in steps.
-    pub horizon_steps: u64,
-    /// N_c: control horizon in steps.
-    pub control_horizon_steps: u64,
-    /// T_s: the modulator's sample time.
-    pub sample_time_s: f64,
-    /// I_max: GMRES iteration budget per update (k_max).
-    pub max_iterations: u64,
-    /// δ: ‖F‖ below which the initial solve counts as converged.
-    pub kkt_tolerance: f64,
-}
-
-impl Validate for Nmpc {
-    fn validate(&self, c: &mut Checker) {
-        c.int_range("horizon_steps", self.horizon_steps, 1, 1000);
-        c.int_range("control_horizon_steps", self.control_horizon_steps, 1, self.horizon_steps.max(1));
-        c.range("sample_time_s", self.sample_time_s, 1e-4, 1.0);
-        c.int_range("max_iterations", self.max_iterations, 1, 200);
-        c.positive("kkt_tolerance", self.kkt_tolerance);
     }
 }

@@ -1,0 +1,403 @@
+//! The firmware behaviour of the rig's three CAN nodes, frame for frame
+//! (docs/can-protocol.md, docs/hardware.md). Each node is a step function over simulated
+//! time: it never reads a clock and never touches a bus; [`crate::Hardware`] wires them to
+//! the physics and a process shell wires that to a bus.
+
+use crate::rng::Rng;
+use crate::sensors::{Encoder, GripAdc, TorqueSensor};
+use rig_config::RigConfig;
+use rig_protocol::{
+    Checker, CounterGen, EStop, GripForce, GripStatus, Heartbeat, MotorCommand, MotorFaults,
+    MotorMode, MotorState, NmtState, Node, RawFrame, SteeringState, SteeringStatus, Verdict,
+    spec,
+};
+
+/// Nanoseconds per microsecond.
+const NS_PER_US: u64 = 1_000;
+
+/// Heartbeat schedule and uptime shared by every node.
+#[derive(Debug, Clone)]
+struct HeartbeatTimer {
+    node: Node,
+    period_ns: u64,
+    next_ns: u64,
+}
+
+impl HeartbeatTimer {
+    /// Nodes stagger their heartbeats by 1 ms per node id so they never collide.
+    fn new(node: Node, period_ns: u64) -> Self {
+        Self {
+            node,
+            period_ns,
+            next_ns: u64::from(node.node_id()) * 1_000_000,
+        }
+    }
+
+    fn poll(&mut self, t_ns: u64, state: NmtState, errors: u16) -> Option<RawFrame> {
+        if t_ns < self.next_ns {
+            return None;
+        }
+        self.next_ns = self.next_ns.saturating_add(self.period_ns).max(t_ns + 1);
+        Some(
+            Heartbeat {
+                node: self.node,
+                state,
+                uptime_ms: (t_ns / 1_000_000) as u32,
+                error_count: errors,
+            }
+            .encode(),
+        )
+    }
+}
+
+/// Steering node: quadrature encoder on the column (θ_S) and the differential torque sensor
+/// (τ_T), one SteeringState frame per fast cycle.
+#[derive(Debug, Clone)]
+pub struct SteeringNode {
+    encoder: Encoder,
+    torque: TorqueSensor,
+    counter: CounterGen,
+    heartbeat: HeartbeatTimer,
+    rng: Rng,
+}
+
+impl SteeringNode {
+    /// From the rig's sensor and node configuration; `rng` drives the sensor noise.
+    pub fn new(cfg: &RigConfig, rng: Rng) -> Self {
+        Self {
+            encoder: Encoder::from_config(&cfg.sensors),
+            torque: TorqueSensor::from_config(&cfg.sensors),
+            counter: CounterGen::new(),
+            heartbeat: HeartbeatTimer::new(Node::Steering, secs_to_ns(cfg.nodes.heartbeat_cycle_s)),
+            rng,
+        }
+    }
+
+    /// The frames of one fast cycle at `t_ns`, sampling the true column angle and sensor
+    /// torque.
+    pub fn tick(
+        &mut self,
+        t_ns: u64,
+        column_angle_rad: f64,
+        sensor_torque_nm: f64,
+        out: &mut impl FnMut(RawFrame),
+    ) {
+        let reading = self.torque.read(sensor_torque_nm, &mut self.rng);
+        let count = self.encoder.count(column_angle_rad);
+        let frame = SteeringState {
+            encoder_count: count.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32,
+            torque_nm: reading.torque_nm,
+            status: SteeringStatus {
+                torque_overrange: reading.saturated,
+                ..SteeringStatus::default()
+            },
+        };
+        out(frame.encode(self.counter.tick()));
+        if let Some(hb) = self.heartbeat.poll(t_ns, NmtState::Operational, 0) {
+            out(hb);
+        }
+    }
+
+    /// Counts per revolution of the encoder (for decoding the frames).
+    pub fn counts_per_rev(&self) -> u64 {
+        self.encoder.counts_per_rev()
+    }
+}
+
+/// Grip node: the HX711 load-cell channel; one GripForce frame per conversion (80 Hz).
+#[derive(Debug, Clone)]
+pub struct GripNode {
+    adc: GripAdc,
+    counter: CounterGen,
+    heartbeat: HeartbeatTimer,
+    rng: Rng,
+}
+
+impl GripNode {
+    /// From the rig's sensor and node configuration; `rng` drives the ADC noise.
+    pub fn new(cfg: &RigConfig, rng: Rng) -> Self {
+        Self {
+            adc: GripAdc::from_config(&cfg.sensors),
+            counter: CounterGen::new(),
+            heartbeat: HeartbeatTimer::new(Node::Grip, secs_to_ns(cfg.nodes.heartbeat_cycle_s)),
+            rng,
+        }
+    }
+
+    /// Polls the ADC at `t_ns` with the true grip force; sends a frame when a new conversion
+    /// is ready.
+    pub fn tick(&mut self, t_ns: u64, grip_force_n: f64, out: &mut impl FnMut(RawFrame)) {
+        let s = self.adc.poll(ns_to_secs(t_ns), grip_force_n, &mut self.rng);
+        if s.new_data {
+            let frame = GripForce {
+                raw_count: s.count,
+                force_n: s.force_n,
+                status: GripStatus {
+                    adc_saturated: s.saturated,
+                    ..GripStatus::default()
+                },
+            };
+            out(frame.encode(self.counter.tick()));
+        }
+        if let Some(hb) = self.heartbeat.poll(t_ns, NmtState::Operational, 0) {
+            out(hb);
+        }
+    }
+}
+
+/// What the motor node tells its H-bridge for the next cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BridgeOutput {
+    /// Bridge disabled (coasting): no torque.
+    Off,
+    /// Both low sides on: the motor is shorted (zero duty, back-EMF braking).
+    Brake,
+    /// PWM at this duty, already limited.
+    Duty(f64),
+}
+
+impl BridgeOutput {
+    /// The duty the bridge applies (0 when off or braking).
+    pub fn duty(self) -> f64 {
+        match self {
+            BridgeOutput::Duty(d) => d,
+            _ => 0.0,
+        }
+    }
+}
+
+/// Counters of the motor node's command input.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MotorNodeCounters {
+    /// Motor commands accepted.
+    pub accepted: u64,
+    /// Motor commands rejected (CRC, sequence, repeated, undecodable).
+    pub rejected: u64,
+    /// Watchdog trips.
+    pub watchdog_trips: u64,
+    /// E-stop frames seen.
+    pub estop_frames: u64,
+}
+
+/// Motor node: accepts E2E-protected MotorCommand frames, enforces its own duty and slew
+/// limits and its command watchdog, latches e-stops, drives the H-bridge and reports
+/// MotorState every fast cycle.
+#[derive(Debug, Clone)]
+pub struct MotorNode {
+    checker: Checker,
+    counter: CounterGen,
+    heartbeat: HeartbeatTimer,
+    // Limits (the node's own, independent of the host's).
+    duty_limit: f64,
+    duty_step_per_cycle: f64,
+    watchdog_cycles: u64,
+    supply_voltage_v: f64,
+    // State.
+    mode: MotorMode,
+    target_duty: f64,
+    applied: BridgeOutput,
+    /// Cycles since the last usable command; `None` until the first one (not armed).
+    cycles_since_command: Option<u64>,
+    command_this_cycle: bool,
+    watchdog_tripped: bool,
+    estop_latched: bool,
+    last_estop_ns: Option<u64>,
+    crc_error_seen: bool,
+    sequence_error_seen: bool,
+    powered_down: bool,
+    counters: MotorNodeCounters,
+    now_ns: u64,
+}
+
+impl MotorNode {
+    /// From the rig's motor and node configuration.
+    pub fn new(cfg: &RigConfig) -> Self {
+        let n = &cfg.nodes;
+        let max_delta = n.motor_watchdog_cycles.clamp(1, 14) as u8;
+        Self {
+            checker: Checker::new(MotorCommand::SPEC.id, max_delta),
+            counter: CounterGen::new(),
+            heartbeat: HeartbeatTimer::new(Node::Motor, secs_to_ns(n.heartbeat_cycle_s)),
+            duty_limit: n.motor_duty_limit,
+            duty_step_per_cycle: n.motor_duty_rate_limit_per_s * n.fast_cycle_s,
+            watchdog_cycles: n.motor_watchdog_cycles,
+            supply_voltage_v: cfg.motor.supply_voltage_v,
+            mode: MotorMode::Disabled,
+            target_duty: 0.0,
+            applied: BridgeOutput::Off,
+            cycles_since_command: None,
+            command_this_cycle: false,
+            watchdog_tripped: false,
+            estop_latched: false,
+            last_estop_ns: None,
+            crc_error_seen: false,
+            sequence_error_seen: false,
+            powered_down: false,
+            counters: MotorNodeCounters::default(),
+            now_ns: 0,
+        }
+    }
+
+    /// Handles one received frame at `t_ns`. Frames not for the motor node are ignored.
+    pub fn receive(&mut self, t_ns: u64, id: u16, data: &[u8]) {
+        self.now_ns = self.now_ns.max(t_ns);
+        if spec::is_estop_id(id) {
+            // Fail-safe: any frame with an e-stop id latches, whatever its content.
+            self.estop_latched = true;
+            self.last_estop_ns = Some(t_ns);
+            self.counters.estop_frames += 1;
+            self.target_duty = 0.0;
+            return;
+        }
+        if id != MotorCommand::SPEC.id {
+            return;
+        }
+        let verdict = self.checker.check(data);
+        match verdict {
+            Verdict::CrcError | Verdict::WrongId { .. } => self.crc_error_seen = true,
+            Verdict::WrongSequence | Verdict::Repeated => self.sequence_error_seen = true,
+            _ => {}
+        }
+        if !verdict.is_usable() {
+            self.counters.rejected += 1;
+            return;
+        }
+        let Ok((cmd, _)) = MotorCommand::decode(MotorCommand::SPEC.standard_id(), data) else {
+            self.counters.rejected += 1;
+            return;
+        };
+        self.counters.accepted += 1;
+        self.command_this_cycle = true;
+        match cmd.mode {
+            MotorMode::ClearFaults => {
+                let quiet = self.last_estop_ns.is_none_or(|t| {
+                    t_ns.saturating_sub(t) >= u64::from(spec::ESTOP_QUIET_US) * NS_PER_US
+                });
+                if quiet {
+                    self.estop_latched = false;
+                    self.watchdog_tripped = false;
+                    self.crc_error_seen = false;
+                    self.sequence_error_seen = false;
+                }
+                self.mode = MotorMode::Disabled;
+                self.target_duty = 0.0;
+            }
+            mode => {
+                self.mode = mode;
+                self.target_duty = if mode == MotorMode::Duty { cmd.duty } else { 0.0 };
+            }
+        }
+    }
+
+    /// One fast cycle at `t_ns`: runs the watchdog, applies limits and slew, returns what
+    /// the bridge does during the coming cycle, and emits MotorState (and the heartbeat)
+    /// with the measured `current_a` of the cycle that just ended.
+    pub fn tick(&mut self, t_ns: u64, current_a: f64, overcurrent: bool, out: &mut impl FnMut(RawFrame)) -> BridgeOutput {
+        self.now_ns = self.now_ns.max(t_ns);
+        // Watchdog: armed by the first usable command.
+        if self.command_this_cycle {
+            self.cycles_since_command = Some(0);
+        } else if let Some(c) = self.cycles_since_command.as_mut() {
+            *c += 1;
+            if *c >= self.watchdog_cycles && !self.watchdog_tripped {
+                self.watchdog_tripped = true;
+                self.counters.watchdog_trips += 1;
+            }
+        }
+        self.command_this_cycle = false;
+
+        let inhibited = self.watchdog_tripped || self.estop_latched || self.powered_down;
+        let previous = self.applied.duty();
+        self.applied = if inhibited {
+            // The safe state: no torque, immediately (no slew on the way down to zero).
+            BridgeOutput::Off
+        } else {
+            match self.mode {
+                MotorMode::Disabled | MotorMode::ClearFaults => BridgeOutput::Off,
+                MotorMode::Brake => BridgeOutput::Brake,
+                MotorMode::Duty => {
+                    let target = if self.target_duty.is_finite() {
+                        self.target_duty.clamp(-self.duty_limit, self.duty_limit)
+                    } else {
+                        0.0
+                    };
+                    let step = self.duty_step_per_cycle;
+                    BridgeOutput::Duty(previous + (target - previous).clamp(-step, step))
+                }
+            }
+        };
+
+        let state = MotorState {
+            mode: if inhibited { MotorMode::Disabled } else { self.mode },
+            applied_duty: self.applied.duty(),
+            current_a,
+            bus_voltage_v: self.supply_voltage_v,
+            faults: MotorFaults {
+                watchdog_tripped: self.watchdog_tripped,
+                overcurrent,
+                estop_latched: self.estop_latched,
+                crc_error_seen: self.crc_error_seen,
+                sequence_error_seen: self.sequence_error_seen,
+                ..MotorFaults::default()
+            },
+        };
+        out(state.encode(self.counter.tick()));
+        let errors = (self.counters.rejected.min(u64::from(u16::MAX))) as u16;
+        let nmt = if inhibited { NmtState::Stopped } else { NmtState::Operational };
+        if let Some(hb) = self.heartbeat.poll(t_ns, nmt, errors) {
+            out(hb);
+        }
+        self.applied
+    }
+
+    /// Powers the node down: from the next cycle on the bridge is off (no torque) for good,
+    /// whatever the commands say, and the heartbeat reports Stopped.
+    pub fn power_down(&mut self) {
+        self.powered_down = true;
+        self.target_duty = 0.0;
+    }
+
+    /// What the bridge does now.
+    pub fn output(&self) -> BridgeOutput {
+        self.applied
+    }
+
+    /// `true` while the watchdog trip is latched.
+    pub fn watchdog_tripped(&self) -> bool {
+        self.watchdog_tripped
+    }
+
+    /// `true` while an e-stop is latched.
+    pub fn estop_latched(&self) -> bool {
+        self.estop_latched
+    }
+
+    /// The node's counters.
+    pub fn counters(&self) -> MotorNodeCounters {
+        self.counters
+    }
+
+    /// An e-stop frame as this node would send it (for host-side tests and tools).
+    pub fn estop_frame(reason: rig_protocol::EStopReason, counter: &mut CounterGen) -> RawFrame {
+        EStop {
+            source: Node::Motor,
+            reason,
+            detail: 0,
+        }
+        .encode(counter.tick())
+    }
+}
+
+/// Seconds to ns, saturating; non-finite or negative give 0.
+pub(crate) fn secs_to_ns(s: f64) -> u64 {
+    if s.is_finite() && s > 0.0 {
+        (s * 1e9).round().min(u64::MAX as f64) as u64
+    } else {
+        0
+    }
+}
+
+/// ns to seconds.
+pub(crate) fn ns_to_secs(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}

@@ -1,0 +1,273 @@
+//! The `rig-emu` process: [`Hardware`] in real time on a CAN bus (the virtual bus by default,
+//! or kernel SocketCAN), with an optional socketcand server so python-can, cantools and
+//! SavvyCAN can watch the bus.
+//!
+//! Missed-tick policy: the 1 kHz cycle runs on an absolute-deadline [`Ticker`]. After a stall
+//! the missed cycles are skipped and counted (the emulated hardware's time then runs behind
+//! the wall clock by the skipped cycles); they are never run as a burst, which would flood
+//! the bus with stale frames.
+
+use crate::{DriverScenario, EmuError, Hardware, IntentProfile};
+use rig_can::socketcan::SocketCanBus;
+use rig_can::socketcand::{ServerConfig, ServerHandle, SocketcandServer};
+use rig_can::vbus::{VbusOptions, VirtualBus};
+use rig_can::{BusError, CanBus, CanFrame, Ticker};
+use rig_config::{BusSection, ConfigError, RigConfig};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Everything the process is told on its command line, already parsed.
+#[derive(Debug, Clone)]
+pub struct EmuOptions {
+    /// The rig configuration (preset or file, with overrides applied).
+    pub config: RigConfig,
+    /// The driver's intent; `None` uses the seed's Eq. 2.24 curve.
+    pub intent: Option<IntentProfile>,
+    /// Seed of all random streams.
+    pub seed: u64,
+    /// Serve the bus over socketcand on this port (127.0.0.1); `None` for no server.
+    pub socketcand_port: Option<u16>,
+    /// Stop after this much wall time; `None` runs until Ctrl-C.
+    pub duration: Option<Duration>,
+    /// Print a status line this often; `None` prints none.
+    pub status_every: Option<Duration>,
+}
+
+/// Why the emulator stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum ShellError {
+    /// The configuration could not be loaded.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The hardware model could not be built.
+    #[error(transparent)]
+    Emu(#[from] EmuError),
+    /// The bus could not be opened or failed during the run.
+    #[error("CAN bus {bus}: {message}")]
+    Bus {
+        /// Which bus.
+        bus: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// The socketcand server failed.
+    #[error("socketcand server: {0}")]
+    Server(String),
+    /// The backend named in the configuration cannot carry emulated hardware.
+    #[error("bus.backend {0:?} cannot host emulated hardware: use \"virtual\" or \"socketcan\"")]
+    Backend(String),
+    /// Ctrl-C handler could not be installed.
+    #[error("cannot install the Ctrl-C handler: {0}")]
+    Signal(String),
+}
+
+/// Summary of a finished run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RunSummary {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles skipped after stalls.
+    pub skipped: u64,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Frames received.
+    pub frames_received: u64,
+    /// Send failures (counted, the run goes on).
+    pub send_errors: u64,
+}
+
+/// Runs the emulator until `stop` is set, the duration ends, or the bus fails.
+pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, ShellError> {
+    let cfg = &options.config;
+    let scenario = DriverScenario {
+        intent: options
+            .intent
+            .clone()
+            .unwrap_or_else(|| IntentProfile::from_config(&cfg.driver)),
+        seed: options.seed,
+        road_torque_nm: 0.0,
+    };
+    let hw = Hardware::new(cfg, &scenario)?;
+    match &cfg.bus {
+        BusSection::Virtual { name, .. } => {
+            let domain = cfg.rig.domain.clone();
+            let bus_err = |e: &dyn std::fmt::Display| ShellError::Bus {
+                bus: format!("virtual:{domain}/{name}"),
+                message: e.to_string(),
+            };
+            let report = rig_can::vbus::cleanup_domain(&domain).map_err(|e| bus_err(&e))?;
+            if report.dead_nodes_removed > 0 || report.stale_buses_removed > 0 {
+                tracing::info!(
+                    dead_nodes = report.dead_nodes_removed,
+                    stale_buses = report.stale_buses_removed,
+                    "removed what a crashed run left in domain {domain}"
+                );
+            }
+            let bus = VirtualBus::open_section(
+                &domain,
+                &cfg.bus,
+                VbusOptions::default().node_name("rig-emu"),
+            )
+            .map_err(|e| bus_err(&e))?;
+            let server = match options.socketcand_port {
+                Some(port) => {
+                    let (d, n, q) = (domain.clone(), name.clone(), cfg.bus.clone());
+                    Some(start_server(port, name, move || {
+                        VirtualBus::open_section(&d, &q, VbusOptions::default().node_name("socketcand"))
+                            .inspect_err(|e| tracing::error!("socketcand endpoint on {d}/{n}: {e}"))
+                    })?)
+                }
+                None => None,
+            };
+            println!(
+                "rig-emu: emulated steering, grip and motor nodes on virtual bus {domain}/{name} ({})",
+                cfg.rig.name
+            );
+            drive(hw, bus, options, stop, server)
+        }
+        BusSection::Socketcan { interface } => {
+            let bus = SocketCanBus::open(interface).map_err(|e| ShellError::Bus {
+                bus: format!("socketcan:{interface}"),
+                message: e.to_string(),
+            })?;
+            let server = match options.socketcand_port {
+                Some(port) => {
+                    let iface = interface.clone();
+                    Some(start_server(port, interface, move || SocketCanBus::open(&iface))?)
+                }
+                None => None,
+            };
+            println!("rig-emu: emulated steering, grip and motor nodes on SocketCAN {interface}");
+            drive(hw, bus, options, stop, server)
+        }
+        BusSection::Socketcand { .. } => Err(ShellError::Backend("socketcand".into())),
+    }
+}
+
+fn start_server<B, E, F>(port: u16, bus_name: &str, make: F) -> Result<ServerHandle, ShellError>
+where
+    B: CanBus + 'static,
+    E: BusError,
+    F: FnOnce() -> Result<B, E> + Send + 'static,
+{
+    let config = ServerConfig {
+        port,
+        bus_name: bus_name.to_string(),
+        ..ServerConfig::default()
+    };
+    let handle = SocketcandServer::spawn(config, make).map_err(|e| ShellError::Server(e.to_string()))?;
+    println!(
+        "rig-emu: socketcand server on {} (bus {bus_name}): python-can `interface='socketcand', host='{}', port={}, channel='{bus_name}'`",
+        handle.local_addr(),
+        handle.local_addr().ip(),
+        handle.local_addr().port()
+    );
+    Ok(handle)
+}
+
+fn drive<B: CanBus>(
+    mut hw: Hardware,
+    mut bus: B,
+    options: &EmuOptions,
+    stop: Arc<AtomicBool>,
+    server: Option<ServerHandle>,
+) -> Result<RunSummary, ShellError> {
+    let mut summary = RunSummary::default();
+    let mut ticker = Ticker::new(Duration::from_nanos(hw.cycle_ns()));
+    let start = Instant::now();
+    let mut next_status = options.status_every.map(|d| start + d);
+    let mut out: Vec<CanFrame> = Vec::with_capacity(16);
+    let bus_failure = |e: &dyn std::fmt::Display| ShellError::Bus {
+        bus: "emulator bus".into(),
+        message: e.to_string(),
+    };
+    let result = loop {
+        if stop.load(Ordering::Acquire) || options.duration.is_some_and(|d| start.elapsed() >= d) {
+            break Ok(());
+        }
+        let tick = ticker.wait();
+        summary.skipped += tick.skipped;
+        // Everything that arrived since the last cycle reaches the nodes first.
+        loop {
+            match bus.try_recv() {
+                Ok(Some(f)) => {
+                    summary.frames_received += 1;
+                    hw.receive(&f);
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::error!("receive failed: {e}");
+                    break;
+                }
+            }
+        }
+        out.clear();
+        hw.tick(&mut |f| out.push(f));
+        summary.cycles += 1;
+        let mut failed = None;
+        for f in &out {
+            match bus.send(f) {
+                Ok(()) => summary.frames_sent += 1,
+                Err(e) => {
+                    summary.send_errors += 1;
+                    if e.kind() == rig_can::BusErrorKind::Disconnected {
+                        failed = Some(e.to_string());
+                    }
+                }
+            }
+        }
+        if let Some(msg) = failed {
+            break Err(bus_failure(&msg));
+        }
+        if let Some(at) = next_status
+            && Instant::now() >= at
+        {
+            print_status(&hw, &summary, &bus);
+            next_status = options.status_every.map(|d| at + d);
+        }
+    };
+    // Safe state first: the motor node's output goes to zero, and says so on the bus.
+    out.clear();
+    hw.power_down(&mut |f| out.push(f));
+    for f in &out {
+        if bus.send(f).is_ok() {
+            summary.frames_sent += 1;
+        }
+    }
+    if let Some(s) = server
+        && let Err(e) = s.stop()
+    {
+        tracing::warn!("socketcand server stopped with: {e}");
+    }
+    println!(
+        "rig-emu: stopped after {} cycles ({} skipped after stalls); {} frames sent, {} received, {} send errors; motor output zero",
+        summary.cycles, summary.skipped, summary.frames_sent, summary.frames_received, summary.send_errors
+    );
+    result.map(|()| summary)
+}
+
+fn print_status<B: CanBus>(hw: &Hardware, s: &RunSummary, bus: &B) {
+    let t = hw.truth();
+    let p = &t.plant;
+    let st = bus.stats();
+    println!(
+        "t={:7.2}s θ_H={:+.3} θ_SW={:+.3} θ_S={:+.3} rad | τ_H={:+.3} τ_T={:+.3} τ_A={:+.3} N·m | duty={:+.3} i={:+.2} A | B_H={:.2} K_H={:.2} grip={:.1} N | tx={} rx={} lost={} skipped={}",
+        t.t_ns as f64 * 1e-9,
+        t.driver.intent.angle_rad,
+        p.state.wheel_angle_rad,
+        p.state.column_angle_rad,
+        p.driver_torque_nm,
+        p.sensor_torque_nm,
+        p.column_motor_torque_nm,
+        t.bridge.duty(),
+        p.state.current_a,
+        t.driver.impedance.damping_nms_per_rad,
+        t.driver.impedance.stiffness_nm_per_rad,
+        t.driver.grip_force_n,
+        st.tx_frames,
+        st.rx_frames,
+        st.rx_lost,
+        s.skipped,
+    );
+}
