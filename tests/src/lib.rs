@@ -1,1 +1,169 @@
-//! Helpers shared by the rig's multi-process integration tests.
+//! Helpers shared by the rig's multi-process integration tests: unique iceoryx2 domains that
+//! are cleaned out of /dev/shm afterwards, the workspace's binaries, and child processes
+//! that never outlive their test.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+static NEXT: AtomicU32 = AtomicU32::new(0);
+
+/// A fresh domain name for one test: `t<pid>-<n>-<tag>`, at most 32 chars of `[a-z0-9_-]`.
+/// Dropping it removes the domain's files from /dev/shm.
+#[derive(Debug)]
+pub struct TestDomain {
+    name: String,
+}
+
+impl TestDomain {
+    /// A domain no other test (in this or another process) uses.
+    pub fn new(tag: &str) -> Self {
+        let n = NEXT.fetch_add(1, Ordering::Relaxed);
+        let tag: String = tag
+            .chars()
+            .map(|c| c.to_ascii_lowercase())
+            .filter(|c| c.is_ascii_alphanumeric() || *c == '-')
+            .collect();
+        let mut name = format!("t{}-{n}-{tag}", std::process::id());
+        name.truncate(32);
+        Self { name }
+    }
+
+    /// The domain's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+impl Drop for TestDomain {
+    fn drop(&mut self) {
+        if let Err(e) = rig_can::vbus::remove_domain_files(&self.name) {
+            eprintln!("cleaning domain {}: {e}", self.name);
+        }
+    }
+}
+
+/// Path of a binary of this workspace, built by `cargo test --workspace`.
+pub fn bin_path(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_default();
+    // target/<profile>/deps/<test> -> target/<profile>/<name>
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "binary {} not found: run the tests with `cargo test --workspace` (tests/run), which builds it",
+        path.display()
+    );
+    path
+}
+
+/// The Python interpreter of the test virtualenv (python-can, cantools), from `RIG_PYTHON`,
+/// which `tests/run` sets. `None` (with the reason printed) when it is not set.
+pub fn python() -> Option<PathBuf> {
+    match std::env::var_os("RIG_PYTHON") {
+        Some(p) if !p.is_empty() => Some(PathBuf::from(p)),
+        _ => {
+            eprintln!(
+                "SKIPPED: RIG_PYTHON is not set; run the suite with tests/run, which makes the virtualenv"
+            );
+            None
+        }
+    }
+}
+
+/// The workspace root (for fixtures such as the DBC and the python scripts).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
+/// A child process that is killed and reaped when dropped.
+#[derive(Debug)]
+pub struct Proc {
+    child: Child,
+    stdout: Option<BufReader<ChildStdout>>,
+    name: String,
+}
+
+impl Proc {
+    /// Starts `cmd` with stdout piped.
+    pub fn spawn(name: &str, mut cmd: Command) -> Self {
+        cmd.stdout(Stdio::piped()).stdin(Stdio::null());
+        let mut child = cmd
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        let stdout = child.stdout.take().map(BufReader::new);
+        Self {
+            child,
+            stdout,
+            name: name.to_string(),
+        }
+    }
+
+    /// Reads stdout lines until one contains `needle`, returning it; panics after `timeout`
+    /// or when the process ends first. Timeouts here only bound a hang: they are not
+    /// timing assertions.
+    pub fn wait_for_line(&mut self, needle: &str, timeout: Duration) -> String {
+        let start = Instant::now();
+        let Some(out) = self.stdout.as_mut() else {
+            panic!("{}: stdout already taken", self.name);
+        };
+        let mut line = String::new();
+        loop {
+            line.clear();
+            let n = out.read_line(&mut line).unwrap_or(0);
+            if n == 0 {
+                panic!("{} ended before printing {needle:?}", self.name);
+            }
+            print!("[{}] {line}", self.name);
+            if line.contains(needle) {
+                return line;
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "{}: no {needle:?} within {timeout:?}",
+                self.name
+            );
+        }
+    }
+
+    /// Sends SIGINT and waits for the process to exit (bounded), returning its exit status.
+    pub fn interrupt(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        // SAFETY: kill(2) on our own child's pid, which we have not reaped yet.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGINT) };
+        let start = Instant::now();
+        while start.elapsed() < timeout {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        None
+    }
+
+    /// The rest of stdout (after the process has exited).
+    pub fn rest_of_stdout(&mut self) -> String {
+        let mut s = String::new();
+        if let Some(out) = self.stdout.as_mut() {
+            let _ = std::io::Read::read_to_string(out, &mut s);
+        }
+        s
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+}

@@ -196,8 +196,10 @@ pub struct MotorNode {
     mode: MotorMode,
     target_duty: f64,
     applied: BridgeOutput,
-    /// Cycles since the last usable command; `None` until the first one (not armed).
+    /// Cycles since the last usable command; `None` while not armed.
     cycles_since_command: Option<u64>,
+    /// The watchdog is armed (the last command asked for an active output).
+    armed: bool,
     command_this_cycle: bool,
     watchdog_tripped: bool,
     estop_latched: bool,
@@ -226,6 +228,7 @@ impl MotorNode {
             target_duty: 0.0,
             applied: BridgeOutput::Off,
             cycles_since_command: None,
+            armed: false,
             command_this_cycle: false,
             watchdog_tripped: false,
             estop_latched: false,
@@ -287,6 +290,9 @@ impl MotorNode {
                 self.target_duty = if mode == MotorMode::Duty { cmd.duty } else { 0.0 };
             }
         }
+        // The watchdog guards an active output only: Duty and Brake arm it, Disabled and
+        // ClearFaults disarm it (the output is off then anyway).
+        self.armed = matches!(self.mode, MotorMode::Duty | MotorMode::Brake);
     }
 
     /// One fast cycle at `t_ns`: runs the watchdog, applies limits and slew, returns what
@@ -294,8 +300,10 @@ impl MotorNode {
     /// with the measured `current_a` of the cycle that just ended.
     pub fn tick(&mut self, t_ns: u64, current_a: f64, overcurrent: bool, out: &mut impl FnMut(RawFrame)) -> BridgeOutput {
         self.now_ns = self.now_ns.max(t_ns);
-        // Watchdog: armed by the first usable command.
-        if self.command_this_cycle {
+        // Watchdog: counts cycles without a usable command while armed.
+        if !self.armed {
+            self.cycles_since_command = None;
+        } else if self.command_this_cycle {
             self.cycles_since_command = Some(0);
         } else if let Some(c) = self.cycles_since_command.as_mut() {
             *c += 1;

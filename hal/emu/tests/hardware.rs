@@ -208,3 +208,17 @@ fn two_runs_with_the_same_seed_give_identical_frames_and_another_seed_does_not()
     assert_eq!(a, frames(1));
     assert_ne!(a, frames(2));
 }
+
+#[test]
+fn watchdog_is_disarmed_while_the_output_is_disabled() {
+    let c = cfg();
+    let mut hw = Hardware::new(&c, &hold(0.0)).unwrap();
+    let mut tx = CounterGen::new();
+    let mut cmd = |mode, duty| to_can(MotorCommand { mode, duty }.encode(tx.tick()));
+    run(&mut hw, 1, |_| vec![cmd(MotorMode::Disabled, 0.0)]);
+    run(&mut hw, 10 * c.nodes.motor_watchdog_cycles, |_| vec![]);
+    assert!(!hw.motor_node().watchdog_tripped(), "no trip while nothing was asked of the bridge");
+    run(&mut hw, 1, |_| vec![cmd(MotorMode::Duty, 0.1)]);
+    run(&mut hw, c.nodes.motor_watchdog_cycles, |_| vec![]);
+    assert!(hw.motor_node().watchdog_tripped(), "armed by a Duty command");
+}
