@@ -19,11 +19,13 @@
 mod error;
 pub mod presets;
 mod nmpc;
+mod profile;
 mod sections;
 mod validate;
 
 pub use error::{ConfigError, Issue};
 pub use nmpc::*;
+pub use profile::{Intent, IntentProfile};
 pub use sections::*;
 pub use validate::{Checker, Validate};
 

@@ -1,10 +1,76 @@
-//! The NMPC impedance modulator's parameters (seed §2.3-2.5, Table 2.1 / 4.1).
+//! The NMPC impedance modulator's parameters (seed §2.3-2.5, Table 2.1 / 4.1), including the
+//! cost weights of each sharing scheme, the input and slack penalties that make the KKT
+//! system solvable, the chance-constraint level and the polynomial-chaos settings
+//! (derivations in `docs/nmpc.md`).
 
 use crate::{Checker, Validate};
 use serde::{Deserialize, Serialize};
 
+/// Which prediction model the modulator optimises over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NmpcVariant {
+    /// Deterministic prediction with the driver's impedance at its estimate; constraints
+    /// `B_A, K_A ≥ 0` (seed Eq. 2.9 with slack variables).
+    Nominal,
+    /// Polynomial-chaos surrogate over the uncertainty of the driver's `(B_H, K_H)` (seed
+    /// Eq. 2.13-2.14): expected cost, Cantelli-tightened chance constraints.
+    Pc,
+}
+
+/// The sharing scheme whose weights are in force (seed §2.4; chapter 3's schemes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SharingScheme {
+    /// The automation yields to a capable driver (seed §2.4: w = (0.2, 0, 0.8)).
+    Assistive,
+    /// The automation regains authority from a weak driver (seed §2.4: w = (0, 0.8, 0.2)).
+    ActiveSafety,
+}
+
+/// Cost weights of seed Eq. 2.7, each term read as a weighted square `½ w e²`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SchemeWeights {
+    /// w_1: tracking of the driver's intent, `½ w_1 (θ_S − θ_H)²`.
+    pub track_driver: f64,
+    /// w_2: tracking of the automation's intent, `½ w_2 (θ_S − θ_A)²`.
+    pub track_automation: f64,
+    /// w_3: differential (torque-sensor) torque, `½ w_3 τ_T²` (per (N·m)²).
+    pub differential_torque: f64,
+}
+
+impl Validate for SchemeWeights {
+    fn validate(&self, c: &mut Checker) {
+        c.range("track_driver", self.track_driver, 0.0, 1e6);
+        c.range("track_automation", self.track_automation, 0.0, 1e6);
+        c.range("differential_torque", self.differential_torque, 0.0, 1e6);
+    }
+}
+
+/// The weights of every scheme.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Schemes {
+    /// `[nmpc.schemes.assistive]`.
+    pub assistive: SchemeWeights,
+    /// `[nmpc.schemes.active-safety]`.
+    #[serde(rename = "active-safety")]
+    pub active_safety: SchemeWeights,
+}
+
+impl Schemes {
+    /// The weights of `scheme`.
+    pub fn weights(&self, scheme: SharingScheme) -> &SchemeWeights {
+        match scheme {
+            SharingScheme::Assistive => &self.assistive,
+            SharingScheme::ActiveSafety => &self.active_safety,
+        }
+    }
+}
+
 /// The NMPC impedance modulator (seed §2.3; Table 2.1 for chapter 2, Table 4.1 for
-/// chapter 4). The solver issue extends this section.
+/// chapter 4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Nmpc {
@@ -12,12 +78,59 @@ pub struct Nmpc {
     pub horizon_steps: u64,
     /// N_c: control horizon in steps.
     pub control_horizon_steps: u64,
-    /// T_s: the modulator's sample time.
+    /// T_s: the modulator's sample time (also its prediction step, seed Eq. 2.11-2.12).
     pub sample_time_s: f64,
     /// I_max: GMRES iteration budget per update (k_max).
     pub max_iterations: u64,
     /// δ: ‖F‖ below which the initial solve counts as converged.
     pub kkt_tolerance: f64,
+    /// Prediction model: `nominal` or `pc` (polynomial chaos).
+    pub variant: NmpcVariant,
+    /// Total degree of the Hermite basis in the PC variant: 2 (6 terms, 3×3 Gauss-Hermite
+    /// nodes) or 3 (10 terms, 4×4 nodes).
+    pub pc_order: u64,
+    /// The scheme whose weights are in force.
+    pub scheme: SharingScheme,
+    /// Weights per scheme.
+    pub schemes: Schemes,
+    /// R: input penalty `½ R (Γ_bA² + Γ_kA²)`. Not in the seed; its Eq. 2.7 has no input
+    /// term, which leaves F_U singular (docs/nmpc.md).
+    pub input_penalty: f64,
+    /// r_s: linear reward `−r_s (s_1 + s_2)` on the constraint slacks (dummy-input trick),
+    /// keeping F_U non-singular when a constraint is inactive.
+    pub slack_penalty: f64,
+    /// p: required probability of `B_A ≥ 0` and `K_A ≥ 0` (seed 𝒰_C of Eq. 2.10); Cantelli's
+    /// back-off is κ = sqrt(p / (1 − p)).
+    pub chance_probability: f64,
+    /// ε in σ = sqrt(Var + ε²), which keeps the tightened constraint differentiable at zero
+    /// variance (same unit as B_A / K_A).
+    pub chance_epsilon: f64,
+    /// h: forward-difference step of C/GMRES (seed Eq. 2.23c).
+    pub fd_step: f64,
+    /// ζ: stabilisation of the continuation, A_s = −ζ I (seed Eq. 2.20); 1/T_s is a full
+    /// Newton correction per sample.
+    pub zeta_per_s: f64,
+    /// Newton iterations allowed in the (re)initialisation solve (seed Alg. 2, line 3).
+    pub init_max_newton: u64,
+    /// ‖F‖ above which an update counts as diverging and the fallback impedance is applied.
+    pub divergence_kkt_norm: f64,
+    /// B_A applied when the solver fails or diverges.
+    pub fallback_damping_nms_per_rad: f64,
+    /// K_A applied when the solver fails or diverges.
+    pub fallback_stiffness_nm_per_rad: f64,
+}
+
+impl Nmpc {
+    /// Cantelli's back-off factor κ = sqrt(p / (1 − p)) (κ = 4.36 at p = 0.95).
+    pub fn cantelli_kappa(&self) -> f64 {
+        let p = self.chance_probability;
+        (p / (1.0 - p)).sqrt()
+    }
+
+    /// The weights of the scheme in force.
+    pub fn weights(&self) -> &SchemeWeights {
+        self.schemes.weights(self.scheme)
+    }
 }
 
 impl Validate for Nmpc {
@@ -27,5 +140,27 @@ impl Validate for Nmpc {
         c.range("sample_time_s", self.sample_time_s, 1e-4, 1.0);
         c.int_range("max_iterations", self.max_iterations, 1, 200);
         c.positive("kkt_tolerance", self.kkt_tolerance);
+        c.int_range("pc_order", self.pc_order, 2, 3);
+        c.section("schemes", |c| {
+            c.section("assistive", |c| self.schemes.assistive.validate(c));
+            c.section("active-safety", |c| self.schemes.active_safety.validate(c));
+        });
+        c.range("input_penalty", self.input_penalty, 1e-9, 1e6);
+        c.range("slack_penalty", self.slack_penalty, 1e-9, 1e6);
+        c.require(
+            self.chance_probability.is_finite()
+                && self.chance_probability > 0.0
+                && self.chance_probability < 1.0,
+            "chance_probability",
+            self.chance_probability,
+            "in (0, 1)",
+        );
+        c.range("chance_epsilon", self.chance_epsilon, 1e-9, 1.0);
+        c.range("fd_step", self.fd_step, 1e-12, 1e-2);
+        c.range("zeta_per_s", self.zeta_per_s, 1e-3, 1e6);
+        c.int_range("init_max_newton", self.init_max_newton, 1, 1000);
+        c.positive("divergence_kkt_norm", self.divergence_kkt_norm);
+        c.non_negative("fallback_damping_nms_per_rad", self.fallback_damping_nms_per_rad);
+        c.non_negative("fallback_stiffness_nm_per_rad", self.fallback_stiffness_nm_per_rad);
     }
 }

@@ -8,8 +8,6 @@
 
 use crate::rng::Rng;
 use rig_config::Driver as DriverConfig;
-use serde::{Deserialize, Serialize};
-use std::f64::consts::PI;
 
 /// A driver parameter or intent profile is out of range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -35,6 +33,9 @@ pub enum DriverError {
     /// A piecewise-linear profile's points are empty or not strictly ascending in time.
     #[error("piecewise-linear intent needs at least one point, strictly ascending in time")]
     BadPoints,
+    /// The intent profile is invalid.
+    #[error("driver intent: {0}")]
+    Profile(String),
 }
 
 fn check_finite(name: &'static str, value: f64) -> Result<(), DriverError> {
@@ -63,232 +64,7 @@ fn check(
     }
 }
 
-/// The driver's intent θ_H and its time derivative at one instant.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Intent {
-    /// θ_H.
-    pub angle_rad: f64,
-    /// θ̇_H (analytic).
-    pub rate_rad_per_s: f64,
-}
-
-/// A driver intent curve θ_H(t). Deserialisable from scenario files, tagged by `kind`:
-///
-/// ```toml
-/// intent = { kind = "eq2-24", delay_s = 1.0, transition_s = 5.0, hold_s = 2.0, amplitude_rad = 1.0 }
-/// intent = { kind = "constant", angle_rad = 0.5 }
-/// intent = { kind = "step", at_s = 1.0, before_rad = 0.0, after_rad = 0.5 }
-/// intent = { kind = "piecewise-linear", points = [[0.0, 0.0], [1.0, 0.5], [3.0, 0.5]] }
-/// ```
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-pub enum IntentProfile {
-    /// Seed Eq. 2.24: 0 until T_1, a half-cosine rise to W over T_2, hold W for T_3, a
-    /// half-cosine return to 0 over T_2, then 0. A negative W turns the other way.
-    #[serde(rename = "eq2-24")]
-    Eq2_24 {
-        /// T_1.
-        delay_s: f64,
-        /// T_2.
-        transition_s: f64,
-        /// T_3.
-        hold_s: f64,
-        /// W (signed).
-        amplitude_rad: f64,
-    },
-    /// A fixed intent.
-    Constant {
-        /// θ_H.
-        angle_rad: f64,
-    },
-    /// `before_rad` for t < `at_s`, `after_rad` from `at_s` on (rate 0: the impulse of the
-    /// derivative at the step is not represented).
-    Step {
-        /// Time of the step.
-        at_s: f64,
-        /// θ_H before.
-        before_rad: f64,
-        /// θ_H after.
-        after_rad: f64,
-    },
-    /// Linear interpolation through `[t_s, θ_rad]` points (strictly ascending in t), held at
-    /// the first / last value outside them.
-    PiecewiseLinear {
-        /// `[t_s, θ_H_rad]` pairs.
-        points: Vec<[f64; 2]>,
-    },
-}
-
-impl IntentProfile {
-    /// The seed's §2.4 curve with T_1, T_2, T_3 and W from the driver section
-    /// (`intent_delay_s`, `intent_transition_s`, `intent_hold_s`, `intent_amplitude_rad`).
-    pub fn from_config(cfg: &DriverConfig) -> Self {
-        IntentProfile::Eq2_24 {
-            delay_s: cfg.intent_delay_s,
-            transition_s: cfg.intent_transition_s,
-            hold_s: cfg.intent_hold_s,
-            amplitude_rad: cfg.intent_amplitude_rad,
-        }
-    }
-
-    /// Checks the profile's parameters.
-    pub fn validate(&self) -> Result<(), DriverError> {
-        match self {
-            IntentProfile::Eq2_24 {
-                delay_s,
-                transition_s,
-                hold_s,
-                amplitude_rad,
-            } => {
-                check("delay_s", *delay_s, *delay_s >= 0.0, ">= 0")?;
-                check("transition_s", *transition_s, *transition_s > 0.0, "> 0")?;
-                check("hold_s", *hold_s, *hold_s >= 0.0, ">= 0")?;
-                check_finite("amplitude_rad", *amplitude_rad)
-            }
-            IntentProfile::Constant { angle_rad } => check_finite("angle_rad", *angle_rad),
-            IntentProfile::Step {
-                at_s,
-                before_rad,
-                after_rad,
-            } => {
-                check_finite("at_s", *at_s)?;
-                check_finite("before_rad", *before_rad)?;
-                check_finite("after_rad", *after_rad)
-            }
-            IntentProfile::PiecewiseLinear { points } => {
-                if points.is_empty() {
-                    return Err(DriverError::BadPoints);
-                }
-                for p in points {
-                    check_finite("points[].t_s", p[0])?;
-                    check_finite("points[].angle_rad", p[1])?;
-                }
-                if points.windows(2).any(|w| w[1][0] <= w[0][0]) {
-                    return Err(DriverError::BadPoints);
-                }
-                Ok(())
-            }
-        }
-    }
-
-    /// The same profile with every angle multiplied by `k` (e.g. an automation intent
-    /// θ_A = 0.9 θ_H, or −0.9 θ_H for the uncooperative mode of §2.4).
-    pub fn scaled(&self, k: f64) -> Self {
-        match self {
-            IntentProfile::Eq2_24 {
-                delay_s,
-                transition_s,
-                hold_s,
-                amplitude_rad,
-            } => IntentProfile::Eq2_24 {
-                delay_s: *delay_s,
-                transition_s: *transition_s,
-                hold_s: *hold_s,
-                amplitude_rad: k * amplitude_rad,
-            },
-            IntentProfile::Constant { angle_rad } => IntentProfile::Constant {
-                angle_rad: k * angle_rad,
-            },
-            IntentProfile::Step {
-                at_s,
-                before_rad,
-                after_rad,
-            } => IntentProfile::Step {
-                at_s: *at_s,
-                before_rad: k * before_rad,
-                after_rad: k * after_rad,
-            },
-            IntentProfile::PiecewiseLinear { points } => IntentProfile::PiecewiseLinear {
-                points: points.iter().map(|p| [p[0], k * p[1]]).collect(),
-            },
-        }
-    }
-
-    /// θ_H(t) and θ̇_H(t). Pure; no allocation. A non-finite `t_s` gives 0.
-    pub fn at(&self, t_s: f64) -> Intent {
-        if !t_s.is_finite() {
-            return Intent::default();
-        }
-        match self {
-            IntentProfile::Eq2_24 {
-                delay_s,
-                transition_s,
-                hold_s,
-                amplitude_rad,
-            } => eq_2_24(t_s, *delay_s, *transition_s, *hold_s, *amplitude_rad),
-            IntentProfile::Constant { angle_rad } => Intent {
-                angle_rad: *angle_rad,
-                rate_rad_per_s: 0.0,
-            },
-            IntentProfile::Step {
-                at_s,
-                before_rad,
-                after_rad,
-            } => Intent {
-                angle_rad: if t_s < *at_s { *before_rad } else { *after_rad },
-                rate_rad_per_s: 0.0,
-            },
-            IntentProfile::PiecewiseLinear { points } => piecewise(points, t_s),
-        }
-    }
-}
-
-/// Seed Eq. 2.24 with T_1 = `t1`, T_2 = `t2`, T_3 = `t3`, W = `w`:
-/// θ_H = W/2·cos(π t/T_2 − π T_{1,2}/T_2) + W/2 on (T_1, T_{1,2}), W on (T_{1,2}, T_{1,2,3}),
-/// W/2·cos(π t/T_2 − π T_{1,2,3}/T_2) + W/2 on (T_{1,2,3}, T_{1,2,3} + T_2), 0 elsewhere.
-fn eq_2_24(t: f64, t1: f64, t2: f64, t3: f64, w: f64) -> Intent {
-    let t12 = t1 + t2;
-    let t123 = t12 + t3;
-    let half_cos = |t0: f64| {
-        let phase = PI / t2 * t - t0 / t2 * PI;
-        Intent {
-            angle_rad: 0.5 * w * phase.cos() + 0.5 * w,
-            rate_rad_per_s: -0.5 * w * PI / t2 * phase.sin(),
-        }
-    };
-    if t <= t1 || t >= t123 + t2 {
-        Intent::default()
-    } else if t < t12 {
-        half_cos(t12)
-    } else if t <= t123 {
-        Intent {
-            angle_rad: w,
-            rate_rad_per_s: 0.0,
-        }
-    } else {
-        half_cos(t123)
-    }
-}
-
-fn piecewise(points: &[[f64; 2]], t: f64) -> Intent {
-    let (Some(first), Some(last)) = (points.first(), points.last()) else {
-        return Intent::default();
-    };
-    if t <= first[0] {
-        return Intent {
-            angle_rad: first[1],
-            rate_rad_per_s: 0.0,
-        };
-    }
-    if t >= last[0] {
-        return Intent {
-            angle_rad: last[1],
-            rate_rad_per_s: 0.0,
-        };
-    }
-    // First index whose time is > t; points are ascending, so 1 <= idx < len here.
-    let idx = points.partition_point(|p| p[0] <= t);
-    match (points.get(idx.wrapping_sub(1)), points.get(idx)) {
-        (Some(a), Some(b)) => {
-            let slope = (b[1] - a[1]) / (b[0] - a[0]);
-            Intent {
-                angle_rad: a[1] + slope * (t - a[0]),
-                rate_rad_per_s: slope,
-            }
-        }
-        _ => Intent::default(),
-    }
-}
+pub use rig_config::{Intent, IntentProfile};
 
 /// An impedance pair Z = [B, K].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -369,7 +145,9 @@ impl SimDriver {
         mean: Impedance,
         rng: Rng,
     ) -> Result<Self, DriverError> {
-        intent.validate()?;
+        intent
+            .check("intent")
+            .map_err(|e| DriverError::Profile(e.to_string()))?;
         check(
             "alpha_damping_per_s",
             cfg.alpha_damping_per_s,
@@ -532,6 +310,7 @@ fn to_imp(z: [f64; 2]) -> Impedance {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
     use crate::rng::Rng;
     use proptest::prelude::*;
     use rig_config::RigConfig;
@@ -653,26 +432,27 @@ mod tests {
 
     #[test]
     fn profiles_validate() {
-        assert!(seed_intent().validate().is_ok());
+        assert!(seed_intent().check("t").is_ok());
         let bad = IntentProfile::PiecewiseLinear {
             points: vec![[1.0, 0.0], [1.0, 1.0]],
         };
-        assert_eq!(bad.validate(), Err(DriverError::BadPoints));
+        let msg = bad.check("scenario.toml").unwrap_err().to_string();
+        assert!(msg.contains("scenario.toml") && msg.contains("points"), "{msg}");
         let bad = IntentProfile::PiecewiseLinear { points: vec![] };
-        assert_eq!(bad.validate(), Err(DriverError::BadPoints));
+        assert!(bad.check("t").is_err());
         let bad = IntentProfile::Eq2_24 {
             delay_s: 1.0,
             transition_s: 0.0,
             hold_s: 2.0,
             amplitude_rad: 1.0,
         };
-        assert!(bad.validate().is_err());
+        assert!(bad.check("t").is_err());
         assert!(SimDriver::with_mean(&cfg(), bad, Impedance::default(), Rng::new(1)).is_err());
     }
 
     #[test]
     fn profiles_deserialise_from_scenario_toml() {
-        #[derive(Deserialize)]
+        #[derive(serde::Deserialize)]
         struct Scenario {
             a: IntentProfile,
             b: IntentProfile,
