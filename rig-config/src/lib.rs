@@ -17,6 +17,7 @@
 //! The rig's CAN protocol is written once, as a DBC file, in `dbc/rig.dbc` ([`RIG_DBC`]).
 
 mod error;
+pub mod host;
 pub mod presets;
 mod nmpc;
 mod profile;
@@ -24,6 +25,7 @@ mod sections;
 mod validate;
 
 pub use error::{ConfigError, Issue};
+pub use host::Host;
 pub use nmpc::*;
 pub use profile::{Intent, IntentProfile};
 pub use sections::*;
@@ -61,6 +63,8 @@ pub struct RigConfig {
     pub grip: Grip,
     /// The NMPC impedance modulator (seed §2.3, Table 2.1 / 4.1).
     pub nmpc: Nmpc,
+    /// The host processes: staleness bounds, limits, loop periods (the rig's own choices).
+    pub host: Host,
 }
 
 impl RigConfig {
@@ -149,6 +153,7 @@ impl Validate for RigConfig {
         c.section("vehicle", |c| self.vehicle.validate(c));
         c.section("grip", |c| self.grip.validate(c));
         c.section("nmpc", |c| self.nmpc.validate(c));
+        c.section("host", |c| self.host.validate(c));
     }
 }
 

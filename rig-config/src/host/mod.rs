@@ -1,0 +1,38 @@
+//! Parameters of the rig's host processes (not in the seed: the rig's own engineering
+//! choices, each named and validated). One file per service.
+
+mod modulator;
+mod motor_driver;
+mod plant;
+mod sensors;
+
+pub use modulator::*;
+pub use motor_driver::*;
+pub use plant::*;
+pub use sensors::*;
+
+use crate::{Checker, Validate};
+use serde::{Deserialize, Serialize};
+
+/// The `[host]` section: one table per service.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Host {
+    /// `[host.sensors]`.
+    pub sensors: SensorsService,
+    /// `[host.motor_driver]`.
+    pub motor_driver: MotorDriverService,
+    /// `[host.plant]`.
+    pub plant: PlantService,
+    /// `[host.modulator]`.
+    pub modulator: ModulatorService,
+}
+
+impl Validate for Host {
+    fn validate(&self, c: &mut Checker) {
+        c.section("sensors", |c| self.sensors.validate(c));
+        c.section("motor_driver", |c| self.motor_driver.validate(c));
+        c.section("plant", |c| self.plant.validate(c));
+        c.section("modulator", |c| self.modulator.validate(c));
+    }
+}

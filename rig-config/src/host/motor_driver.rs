@@ -1,0 +1,29 @@
+use crate::{Checker, Validate};
+use serde::{Deserialize, Serialize};
+
+/// The `motor-driver` service: motor request topic → MotorCommand frames at 1 kHz, with the
+/// host's own limits (independent of the motor node's).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorDriverService {
+    /// |duty| sent to the motor node is at most this.
+    pub duty_limit: f64,
+    /// The sent duty changes by at most this per second (on the way up; zero is immediate).
+    pub duty_rate_limit_per_s: f64,
+    /// The request is stale after this long without a valid one: the driver commands zero.
+    pub request_stale_after_s: f64,
+    /// MotorState is stale after this long without a usable frame.
+    pub motor_state_stale_after_s: f64,
+    /// Period of the MotorCommand frames.
+    pub command_period_s: f64,
+}
+
+impl Validate for MotorDriverService {
+    fn validate(&self, c: &mut Checker) {
+        c.range("duty_limit", self.duty_limit, 0.0, 1.0);
+        c.positive("duty_rate_limit_per_s", self.duty_rate_limit_per_s);
+        c.range("request_stale_after_s", self.request_stale_after_s, 1e-4, 1.0);
+        c.range("motor_state_stale_after_s", self.motor_state_stale_after_s, 1e-4, 1.0);
+        c.range("command_period_s", self.command_period_s, 1e-4, 0.1);
+    }
+}

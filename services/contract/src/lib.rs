@@ -1,0 +1,10 @@
+//! The rig's contract: every message that crosses a process boundary ([`messages`]), the
+//! topics with their QoS ([`topics`]), and the one helper that creates each iceoryx2 service
+//! under the rig's domain ([`ipc`]), so that two rigs or two tests on one host never collide
+//! and no process can create a service differently.
+
+pub mod messages;
+pub mod topics;
+
+pub use messages::*;
+pub use topics::*;

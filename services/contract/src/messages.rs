@@ -1,0 +1,554 @@
+//! The messages. Every one is `#[repr(C)]`, [`ZeroCopySend`], has no pointers, carries its
+//! units in its field names, and starts with a [`Stamp`]: a per-publisher sequence number
+//! (gap = lost sample) and a timestamp in ns of the rig's clock (CLOCK_MONOTONIC in real
+//! time, simulated time in lock-step runs).
+//!
+//! Booleans are `bool`; enumerations are `u8` codes with a typed accessor, so a message from
+//! a newer or corrupted writer can be checked (`validate`) rather than trusted.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Sequence number and timestamp of a message.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+pub struct Stamp {
+    /// Per-publisher sequence number, from 0, +1 per message.
+    pub seq: u64,
+    /// When the message's content was valid, ns of the rig's clock.
+    pub t_ns: u64,
+}
+
+/// Why a message is rejected on receipt.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum InvalidMessage {
+    /// A field that must be finite is NaN or infinite.
+    #[error("{message}.{field} is not finite ({value})")]
+    NotFinite {
+        /// Message type.
+        message: &'static str,
+        /// Field.
+        field: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// A field is outside its physical range.
+    #[error("{message}.{field} = {value} is outside [{min}, {max}]")]
+    OutOfRange {
+        /// Message type.
+        message: &'static str,
+        /// Field.
+        field: &'static str,
+        /// The value.
+        value: f64,
+        /// Lower bound.
+        min: f64,
+        /// Upper bound.
+        max: f64,
+    },
+    /// An enumeration code is not known.
+    #[error("{message}.{field} has unknown code {code}")]
+    UnknownCode {
+        /// Message type.
+        message: &'static str,
+        /// Field.
+        field: &'static str,
+        /// The code.
+        code: u8,
+    },
+}
+
+/// Checks one field; used by the `validate` methods.
+pub(crate) fn finite(message: &'static str, field: &'static str, value: f64) -> Result<(), InvalidMessage> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(InvalidMessage::NotFinite {
+            message,
+            field,
+            value,
+        })
+    }
+}
+
+/// Checks one field against a range.
+pub(crate) fn in_range(
+    message: &'static str,
+    field: &'static str,
+    value: f64,
+    min: f64,
+    max: f64,
+) -> Result<(), InvalidMessage> {
+    finite(message, field, value)?;
+    if value < min || value > max {
+        return Err(InvalidMessage::OutOfRange {
+            message,
+            field,
+            value,
+            min,
+            max,
+        });
+    }
+    Ok(())
+}
+
+/// Per-stream counters of a CAN input (E2E verdicts of `rig_protocol::e2e`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+pub struct StreamCounters {
+    /// Frames received with a usable verdict.
+    pub ok: u64,
+    /// Frames lost (sum of counter gaps).
+    pub lost: u64,
+    /// Repeated (stale) frames.
+    pub repeated: u64,
+    /// Frames with a bad CRC (or misrouted).
+    pub corrupt: u64,
+    /// Frames out of sequence.
+    pub wrong_sequence: u64,
+    /// Frames that passed E2E but did not decode (bad DLC, out-of-range value).
+    pub undecodable: u64,
+}
+
+/// `sensors` → `plant`, recorder: the decoded sensor frames of one cycle.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_contract::SensorSample")]
+pub struct SensorSample {
+    /// Sequence number and time of publication.
+    pub stamp: Stamp,
+    /// Receive time of the SteeringState frame used (0: none yet).
+    pub steering_rx_ns: u64,
+    /// θ_S from the column encoder.
+    pub column_angle_rad: f64,
+    /// The raw encoder count.
+    pub encoder_count: i64,
+    /// τ_T from the differential torque sensor.
+    pub sensor_torque_nm: f64,
+    /// The steering node's status bits (SteeringStatus: encoder fault, torque fault,
+    /// torque over range, not homed → bits 0..3).
+    pub steering_status_bits: u8,
+    /// No usable SteeringState frame for longer than the staleness bound.
+    pub steering_stale: bool,
+    /// The grip node's status bits (sample stale, ADC saturated, not tared, sensor fault).
+    pub grip_status_bits: u8,
+    /// No usable GripForce frame for longer than the staleness bound.
+    pub grip_stale: bool,
+    /// Padding, zero.
+    pub reserved: [u8; 4],
+    /// Receive time of the GripForce frame used (0: none yet).
+    pub grip_rx_ns: u64,
+    /// Grip force.
+    pub grip_force_n: f64,
+    /// Raw HX711 count.
+    pub grip_raw_count: i64,
+    /// Counters of the SteeringState stream.
+    pub steering: StreamCounters,
+    /// Counters of the GripForce stream.
+    pub grip: StreamCounters,
+}
+
+impl SensorSample {
+    /// Checks that every physical value is finite and in range.
+    pub fn validate(&self) -> Result<(), InvalidMessage> {
+        const M: &str = "SensorSample";
+        in_range(M, "column_angle_rad", self.column_angle_rad, -100.0, 100.0)?;
+        in_range(M, "sensor_torque_nm", self.sensor_torque_nm, -100.0, 100.0)?;
+        in_range(M, "grip_force_n", self.grip_force_n, -1000.0, 1000.0)
+    }
+}
+
+/// Motor mode as carried in [`MotorCommandRequest`] and [`MotorStatus`] (the codes of the
+/// CAN protocol's MotorMode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum MotorModeCode {
+    /// Bridge off.
+    Disabled = 0,
+    /// PWM at the given duty.
+    Duty = 1,
+    /// Motor shorted.
+    Brake = 2,
+    /// Clear latched faults.
+    ClearFaults = 3,
+}
+
+impl MotorModeCode {
+    /// From a code; `None` if unknown.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Some(match c {
+            0 => Self::Disabled,
+            1 => Self::Duty,
+            2 => Self::Brake,
+            3 => Self::ClearFaults,
+            _ => return None,
+        })
+    }
+}
+
+/// `plant` → `motor-driver`: what the 1 kHz loop wants the motor to do.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_contract::MotorCommandRequest")]
+pub struct MotorCommandRequest {
+    /// Sequence number and the loop cycle's time.
+    pub stamp: Stamp,
+    /// Requested PWM duty in [-1, 1] (before the motor driver's own limits).
+    pub duty: f64,
+    /// The column torque τ_A the impedance law asked for.
+    pub column_torque_nm: f64,
+    /// [`MotorModeCode`].
+    pub mode: u8,
+    /// Padding, zero.
+    pub reserved: [u8; 7],
+}
+
+impl MotorCommandRequest {
+    /// Checks duty and torque are finite and in range, and the mode is known.
+    pub fn validate(&self) -> Result<(), InvalidMessage> {
+        const M: &str = "MotorCommandRequest";
+        in_range(M, "duty", self.duty, -1.0, 1.0)?;
+        finite(M, "column_torque_nm", self.column_torque_nm)?;
+        MotorModeCode::from_code(self.mode).ok_or(InvalidMessage::UnknownCode {
+            message: M,
+            field: "mode",
+            code: self.mode,
+        })?;
+        Ok(())
+    }
+}
+
+/// `motor-driver` → `plant`, supervisor, recorder: what the motor node reports, and what the
+/// motor driver itself did.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_contract::MotorStatus")]
+pub struct MotorStatus {
+    /// Sequence number and time.
+    pub stamp: Stamp,
+    /// Receive time of the MotorState frame used (0: none yet).
+    pub motor_rx_ns: u64,
+    /// Duty the motor node reports as applied.
+    pub applied_duty: f64,
+    /// Motor current.
+    pub current_a: f64,
+    /// Bridge supply voltage.
+    pub bus_voltage_v: f64,
+    /// Duty the motor driver sent in its last MotorCommand frame (after its limits).
+    pub commanded_duty: f64,
+    /// The motor node's fault bits (MotorFaults, bit 0 watchdog .. bit 7 bridge fault).
+    pub node_fault_bits: u8,
+    /// The motor node's mode ([`MotorModeCode`]).
+    pub node_mode: u8,
+    /// The motor driver's input (the request topic) is stale: it commands zero output.
+    pub request_stale: bool,
+    /// No usable MotorState frame for longer than the staleness bound.
+    pub motor_state_stale: bool,
+    /// The motor driver limited the requested duty (magnitude or slew) this cycle.
+    pub limited: bool,
+    /// Padding, zero.
+    pub reserved: [u8; 3],
+    /// Counters of the MotorState stream.
+    pub motor_state: StreamCounters,
+    /// MotorCommand frames sent.
+    pub commands_sent: u64,
+}
+
+/// `modulator` → `plant`: the automation's impedance gains Z_A and its intent θ_A.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_contract::ImpedanceCommand")]
+pub struct ImpedanceCommand {
+    /// Sequence number and the time the command is valid from.
+    pub stamp: Stamp,
+    /// B_A.
+    pub damping_nms_per_rad: f64,
+    /// K_A.
+    pub stiffness_nm_per_rad: f64,
+    /// θ_A: the automation's intent.
+    pub intent_rad: f64,
+    /// θ̇_A (the plant extrapolates θ_A with it between commands).
+    pub intent_rate_rad_per_s: f64,
+    /// θ̈_A (for the seed's voltage feedback, Eq. 3.6).
+    pub intent_accel_rad_per_s2: f64,
+    /// Γ_A = [Γ_bA, Γ_kA], the modulator's input (0 for fixed-impedance policies).
+    pub gamma: [f64; 2],
+    /// ‖F‖ of the last C/GMRES update (0 for fixed-impedance policies).
+    pub kkt_norm: f64,
+    /// Solve time of the last update, ns.
+    pub solve_ns: u64,
+    /// GMRES iterations of the last update.
+    pub iterations: u32,
+    /// [`PolicyCode`].
+    pub policy: u8,
+    /// The modulator is in its fallback (fixed safe impedance) and why ([`FallbackCode`]).
+    pub fallback: u8,
+    /// Padding, zero.
+    pub reserved: [u8; 2],
+}
+
+/// Which policy produced an [`ImpedanceCommand`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum PolicyCode {
+    /// Fixed Z_A from config (the seed's non-adaptive baseline).
+    Fixed = 0,
+    /// Nominal NMPC (C/GMRES).
+    Nmpc = 1,
+    /// NMPC with the polynomial-chaos surrogate.
+    NmpcPc = 2,
+}
+
+/// Why the modulator fell back to its safe impedance (0: it did not).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum FallbackCode {
+    /// Not in fallback.
+    None = 0,
+    /// ‖F‖ diverged.
+    Diverged = 1,
+    /// A value was not finite.
+    NonFinite = 2,
+    /// Its input (rig state) is stale.
+    StaleInput = 3,
+}
+
+impl ImpedanceCommand {
+    /// Checks gains are finite and non-negative and the intent finite.
+    pub fn validate(&self) -> Result<(), InvalidMessage> {
+        const M: &str = "ImpedanceCommand";
+        in_range(M, "damping_nms_per_rad", self.damping_nms_per_rad, 0.0, 1e4)?;
+        in_range(M, "stiffness_nm_per_rad", self.stiffness_nm_per_rad, 0.0, 1e5)?;
+        in_range(M, "intent_rad", self.intent_rad, -100.0, 100.0)?;
+        finite(M, "intent_rate_rad_per_s", self.intent_rate_rad_per_s)?;
+        finite(M, "intent_accel_rad_per_s2", self.intent_accel_rad_per_s2)?;
+        Ok(())
+    }
+}
+
+/// `plant` → `modulator`, supervisor, recorder: the rig's state after one 1 kHz cycle.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_contract::RigState")]
+pub struct RigState {
+    /// Sequence number (= loop cycle) and the cycle's time.
+    pub stamp: Stamp,
+    /// θ_S (estimated from the encoder).
+    pub column_angle_rad: f64,
+    /// θ̇_S (estimated).
+    pub column_rate_rad_per_s: f64,
+    /// θ̈_S (estimated).
+    pub column_accel_rad_per_s2: f64,
+    /// τ_T (measured).
+    pub sensor_torque_nm: f64,
+    /// Normalised grip G_f,n (seed Eq. 3.3), clamped to [0, 1].
+    pub grip_normalised: f64,
+    /// Ẑ_H: estimated B_H from the grip level (§3.2.3).
+    pub driver_damping_nms_per_rad: f64,
+    /// Ẑ_H: estimated K_H.
+    pub driver_stiffness_nm_per_rad: f64,
+    /// Z_A in force this cycle: B_A.
+    pub automation_damping_nms_per_rad: f64,
+    /// Z_A in force this cycle: K_A.
+    pub automation_stiffness_nm_per_rad: f64,
+    /// θ_A in force this cycle (extrapolated from the last command).
+    pub automation_intent_rad: f64,
+    /// θ̇_A in force this cycle.
+    pub automation_intent_rate_rad_per_s: f64,
+    /// τ_A the impedance law asked for, at the column.
+    pub automation_torque_nm: f64,
+    /// Duty requested from the motor driver.
+    pub duty: f64,
+    /// Vehicle: lateral velocity v_y (bicycle model, Eq. 4.4).
+    pub vehicle_lateral_velocity_m_per_s: f64,
+    /// Vehicle: yaw rate r.
+    pub vehicle_yaw_rate_rad_per_s: f64,
+    /// Vehicle: lateral position y.
+    pub vehicle_lateral_position_m: f64,
+    /// Vehicle: yaw angle ψ.
+    pub vehicle_yaw_rad: f64,
+    /// Vehicle: distance travelled along the road.
+    pub vehicle_distance_m: f64,
+    /// Index of the grip level (0 = low .. 4 = high).
+    pub grip_level: u8,
+    /// The sensor sample this cycle used was stale (or missing).
+    pub sensors_stale: bool,
+    /// The impedance command in force is stale (older than its bound); Z_A is the fallback.
+    pub impedance_stale: bool,
+    /// The motor status is stale.
+    pub motor_stale: bool,
+    /// Padding, zero.
+    pub reserved: [u8; 4],
+    /// Sequence number of the sensor sample used.
+    pub sensor_seq: u64,
+    /// Sequence number of the impedance command used.
+    pub impedance_seq: u64,
+}
+
+/// Log2 histogram buckets of a timing quantity: bucket k counts values in [2^k, 2^(k+1)) µs,
+/// bucket 0 also counts values below 1 µs.
+pub const HISTOGRAM_BUCKETS: usize = 24;
+
+/// `plant` → supervisor: the 1 kHz loop's timing since its start.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rig_contract::LoopTiming")]
+pub struct LoopTiming {
+    /// Sequence number and time.
+    pub stamp: Stamp,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles skipped after stalls (missed-tick policy: skip and count).
+    pub skipped: u64,
+    /// Cycles whose compute time exceeded the period.
+    pub overruns: u64,
+    /// Largest wake lateness, ns.
+    pub max_lateness_ns: u64,
+    /// Largest compute time, ns.
+    pub max_compute_ns: u64,
+    /// Wake lateness histogram (see [`HISTOGRAM_BUCKETS`]).
+    pub lateness_us_log2: [u64; HISTOGRAM_BUCKETS],
+    /// Compute time histogram.
+    pub compute_us_log2: [u64; HISTOGRAM_BUCKETS],
+}
+
+impl LoopTiming {
+    /// Adds one value (ns) to a log2-µs histogram.
+    pub fn record(hist: &mut [u64; HISTOGRAM_BUCKETS], ns: u64) {
+        let us = ns / 1_000;
+        let k = if us == 0 { 0 } else { (63 - us.leading_zeros()) as usize };
+        hist[k.min(HISTOGRAM_BUCKETS - 1)] += 1;
+    }
+
+    /// The value below which a fraction `q` of the histogram lies (upper bucket edge, µs).
+    pub fn quantile_us(hist: &[u64; HISTOGRAM_BUCKETS], q: f64) -> u64 {
+        let total: u64 = hist.iter().sum();
+        if total == 0 {
+            return 0;
+        }
+        let target = (q.clamp(0.0, 1.0) * total as f64).ceil() as u64;
+        let mut acc = 0;
+        for (k, n) in hist.iter().enumerate() {
+            acc += n;
+            if acc >= target {
+                return 1u64 << (k + 1);
+            }
+        }
+        1u64 << HISTOGRAM_BUCKETS
+    }
+}
+
+/// Lock-step clock: the supervisor (or an in-process runner) tells every service to run one
+/// step at simulated time `t_ns`; services answer with [`StepDone`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rig_contract::StepRequest")]
+pub struct StepRequest {
+    /// Sequence number (= step index) and the simulated time of the step.
+    pub stamp: Stamp,
+    /// Which phase of the step runs now (services run in a fixed order inside one step, so a
+    /// step is deterministic: see `docs/architecture.md`).
+    pub phase: u8,
+    /// Set on the last request of a run: services finish and exit.
+    pub last: bool,
+    /// Padding, zero.
+    pub reserved: [u8; 6],
+}
+
+/// A service's answer to a [`StepRequest`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rig_contract::StepDone")]
+pub struct StepDone {
+    /// Sequence number of the answering service's messages, and the step's time.
+    pub stamp: Stamp,
+    /// The step index answered.
+    pub step: u64,
+    /// The phase answered.
+    pub phase: u8,
+    /// Padding, zero.
+    pub reserved: [u8; 7],
+}
+
+/// Every service's heartbeat and counters, for `rig status`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rig_contract::ServiceStatus")]
+pub struct ServiceStatus {
+    /// Sequence number and time.
+    pub stamp: Stamp,
+    /// Which service ([`ServiceId`] code).
+    pub service: u8,
+    /// Its state ([`ServiceStateCode`]).
+    pub state: u8,
+    /// Padding, zero.
+    pub reserved: [u8; 6],
+    /// Main-loop iterations.
+    pub iterations: u64,
+    /// Messages published.
+    pub published: u64,
+    /// Inputs rejected (invalid or stale).
+    pub rejected: u64,
+    /// Process id.
+    pub pid: u64,
+}
+
+/// The rig's services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum ServiceId {
+    /// The emulated hardware (`rig-emu`).
+    Emulator = 0,
+    /// `sensors`.
+    Sensors = 1,
+    /// `motor-driver`.
+    MotorDriver = 2,
+    /// `plant`, the 1 kHz loop.
+    Plant = 3,
+    /// `modulator`.
+    Modulator = 4,
+    /// The supervisor (`rig`).
+    Supervisor = 5,
+}
+
+impl ServiceId {
+    /// All services, in lock-step phase order.
+    pub const ALL: [ServiceId; 6] = [
+        ServiceId::Emulator,
+        ServiceId::Sensors,
+        ServiceId::Plant,
+        ServiceId::MotorDriver,
+        ServiceId::Modulator,
+        ServiceId::Supervisor,
+    ];
+
+    /// From a code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| *s as u8 == c)
+    }
+
+    /// The binary's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ServiceId::Emulator => "rig-emu",
+            ServiceId::Sensors => "sensors",
+            ServiceId::MotorDriver => "motor-driver",
+            ServiceId::Plant => "plant",
+            ServiceId::Modulator => "modulator",
+            ServiceId::Supervisor => "rig",
+        }
+    }
+}
+
+/// Lifecycle state of a service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum ServiceStateCode {
+    /// Starting up.
+    Starting = 0,
+    /// Running normally.
+    Running = 1,
+    /// Running with a degraded input (stale or invalid).
+    Degraded = 2,
+    /// Shutting down (safe state driven).
+    Stopping = 3,
+}

@@ -1,0 +1,129 @@
+//! The rig's topics: name and QoS of every iceoryx2 service, in one table. The creator of a
+//! service fixes its QoS and openers only state minimums, so every process creates and opens
+//! them through [`crate::ipc`] with these specs and no process can create one differently.
+
+use crate::messages::*;
+use std::marker::PhantomData;
+
+/// Name and QoS of one publish-subscribe topic (and of the event service paired with it,
+/// which wakes the topic's readers).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TopicSpec {
+    /// Service name under the rig's domain, e.g. `rig/sensors/sample`.
+    pub name: &'static str,
+    /// Samples a late-joining subscriber receives on connect.
+    pub history: usize,
+    /// Samples a subscriber buffers before the oldest are overwritten (safe overflow): the
+    /// recorder must keep up within this many samples.
+    pub subscriber_buffer: usize,
+    /// Publishers allowed (1 for every data topic: one writer per topic).
+    pub max_publishers: usize,
+    /// Subscribers allowed.
+    pub max_subscribers: usize,
+    /// A reader that sees nothing for this long treats the writer as silent (deadline of the
+    /// paired event service), ns; 0 = no deadline.
+    pub deadline_ns: u64,
+}
+
+/// A typed topic.
+#[derive(Debug)]
+pub struct Topic<T> {
+    /// Name and QoS.
+    pub spec: TopicSpec,
+    _t: PhantomData<fn() -> T>,
+}
+
+impl<T> Clone for Topic<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Topic<T> {}
+
+impl<T> Topic<T> {
+    const fn new(spec: TopicSpec) -> Self {
+        Self {
+            spec,
+            _t: PhantomData,
+        }
+    }
+}
+
+const fn data(name: &'static str, deadline_ms: u64) -> TopicSpec {
+    TopicSpec {
+        name,
+        history: 1,
+        subscriber_buffer: 1024,
+        max_publishers: 1,
+        max_subscribers: 16,
+        deadline_ns: deadline_ms * 1_000_000,
+    }
+}
+
+/// `sensors` → `plant`: decoded sensor frames, 1 kHz.
+pub const SENSOR_SAMPLE: Topic<SensorSample> = Topic::new(data("rig/sensors/sample", 20));
+/// `plant` → `motor-driver`: the loop's motor request, 1 kHz.
+pub const MOTOR_REQUEST: Topic<MotorCommandRequest> = Topic::new(data("rig/motor/request", 20));
+/// `motor-driver` → `plant`, supervisor: the motor node's state, 1 kHz.
+pub const MOTOR_STATUS: Topic<MotorStatus> = Topic::new(data("rig/motor/status", 20));
+/// `plant` → `modulator`, supervisor, recorder: the rig's state, 1 kHz.
+pub const RIG_STATE: Topic<RigState> = Topic::new(data("rig/plant/state", 20));
+/// `plant` → supervisor: loop timing, 10 Hz.
+pub const LOOP_TIMING: Topic<LoopTiming> = Topic::new(data("rig/plant/timing", 1000));
+/// `modulator` → `plant`: impedance gains and intent, at the modulator's rate.
+pub const IMPEDANCE: Topic<ImpedanceCommand> = Topic::new(data("rig/modulator/impedance", 100));
+/// Every service → supervisor: heartbeats, 10 Hz; many publishers.
+pub const SERVICE_STATUS: Topic<ServiceStatus> = Topic::new(TopicSpec {
+    name: "rig/service/status",
+    history: 0,
+    subscriber_buffer: 256,
+    max_publishers: 16,
+    max_subscribers: 8,
+    deadline_ns: 0,
+});
+/// Lock-step runner → every service: run one phase of one step.
+pub const STEP_REQUEST: Topic<StepRequest> = Topic::new(TopicSpec {
+    name: "rig/lockstep/request",
+    history: 0,
+    subscriber_buffer: 16,
+    max_publishers: 1,
+    max_subscribers: 16,
+    deadline_ns: 0,
+});
+/// Every service → lock-step runner: the phase is done; many publishers.
+pub const STEP_DONE: Topic<StepDone> = Topic::new(TopicSpec {
+    name: "rig/lockstep/done",
+    history: 0,
+    subscriber_buffer: 64,
+    max_publishers: 16,
+    max_subscribers: 4,
+    deadline_ns: 0,
+});
+
+/// Every topic's spec (for `rig status`, the recorder, and the test that names are unique).
+pub const ALL_TOPICS: [TopicSpec; 9] = [
+    SENSOR_SAMPLE.spec,
+    MOTOR_REQUEST.spec,
+    MOTOR_STATUS.spec,
+    RIG_STATE.spec,
+    LOOP_TIMING.spec,
+    IMPEDANCE.spec,
+    SERVICE_STATUS.spec,
+    STEP_REQUEST.spec,
+    STEP_DONE.spec,
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topic_names_are_unique_and_under_rig() {
+        let mut names: Vec<_> = ALL_TOPICS.iter().map(|t| t.name).collect();
+        assert!(names.iter().all(|n| n.starts_with("rig/")));
+        names.sort();
+        let n = names.len();
+        names.dedup();
+        assert_eq!(names.len(), n);
+    }
+}
