@@ -19,6 +19,7 @@
 mod error;
 pub mod host;
 pub mod presets;
+mod scenario;
 mod nmpc;
 mod profile;
 mod sections;
@@ -27,7 +28,8 @@ mod validate;
 pub use error::{ConfigError, Issue};
 pub use host::Host;
 pub use nmpc::*;
-pub use profile::{Intent, IntentProfile};
+pub use profile::{Intent, IntentProfile, IntentSegment};
+pub use scenario::*;
 pub use sections::*;
 pub use validate::{Checker, Validate};
 

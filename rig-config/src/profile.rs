@@ -59,6 +59,22 @@ pub enum IntentProfile {
         /// `[t_s, θ_H_rad]` pairs.
         points: Vec<[f64; 2]>,
     },
+    /// Profiles one after another: from each segment's `start_s` on (until the next one
+    /// starts) its profile is evaluated at `t − start_s`; before the first segment, 0.
+    Sequence {
+        /// Segments, ascending in `start_s`.
+        segments: Vec<IntentSegment>,
+    },
+}
+
+/// One segment of [`IntentProfile::Sequence`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntentSegment {
+    /// When this segment starts.
+    pub start_s: f64,
+    /// Its profile, on a clock that starts at 0 at `start_s`.
+    pub profile: IntentProfile,
 }
 
 impl IntentProfile {
@@ -110,6 +126,15 @@ impl IntentProfile {
             IntentProfile::PiecewiseLinear { points } => IntentProfile::PiecewiseLinear {
                 points: points.iter().map(|p| [p[0], k * p[1]]).collect(),
             },
+            IntentProfile::Sequence { segments } => IntentProfile::Sequence {
+                segments: segments
+                    .iter()
+                    .map(|s| IntentSegment {
+                        start_s: s.start_s,
+                        profile: s.profile.scaled(k),
+                    })
+                    .collect(),
+            },
         }
     }
 
@@ -138,6 +163,12 @@ impl IntentProfile {
                 rate_rad_per_s: 0.0,
             },
             IntentProfile::PiecewiseLinear { points } => piecewise(points, t_s),
+            IntentProfile::Sequence { segments } => segments
+                .iter()
+                .rev()
+                .find(|s| s.start_s <= t_s)
+                .map(|s| s.profile.at(t_s - s.start_s))
+                .unwrap_or_default(),
         }
     }
 }
@@ -234,6 +265,22 @@ impl Validate for IntentProfile {
                     format!("{} point(s)", points.len()),
                     "at least one finite [t_s, angle_rad] point, strictly ascending in t_s",
                 );
+            }
+            IntentProfile::Sequence { segments } => {
+                c.require(!segments.is_empty(), "segments", 0, "at least one segment");
+                let mut prev = f64::NEG_INFINITY;
+                for (i, seg) in segments.iter().enumerate() {
+                    c.section(&format!("segments[{i}]"), |c| {
+                        c.require(
+                            seg.start_s.is_finite() && seg.start_s > prev,
+                            "start_s",
+                            seg.start_s,
+                            "finite and ascending",
+                        );
+                        c.section("profile", |c| seg.profile.validate(c));
+                    });
+                    prev = seg.start_s;
+                }
             }
         }
     }

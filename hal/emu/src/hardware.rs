@@ -36,6 +36,21 @@ pub struct DriverScenario {
     pub seed: u64,
     /// τ_V: road torque on the column (the seed's §2.4 uses 0).
     pub road_torque_nm: f64,
+    /// From each step's time on, the driver's arm impedance moves (through its dynamics,
+    /// Eq. 2.3a) towards this mean; empty: the configured mean for the whole run.
+    pub impedance: Vec<rig_config::ImpedanceStep>,
+}
+
+impl DriverScenario {
+    /// The driver's part of a scenario file.
+    pub fn from_scenario(s: &rig_config::Scenario) -> Self {
+        Self {
+            intent: s.driver.intent.clone(),
+            seed: s.seed,
+            road_torque_nm: 0.0,
+            impedance: s.driver.impedance.clone(),
+        }
+    }
 }
 
 impl DriverScenario {
@@ -45,6 +60,7 @@ impl DriverScenario {
             intent: IntentProfile::from_config(&cfg.driver),
             seed: 0,
             road_torque_nm: 0.0,
+            impedance: Vec::new(),
         }
     }
 }
@@ -79,6 +95,8 @@ pub struct Hardware {
     grip: GripNode,
     motor: MotorNode,
     road_torque_nm: f64,
+    impedance: Vec<rig_config::ImpedanceStep>,
+    next_impedance: usize,
     t_ns: u64,
     truth: Truth,
 }
@@ -91,11 +109,17 @@ impl Hardware {
             return Err(EmuError::Cycle(cfg.nodes.fast_cycle_s));
         }
         let plant = Plant::from_config(cfg)?;
-        let driver = SimDriver::new(
-            &cfg.driver,
-            scenario.intent.clone(),
-            Rng::stream(scenario.seed, stream::DRIVER),
-        )?;
+        let rng = Rng::stream(scenario.seed, stream::DRIVER);
+        let driver = match scenario.impedance.first() {
+            // The first segment's mean replaces the configured one (still drawn with σ).
+            Some(z) if z.at_s <= 0.0 => {
+                let mut d = cfg.driver.clone();
+                d.mean_damping_nms_per_rad = z.damping_nms_per_rad;
+                d.mean_stiffness_nm_per_rad = z.stiffness_nm_per_rad;
+                SimDriver::new(&d, scenario.intent.clone(), rng)?
+            }
+            _ => SimDriver::new(&cfg.driver, scenario.intent.clone(), rng)?,
+        };
         let plant_out = PlantOutputs {
             state: plant.state(),
             energy: plant.energy(),
@@ -119,6 +143,8 @@ impl Hardware {
             } else {
                 0.0
             },
+            next_impedance: usize::from(scenario.impedance.first().is_some_and(|z| z.at_s <= 0.0)),
+            impedance: scenario.impedance.clone(),
             t_ns: 0,
             truth,
         })
@@ -153,7 +179,18 @@ impl Hardware {
             .tick(t, last.state.current_a, last.current_limited, &mut emit);
 
         let dt_s = self.cycle_ns as f64 * 1e-9;
-        let sample = self.driver.step(t as f64 * 1e-9, dt_s);
+        let t_s = t as f64 * 1e-9;
+        while let Some(z) = self.impedance.get(self.next_impedance) {
+            if z.at_s > t_s {
+                break;
+            }
+            self.driver.set_target(crate::Impedance {
+                damping_nms_per_rad: z.damping_nms_per_rad,
+                stiffness_nm_per_rad: z.stiffness_nm_per_rad,
+            });
+            self.next_impedance += 1;
+        }
+        let sample = self.driver.step(t_s, dt_s);
         let mut inputs = PlantInputs {
             bridge: match bridge {
                 BridgeOutput::Off => BridgeCommand::Coast,

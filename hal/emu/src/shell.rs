@@ -87,6 +87,7 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
             .unwrap_or_else(|| IntentProfile::from_config(&cfg.driver)),
         seed: options.seed,
         road_torque_nm: 0.0,
+        impedance: Vec::new(),
     };
     let hw = Hardware::new(cfg, &scenario)?;
     match &cfg.bus {

@@ -19,6 +19,7 @@ fn hold(angle: f64) -> DriverScenario {
         intent: IntentProfile::Constant { angle_rad: angle },
         seed: 7,
         road_torque_nm: 0.0,
+        impedance: Vec::new(),
     }
 }
 
@@ -221,4 +222,20 @@ fn watchdog_is_disarmed_while_the_output_is_disabled() {
     run(&mut hw, 1, |_| vec![cmd(MotorMode::Duty, 0.1)]);
     run(&mut hw, c.nodes.motor_watchdog_cycles, |_| vec![]);
     assert!(hw.motor_node().watchdog_tripped(), "armed by a Duty command");
+}
+
+#[test]
+fn a_scenarios_impedance_schedule_moves_the_drivers_arm_impedance() {
+    let s = rig_config::Scenario::shipped("four-modes").unwrap();
+    let c = s.rig_config("four-modes").unwrap();
+    let mut hw = Hardware::new(&c, &DriverScenario::from_scenario(&s)).unwrap();
+    // Segment 1 (0-15 s): low Z̄_H = [0.1, 0.1]; segment 2 from 15 s: high [0.5, 1].
+    run(&mut hw, 14_000, |_| vec![]);
+    let z = hw.truth().driver.impedance;
+    assert!((z.stiffness_nm_per_rad - 0.1).abs() < 0.05, "low segment: {z:?}");
+    run(&mut hw, 10_000, |_| vec![]);
+    let z = hw.truth().driver.impedance;
+    // α = −1 s⁻¹: after 9 s the step response is within e⁻⁹ of the target, plus noise.
+    assert!((z.stiffness_nm_per_rad - 1.0).abs() < 0.1, "high segment: {z:?}");
+    assert!((z.damping_nms_per_rad - 0.5).abs() < 0.1, "high segment: {z:?}");
 }

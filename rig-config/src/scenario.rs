@@ -1,0 +1,255 @@
+//! Scenario files: what happens during one run. A scenario names the parameter preset (with
+//! optional overrides), the driver's intent and impedance profile, the automation's intent
+//! and the sharing scheme in force, the duration, the seed and the clock mode.
+//!
+//! ```toml
+//! name = "uncooperative-assistive"
+//! description = "Seed §2.4, Fig. 2.5: ..."
+//! preset = "seed-ch2-assistive"
+//! duration_s = 15.0
+//! seed = 1
+//! clock = "lock-step"
+//!
+//! [config]                 # optional: overrides of the preset, same keys as a config file
+//! host.modulator.policy = "fixed"
+//!
+//! [driver]
+//! intent = { kind = "eq2-24", delay_s = 1.0, transition_s = 5.0, hold_s = 2.0, amplitude_rad = 1.0 }
+//! impedance = [ { at_s = 0.0, damping_nms_per_rad = 0.5, stiffness_nm_per_rad = 1.0 } ]
+//!
+//! [automation]
+//! intent = { kind = "eq2-24", delay_s = 1.0, transition_s = 5.0, hold_s = 2.0, amplitude_rad = -0.9 }
+//! schemes = [ { at_s = 0.0, scheme = "assistive" } ]
+//! ```
+
+use crate::{Checker, ConfigError, IntentProfile, RigConfig, Validate};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// How time passes in a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClockMode {
+    /// The wall clock (CLOCK_MONOTONIC) drives the 1 kHz loop: the rig, and live virtual runs.
+    RealTime,
+    /// Simulated time drives every service in fixed steps: deterministic, independent of the
+    /// machine's load, as fast as the machine allows.
+    LockStep,
+}
+
+/// The sharing scheme in force (seed §2.4 and §3.2.4): which weights the NMPC uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scheme {
+    /// The automation yields to a sufficient driver (w1 = 0.2, w2 = 0, w3 = 0.8).
+    Assistive,
+    /// The automation holds its own intent (w1 = 0, w2 = 0.8, w3 = 0.2).
+    ActiveSafety,
+}
+
+/// From `at_s` on, the driver's mean arm impedance Z̄_H is this.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImpedanceStep {
+    /// Start of this segment.
+    pub at_s: f64,
+    /// Mean B_H.
+    pub damping_nms_per_rad: f64,
+    /// Mean K_H.
+    pub stiffness_nm_per_rad: f64,
+}
+
+/// From `at_s` on, this scheme is in force.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SchemeStep {
+    /// Start of this segment.
+    pub at_s: f64,
+    /// The scheme.
+    pub scheme: Scheme,
+}
+
+/// The simulated driver's part of a scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriverPart {
+    /// θ_H(t).
+    pub intent: IntentProfile,
+    /// Mean Z̄_H over time; empty: the preset's `driver.mean_*` for the whole run.
+    #[serde(default)]
+    pub impedance: Vec<ImpedanceStep>,
+}
+
+/// The automation's part of a scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AutomationPart {
+    /// θ_A(t): the automation's intent (its higher level's output).
+    pub intent: IntentProfile,
+    /// The scheme over time; empty: assistive for the whole run.
+    #[serde(default)]
+    pub schemes: Vec<SchemeStep>,
+}
+
+/// One scenario file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name (`[a-z0-9_-]`).
+    pub name: String,
+    /// What the scenario shows, and which figure of the seed it reproduces.
+    pub description: String,
+    /// The parameter preset the run starts from.
+    pub preset: String,
+    /// Overrides of the preset (same keys as a config file).
+    #[serde(default)]
+    pub config: toml::Table,
+    /// Length of the run.
+    pub duration_s: f64,
+    /// Seed of every random stream.
+    pub seed: u64,
+    /// Real time or lock-step.
+    pub clock: ClockMode,
+    /// The simulated driver.
+    pub driver: DriverPart,
+    /// The automation.
+    pub automation: AutomationPart,
+}
+
+const SHIPPED: &[(&str, &str)] = &[
+    (
+        "uncooperative-assistive",
+        include_str!("../scenarios/uncooperative-assistive.toml"),
+    ),
+    (
+        "uncooperative-active-safety",
+        include_str!("../scenarios/uncooperative-active-safety.toml"),
+    ),
+    (
+        "cooperative-assistive",
+        include_str!("../scenarios/cooperative-assistive.toml"),
+    ),
+    (
+        "cooperative-active-safety",
+        include_str!("../scenarios/cooperative-active-safety.toml"),
+    ),
+    ("four-modes", include_str!("../scenarios/four-modes.toml")),
+];
+
+/// The scenario `rig up` runs when none is named.
+pub const DEFAULT_SCENARIO: &str = "uncooperative-assistive";
+
+impl Scenario {
+    /// Names of the shipped scenarios (seed §2.4).
+    pub fn shipped_names() -> Vec<&'static str> {
+        SHIPPED.iter().map(|(n, _)| *n).collect()
+    }
+
+    /// A shipped scenario by name.
+    pub fn shipped(name: &str) -> Result<Self, ConfigError> {
+        let text = SHIPPED
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| *t)
+            .ok_or_else(|| ConfigError::UnknownPreset {
+                file: format!("scenario:{name}"),
+                name: name.to_string(),
+                known: Self::shipped_names().join(", "),
+            })?;
+        Self::from_toml_str(text, &format!("scenario:{name}"))
+    }
+
+    /// A scenario from a file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: origin.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &origin)
+    }
+
+    /// A shipped scenario's name, or else a path to a scenario file.
+    pub fn named_or_file(arg: &str) -> Result<Self, ConfigError> {
+        if Self::shipped_names().contains(&arg) {
+            Self::shipped(arg)
+        } else {
+            Self::load(Path::new(arg))
+        }
+    }
+
+    /// Parses and validates a scenario; `origin` names it in errors. The resolved
+    /// configuration is checked too.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        let mut c = Checker::new();
+        s.validate(&mut c);
+        c.finish(origin)?;
+        s.rig_config(origin)?;
+        Ok(s)
+    }
+
+    /// The rig configuration of this run: the preset with the scenario's overrides.
+    pub fn rig_config(&self, origin: &str) -> Result<RigConfig, ConfigError> {
+        let mut table = toml::Table::new();
+        table.insert("preset".into(), toml::Value::String(self.preset.clone()));
+        for (k, v) in &self.config {
+            table.insert(k.clone(), v.clone());
+        }
+        let text = toml::to_string(&table).map_err(|e| ConfigError::Serialize(e.to_string()))?;
+        RigConfig::from_toml_str(&text, &format!("{origin} (preset {} + [config])", self.preset))
+    }
+
+    /// The scheme in force at `t_s`.
+    pub fn scheme_at(&self, t_s: f64) -> Scheme {
+        self.automation
+            .schemes
+            .iter()
+            .rev()
+            .find(|s| s.at_s <= t_s)
+            .map(|s| s.scheme)
+            .unwrap_or(Scheme::Assistive)
+    }
+}
+
+fn ascending(c: &mut Checker, key: &str, times: impl Iterator<Item = f64>) {
+    let mut prev = f64::NEG_INFINITY;
+    for (i, t) in times.enumerate() {
+        c.require(
+            t.is_finite() && t >= 0.0 && t > prev,
+            &format!("{key}[{i}].at_s"),
+            t,
+            "finite, >= 0 and ascending",
+        );
+        prev = t;
+    }
+}
+
+impl Validate for Scenario {
+    fn validate(&self, c: &mut Checker) {
+        c.require(
+            crate::is_identifier(&self.name, 64),
+            "name",
+            &self.name,
+            "1-64 characters of [a-z0-9_-]",
+        );
+        c.range("duration_s", self.duration_s, 1e-3, 86_400.0);
+        c.section("driver", |c| {
+            c.section("intent", |c| self.driver.intent.validate(c));
+            ascending(c, "impedance", self.driver.impedance.iter().map(|s| s.at_s));
+            for (i, s) in self.driver.impedance.iter().enumerate() {
+                c.section(&format!("impedance[{i}]"), |c| {
+                    c.non_negative("damping_nms_per_rad", s.damping_nms_per_rad);
+                    c.non_negative("stiffness_nm_per_rad", s.stiffness_nm_per_rad);
+                });
+            }
+        });
+        c.section("automation", |c| {
+            c.section("intent", |c| self.automation.intent.validate(c));
+            ascending(c, "schemes", self.automation.schemes.iter().map(|s| s.at_s));
+        });
+    }
+}
