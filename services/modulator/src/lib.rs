@@ -1,0 +1,328 @@
+//! The modulator's step function: at its own period it publishes the automation's impedance
+//! gains Z_A = [B_A, K_A] and its intent θ_A (with θ̇_A, θ̈_A) for the 1 kHz loop.
+//!
+//! The policy decides Z_A. [`ModulatorPolicy::Fixed`] is the seed's non-adaptive baseline
+//! (Z_A fixed at `automation.initial_*`, e.g. equal to the driver's mean impedance, §2.4);
+//! the NMPC policy plugs into [`Policy`] without changing the contract. θ_A comes from the
+//! scenario's automation intent profile (the automation's higher level, §2.2), evaluated on
+//! the run's clock.
+//!
+//! No IPC, no clock, no allocation per step: the process shell feeds [`Modulator::on_rig_state`]
+//! and calls [`Modulator::step`] every cycle of its own timer (or every lock-step step).
+
+use rig_config::host::ModulatorPolicy;
+use rig_config::{IntentProfile, RigConfig};
+use rig_contract::{FallbackCode, ImpedanceCommand, PolicyCode, RigState, Stamp};
+
+/// Why the modulator could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ModulatorError {
+    /// The configured policy is not available in this build.
+    #[error("host.modulator.policy = {0:?} is not available yet: use \"fixed\"")]
+    PolicyUnavailable(ModulatorPolicy),
+    /// The automation's intent profile is invalid.
+    #[error(transparent)]
+    Intent(#[from] rig_config::ConfigError),
+}
+
+/// What a policy decides at one update.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PolicyOutput {
+    /// B_A.
+    pub damping_nms_per_rad: f64,
+    /// K_A.
+    pub stiffness_nm_per_rad: f64,
+    /// Γ_A.
+    pub gamma: [f64; 2],
+    /// ‖F‖ (0 for a fixed policy).
+    pub kkt_norm: f64,
+    /// GMRES iterations.
+    pub iterations: u32,
+}
+
+/// An impedance policy: given the rig's state and the automation's intent, decide Z_A.
+pub trait Policy {
+    /// One update at `t_s` (run time), `dt_s` after the previous one.
+    fn update(&mut self, t_s: f64, dt_s: f64, state: &RigState, intent_rad: f64) -> PolicyOutput;
+    /// Which policy this is.
+    fn code(&self) -> PolicyCode;
+}
+
+/// The seed's non-adaptive baseline: Z_A never changes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FixedImpedance {
+    /// B_A.
+    pub damping_nms_per_rad: f64,
+    /// K_A.
+    pub stiffness_nm_per_rad: f64,
+}
+
+impl Policy for FixedImpedance {
+    fn update(&mut self, _t: f64, _dt: f64, _s: &RigState, _i: f64) -> PolicyOutput {
+        PolicyOutput {
+            damping_nms_per_rad: self.damping_nms_per_rad,
+            stiffness_nm_per_rad: self.stiffness_nm_per_rad,
+            ..PolicyOutput::default()
+        }
+    }
+    fn code(&self) -> PolicyCode {
+        PolicyCode::Fixed
+    }
+}
+
+/// The modulator.
+pub struct Modulator {
+    policy: Box<dyn Policy + Send>,
+    intent: IntentProfile,
+    period_ns: u64,
+    stale_ns: u64,
+    fallback: FixedImpedance,
+    start_ns: Option<u64>,
+    next_due_ns: u64,
+    last_update_ns: Option<u64>,
+    state: Option<(RigState, u64)>,
+    rejected: u64,
+}
+
+impl std::fmt::Debug for Modulator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Modulator")
+            .field("policy", &self.policy.code())
+            .field("period_ns", &self.period_ns)
+            .finish_non_exhaustive()
+    }
+}
+
+fn secs_to_ns(s: f64) -> u64 {
+    (s * 1e9).round().max(1.0) as u64
+}
+
+impl Modulator {
+    /// The modulator of the configured policy, with the automation's intent profile.
+    pub fn new(cfg: &RigConfig, intent: IntentProfile) -> Result<Self, ModulatorError> {
+        intent.check("automation intent")?;
+        let fixed = FixedImpedance {
+            damping_nms_per_rad: cfg.automation.initial_damping_nms_per_rad,
+            stiffness_nm_per_rad: cfg.automation.initial_stiffness_nm_per_rad,
+        };
+        let policy: Box<dyn Policy + Send> = match cfg.host.modulator.policy {
+            ModulatorPolicy::Fixed => Box::new(fixed),
+            other => return Err(ModulatorError::PolicyUnavailable(other)),
+        };
+        Ok(Self::with_policy(cfg, intent, policy))
+    }
+
+    /// The modulator with a given policy (the NMPC, a test policy).
+    pub fn with_policy(cfg: &RigConfig, intent: IntentProfile, policy: Box<dyn Policy + Send>) -> Self {
+        let m = &cfg.host.modulator;
+        Self {
+            policy,
+            intent,
+            period_ns: secs_to_ns(m.period_s),
+            stale_ns: secs_to_ns(m.rig_state_stale_after_s),
+            fallback: FixedImpedance {
+                damping_nms_per_rad: cfg.host.plant.fallback_damping_nms_per_rad,
+                stiffness_nm_per_rad: cfg.host.plant.fallback_stiffness_nm_per_rad,
+            },
+            start_ns: None,
+            next_due_ns: 0,
+            last_update_ns: None,
+            state: None,
+            rejected: 0,
+        }
+    }
+
+    /// Sets the run's time origin (the scenario's t = 0); by default the first step's time.
+    pub fn set_start_ns(&mut self, t0_ns: u64) {
+        self.start_ns = Some(t0_ns);
+        self.next_due_ns = t0_ns;
+    }
+
+    /// The latest rig state, received at `now_ns`. Non-finite states are rejected (counted).
+    pub fn on_rig_state(&mut self, s: &RigState, now_ns: u64) {
+        let finite = [
+            s.column_angle_rad,
+            s.column_rate_rad_per_s,
+            s.sensor_torque_nm,
+            s.driver_damping_nms_per_rad,
+            s.driver_stiffness_nm_per_rad,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        if finite {
+            self.state = Some((*s, now_ns));
+        } else {
+            self.rejected += 1;
+        }
+    }
+
+    /// Rig states rejected so far.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    /// Called every cycle of the shell's timer; returns the command to publish when an update
+    /// is due (every `host.modulator.period_s`).
+    pub fn step(&mut self, now_ns: u64) -> Option<ImpedanceCommand> {
+        let start = *self.start_ns.get_or_insert_with(|| {
+            self.next_due_ns = now_ns;
+            now_ns
+        });
+        if now_ns < self.next_due_ns {
+            return None;
+        }
+        // Next due time on the period grid (skip, never burst, after a stall).
+        let behind = (now_ns - self.next_due_ns) / self.period_ns;
+        self.next_due_ns += (behind + 1) * self.period_ns;
+        let t_s = (now_ns - start) as f64 * 1e-9;
+        let dt_s = self
+            .last_update_ns
+            .map_or(self.period_ns as f64 * 1e-9, |l| (now_ns - l) as f64 * 1e-9);
+        self.last_update_ns = Some(now_ns);
+
+        let intent = self.intent.at(t_s);
+        // θ̈_A by a central difference of the profile (profiles give θ and θ̇ analytically).
+        let h = 1e-3;
+        let accel = (self.intent.at(t_s + h).rate_rad_per_s - self.intent.at((t_s - h).max(0.0)).rate_rad_per_s)
+            / (t_s + h - (t_s - h).max(0.0));
+        let fresh = self
+            .state
+            .filter(|(_, rx)| now_ns.saturating_sub(*rx) <= self.stale_ns);
+        let (out, policy, fallback) = match fresh {
+            Some((state, _)) => {
+                let o = self.policy.update(t_s, dt_s, &state, intent.angle_rad);
+                let ok = [o.damping_nms_per_rad, o.stiffness_nm_per_rad, o.kkt_norm]
+                    .iter()
+                    .all(|v| v.is_finite());
+                if ok {
+                    (o, self.policy.code(), FallbackCode::None)
+                } else {
+                    (self.fallback_output(), self.policy.code(), FallbackCode::NonFinite)
+                }
+            }
+            // A fixed policy needs no state; any other falls back without a fresh one.
+            None if self.policy.code() == PolicyCode::Fixed => {
+                let o = self.policy.update(t_s, dt_s, &RigState::default(), intent.angle_rad);
+                (o, PolicyCode::Fixed, FallbackCode::None)
+            }
+            None => (self.fallback_output(), self.policy.code(), FallbackCode::StaleInput),
+        };
+        Some(ImpedanceCommand {
+            stamp: Stamp { seq: 0, t_ns: now_ns },
+            damping_nms_per_rad: out.damping_nms_per_rad.max(0.0),
+            stiffness_nm_per_rad: out.stiffness_nm_per_rad.max(0.0),
+            intent_rad: intent.angle_rad,
+            intent_rate_rad_per_s: intent.rate_rad_per_s,
+            intent_accel_rad_per_s2: if accel.is_finite() { accel } else { 0.0 },
+            gamma: out.gamma,
+            kkt_norm: out.kkt_norm,
+            solve_ns: 0,
+            iterations: out.iterations,
+            policy: policy as u8,
+            fallback: fallback as u8,
+            reserved: [0; 2],
+        })
+    }
+
+    fn fallback_output(&self) -> PolicyOutput {
+        PolicyOutput {
+            damping_nms_per_rad: self.fallback.damping_nms_per_rad,
+            stiffness_nm_per_rad: self.fallback.stiffness_nm_per_rad,
+            ..PolicyOutput::default()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> RigConfig {
+        RigConfig::preset("seed-ch2-assistive").unwrap()
+    }
+
+    #[test]
+    fn fixed_policy_publishes_the_configured_gains_at_its_period() {
+        let c = cfg();
+        let intent = IntentProfile::Constant { angle_rad: -0.3 };
+        let mut m = Modulator::new(&c, intent).unwrap();
+        let mut out = Vec::new();
+        for k in 0..100u64 {
+            if let Some(cmd) = m.step(1_000_000_000 + k * 1_000_000) {
+                out.push(cmd);
+            }
+        }
+        // 100 ms at a 10 ms period: 10 updates, at 0, 10, ..., 90 ms.
+        assert_eq!(out.len(), 10);
+        assert_eq!(out[1].stamp.t_ns - out[0].stamp.t_ns, 10_000_000);
+        for cmd in &out {
+            assert_eq!(cmd.damping_nms_per_rad, c.automation.initial_damping_nms_per_rad);
+            assert_eq!(cmd.stiffness_nm_per_rad, c.automation.initial_stiffness_nm_per_rad);
+            assert_eq!(cmd.intent_rad, -0.3);
+            assert_eq!(cmd.policy, PolicyCode::Fixed as u8);
+            assert_eq!(cmd.fallback, FallbackCode::None as u8);
+            cmd.validate().unwrap();
+        }
+    }
+
+    #[test]
+    fn intent_follows_the_profile_on_the_runs_clock() {
+        let c = cfg();
+        let p = IntentProfile::Eq2_24 {
+            delay_s: 1.0,
+            transition_s: 5.0,
+            hold_s: 2.0,
+            amplitude_rad: -0.9,
+        };
+        let mut m = Modulator::new(&c, p.clone()).unwrap();
+        m.set_start_ns(5_000_000_000);
+        for k in 0..1500u64 {
+            let t = 5_000_000_000 + k * 10_000_000;
+            let cmd = m.step(t).unwrap();
+            let want = p.at(k as f64 * 0.01);
+            assert!((cmd.intent_rad - want.angle_rad).abs() < 1e-12);
+            assert!((cmd.intent_rate_rad_per_s - want.rate_rad_per_s).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn after_a_stall_it_skips_to_the_grid_instead_of_bursting() {
+        let mut m = Modulator::new(&cfg(), IntentProfile::Constant { angle_rad: 0.0 }).unwrap();
+        assert!(m.step(0).is_some());
+        assert!(m.step(55_000_000).is_some(), "late: one update");
+        assert!(m.step(56_000_000).is_none(), "no burst of the missed ones");
+        assert!(m.step(60_000_000).is_some(), "back on the 10 ms grid");
+    }
+
+    struct Broken;
+    impl Policy for Broken {
+        fn update(&mut self, _: f64, _: f64, _: &RigState, _: f64) -> PolicyOutput {
+            PolicyOutput {
+                damping_nms_per_rad: f64::NAN,
+                ..PolicyOutput::default()
+            }
+        }
+        fn code(&self) -> PolicyCode {
+            PolicyCode::Nmpc
+        }
+    }
+
+    #[test]
+    fn a_policy_without_fresh_state_or_with_non_finite_output_falls_back_and_says_so() {
+        let c = cfg();
+        let mut m = Modulator::with_policy(&c, IntentProfile::Constant { angle_rad: 0.1 }, Box::new(Broken));
+        let stale = m.step(0).unwrap();
+        assert_eq!(stale.fallback, FallbackCode::StaleInput as u8);
+        assert_eq!(stale.stiffness_nm_per_rad, c.host.plant.fallback_stiffness_nm_per_rad);
+        m.on_rig_state(&RigState::default(), 5_000_000);
+        let nan = m.step(10_000_000).unwrap();
+        assert_eq!(nan.fallback, FallbackCode::NonFinite as u8);
+        nan.validate().unwrap();
+        let bad = RigState {
+            column_angle_rad: f64::INFINITY,
+            ..RigState::default()
+        };
+        m.on_rig_state(&bad, 11_000_000);
+        assert_eq!(m.rejected(), 1);
+    }
+}
