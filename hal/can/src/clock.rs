@@ -58,6 +58,98 @@ impl Clock for SimClock {
     }
 }
 
+/// What one [`Ticker::wait`] saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tick {
+    /// The deadline this tick was due at (CLOCK_MONOTONIC ns).
+    pub deadline_ns: u64,
+    /// How late the wake-up was, ns (0 if on time).
+    pub lateness_ns: u64,
+    /// Whole periods that were skipped before this tick because the thread woke too late.
+    pub skipped: u64,
+}
+
+/// An absolute-deadline periodic timer on CLOCK_MONOTONIC with an explicit missed-tick
+/// policy: **skip and count**. After a stall (this VM pauses for tens of ms now and then)
+/// the next deadline is the first one still in the future; the missed periods are counted,
+/// never delivered as a burst (`next = max(next + P, now)` rounded to the period grid).
+#[derive(Debug, Clone)]
+pub struct Ticker {
+    period_ns: u64,
+    next_ns: u64,
+    skipped_total: u64,
+    ticks: u64,
+}
+
+impl Ticker {
+    /// A ticker whose first deadline is one period from now. A zero period is taken as 1 ns.
+    pub fn new(period: std::time::Duration) -> Self {
+        let period_ns = u64::try_from(period.as_nanos()).unwrap_or(u64::MAX).max(1);
+        Self {
+            period_ns,
+            next_ns: monotonic_ns().saturating_add(period_ns),
+            skipped_total: 0,
+            ticks: 0,
+        }
+    }
+
+    /// Sleeps until the next deadline (clock_nanosleep with TIMER_ABSTIME, so lateness never
+    /// accumulates) and schedules the one after it.
+    pub fn wait(&mut self) -> Tick {
+        sleep_until_ns(self.next_ns);
+        let now = monotonic_ns();
+        let deadline = self.next_ns;
+        let lateness = now.saturating_sub(deadline);
+        let skipped = lateness / self.period_ns;
+        self.next_ns = deadline.saturating_add((skipped + 1).saturating_mul(self.period_ns));
+        self.skipped_total += skipped;
+        self.ticks += 1;
+        Tick {
+            deadline_ns: deadline,
+            lateness_ns: lateness,
+            skipped,
+        }
+    }
+
+    /// The timer's period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Periods skipped since the start.
+    pub fn skipped_total(&self) -> u64 {
+        self.skipped_total
+    }
+
+    /// Ticks delivered since the start.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (returns at once if it has).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; the remaining-time pointer may be null with
+        // TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -78,5 +170,21 @@ mod tests {
         assert_eq!(d.now_ns(), 1_000_005);
         d.set_ns(42);
         assert_eq!(c.now_ns(), 42);
+    }
+
+    #[test]
+    fn ticker_skips_and_counts_missed_periods_instead_of_bursting() {
+        let mut t = Ticker::new(std::time::Duration::from_millis(1));
+        t.wait();
+        // Stall for ~5.5 periods: the next wait must not return five times at once.
+        std::thread::sleep(std::time::Duration::from_micros(5_500));
+        let tick = t.wait();
+        assert!(tick.skipped >= 4, "{tick:?}");
+        assert!(t.skipped_total() >= tick.skipped);
+        // The next deadline lies in the future and on the period grid of the first one.
+        let next = t.wait();
+        assert_eq!((next.deadline_ns - tick.deadline_ns) % t.period_ns(), 0);
+        assert!(next.deadline_ns > tick.deadline_ns);
+        assert_eq!(t.ticks(), 3);
     }
 }
