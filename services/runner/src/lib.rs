@@ -1,0 +1,223 @@
+//! The whole rig in one process, in lock-step.
+//!
+//! One step of the rig is five phases, always in this order, at simulated time `t_k = k·P`
+//! (P = `host.plant.period_s`, the 1 kHz loop):
+//!
+//! | phase | service | reads | writes |
+//! |---|---|---|---|
+//! | 0 | emulated hardware | CAN frames sent in earlier steps | sensor and motor-state frames stamped `t_k` |
+//! | 1 | `sensors` | this step's frames | [`SensorSample`] |
+//! | 2 | `plant` | this step's sample, the newest impedance command and motor status | [`MotorCommandRequest`], [`RigState`] |
+//! | 3 | `motor-driver` | this step's request and frames | MotorCommand frame, [`MotorStatus`] |
+//! | 4 | `modulator` | this step's rig state | [`ImpedanceCommand`] when due |
+//!
+//! The multi-process lock-step run (the `rig` supervisor with its processes) runs exactly
+//! these phases, one process each, through the virtual bus and iceoryx2 with a barrier after
+//! every phase; so both produce the same [`RigState`] stream for the same scenario and seed.
+//! Sequence numbers are set here as the IPC writers set them (0, 1, 2, ... per topic).
+
+use rig_can::CanFrame;
+use rig_config::{ConfigError, RigConfig, Scenario};
+use rig_contract::{ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SensorSample};
+use rig_emu::{DriverScenario, EmuError, Hardware, Truth};
+use rig_modulator::{Modulator, ModulatorError};
+use rig_motor_driver::MotorDriver;
+use rig_plant::PlantLoop;
+use rig_sensors::Sensors;
+
+/// The lock-step phases, in order. Phase numbers are the index.
+pub const PHASES: [rig_contract::ServiceId; 5] = [
+    rig_contract::ServiceId::Emulator,
+    rig_contract::ServiceId::Sensors,
+    rig_contract::ServiceId::Plant,
+    rig_contract::ServiceId::MotorDriver,
+    rig_contract::ServiceId::Modulator,
+];
+
+/// Why a run could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The scenario's configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The emulated hardware could not be built.
+    #[error(transparent)]
+    Emu(#[from] EmuError),
+    /// The 1 kHz loop could not be built.
+    #[error("plant: {0}")]
+    Plant(String),
+    /// The modulator could not be built.
+    #[error(transparent)]
+    Modulator(#[from] ModulatorError),
+}
+
+/// Everything one step produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRecord {
+    /// The sensor sample of this step.
+    pub sample: SensorSample,
+    /// The 1 kHz loop's output.
+    pub state: RigState,
+    /// The loop's motor request.
+    pub request: MotorCommandRequest,
+    /// The motor driver's status.
+    pub motor: MotorStatus,
+    /// The modulator's command, when one was due this step.
+    pub impedance: Option<ImpedanceCommand>,
+    /// The emulated hardware's true state after this step.
+    pub truth: Truth,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Seqs {
+    sample: u64,
+    request: u64,
+    motor: u64,
+    state: u64,
+    impedance: u64,
+}
+
+fn next(seq: &mut u64) -> u64 {
+    let s = *seq;
+    *seq += 1;
+    s
+}
+
+/// The rig in one process.
+#[derive(Debug)]
+pub struct InProcessRig {
+    cfg: RigConfig,
+    hw: Hardware,
+    sensors: Sensors,
+    plant: PlantLoop,
+    motor_driver: MotorDriver,
+    modulator: Modulator,
+    step_ns: u64,
+    step: u64,
+    steps_total: u64,
+    to_emulator: Vec<CanFrame>,
+    frames: Vec<CanFrame>,
+    pending_impedance: Option<ImpedanceCommand>,
+    pending_motor: Option<MotorStatus>,
+    seqs: Seqs,
+}
+
+impl InProcessRig {
+    /// Builds the rig of a scenario: its preset with overrides, its driver and automation.
+    pub fn new(scenario: &Scenario) -> Result<Self, RunError> {
+        let cfg = scenario.rig_config(&scenario.name)?;
+        Self::with_config(cfg, scenario)
+    }
+
+    /// Builds the rig of a scenario with an explicit configuration (e.g. a changed policy).
+    pub fn with_config(cfg: RigConfig, scenario: &Scenario) -> Result<Self, RunError> {
+        let hw = Hardware::new(&cfg, &DriverScenario::from_scenario(scenario))?;
+        let plant = PlantLoop::new(&cfg).map_err(|e| RunError::Plant(e.to_string()))?;
+        let mut modulator = Modulator::new(&cfg, scenario.automation.intent.clone())?;
+        modulator.set_start_ns(0);
+        let step_ns = hw.cycle_ns();
+        let steps_total = (scenario.duration_s * 1e9 / step_ns as f64).round() as u64;
+        Ok(Self {
+            sensors: Sensors::new(&cfg),
+            motor_driver: MotorDriver::new(&cfg),
+            plant,
+            modulator,
+            hw,
+            cfg,
+            step_ns,
+            step: 0,
+            steps_total,
+            to_emulator: Vec::with_capacity(8),
+            frames: Vec::with_capacity(16),
+            pending_impedance: None,
+            pending_motor: None,
+            seqs: Seqs::default(),
+        })
+    }
+
+    /// The run's configuration.
+    pub fn config(&self) -> &RigConfig {
+        &self.cfg
+    }
+
+    /// Steps in the scenario's duration.
+    pub fn steps_total(&self) -> u64 {
+        self.steps_total
+    }
+
+    /// Simulated time of the next step, ns.
+    pub fn time_ns(&self) -> u64 {
+        self.step * self.step_ns
+    }
+
+    /// The emulated hardware (its truth, the motor node's latches).
+    pub fn hardware(&self) -> &Hardware {
+        &self.hw
+    }
+
+    /// Runs one step (all five phases).
+    pub fn step(&mut self) -> StepRecord {
+        let t = self.time_ns();
+        // Phase 0: emulated hardware.
+        for f in self.to_emulator.drain(..) {
+            self.hw.receive(&f);
+        }
+        self.frames.clear();
+        let frames = &mut self.frames;
+        self.hw.tick(&mut |f| frames.push(f.with_timestamp(t)));
+        // Phase 1: sensors.
+        for f in &self.frames {
+            self.sensors.on_frame(f);
+        }
+        let mut sample = self.sensors.sample(t);
+        sample.stamp.seq = next(&mut self.seqs.sample);
+        // Phase 2: plant. Rejected inputs are counted by the loop and never used.
+        let _ = self.plant.on_sensor_sample(&sample, t);
+        if let Some(c) = self.pending_impedance.take() {
+            let _ = self.plant.on_impedance(&c, t);
+        }
+        if let Some(m) = self.pending_motor.take() {
+            self.plant.on_motor_status(&m, t);
+        }
+        let out = self.plant.step(t);
+        let mut request = out.request;
+        request.stamp.seq = next(&mut self.seqs.request);
+        let mut state = out.state;
+        state.stamp.seq = next(&mut self.seqs.state);
+        // Phase 3: motor driver.
+        let _ = self.motor_driver.on_request(&request, t);
+        for f in &self.frames {
+            self.motor_driver.on_frame(f);
+        }
+        let md = self.motor_driver.step(t);
+        self.to_emulator.push(md.frame.with_timestamp(t));
+        let mut motor = md.status;
+        motor.stamp.seq = next(&mut self.seqs.motor);
+        self.pending_motor = Some(motor);
+        // Phase 4: modulator.
+        self.modulator.on_rig_state(&state, t);
+        let impedance = self.modulator.step(t).map(|mut c| {
+            c.stamp.seq = next(&mut self.seqs.impedance);
+            c
+        });
+        self.pending_impedance = impedance;
+        self.step += 1;
+        StepRecord {
+            sample,
+            state,
+            request,
+            motor,
+            impedance,
+            truth: *self.hw.truth(),
+        }
+    }
+
+    /// Runs the scenario to its end, handing every step to `sink`.
+    pub fn run(&mut self, mut sink: impl FnMut(&StepRecord)) -> u64 {
+        while self.step < self.steps_total {
+            let r = self.step();
+            sink(&r);
+        }
+        self.step
+    }
+}
