@@ -136,7 +136,12 @@ impl Nmpc {
 impl Validate for Nmpc {
     fn validate(&self, c: &mut Checker) {
         c.int_range("horizon_steps", self.horizon_steps, 1, 1000);
-        c.int_range("control_horizon_steps", self.control_horizon_steps, 1, self.horizon_steps.max(1));
+        c.int_range(
+            "control_horizon_steps",
+            self.control_horizon_steps,
+            1,
+            self.horizon_steps.max(1),
+        );
         c.range("sample_time_s", self.sample_time_s, 1e-4, 1.0);
         c.int_range("max_iterations", self.max_iterations, 1, 200);
         c.positive("kkt_tolerance", self.kkt_tolerance);
@@ -160,7 +165,13 @@ impl Validate for Nmpc {
         c.range("zeta_per_s", self.zeta_per_s, 1e-3, 1e6);
         c.int_range("init_max_newton", self.init_max_newton, 1, 1000);
         c.positive("divergence_kkt_norm", self.divergence_kkt_norm);
-        c.non_negative("fallback_damping_nms_per_rad", self.fallback_damping_nms_per_rad);
-        c.non_negative("fallback_stiffness_nm_per_rad", self.fallback_stiffness_nm_per_rad);
+        c.non_negative(
+            "fallback_damping_nms_per_rad",
+            self.fallback_damping_nms_per_rad,
+        );
+        c.non_negative(
+            "fallback_stiffness_nm_per_rad",
+            self.fallback_stiffness_nm_per_rad,
+        );
     }
 }

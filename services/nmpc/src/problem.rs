@@ -1,0 +1,602 @@
+//! The impedance-modulation OCP of seed Eq. 2.7-2.19 as an [`OcpProblem`] for rig-cgmres
+//! (docs/nmpc.md §3-6).
+//!
+//! One type covers both variants: [`ImpedanceProblem<Q, NX>`] carries `Q` copies of the
+//! reduced mechanics, one per Gauss-Hermite node of the driver's `(B_H, K_H)`, and one shared
+//! `Z_A` (which the uncertainty does not reach: Eq. 2.3b has no `Z_H` in it). `NX = 2Q + 2`:
+//!
+//! ```text
+//! x = [θ_1 … θ_Q, θ̇_1 … θ̇_Q, B_A, K_A],    u = [Γ_bA, Γ_kA, s_1, s_2, μ_1, μ_2]
+//! ```
+//!
+//! * [`NominalProblem`] (`Q = 1`, the node `ξ = 0`): the deterministic problem.
+//! * [`PcProblem2`] (`Q = 9`) and [`PcProblem3`] (`Q = 16`): the polynomial-chaos surrogate
+//!   of order 2 and 3 (seed Eq. 2.13-2.14).
+//!
+//! Stage cost (Eq. 2.7 with `‖·‖_w` read as `½ w (·)²`, expectations by PC, `G = PᵀP`):
+//!
+//! ```text
+//! ℓ(x, t) = ½ w_1 E[(θ − θ_H)²] + ½ w_2 E[(θ − θ_A)²] + ½ w_3 E[τ_T²]
+//!         = ½ w_1 e_Hᵀ G e_H + ½ w_2 e_Aᵀ G e_A + ½ w_3 τᵀ G τ        (node vectors)
+//! L = ℓ + ½ R (Γ_bA² + Γ_kA²) − r_s (s_1 + s_2),     φ(x_N) = Δτ ℓ(x_N, t_N)
+//! C_i = g_i(x_k, u_k) − s_i² = 0,   g_1 = E[B_A⁺] − κ √(Var[B_A⁺] + ε²),  g_2 likewise (K_A)
+//! ```
+//!
+//! so that the costs run over `x_1 … x_N` (seed Eq. 2.12's `j = 1 … N_p`, plus the constant
+//! `ℓ(x_0)`), and each constraint bounds the impedance *after* the stage's input
+//! (`B_A⁺ = e^{αΔτ} B_A + ((e^{αΔτ}−1)/α) β Γ_bA`), which puts `Γ_A` into `∂C/∂u` and keeps
+//! `F_U` non-singular. Nominal: `κ = 0`. Dynamics are the discrete map of
+//! [`crate::model`], handed to the solver as `f = (Φ(x, u) − x)/Δτ` so that its forward-Euler
+//! rollout reproduces `Φ` exactly; `∂H/∂x = ℓ_x + μᵀC_x + (Φ_xᵀλ − λ)/Δτ` is the exact
+//! discrete adjoint. This requires the solver's `Δτ = T/N` to equal the model's step: use a
+//! fixed horizon `T = N·T_s` (the [`crate::Modulator`] does).
+
+use rig_cgmres::{OcpCost, OcpProblem};
+use rig_config::{RigConfig, SchemeWeights};
+
+use crate::NmpcError;
+use crate::model::{Exo, ReducedModel};
+use crate::pc::PcRule;
+use crate::preview::Table;
+
+/// Stage unknowns per stage: `[Γ_bA, Γ_kA, s_1, s_2, μ_1, μ_2]`.
+pub const NU: usize = 6;
+
+/// The deterministic problem (one node at `ξ = 0`).
+pub type NominalProblem = ImpedanceProblem<1, 4>;
+/// The PC problem of order 2 (3×3 Gauss-Hermite nodes, 6 Hermite terms).
+pub type PcProblem2 = ImpedanceProblem<9, 20>;
+/// The PC problem of order 3 (4×4 nodes, 10 terms).
+pub type PcProblem3 = ImpedanceProblem<16, 34>;
+
+/// What the modulator measures (or estimates) at each update.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// θ_SW.
+    pub wheel_angle_rad: f64,
+    /// θ̇_SW.
+    pub wheel_rate_rad_per_s: f64,
+    /// θ_S.
+    pub column_angle_rad: f64,
+    /// θ̇_S.
+    pub column_rate_rad_per_s: f64,
+    /// Current `[B_A, K_A]`.
+    pub z_a: [f64; 2],
+}
+
+impl Measurement {
+    /// A measurement of a rigid wheel-column (θ_SW = θ_S).
+    pub fn rigid(theta: f64, omega: f64, z_a: [f64; 2]) -> Self {
+        Self {
+            wheel_angle_rad: theta,
+            wheel_rate_rad_per_s: omega,
+            column_angle_rad: theta,
+            column_rate_rad_per_s: omega,
+            z_a,
+        }
+    }
+
+    fn is_finite(&self) -> bool {
+        [
+            self.wheel_angle_rad,
+            self.wheel_rate_rad_per_s,
+            self.column_angle_rad,
+            self.column_rate_rad_per_s,
+            self.z_a[0],
+            self.z_a[1],
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+    }
+}
+
+/// Weights and penalties of the problem (named fields of `[nmpc]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProblemSettings {
+    /// `[w_1, w_2, w_3]`.
+    pub weights: [f64; 3],
+    /// `R`, the input penalty.
+    pub input_penalty: f64,
+    /// `r_s`, the slack reward.
+    pub slack_penalty: f64,
+    /// Cantelli `κ = √(p/(1−p))`; used only by the PC variant.
+    pub kappa: f64,
+    /// `ε` of `√(Var + ε²)`.
+    pub epsilon: f64,
+    /// Prediction stages `N` (sizes the parameter tables).
+    pub horizon_steps: usize,
+}
+
+impl ProblemSettings {
+    /// From `[nmpc]` of a (validated) configuration, with the weights of the scheme in force.
+    pub fn from_config(cfg: &RigConfig) -> Self {
+        let n = &cfg.nmpc;
+        let w = n.weights();
+        Self {
+            weights: [w.track_driver, w.track_automation, w.differential_torque],
+            input_penalty: n.input_penalty,
+            slack_penalty: n.slack_penalty,
+            kappa: n.cantelli_kappa(),
+            epsilon: n.chance_epsilon,
+            horizon_steps: usize::try_from(n.horizon_steps).unwrap_or(usize::MAX),
+        }
+    }
+}
+
+/// The impedance-modulation problem with `Q` PC nodes and `NX = 2Q + 2` states (module
+/// docs). Parameters (intents, driver impedance, weights) are set between updates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImpedanceProblem<const Q: usize, const NX: usize> {
+    model: ReducedModel,
+    rule: PcRule<Q>,
+    w: [f64; 3],
+    r: f64,
+    r_s: f64,
+    kappa: f64,
+    epsilon: f64,
+    backoff: f64,
+    /// `[θ_H, θ_A, τ_V]` over the horizon.
+    intents: Table<3>,
+    /// `[B̄_H, K̄_H, σ_B, σ_K]` over the horizon.
+    driver: Table<4>,
+}
+
+impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
+    /// Builds the problem. `Q` must be 1, 9 or 16 and `NX = 2Q + 2`; weights and penalties
+    /// finite, weights `≥ 0`, penalties `> 0`, horizon `≥ 1`.
+    pub fn new(model: ReducedModel, s: ProblemSettings) -> Result<Self, NmpcError> {
+        if NX != 2 * Q + 2 {
+            return Err(NmpcError::InvalidConfig("NX must equal 2Q + 2"));
+        }
+        let rule = PcRule::<Q>::new().ok_or(NmpcError::InvalidConfig("Q must be 1, 9 or 16"))?;
+        Self::check_weights(s.weights)?;
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !(pos(s.input_penalty) && pos(s.slack_penalty) && pos(s.epsilon)) {
+            return Err(NmpcError::InvalidConfig(
+                "input penalty, slack penalty and ε must be finite and > 0",
+            ));
+        }
+        if !(s.kappa.is_finite() && s.kappa >= 0.0) {
+            return Err(NmpcError::InvalidConfig("κ must be finite and >= 0"));
+        }
+        if s.horizon_steps == 0 || s.horizon_steps > 100_000 {
+            return Err(NmpcError::InvalidConfig(
+                "horizon_steps must be in [1, 100000]",
+            ));
+        }
+        let cap = s.horizon_steps + 2;
+        let mut p = Self {
+            model,
+            rule,
+            w: s.weights,
+            r: s.input_penalty,
+            r_s: s.slack_penalty,
+            kappa: s.kappa,
+            epsilon: s.epsilon,
+            backoff: 0.0,
+            intents: Table::new(cap, model.dt, [0.0; 3]),
+            driver: Table::new(cap, model.dt, [0.0; 4]),
+        };
+        p.backoff = p.chance_backoff();
+        Ok(p)
+    }
+
+    /// From a (validated) configuration: the reduced model, `[nmpc]`'s settings, and the
+    /// driver's configured mean and σ as the initial impedance estimate (held constant).
+    pub fn from_config(cfg: &RigConfig) -> Result<Self, NmpcError> {
+        let model = ReducedModel::from_config(cfg)?;
+        let mut p = Self::new(model, ProblemSettings::from_config(cfg))?;
+        let d = &cfg.driver;
+        p.set_driver_impedance(
+            0.0,
+            [d.mean_damping_nms_per_rad, d.mean_stiffness_nm_per_rad],
+            [d.damping_sigma_nms_per_rad, d.stiffness_sigma_nm_per_rad],
+            None,
+        )?;
+        Ok(p)
+    }
+
+    fn check_weights(w: [f64; 3]) -> Result<(), NmpcError> {
+        if w.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            Ok(())
+        } else {
+            Err(NmpcError::InvalidConfig("weights must be finite and >= 0"))
+        }
+    }
+
+    /// The Cantelli back-off `κ √(Var[Z_A⁺] + ε²)` of the PC variant; 0 for the nominal
+    /// problem. `Var[Z_A⁺] = 0`: `Z_A` obeys Eq. 2.3b, which the uncertain `Z_H` does not
+    /// enter, and `Γ_A` is one open-loop sequence for all realisations (docs/nmpc.md §4).
+    pub fn chance_backoff(&self) -> f64 {
+        if Q == 1 {
+            0.0
+        } else {
+            let var_za = 0.0;
+            self.kappa * (var_za + self.epsilon * self.epsilon).sqrt()
+        }
+    }
+
+    /// The reduced model.
+    pub fn model(&self) -> &ReducedModel {
+        &self.model
+    }
+
+    /// The PC rule (nodes, weights, projection).
+    pub fn rule(&self) -> &PcRule<Q> {
+        &self.rule
+    }
+
+    /// `[w_1, w_2, w_3]` in force.
+    pub fn weights(&self) -> [f64; 3] {
+        self.w
+    }
+
+    /// Sets the weights in force (e.g. on a change of scheme).
+    pub fn set_weights(&mut self, w: &SchemeWeights) -> Result<(), NmpcError> {
+        let w = [w.track_driver, w.track_automation, w.differential_torque];
+        Self::check_weights(w)?;
+        self.w = w;
+        Ok(())
+    }
+
+    /// Predicted intents as samples at `t0 + j·T_s` (`θ_H`, `θ_A`; a shorter slice is held
+    /// at its last value) and a constant road torque `τ_V`. Rates are the slopes between
+    /// samples. Non-finite or empty input is rejected and leaves the parameters unchanged.
+    pub fn set_intents(
+        &mut self,
+        t0: f64,
+        theta_h: &[f64],
+        theta_a: &[f64],
+        tau_v: f64,
+    ) -> Result<(), NmpcError> {
+        let tv = [tau_v];
+        if self.intents.fill_from(t0, [theta_h, theta_a, &tv]) {
+            Ok(())
+        } else {
+            Err(NmpcError::NonFiniteInput("intents"))
+        }
+    }
+
+    /// Predicted `[θ_H, θ_A, τ_V]` from a function of time, sampled at `t0 + j·T_s`.
+    pub fn set_intents_with(
+        &mut self,
+        t0: f64,
+        f: impl FnMut(f64) -> [f64; 3],
+    ) -> Result<(), NmpcError> {
+        if self.intents.fill_with(t0, f) {
+            Ok(())
+        } else {
+            Err(NmpcError::NonFiniteInput("intents"))
+        }
+    }
+
+    /// The driver's impedance estimate at `t0`: mean `[B̄_H, K̄_H]`, standard deviations
+    /// `[σ_B, σ_K]`, and the driver's command `Γ_H` (`None`: the estimate is held). Over the
+    /// horizon the mean follows Eq. 2.3a without noise, `Z̄(t) = Z_∞ + (Z̄ − Z_∞) e^{α(t−t0)}`
+    /// with `Z_∞ = −β Γ_H / α`, and σ decays as `e^{α(t−t0)}` (initial-value uncertainty).
+    pub fn set_driver_impedance(
+        &mut self,
+        t0: f64,
+        mean: [f64; 2],
+        sigma: [f64; 2],
+        gamma_h: Option<[f64; 2]>,
+    ) -> Result<(), NmpcError> {
+        if !(mean.iter().all(|v| v.is_finite())
+            && sigma.iter().all(|v| v.is_finite() && *v >= 0.0)
+            && gamma_h.is_none_or(|g| g.iter().all(|v| v.is_finite())))
+        {
+            return Err(NmpcError::NonFiniteInput("driver impedance"));
+        }
+        let (a, b) = (self.model.alpha_h, self.model.beta_h);
+        let z_inf = match gamma_h {
+            None => mean,
+            Some(g) => [-b[0] * g[0] / a[0], -b[1] * g[1] / a[1]],
+        };
+        let ok = self.driver.fill_with(t0, |t| {
+            let dt = t - t0;
+            let (e0, e1) = ((a[0] * dt).exp(), (a[1] * dt).exp());
+            [
+                z_inf[0] + (mean[0] - z_inf[0]) * e0,
+                z_inf[1] + (mean[1] - z_inf[1]) * e1,
+                sigma[0] * e0,
+                sigma[1] * e1,
+            ]
+        });
+        if ok {
+            Ok(())
+        } else {
+            Err(NmpcError::NonFiniteInput("driver impedance"))
+        }
+    }
+
+    /// The driver's predicted mean `[B̄_H, K̄_H]` and σ `[σ_B, σ_K]` at time `t` (as
+    /// interpolated from the table set by [`Self::set_driver_impedance`]).
+    pub fn driver_impedance_at(&self, t: f64) -> ([f64; 2], [f64; 2]) {
+        let (dv, _) = self.driver.at(t);
+        ([dv[0], dv[1]], [dv[2], dv[3]])
+    }
+
+    /// The exogenous signals of node `q` at time `t`.
+    #[inline]
+    pub fn node_exo(&self, t: f64, q: usize) -> Exo {
+        let (iv, ir) = self.intents.at(t);
+        let (dv, _) = self.driver.at(t);
+        let xi = self.rule.nodes[q.min(Q - 1)];
+        Exo {
+            theta_h: iv[0],
+            theta_h_rate: ir[0],
+            theta_a: iv[1],
+            theta_a_rate: ir[1],
+            tau_v: iv[2],
+            b_h: dv[0] + dv[2] * xi[0],
+            k_h: dv[1] + dv[3] * xi[1],
+        }
+    }
+
+    #[inline]
+    fn exo_parts(&self, t: f64) -> ([f64; 3], [f64; 3], [f64; 4]) {
+        let (iv, ir) = self.intents.at(t);
+        let (dv, _) = self.driver.at(t);
+        (iv, ir, dv)
+    }
+
+    #[inline]
+    fn exo_of(&self, iv: &[f64; 3], ir: &[f64; 3], dv: &[f64; 4], q: usize) -> Exo {
+        let xi = self.rule.nodes[q];
+        Exo {
+            theta_h: iv[0],
+            theta_h_rate: ir[0],
+            theta_a: iv[1],
+            theta_a_rate: ir[1],
+            tau_v: iv[2],
+            b_h: dv[0] + dv[2] * xi[0],
+            k_h: dv[1] + dv[3] * xi[1],
+        }
+    }
+
+    /// The problem state for a measurement: every node starts at the inertia-weighted
+    /// angle and rate `(J_w θ_SW + J_c θ_S)/J` (the rigid-body coordinate of the reduction;
+    /// the torsion mode is orthogonal to it). `None` if the measurement is not finite.
+    pub fn state_from(&self, m: &Measurement) -> Option<[f64; NX]> {
+        if !m.is_finite() {
+            return None;
+        }
+        let (jw, jc) = (self.model.j_wheel, self.model.j_column);
+        let ij = 1.0 / self.model.inertia();
+        let theta = (jw * m.wheel_angle_rad + jc * m.column_angle_rad) * ij;
+        let omega = (jw * m.wheel_rate_rad_per_s + jc * m.column_rate_rad_per_s) * ij;
+        let mut x = [0.0; NX];
+        for q in 0..Q {
+            x[q] = theta;
+            x[Q + q] = omega;
+        }
+        x[2 * Q] = m.z_a[0];
+        x[2 * Q + 1] = m.z_a[1];
+        Some(x)
+    }
+
+    /// Continuous-time derivative of the state (the reduced model's ODE), for
+    /// `Cgmres::update_with_state_derivative` (seed Alg. 2's `ẋ`).
+    pub fn state_derivative(&self, t: f64, x: &[f64; NX], u: &[f64; NU]) -> [f64; NX] {
+        let (iv, ir, dv) = self.exo_parts(t);
+        let z_a = [x[2 * Q], x[2 * Q + 1]];
+        let mut d = [0.0; NX];
+        for q in 0..Q {
+            let e = self.exo_of(&iv, &ir, &dv, q);
+            d[q] = x[Q + q];
+            d[Q + q] = self.model.acceleration(x[q], x[Q + q], z_a, &e);
+        }
+        let (a, b) = (self.model.alpha_a, self.model.beta_a);
+        d[2 * Q] = a[0] * z_a[0] + b[0] * u[0];
+        d[2 * Q + 1] = a[1] * z_a[1] + b[1] * u[1];
+        d
+    }
+
+    /// One step of the discrete prediction map `x⁺ = Φ(t, x, u)`.
+    pub fn step(&self, t: f64, x: &[f64; NX], u: &[f64; NU]) -> [f64; NX] {
+        let mut out = *x;
+        let (iv, ir, dv) = self.exo_parts(t + 0.5 * self.model.dt);
+        let z_a = [x[2 * Q], x[2 * Q + 1]];
+        for q in 0..Q {
+            let e = self.exo_of(&iv, &ir, &dv, q);
+            let (th, om) = self.model.step_mech(x[q], x[Q + q], z_a, &e);
+            out[q] = th;
+            out[Q + q] = om;
+        }
+        let z = self.model.step_impedance(z_a, [u[0], u[1]]);
+        out[2 * Q] = z[0];
+        out[2 * Q + 1] = z[1];
+        out
+    }
+
+    /// PC mean and variance of the predicted angle θ (`c_0`, `Σ_{k≥1} c_k²`).
+    pub fn angle_moments(&self, x: &[f64; NX]) -> (f64, f64) {
+        let mut th = [0.0; Q];
+        th.copy_from_slice(&x[..Q]);
+        self.rule.moments(&th)
+    }
+
+    /// PC mean and variance of the quasi-static sensor torque τ_T at `(t, x)`.
+    pub fn torque_moments(&self, t: f64, x: &[f64; NX]) -> (f64, f64) {
+        let (iv, ir, dv) = self.exo_parts(t);
+        let z_a = [x[2 * Q], x[2 * Q + 1]];
+        let mut tau = [0.0; Q];
+        for (q, tq) in tau.iter_mut().enumerate() {
+            let e = self.exo_of(&iv, &ir, &dv, q);
+            *tq = self.model.sensor_torque(x[q], x[Q + q], z_a, &e).0;
+        }
+        self.rule.moments(&tau)
+    }
+
+    /// The constraint functions `g = (E[B_A⁺] − backoff, E[K_A⁺] − backoff)` of a stage;
+    /// the solver enforces `g_i = s_i² ≥ 0`.
+    pub fn constraint_values(&self, x: &[f64; NX], u: &[f64; NU]) -> [f64; 2] {
+        let z = self
+            .model
+            .step_impedance([x[2 * Q], x[2 * Q + 1]], [u[0], u[1]]);
+        [z[0] - self.backoff, z[1] - self.backoff]
+    }
+
+    /// A stage guess that holds `Z_A`: `Γ_A = −αZ_A/β`, slacks at `√g`, multipliers making
+    /// the slack rows vanish.
+    pub fn stage_guess(&self, z_a: [f64; 2]) -> [f64; NU] {
+        let g = self.model.holding_input(z_a);
+        let s = [
+            (z_a[0] - self.backoff).max(1e-4).sqrt(),
+            (z_a[1] - self.backoff).max(1e-4).sqrt(),
+        ];
+        [
+            g[0],
+            g[1],
+            s[0],
+            s[1],
+            -self.r_s / (2.0 * s[0]),
+            -self.r_s / (2.0 * s[1]),
+        ]
+    }
+
+    /// State part of the stage cost `ℓ(x, t)` and its gradient.
+    #[inline]
+    fn state_cost(&self, t: f64, x: &[f64; NX], grad: &mut [f64; NX]) -> f64 {
+        let (iv, ir, dv) = self.exo_parts(t);
+        let [w1, w2, w3] = self.w;
+        let z_a = [x[2 * Q], x[2 * Q + 1]];
+        let mut tau = [0.0; Q];
+        let mut dtau = [[0.0; 4]; Q];
+        for q in 0..Q {
+            let e = self.exo_of(&iv, &ir, &dv, q);
+            let (v, d) = self.model.sensor_torque(x[q], x[Q + q], z_a, &e);
+            tau[q] = v;
+            dtau[q] = d;
+        }
+        let g = &self.rule.gram;
+        let qw = &self.rule.weights;
+        let (th_h, th_a) = (iv[0], iv[1]);
+        let lin = w1 * th_h + w2 * th_a;
+        let mut val_th = 0.0;
+        let mut val_tau = 0.0;
+        let mut lin_th = 0.0;
+        let (mut g_ba, mut g_ka) = (0.0, 0.0);
+        for a in 0..Q {
+            let (mut gth, mut gtau) = (0.0, 0.0);
+            for b in 0..Q {
+                gth += g[a][b] * x[b];
+                gtau += g[a][b] * tau[b];
+            }
+            val_th += x[a] * gth;
+            val_tau += tau[a] * gtau;
+            lin_th += qw[a] * x[a];
+            let y = w3 * gtau;
+            grad[a] = (w1 + w2) * gth - lin * qw[a] + y * dtau[a][0];
+            grad[Q + a] = y * dtau[a][1];
+            g_ba += y * dtau[a][2];
+            g_ka += y * dtau[a][3];
+        }
+        grad[2 * Q] = g_ba;
+        grad[2 * Q + 1] = g_ka;
+        0.5 * ((w1 + w2) * val_th - 2.0 * lin * lin_th
+            + w1 * th_h * th_h
+            + w2 * th_a * th_a
+            + w3 * val_tau)
+    }
+}
+
+impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q, NX> {
+    #[inline]
+    fn dynamics(&self, t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
+        let h = self.model.dt;
+        let ih = 1.0 / h;
+        let (iv, ir, dv) = self.exo_parts(t + 0.5 * h);
+        let z_a = [x[2 * Q], x[2 * Q + 1]];
+        for q in 0..Q {
+            let e = self.exo_of(&iv, &ir, &dv, q);
+            let (th, om) = self.model.step_mech(x[q], x[Q + q], z_a, &e);
+            dx[q] = (th - x[q]) * ih;
+            dx[Q + q] = (om - x[Q + q]) * ih;
+        }
+        let z = self.model.step_impedance(z_a, [u[0], u[1]]);
+        dx[2 * Q] = (z[0] - z_a[0]) * ih;
+        dx[2 * Q + 1] = (z[1] - z_a[1]) * ih;
+    }
+
+    fn hx(&self, t: f64, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hx: &mut [f64; NX]) {
+        let mut hu = [0.0; NU];
+        self.hx_hu(t, x, u, lambda, hx, &mut hu);
+    }
+
+    fn hu(&self, _t: f64, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hu: &mut [f64; NU]) {
+        let ih = 1.0 / self.model.dt;
+        let (_, gain) = self.model.impedance_map();
+        let g = self.constraint_values(x, u);
+        hu[0] = self.r * u[0] + (lambda[2 * Q] * ih + u[4]) * gain[0];
+        hu[1] = self.r * u[1] + (lambda[2 * Q + 1] * ih + u[5]) * gain[1];
+        hu[2] = -self.r_s - 2.0 * u[4] * u[2];
+        hu[3] = -self.r_s - 2.0 * u[5] * u[3];
+        hu[4] = g[0] - u[2] * u[2];
+        hu[5] = g[1] - u[3] * u[3];
+    }
+
+    #[inline]
+    fn hx_hu(
+        &self,
+        t: f64,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        lambda: &[f64; NX],
+        hx: &mut [f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        let h = self.model.dt;
+        let ih = 1.0 / h;
+        self.state_cost(t, x, hx);
+        let (iv, ir, dv) = self.exo_parts(t + 0.5 * h);
+        let z_a = [x[2 * Q], x[2 * Q + 1]];
+        let (mut s_ba, mut s_ka) = (0.0, 0.0);
+        for q in 0..Q {
+            let e = self.exo_of(&iv, &ir, &dv, q);
+            let (th, om) = self.model.step_mech(x[q], x[Q + q], z_a, &e);
+            let a = self.model.adjoint_mech(
+                x[q],
+                x[Q + q],
+                th,
+                om,
+                z_a,
+                &e,
+                [lambda[q], lambda[Q + q]],
+            );
+            hx[q] += (a[0] - lambda[q]) * ih;
+            hx[Q + q] += (a[1] - lambda[Q + q]) * ih;
+            s_ba += a[2];
+            s_ka += a[3];
+        }
+        let (decay, _) = self.model.impedance_map();
+        let (lb, lk) = (lambda[2 * Q], lambda[2 * Q + 1]);
+        hx[2 * Q] += (lb * decay[0] + s_ba - lb) * ih + u[4] * decay[0];
+        hx[2 * Q + 1] += (lk * decay[1] + s_ka - lk) * ih + u[5] * decay[1];
+        self.hu(t, x, u, lambda, hu);
+    }
+
+    fn terminal_gradient(&self, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
+        self.state_cost(t, x, phix);
+        let h = self.model.dt;
+        for v in phix.iter_mut() {
+            *v *= h;
+        }
+    }
+}
+
+impl<const Q: usize, const NX: usize> OcpCost<NX, NU> for ImpedanceProblem<Q, NX> {
+    fn stage_lagrangian(&self, t: f64, x: &[f64; NX], u: &[f64; NU]) -> f64 {
+        let mut grad = [0.0; NX];
+        let g = self.constraint_values(x, u);
+        self.state_cost(t, x, &mut grad) + 0.5 * self.r * (u[0] * u[0] + u[1] * u[1])
+            - self.r_s * (u[2] + u[3])
+            + u[4] * (g[0] - u[2] * u[2])
+            + u[5] * (g[1] - u[3] * u[3])
+    }
+
+    fn terminal_cost(&self, t: f64, x: &[f64; NX]) -> f64 {
+        let mut grad = [0.0; NX];
+        self.model.dt * self.state_cost(t, x, &mut grad)
+    }
+}
