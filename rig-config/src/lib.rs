@@ -18,10 +18,10 @@
 
 mod error;
 pub mod host;
-pub mod presets;
-mod scenario;
 mod nmpc;
+pub mod presets;
 mod profile;
+mod scenario;
 mod sections;
 mod validate;
 
@@ -74,18 +74,21 @@ impl RigConfig {
     /// or `preset:NAME`). A top-level `preset = "NAME"` key starts from that preset and lets
     /// the text override any key of it.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Parse {
-            file: origin.to_string(),
-            message: e.to_string(),
-        })?;
+        let mut table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Parse {
+                    file: origin.to_string(),
+                    message: e.to_string(),
+                })?;
         let merged = match table.remove("preset") {
             None => table,
             Some(toml::Value::String(name)) => {
-                let base = presets::preset_table(&name).ok_or_else(|| ConfigError::UnknownPreset {
-                    file: origin.to_string(),
-                    name: name.clone(),
-                    known: presets::names().join(", "),
-                })??;
+                let base =
+                    presets::preset_table(&name).ok_or_else(|| ConfigError::UnknownPreset {
+                        file: origin.to_string(),
+                        name: name.clone(),
+                        known: presets::names().join(", "),
+                    })??;
                 let mut base = base;
                 merge(&mut base, table);
                 base

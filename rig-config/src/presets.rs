@@ -13,10 +13,22 @@
 use crate::ConfigError;
 
 const PRESETS: &[(&str, &str)] = &[
-    ("seed-ch2-assistive", include_str!("../presets/seed-ch2-assistive.toml")),
-    ("seed-ch2-active-safety", include_str!("../presets/seed-ch2-active-safety.toml")),
-    ("seed-ch4-assistive", include_str!("../presets/seed-ch4-assistive.toml")),
-    ("seed-ch4-active-safety", include_str!("../presets/seed-ch4-active-safety.toml")),
+    (
+        "seed-ch2-assistive",
+        include_str!("../presets/seed-ch2-assistive.toml"),
+    ),
+    (
+        "seed-ch2-active-safety",
+        include_str!("../presets/seed-ch2-active-safety.toml"),
+    ),
+    (
+        "seed-ch4-assistive",
+        include_str!("../presets/seed-ch4-assistive.toml"),
+    ),
+    (
+        "seed-ch4-active-safety",
+        include_str!("../presets/seed-ch4-active-safety.toml"),
+    ),
     ("rig-hardware", include_str!("../presets/rig-hardware.toml")),
 ];
 
@@ -42,10 +54,12 @@ fn preset_table_depth(name: &str, depth: usize) -> Option<Result<toml::Table, Co
     let text = preset_text(name)?;
     let origin = format!("preset:{name}");
     Some((|| {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Parse {
-            file: origin.clone(),
-            message: e.to_string(),
-        })?;
+        let mut table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Parse {
+                    file: origin.clone(),
+                    message: e.to_string(),
+                })?;
         match table.remove("preset") {
             None => Ok(table),
             Some(toml::Value::String(base)) if depth < 8 => {
@@ -61,7 +75,9 @@ fn preset_table_depth(name: &str, depth: usize) -> Option<Result<toml::Table, Co
             }
             Some(other) => Err(ConfigError::Parse {
                 file: origin.clone(),
-                message: format!("preset = {other}: not a preset name, or presets nest deeper than 8"),
+                message: format!(
+                    "preset = {other}: not a preset name, or presets nest deeper than 8"
+                ),
             }),
         }
     })())

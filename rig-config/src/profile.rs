@@ -230,7 +230,6 @@ fn piecewise(points: &[[f64; 2]], t: f64) -> Intent {
     }
 }
 
-
 impl Validate for IntentProfile {
     fn validate(&self, c: &mut Checker) {
         match self {

@@ -200,7 +200,10 @@ impl Scenario {
             table.insert(k.clone(), v.clone());
         }
         let text = toml::to_string(&table).map_err(|e| ConfigError::Serialize(e.to_string()))?;
-        RigConfig::from_toml_str(&text, &format!("{origin} (preset {} + [config])", self.preset))
+        RigConfig::from_toml_str(
+            &text,
+            &format!("{origin} (preset {} + [config])", self.preset),
+        )
     }
 
     /// The scheme in force at `t_s`.

@@ -18,7 +18,12 @@ pub struct RigSection {
 
 impl Validate for RigSection {
     fn validate(&self, c: &mut Checker) {
-        c.require(!self.name.is_empty(), "name", &self.name, "a non-empty string");
+        c.require(
+            !self.name.is_empty(),
+            "name",
+            &self.name,
+            "a non-empty string",
+        );
         c.require(
             is_identifier(&self.domain, 32),
             "domain",
@@ -70,7 +75,12 @@ impl Validate for BusSection {
                 name,
                 reader_queue_frames,
             } => {
-                c.require(is_identifier(name, 32), "name", name, "1-32 characters of [a-z0-9_-]");
+                c.require(
+                    is_identifier(name, 32),
+                    "name",
+                    name,
+                    "1-32 characters of [a-z0-9_-]",
+                );
                 c.int_range("reader_queue_frames", *reader_queue_frames, 16, 1 << 20);
             }
             BusSection::Socketcan { interface } => {
@@ -84,7 +94,12 @@ impl Validate for BusSection {
             BusSection::Socketcand { host, port, bus } => {
                 c.require(!host.is_empty(), "host", host, "a host name or address");
                 c.require(*port != 0, "port", port, "1-65535");
-                c.require(!bus.is_empty() && bus.len() < 16, "bus", bus, "a bus name of 1-15 characters");
+                c.require(
+                    !bus.is_empty() && bus.len() < 16,
+                    "bus",
+                    bus,
+                    "a bus name of 1-15 characters",
+                );
             }
         }
     }
@@ -133,13 +148,37 @@ impl Validate for Mechanics {
             1e-3,
             1e7,
         );
-        c.non_negative("torque_sensor_damping_nms_per_rad", self.torque_sensor_damping_nms_per_rad);
-        c.non_negative("column_damping_nms_per_rad", self.column_damping_nms_per_rad);
-        c.non_negative("column_stiffness_nm_per_rad", self.column_stiffness_nm_per_rad);
+        c.non_negative(
+            "torque_sensor_damping_nms_per_rad",
+            self.torque_sensor_damping_nms_per_rad,
+        );
+        c.non_negative(
+            "column_damping_nms_per_rad",
+            self.column_damping_nms_per_rad,
+        );
+        c.non_negative(
+            "column_stiffness_nm_per_rad",
+            self.column_stiffness_nm_per_rad,
+        );
         c.range("belt_ratio", self.belt_ratio, 0.01, 100.0);
-        c.range("wheel_angle_limit_rad", self.wheel_angle_limit_rad, 0.1, 50.0);
-        c.range("end_stop_stiffness_nm_per_rad", self.end_stop_stiffness_nm_per_rad, 0.0, 1e7);
-        c.range("end_stop_damping_nms_per_rad", self.end_stop_damping_nms_per_rad, 0.0, 1e5);
+        c.range(
+            "wheel_angle_limit_rad",
+            self.wheel_angle_limit_rad,
+            0.1,
+            50.0,
+        );
+        c.range(
+            "end_stop_stiffness_nm_per_rad",
+            self.end_stop_stiffness_nm_per_rad,
+            0.0,
+            1e7,
+        );
+        c.range(
+            "end_stop_damping_nms_per_rad",
+            self.end_stop_damping_nms_per_rad,
+            0.0,
+            1e5,
+        );
     }
 }
 
@@ -173,7 +212,10 @@ impl Validate for Motor {
         c.positive("inductance_h", self.inductance_h);
         c.positive("torque_constant_nm_per_a", self.torque_constant_nm_per_a);
         c.positive("back_emf_v_s_per_rad", self.back_emf_v_s_per_rad);
-        c.non_negative("viscous_friction_nms_per_rad", self.viscous_friction_nms_per_rad);
+        c.non_negative(
+            "viscous_friction_nms_per_rad",
+            self.viscous_friction_nms_per_rad,
+        );
         c.range("supply_voltage_v", self.supply_voltage_v, 1.0, 60.0);
         c.range("pwm_frequency_hz", self.pwm_frequency_hz, 100.0, 100_000.0);
         c.range("current_limit_a", self.current_limit_a, 0.1, 200.0);
@@ -227,14 +269,23 @@ impl Validate for Driver {
         c.non_negative("mean_damping_nms_per_rad", self.mean_damping_nms_per_rad);
         c.non_negative("mean_stiffness_nm_per_rad", self.mean_stiffness_nm_per_rad);
         c.non_negative("damping_sigma_nms_per_rad", self.damping_sigma_nms_per_rad);
-        c.non_negative("stiffness_sigma_nm_per_rad", self.stiffness_sigma_nm_per_rad);
+        c.non_negative(
+            "stiffness_sigma_nm_per_rad",
+            self.stiffness_sigma_nm_per_rad,
+        );
         c.negative("alpha_damping_per_s", self.alpha_damping_per_s);
         c.negative("alpha_stiffness_per_s", self.alpha_stiffness_per_s);
         c.finite("beta_damping", self.beta_damping);
         c.finite("beta_stiffness", self.beta_stiffness);
         c.non_negative("damping_noise_per_sqrt_s", self.damping_noise_per_sqrt_s);
-        c.non_negative("stiffness_noise_per_sqrt_s", self.stiffness_noise_per_sqrt_s);
-        c.non_negative("grip_force_at_zero_stiffness_n", self.grip_force_at_zero_stiffness_n);
+        c.non_negative(
+            "stiffness_noise_per_sqrt_s",
+            self.stiffness_noise_per_sqrt_s,
+        );
+        c.non_negative(
+            "grip_force_at_zero_stiffness_n",
+            self.grip_force_at_zero_stiffness_n,
+        );
         c.non_negative(
             "grip_force_per_stiffness_n_rad_per_nm",
             self.grip_force_per_stiffness_n_rad_per_nm,
@@ -242,7 +293,12 @@ impl Validate for Driver {
         c.range("intent_delay_s", self.intent_delay_s, 0.0, 1e6);
         c.range("intent_transition_s", self.intent_transition_s, 1e-3, 1e6);
         c.range("intent_hold_s", self.intent_hold_s, 0.0, 1e6);
-        c.range("intent_amplitude_rad", self.intent_amplitude_rad, -50.0, 50.0);
+        c.range(
+            "intent_amplitude_rad",
+            self.intent_amplitude_rad,
+            -50.0,
+            50.0,
+        );
     }
 }
 
@@ -268,8 +324,14 @@ pub struct Automation {
 
 impl Validate for Automation {
     fn validate(&self, c: &mut Checker) {
-        c.non_negative("initial_damping_nms_per_rad", self.initial_damping_nms_per_rad);
-        c.non_negative("initial_stiffness_nm_per_rad", self.initial_stiffness_nm_per_rad);
+        c.non_negative(
+            "initial_damping_nms_per_rad",
+            self.initial_damping_nms_per_rad,
+        );
+        c.non_negative(
+            "initial_stiffness_nm_per_rad",
+            self.initial_stiffness_nm_per_rad,
+        );
         c.negative("alpha_damping_per_s", self.alpha_damping_per_s);
         c.negative("alpha_stiffness_per_s", self.alpha_stiffness_per_s);
         c.finite("beta_damping", self.beta_damping);
@@ -304,8 +366,18 @@ pub struct Sensors {
 
 impl Validate for Sensors {
     fn validate(&self, c: &mut Checker) {
-        c.int_range("encoder_pulses_per_rev", self.encoder_pulses_per_rev, 1, 1 << 20);
-        c.int_range("encoder_edges_per_pulse", self.encoder_edges_per_pulse, 1, 4);
+        c.int_range(
+            "encoder_pulses_per_rev",
+            self.encoder_pulses_per_rev,
+            1,
+            1 << 20,
+        );
+        c.int_range(
+            "encoder_edges_per_pulse",
+            self.encoder_edges_per_pulse,
+            1,
+            4,
+        );
         c.range("torque_range_nm", self.torque_range_nm, 0.1, 1000.0);
         c.positive("torque_resolution_nm", self.torque_resolution_nm);
         c.non_negative("torque_noise_nm", self.torque_noise_nm);
@@ -341,7 +413,10 @@ impl Validate for Nodes {
         c.range("heartbeat_cycle_s", self.heartbeat_cycle_s, 0.01, 10.0);
         c.int_range("motor_watchdog_cycles", self.motor_watchdog_cycles, 1, 1000);
         c.range("motor_duty_limit", self.motor_duty_limit, 0.0, 1.0);
-        c.positive("motor_duty_rate_limit_per_s", self.motor_duty_rate_limit_per_s);
+        c.positive(
+            "motor_duty_rate_limit_per_s",
+            self.motor_duty_rate_limit_per_s,
+        );
         c.int_range("emulator_substeps", self.emulator_substeps, 1, 1000);
     }
 }
@@ -375,8 +450,14 @@ impl Validate for Vehicle {
         c.positive("cg_to_front_axle_m", self.cg_to_front_axle_m);
         c.positive("cg_to_rear_axle_m", self.cg_to_rear_axle_m);
         c.range("steering_ratio", self.steering_ratio, 1.0, 100.0);
-        c.positive("front_cornering_stiffness_n_per_rad", self.front_cornering_stiffness_n_per_rad);
-        c.positive("rear_cornering_stiffness_n_per_rad", self.rear_cornering_stiffness_n_per_rad);
+        c.positive(
+            "front_cornering_stiffness_n_per_rad",
+            self.front_cornering_stiffness_n_per_rad,
+        );
+        c.positive(
+            "rear_cornering_stiffness_n_per_rad",
+            self.rear_cornering_stiffness_n_per_rad,
+        );
         c.range("speed_m_per_s", self.speed_m_per_s, 0.5, 60.0);
     }
 }
@@ -416,7 +497,12 @@ impl Validate for Grip {
             self.calibration_max_n,
             "finite and > calibration_min_n",
         );
-        c.require(!self.levels.is_empty(), "levels", self.levels.len(), "at least one level");
+        c.require(
+            !self.levels.is_empty(),
+            "levels",
+            self.levels.len(),
+            "at least one level",
+        );
         let mut prev = 0.0;
         for (i, l) in self.levels.iter().enumerate() {
             c.section(&format!("levels[{i}]"), |c| {
@@ -432,7 +518,12 @@ impl Validate for Grip {
             prev = l.upper;
         }
         if let Some(last) = self.levels.last() {
-            c.require(last.upper == 1.0, "levels", last.upper, "the last level's upper bound = 1");
+            c.require(
+                last.upper == 1.0,
+                "levels",
+                last.upper,
+                "the last level's upper bound = 1",
+            );
         }
     }
 }

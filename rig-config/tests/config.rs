@@ -1,5 +1,7 @@
 //! Loading, presets and validation errors of the rig's configuration.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use rig_config::{BusSection, ConfigError, RigConfig, presets};
 use std::io::Write;
 
@@ -36,8 +38,20 @@ fn presets_carry_the_seed_tables() {
     // Table 2.1: mode-dependent values.
     assert_eq!(a.automation.beta_stiffness, 0.1);
     assert_eq!(s.automation.beta_stiffness, 1.0);
-    assert_eq!((a.driver.mean_damping_nms_per_rad, a.driver.mean_stiffness_nm_per_rad), (0.5, 1.0));
-    assert_eq!((s.driver.mean_damping_nms_per_rad, s.driver.mean_stiffness_nm_per_rad), (0.1, 0.1));
+    assert_eq!(
+        (
+            a.driver.mean_damping_nms_per_rad,
+            a.driver.mean_stiffness_nm_per_rad
+        ),
+        (0.5, 1.0)
+    );
+    assert_eq!(
+        (
+            s.driver.mean_damping_nms_per_rad,
+            s.driver.mean_stiffness_nm_per_rad
+        ),
+        (0.1, 0.1)
+    );
     // Table 4.1.
     let h = RigConfig::preset("seed-ch4-assistive").unwrap();
     let l = RigConfig::preset("seed-ch4-active-safety").unwrap();
@@ -51,7 +65,12 @@ fn presets_carry_the_seed_tables() {
     // Table 3.1: the real rig's belt and bus.
     let hw = RigConfig::preset("rig-hardware").unwrap();
     assert_eq!(hw.mechanics.belt_ratio, 4.8);
-    assert_eq!(hw.bus, BusSection::Socketcan { interface: "can0".into() });
+    assert_eq!(
+        hw.bus,
+        BusSection::Socketcan {
+            interface: "can0".into()
+        }
+    );
     // §3.2.3's five grip levels.
     assert_eq!(a.grip.levels.len(), 5);
     assert_eq!(a.grip.levels[4].damping_nms_per_rad, 1.0);
@@ -59,12 +78,16 @@ fn presets_carry_the_seed_tables() {
 
 #[test]
 fn out_of_range_value_names_file_key_value_and_range() {
-    let text = "preset = \"seed-ch2-assistive\"\n[mechanics]\ntorque_sensor_stiffness_nm_per_rad = -5.0\n";
+    let text =
+        "preset = \"seed-ch2-assistive\"\n[mechanics]\ntorque_sensor_stiffness_nm_per_rad = -5.0\n";
     let err = RigConfig::from_toml_str(text, "my-rig.toml").unwrap_err();
     let msg = err.to_string();
     assert!(matches!(err, ConfigError::Invalid { .. }), "{msg}");
     assert!(msg.contains("my-rig.toml"), "{msg}");
-    assert!(msg.contains("mechanics.torque_sensor_stiffness_nm_per_rad"), "{msg}");
+    assert!(
+        msg.contains("mechanics.torque_sensor_stiffness_nm_per_rad"),
+        "{msg}"
+    );
     assert!(msg.contains("-5"), "{msg}");
     assert!(msg.contains("[0.001, 10000000]"), "{msg}");
     assert_eq!(err.issues().len(), 1);
@@ -75,13 +98,22 @@ fn every_invalid_value_is_reported_not_only_the_first() {
     let text = "preset = \"seed-ch2-assistive\"\n[motor]\nresistance_ohm = 0.0\n[automation]\nalpha_damping_per_s = 1.0\n[rig]\ndomain = \"Has Spaces\"\n";
     let err = RigConfig::from_toml_str(text, "x.toml").unwrap_err();
     let keys: Vec<_> = err.issues().iter().map(|i| i.key.as_str()).collect();
-    assert_eq!(keys, ["rig.domain", "motor.resistance_ohm", "automation.alpha_damping_per_s"]);
+    assert_eq!(
+        keys,
+        [
+            "rig.domain",
+            "motor.resistance_ohm",
+            "automation.alpha_damping_per_s"
+        ]
+    );
 }
 
 #[test]
 fn mistyped_value_names_file_and_key() {
     let text = "preset = \"seed-ch2-assistive\"\n[mechanics]\nbelt_ratio = \"four\"\n";
-    let msg = RigConfig::from_toml_str(text, "typo.toml").unwrap_err().to_string();
+    let msg = RigConfig::from_toml_str(text, "typo.toml")
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("typo.toml"), "{msg}");
     assert!(msg.contains("belt_ratio"), "{msg}");
 }
@@ -89,14 +121,21 @@ fn mistyped_value_names_file_and_key() {
 #[test]
 fn unknown_key_is_rejected_with_its_name() {
     let text = "preset = \"seed-ch2-assistive\"\n[mechanics]\nbelt_ration = 2.0\n";
-    let msg = RigConfig::from_toml_str(text, "typo.toml").unwrap_err().to_string();
+    let msg = RigConfig::from_toml_str(text, "typo.toml")
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("belt_ration"), "{msg}");
 }
 
 #[test]
 fn unknown_preset_lists_the_known_ones() {
-    let msg = RigConfig::from_toml_str("preset = \"nope\"", "p.toml").unwrap_err().to_string();
-    assert!(msg.contains("\"nope\"") && msg.contains("seed-ch2-assistive"), "{msg}");
+    let msg = RigConfig::from_toml_str("preset = \"nope\"", "p.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("\"nope\"") && msg.contains("seed-ch2-assistive"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -111,7 +150,10 @@ fn missing_section_without_preset_is_an_error_naming_it() {
 fn switching_the_bus_backend_does_not_inherit_the_other_backends_keys() {
     let text = "preset = \"seed-ch2-assistive\"\n[bus]\nbackend = \"socketcand\"\nhost = \"127.0.0.1\"\nport = 29536\nbus = \"can0\"\n";
     let cfg = RigConfig::from_toml_str(text, "remote.toml").unwrap();
-    assert!(matches!(cfg.bus, BusSection::Socketcand { port: 29536, .. }));
+    assert!(matches!(
+        cfg.bus,
+        BusSection::Socketcand { port: 29536, .. }
+    ));
 }
 
 #[test]
@@ -120,13 +162,22 @@ fn load_reads_a_file_and_names_it_in_errors() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("rig.toml");
     let mut f = std::fs::File::create(&path).unwrap();
-    writeln!(f, "preset = \"rig-hardware\"\n[nodes]\nmotor_watchdog_cycles = 0").unwrap();
+    writeln!(
+        f,
+        "preset = \"rig-hardware\"\n[nodes]\nmotor_watchdog_cycles = 0"
+    )
+    .unwrap();
     drop(f);
     let msg = RigConfig::load(&path).unwrap_err().to_string();
     assert!(msg.contains(&path.display().to_string()), "{msg}");
     assert!(msg.contains("nodes.motor_watchdog_cycles = 0"), "{msg}");
-    let missing = RigConfig::load(&dir.join("absent.toml")).unwrap_err().to_string();
-    assert!(missing.contains("absent.toml") && missing.contains("cannot read"), "{missing}");
+    let missing = RigConfig::load(&dir.join("absent.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        missing.contains("absent.toml") && missing.contains("cannot read"),
+        "{missing}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -163,6 +214,9 @@ fn show_error_messages() {
         "preset = \"seed-ch2-assistive\"\n[mechanics]\nbelt_ration = 2.0\n",
         "preset = \"seed-ch2-assistive\"\n[motor]\nresistance_ohm = 0.0\n",
     ] {
-        println!("{}\n", RigConfig::from_toml_str(text, "example.toml").unwrap_err());
+        println!(
+            "{}\n",
+            RigConfig::from_toml_str(text, "example.toml").unwrap_err()
+        );
     }
 }

@@ -1,5 +1,7 @@
 //! Scenario files: the shipped §2.4 cases load, resolve their config, and mean what they say.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use rig_config::{ClockMode, IntentProfile, Scenario, Scheme};
 
 #[test]
@@ -25,7 +27,10 @@ fn uncooperative_cases_oppose_the_drivers_intent_and_cooperative_ones_follow_it(
         for t in [0.5, 2.0, 4.0, 7.0, 9.5, 12.0] {
             let h = s.driver.intent.at(t).angle_rad;
             let a = s.automation.intent.at(t).angle_rad;
-            assert!((a - sign * h).abs() < 1e-12, "{name} at {t}: θ_A = {a}, θ_H = {h}");
+            assert!(
+                (a - sign * h).abs() < 1e-12,
+                "{name} at {t}: θ_A = {a}, θ_H = {h}"
+            );
         }
     }
     let s = Scenario::shipped("uncooperative-active-safety").unwrap();
@@ -47,14 +52,23 @@ fn four_modes_runs_the_four_interaction_modes_in_the_seeds_order() {
     for (t0, scheme, k, ratio) in expect {
         let t = t0 + 7.0; // the hold phase of Eq. 2.24 inside the segment
         assert_eq!(s.scheme_at(t), scheme, "scheme at {t}");
-        let z = s.driver.impedance.iter().rev().find(|z| z.at_s <= t).unwrap();
+        let z = s
+            .driver
+            .impedance
+            .iter()
+            .rev()
+            .find(|z| z.at_s <= t)
+            .unwrap();
         assert_eq!(z.stiffness_nm_per_rad, k, "Z̄_H at {t}");
         let h = s.driver.intent.at(t).angle_rad;
         assert!((h - 1.0).abs() < 1e-12, "θ_H holds W = 1 at {t}: {h}");
         assert!((s.automation.intent.at(t).angle_rad - ratio * h).abs() < 1e-12);
     }
     let cfg = s.rig_config("four-modes").unwrap();
-    assert_eq!(cfg.driver.stiffness_sigma_nm_per_rad, 0.0, "no uncertainty in Fig. 2.9");
+    assert_eq!(
+        cfg.driver.stiffness_sigma_nm_per_rad, 0.0,
+        "no uncertainty in Fig. 2.9"
+    );
 }
 
 #[test]
@@ -87,9 +101,17 @@ intent = { kind = "constant", angle_rad = 0.1 }
         .replace("duration_s = -1.0", "duration_s = 1.0")
         .replace("{ at_s = 2.0", "{ at_s = 0.5")
         .replace("stiffness_nm_per_rad = -0.1", "stiffness_nm_per_rad = 0.1")
-        .replace("clock = \"lock-step\"", "clock = \"lock-step\"\n[config]\nmechanics.belt_ratio = 0.0");
-    let msg = Scenario::from_toml_str(&bad_override, "o.toml").unwrap_err().to_string();
-    assert!(msg.contains("o.toml") && msg.contains("mechanics.belt_ratio"), "{msg}");
+        .replace(
+            "clock = \"lock-step\"",
+            "clock = \"lock-step\"\n[config]\nmechanics.belt_ratio = 0.0",
+        );
+    let msg = Scenario::from_toml_str(&bad_override, "o.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("o.toml") && msg.contains("mechanics.belt_ratio"),
+        "{msg}"
+    );
 }
 
 #[test]

@@ -3,6 +3,8 @@
 //! with the rig's DBC, sends a MotorCommand that the emulated motor node accepts, and one
 //! with a bad CRC that it rejects.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use rig_tests::{Proc, TestDomain, bin_path, python, workspace_root};
 use std::process::Command;
 use std::time::Duration;
@@ -12,8 +14,15 @@ fn python_can_drives_the_emulated_motor_node_through_socketcand() {
     let Some(py) = python() else { return };
     let domain = TestDomain::new("emu-py");
     let mut cmd = Command::new(bin_path("rig-emu"));
-    cmd.args(["--domain", domain.name(), "--socketcand-port", "0", "--status-every", "0"])
-        .args(["--duration", "60", "--hold-intent", "0.2"]);
+    cmd.args([
+        "--domain",
+        domain.name(),
+        "--socketcand-port",
+        "0",
+        "--status-every",
+        "0",
+    ])
+    .args(["--duration", "60", "--hold-intent", "0.2"]);
     let mut emu = Proc::spawn("rig-emu", cmd);
     let line = emu.wait_for_line("socketcand server on", Duration::from_secs(30));
     let port = line
@@ -33,9 +42,14 @@ fn python_can_drives_the_emulated_motor_node_through_socketcand() {
     println!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "python check failed");
     assert!(stdout.contains("emu_motor_check: OK"));
-    let status = emu.interrupt(Duration::from_secs(20)).expect("rig-emu exits on SIGINT");
+    let status = emu
+        .interrupt(Duration::from_secs(20))
+        .expect("rig-emu exits on SIGINT");
     let rest = emu.rest_of_stdout();
     print!("{rest}");
     assert!(status.success(), "rig-emu exit status {status}");
-    assert!(rest.contains("motor output zero"), "safe state reported on exit");
+    assert!(
+        rest.contains("motor output zero"),
+        "safe state reported on exit"
+    );
 }

@@ -61,7 +61,9 @@ impl AnyBus {
                 section,
                 VbusOptions::default().node_name(node_name).clock(clock),
             )?),
-            BusSection::Socketcan { interface } => AnyBus::SocketCan(SocketCanBus::open(interface)?),
+            BusSection::Socketcan { interface } => {
+                AnyBus::SocketCan(SocketCanBus::open(interface)?)
+            }
             BusSection::Socketcand { host, port, bus } => {
                 AnyBus::Socketcand(SocketcandClient::connect((host.as_str(), *port), bus)?)
             }

@@ -216,7 +216,10 @@ mod tests {
     #[test]
     fn data_frame_rejects_more_than_eight_bytes() {
         assert!(CanFrame::standard(0x100, &[0; 9]).is_none());
-        assert!(CanFrame::standard(0x800, &[0; 1]).is_none(), "11-bit id out of range");
+        assert!(
+            CanFrame::standard(0x800, &[0; 1]).is_none(),
+            "11-bit id out of range"
+        );
         let f = CanFrame::standard(0x123, &[1, 2, 3]).unwrap();
         assert_eq!(f.dlc(), 3);
         assert_eq!(f.data(), &[1, 2, 3]);
@@ -229,7 +232,9 @@ mod tests {
         assert!(r.is_remote_frame() && r.is_extended());
         assert_eq!(r.data(), &[] as &[u8]);
         assert_eq!(r.to_string(), "12345678#R");
-        assert!(CanFrame::from_raw_parts(0x2000_0000, true, FrameKind::Data, 0, [0; 8], 0).is_none());
+        assert!(
+            CanFrame::from_raw_parts(0x2000_0000, true, FrameKind::Data, 0, [0; 8], 0).is_none()
+        );
         assert!(CanFrame::from_raw_parts(0x7FF, false, FrameKind::Data, 9, [0; 8], 0).is_none());
     }
 }

@@ -10,9 +10,9 @@ mod any;
 mod bus;
 mod clock;
 mod frame;
-pub mod vbus;
 pub mod socketcan;
 pub mod socketcand;
+pub mod vbus;
 
 pub use any::{AnyBus, AnyBusError};
 pub use bus::{BusError, BusErrorKind, BusStats, CanBus};

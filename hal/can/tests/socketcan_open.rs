@@ -3,8 +3,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers outside #[test] fns
 
-use rig_can::socketcan::{SocketCanBus, SocketCanError, probe_socketcan};
 use rig_can::BusErrorKind;
+use rig_can::socketcan::{SocketCanBus, SocketCanError, probe_socketcan};
 
 const NO_SOCKETCAN: &str = "this kernel has no SocketCAN (socket(AF_CAN) failed: EAFNOSUPPORT); load the can/can-raw modules or use a kernel with CONFIG_CAN, or use the virtual bus (bus.backend = \"virtual\")";
 

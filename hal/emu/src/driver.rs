@@ -310,10 +310,10 @@ fn to_imp(z: [f64; 2]) -> Impedance {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::PI;
     use crate::rng::Rng;
     use proptest::prelude::*;
     use rig_config::RigConfig;
+    use std::f64::consts::PI;
 
     fn cfg() -> DriverConfig {
         RigConfig::preset("seed-ch2-assistive").unwrap().driver
@@ -437,7 +437,10 @@ mod tests {
             points: vec![[1.0, 0.0], [1.0, 1.0]],
         };
         let msg = bad.check("scenario.toml").unwrap_err().to_string();
-        assert!(msg.contains("scenario.toml") && msg.contains("points"), "{msg}");
+        assert!(
+            msg.contains("scenario.toml") && msg.contains("points"),
+            "{msg}"
+        );
         let bad = IntentProfile::PiecewiseLinear { points: vec![] };
         assert!(bad.check("t").is_err());
         let bad = IntentProfile::Eq2_24 {

@@ -6,7 +6,9 @@
 //! studies: there is no second implementation of the hardware's behaviour.
 
 use crate::driver::{DriverError, DriverSample, IntentProfile, SimDriver};
-use crate::nodes::{BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode, secs_to_ns};
+use crate::nodes::{
+    BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode, secs_to_ns,
+};
 use crate::physics::{BridgeCommand, Plant, PlantError, PlantInputs, PlantOutputs};
 use crate::rng::Rng;
 use rig_can::CanFrame;
@@ -171,8 +173,12 @@ impl Hardware {
                 out(f.with_timestamp(t));
             }
         };
-        self.steering
-            .tick(t, last.state.column_angle_rad, last.sensor_torque_nm, &mut emit);
+        self.steering.tick(
+            t,
+            last.state.column_angle_rad,
+            last.sensor_torque_nm,
+            &mut emit,
+        );
         self.grip.tick(t, self.driver.grip_force_n(), &mut emit);
         let bridge = self
             .motor

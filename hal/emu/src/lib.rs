@@ -22,11 +22,11 @@ pub mod sensors;
 pub mod shell;
 
 pub use driver::{DriverSample, Impedance, Intent, IntentProfile, SimDriver};
+pub use hardware::{DriverScenario, EmuError, Hardware, Truth};
+pub use nodes::{BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode};
 pub use physics::{
     BridgeCommand, EnergyLedger, EnergyTerms, Plant, PlantInputs, PlantOutputs, PlantParams,
     PlantState,
 };
-pub use hardware::{DriverScenario, EmuError, Hardware, Truth};
-pub use nodes::{BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode};
 pub use rng::Rng;
 pub use sensors::{Encoder, GripAdc, GripSample, TorqueReading, TorqueSensor};

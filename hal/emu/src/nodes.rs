@@ -8,8 +8,7 @@ use crate::sensors::{Encoder, GripAdc, TorqueSensor};
 use rig_config::RigConfig;
 use rig_protocol::{
     Checker, CounterGen, EStop, GripForce, GripStatus, Heartbeat, MotorCommand, MotorFaults,
-    MotorMode, MotorState, NmtState, Node, RawFrame, SteeringState, SteeringStatus, Verdict,
-    spec,
+    MotorMode, MotorState, NmtState, Node, RawFrame, SteeringState, SteeringStatus, Verdict, spec,
 };
 
 /// Nanoseconds per microsecond.
@@ -287,7 +286,11 @@ impl MotorNode {
             }
             mode => {
                 self.mode = mode;
-                self.target_duty = if mode == MotorMode::Duty { cmd.duty } else { 0.0 };
+                self.target_duty = if mode == MotorMode::Duty {
+                    cmd.duty
+                } else {
+                    0.0
+                };
             }
         }
         // The watchdog guards an active output only: Duty and Brake arm it, Disabled and
@@ -298,7 +301,13 @@ impl MotorNode {
     /// One fast cycle at `t_ns`: runs the watchdog, applies limits and slew, returns what
     /// the bridge does during the coming cycle, and emits MotorState (and the heartbeat)
     /// with the measured `current_a` of the cycle that just ended.
-    pub fn tick(&mut self, t_ns: u64, current_a: f64, overcurrent: bool, out: &mut impl FnMut(RawFrame)) -> BridgeOutput {
+    pub fn tick(
+        &mut self,
+        t_ns: u64,
+        current_a: f64,
+        overcurrent: bool,
+        out: &mut impl FnMut(RawFrame),
+    ) -> BridgeOutput {
         self.now_ns = self.now_ns.max(t_ns);
         // Watchdog: counts cycles without a usable command while armed.
         if !self.armed {
@@ -336,7 +345,11 @@ impl MotorNode {
         };
 
         let state = MotorState {
-            mode: if inhibited { MotorMode::Disabled } else { self.mode },
+            mode: if inhibited {
+                MotorMode::Disabled
+            } else {
+                self.mode
+            },
             applied_duty: self.applied.duty(),
             current_a,
             bus_voltage_v: self.supply_voltage_v,
@@ -351,7 +364,11 @@ impl MotorNode {
         };
         out(state.encode(self.counter.tick()));
         let errors = (self.counters.rejected.min(u64::from(u16::MAX))) as u16;
-        let nmt = if inhibited { NmtState::Stopped } else { NmtState::Operational };
+        let nmt = if inhibited {
+            NmtState::Stopped
+        } else {
+            NmtState::Operational
+        };
         if let Some(hb) = self.heartbeat.poll(t_ns, nmt, errors) {
             out(hb);
         }

@@ -2,6 +2,10 @@
 //! or kernel SocketCAN), with an optional socketcand server so python-can, cantools and
 //! SavvyCAN can watch the bus.
 //!
+//! Two clocks: [`run`] in real time, and [`run_lockstep`], phase 0 of the multi-process
+//! lock-step run (the `rig` supervisor's step requests drive the hardware on simulated time;
+//! see `rig_service` for the protocol).
+//!
 //! Missed-tick policy: the 1 kHz cycle runs on an absolute-deadline [`Ticker`]. After a stall
 //! the missed cycles are skipped and counted (the emulated hardware's time then runs behind
 //! the wall clock by the skipped cycles); they are never run as a burst, which would flood
@@ -13,6 +17,7 @@ use rig_can::socketcand::{ServerConfig, ServerHandle, SocketcandServer};
 use rig_can::vbus::{VbusOptions, VirtualBus};
 use rig_can::{BusError, CanBus, CanFrame, Ticker};
 use rig_config::{BusSection, ConfigError, RigConfig};
+use rig_service::{LiveStats, LockstepEvent, ServiceError, Shell};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -32,6 +37,27 @@ pub struct EmuOptions {
     pub duration: Option<Duration>,
     /// Print a status line this often; `None` prints none.
     pub status_every: Option<Duration>,
+    /// The driver of a scenario (`DriverScenario::from_scenario`); when set it replaces
+    /// `intent` and `seed`.
+    pub driver: Option<DriverScenario>,
+    /// Counters for the service heartbeat (cycles, frames sent), when run as a service.
+    pub stats: Option<Arc<LiveStats>>,
+}
+
+impl EmuOptions {
+    /// The driver scenario of the run: [`EmuOptions::driver`], else `intent` (or the seed's
+    /// Eq. 2.24 curve) with `seed`.
+    pub fn driver_scenario(&self) -> DriverScenario {
+        self.driver.clone().unwrap_or_else(|| DriverScenario {
+            intent: self
+                .intent
+                .clone()
+                .unwrap_or_else(|| IntentProfile::from_config(&self.config.driver)),
+            seed: self.seed,
+            road_torque_nm: 0.0,
+            impedance: Vec::new(),
+        })
+    }
 }
 
 /// Why the emulator stopped with an error.
@@ -60,6 +86,9 @@ pub enum ShellError {
     /// Ctrl-C handler could not be installed.
     #[error("cannot install the Ctrl-C handler: {0}")]
     Signal(String),
+    /// The service shell (IPC, lock-step protocol) failed.
+    #[error(transparent)]
+    Service(#[from] ServiceError),
 }
 
 /// Summary of a finished run.
@@ -80,16 +109,7 @@ pub struct RunSummary {
 /// Runs the emulator until `stop` is set, the duration ends, or the bus fails.
 pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, ShellError> {
     let cfg = &options.config;
-    let scenario = DriverScenario {
-        intent: options
-            .intent
-            .clone()
-            .unwrap_or_else(|| IntentProfile::from_config(&cfg.driver)),
-        seed: options.seed,
-        road_torque_nm: 0.0,
-        impedance: Vec::new(),
-    };
-    let hw = Hardware::new(cfg, &scenario)?;
+    let hw = Hardware::new(cfg, &options.driver_scenario())?;
     match &cfg.bus {
         BusSection::Virtual { name, .. } => {
             let domain = cfg.rig.domain.clone();
@@ -115,8 +135,12 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
                 Some(port) => {
                     let (d, n, q) = (domain.clone(), name.clone(), cfg.bus.clone());
                     Some(start_server(port, name, move || {
-                        VirtualBus::open_section(&d, &q, VbusOptions::default().node_name("socketcand"))
-                            .inspect_err(|e| tracing::error!("socketcand endpoint on {d}/{n}: {e}"))
+                        VirtualBus::open_section(
+                            &d,
+                            &q,
+                            VbusOptions::default().node_name("socketcand"),
+                        )
+                        .inspect_err(|e| tracing::error!("socketcand endpoint on {d}/{n}: {e}"))
                     })?)
                 }
                 None => None,
@@ -135,7 +159,9 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
             let server = match options.socketcand_port {
                 Some(port) => {
                     let iface = interface.clone();
-                    Some(start_server(port, interface, move || SocketCanBus::open(&iface))?)
+                    Some(start_server(port, interface, move || {
+                        SocketCanBus::open(&iface)
+                    })?)
                 }
                 None => None,
             };
@@ -157,7 +183,8 @@ where
         bus_name: bus_name.to_string(),
         ..ServerConfig::default()
     };
-    let handle = SocketcandServer::spawn(config, make).map_err(|e| ShellError::Server(e.to_string()))?;
+    let handle =
+        SocketcandServer::spawn(config, make).map_err(|e| ShellError::Server(e.to_string()))?;
     println!(
         "rig-emu: socketcand server on {} (bus {bus_name}): python-can `interface='socketcand', host='{}', port={}, channel='{bus_name}'`",
         handle.local_addr(),
@@ -206,6 +233,10 @@ fn drive<B: CanBus>(
         out.clear();
         hw.tick(&mut |f| out.push(f));
         summary.cycles += 1;
+        if let Some(s) = &options.stats {
+            s.iteration();
+            s.published(out.len() as u64);
+        }
         let mut failed = None;
         for f in &out {
             match bus.send(f) {
@@ -243,9 +274,103 @@ fn drive<B: CanBus>(
     }
     println!(
         "rig-emu: stopped after {} cycles ({} skipped after stalls); {} frames sent, {} received, {} send errors; motor output zero",
-        summary.cycles, summary.skipped, summary.frames_sent, summary.frames_received, summary.send_errors
+        summary.cycles,
+        summary.skipped,
+        summary.frames_sent,
+        summary.frames_received,
+        summary.send_errors
     );
     result.map(|()| summary)
+}
+
+/// The lock-step phase of the emulated hardware (`rig_runner::PHASES`).
+pub const LOCKSTEP_PHASE: u8 = 0;
+
+/// Phase 0 of the multi-process lock-step run, until the run's finish request or a stop:
+/// on each step request (the shell has set the bus's simulated clock to the step's time)
+/// the frames sent in earlier steps reach the nodes, then one fast cycle runs and its frames
+/// go on the bus stamped with the step's time, exactly as `rig_runner::InProcessRig` does.
+/// On the finish request, or SIGINT/SIGTERM, the hardware powers down (the motor node's
+/// output goes to zero and its last MotorState says so). Needs the virtual bus.
+pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, ShellError> {
+    let cfg = &options.config;
+    let mut hw = Hardware::new(cfg, &options.driver_scenario())?;
+    let BusSection::Virtual { name, .. } = &cfg.bus else {
+        return Err(ShellError::Backend(format!(
+            "{} (lock-step runs need the virtual bus)",
+            rig_service::describe_bus(&cfg.rig.domain, &cfg.bus)
+        )));
+    };
+    let domain = cfg.rig.domain.clone();
+    let bus_name = format!("virtual:{domain}/{name}");
+    let mut bus = VirtualBus::open_section(
+        &domain,
+        &cfg.bus,
+        VbusOptions::default()
+            .node_name("rig-emu")
+            .clock(shell.clock()),
+    )
+    .map_err(|e| ShellError::Bus {
+        bus: bus_name.clone(),
+        message: e.to_string(),
+    })?;
+    println!(
+        "rig-emu: emulated steering, grip and motor nodes on virtual bus {domain}/{name} ({}), lock-step phase {LOCKSTEP_PHASE}",
+        cfg.rig.name
+    );
+    let mut summary = RunSummary::default();
+    let mut out: Vec<CanFrame> = Vec::with_capacity(16);
+    let bus_err = |e: &dyn std::fmt::Display| ServiceError::Bus {
+        service: "rig-emu",
+        bus: bus_name.clone(),
+        message: e.to_string(),
+    };
+    shell.run_lockstep(LOCKSTEP_PHASE, |ev| {
+        loop {
+            match bus.try_recv() {
+                Ok(Some(f)) => {
+                    summary.frames_received += 1;
+                    hw.receive(&f);
+                }
+                Ok(None) => break,
+                Err(e) => return Err(bus_err(&e)),
+            }
+        }
+        out.clear();
+        match ev {
+            LockstepEvent::Step { step, t_ns } => {
+                if hw.time_ns() != t_ns {
+                    return Err(ServiceError::Lockstep {
+                        service: "rig-emu",
+                        reason: format!(
+                            "step {step} requested at t = {t_ns} ns, but the emulated hardware is at {} ns (steps of {} ns)",
+                            hw.time_ns(),
+                            hw.cycle_ns()
+                        ),
+                    });
+                }
+                hw.tick(&mut |f| out.push(f));
+                summary.cycles += 1;
+            }
+            LockstepEvent::Finish { .. } | LockstepEvent::Stop { .. } => {
+                hw.power_down(&mut |f| out.push(f));
+            }
+        }
+        for f in &out {
+            match bus.send(f) {
+                Ok(()) => summary.frames_sent += 1,
+                Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => return Err(bus_err(&e)),
+                Err(_) => summary.send_errors += 1,
+            }
+        }
+        shell.stats().published(out.len() as u64);
+        Ok(())
+    })?;
+    println!(
+        "rig-emu: stopped after {} lock-step cycles; {} frames sent, {} received, {} send errors; motor output zero",
+        summary.cycles, summary.frames_sent, summary.frames_received, summary.send_errors
+    );
+    Ok(summary)
 }
 
 fn print_status<B: CanBus>(hw: &Hardware, s: &RunSummary, bus: &B) {

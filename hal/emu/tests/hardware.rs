@@ -1,6 +1,8 @@
 //! The emulated nodes, frame for frame: rates, E2E, the motor node's acceptance of commands,
 //! limits, watchdog and e-stop latch, and the physics seen through the frames.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use rig_can::CanFrame;
 use rig_config::RigConfig;
 use rig_emu::{BridgeOutput, DriverScenario, Hardware, IntentProfile};
@@ -65,20 +67,38 @@ fn nodes_send_every_frame_at_its_rate_with_valid_e2e() {
         let (msg, counter) = decode_any(f.id(), f.data()).unwrap_or_else(|e| panic!("{f}: {e}"));
         if counter.is_some() {
             let spec = msg.spec();
-            let c = checkers.entry(f.raw_id()).or_insert_with(|| Checker::new(spec.id, 1));
+            let c = checkers
+                .entry(f.raw_id())
+                .or_insert_with(|| Checker::new(spec.id, 1));
             let v = c.check(f.data());
             assert!(matches!(v, Verdict::Initial | Verdict::Ok), "{f}: {v:?}");
         }
     }
-    assert_eq!(per_id[&u32::from(SteeringState::SPEC.id)], 1000, "steering state at 1 kHz");
-    assert_eq!(per_id[&u32::from(MotorState::SPEC.id)], 1000, "motor state at 1 kHz");
-    assert_eq!(per_id[&u32::from(rig_protocol::GripForce::SPEC.id)], 80, "grip at 80 Hz");
+    assert_eq!(
+        per_id[&u32::from(SteeringState::SPEC.id)],
+        1000,
+        "steering state at 1 kHz"
+    );
+    assert_eq!(
+        per_id[&u32::from(MotorState::SPEC.id)],
+        1000,
+        "motor state at 1 kHz"
+    );
+    assert_eq!(
+        per_id[&u32::from(rig_protocol::GripForce::SPEC.id)],
+        80,
+        "grip at 80 Hz"
+    );
     for node in [Node::Motor, Node::Steering, Node::Grip] {
         let id = u32::from(rig_protocol::spec::heartbeat_spec(node).id);
         assert_eq!(per_id[&id], 10, "{node:?} heartbeat at 10 Hz");
     }
     // Frames carry the simulated time of their cycle.
-    assert!(frames.windows(2).all(|w| w[0].timestamp_ns <= w[1].timestamp_ns));
+    assert!(
+        frames
+            .windows(2)
+            .all(|w| w[0].timestamp_ns <= w[1].timestamp_ns)
+    );
     assert_eq!(frames.last().unwrap().timestamp_ns, 999_000_000);
 }
 
@@ -96,7 +116,10 @@ fn with_the_motor_off_the_wheel_settles_at_the_drivers_fixed_intent() {
         .unwrap();
     let angle = s.angle_rad(cpr as u32);
     let lsb = std::f64::consts::TAU / cpr;
-    assert!((angle - 0.5).abs() <= 2.0 * lsb, "θ_S from the encoder = {angle}");
+    assert!(
+        (angle - 0.5).abs() <= 2.0 * lsb,
+        "θ_S from the encoder = {angle}"
+    );
     assert!(s.torque_nm.abs() < 0.03, "τ_T = {}", s.torque_nm);
     let truth = hw.truth();
     assert!((truth.plant.state.wheel_angle_rad - 0.5).abs() < 1e-3);
@@ -109,20 +132,32 @@ fn motor_node_accepts_valid_commands_with_its_own_limits_and_slew() {
     let mut hw = Hardware::new(&c, &hold(0.0)).unwrap();
     let mut tx = CounterGen::new();
     let cmd = |tx: &mut CounterGen, duty| {
-        to_can(MotorCommand { mode: MotorMode::Duty, duty }.encode(tx.tick()))
+        to_can(
+            MotorCommand {
+                mode: MotorMode::Duty,
+                duty,
+            }
+            .encode(tx.tick()),
+        )
     };
     // Ask for full duty: the node limits it to nodes.motor_duty_limit and slews.
     let frames = run(&mut hw, 20, |_| vec![cmd(&mut tx, 1.0)]);
     let step = c.nodes.motor_duty_rate_limit_per_s * c.nodes.fast_cycle_s;
     let applied = hw.truth().bridge.duty();
-    assert!((applied - (20.0 * step).min(c.nodes.motor_duty_limit)).abs() < 1e-9, "{applied}");
+    assert!(
+        (applied - (20.0 * step).min(c.nodes.motor_duty_limit)).abs() < 1e-9,
+        "{applied}"
+    );
     let frames2 = run(&mut hw, 200, |_| vec![cmd(&mut tx, 1.0)]);
     assert!((hw.truth().bridge.duty() - c.nodes.motor_duty_limit).abs() < 1e-12);
     let st = last_motor_state(&frames2);
     assert_eq!(st.mode, MotorMode::Duty);
     assert!((st.applied_duty - c.nodes.motor_duty_limit).abs() < 1e-4);
     assert!(!st.faults.watchdog_tripped && !st.faults.crc_error_seen);
-    assert!(hw.truth().plant.column_motor_torque_nm > 0.0, "positive duty, positive torque");
+    assert!(
+        hw.truth().plant.column_motor_torque_nm > 0.0,
+        "positive duty, positive torque"
+    );
     assert_eq!(hw.motor_counters().accepted, 220);
     drop(frames);
 }
@@ -132,15 +167,30 @@ fn motor_node_rejects_a_command_with_a_bad_crc() {
     let mut hw = Hardware::new(&cfg(), &hold(0.0)).unwrap();
     let mut tx = CounterGen::new();
     let good = |tx: &mut CounterGen| {
-        to_can(MotorCommand { mode: MotorMode::Duty, duty: 0.001 }.encode(tx.tick()))
+        to_can(
+            MotorCommand {
+                mode: MotorMode::Duty,
+                duty: 0.001,
+            }
+            .encode(tx.tick()),
+        )
     };
     run(&mut hw, 3, |_| vec![good(&mut tx)]);
     let before = hw.truth().bridge.duty();
-    let mut bad = to_can(MotorCommand { mode: MotorMode::Duty, duty: 0.9 }.encode(tx.tick()));
+    let mut bad = to_can(
+        MotorCommand {
+            mode: MotorMode::Duty,
+            duty: 0.9,
+        }
+        .encode(tx.tick()),
+    );
     bad.data_mut()[0] ^= 0x01; // corrupt the CRC byte
     let frames = run(&mut hw, 1, |_| vec![bad]);
     assert_eq!(hw.motor_counters().rejected, 1);
-    assert!((hw.truth().bridge.duty() - before).abs() < 1e-12, "bad command not applied");
+    assert!(
+        (hw.truth().bridge.duty() - before).abs() < 1e-12,
+        "bad command not applied"
+    );
     assert!(last_motor_state(&frames).faults.crc_error_seen);
 }
 
@@ -161,7 +211,11 @@ fn watchdog_zeroes_the_output_after_the_configured_missed_commands_and_latches()
             zero_at = Some(k);
         }
     }
-    assert_eq!(zero_at, Some(n), "safe state after exactly {n} missed cycles");
+    assert_eq!(
+        zero_at,
+        Some(n),
+        "safe state after exactly {n} missed cycles"
+    );
     assert!(hw.motor_node().watchdog_tripped());
     // Commands alone do not resume: the trip is latched.
     let frames = run(&mut hw, 10, |_| vec![cmd(MotorMode::Duty, 0.2)]);
@@ -183,11 +237,26 @@ fn any_estop_frame_latches_the_safe_state_until_cleared_after_quiet() {
     run(&mut hw, 20, |_| vec![cmd(MotorMode::Duty, 0.1)]);
     // Even a corrupted e-stop frame latches (fail-safe).
     let mut stop = to_can(
-        EStop { source: Node::Host, reason: EStopReason::SupervisorCommand, detail: 0 }.encode(es.tick()),
+        EStop {
+            source: Node::Host,
+            reason: EStopReason::SupervisorCommand,
+            detail: 0,
+        }
+        .encode(es.tick()),
     );
     stop.data_mut()[0] ^= 0xFF;
-    let frames = run(&mut hw, 1, |k| if k == 0 { vec![stop, cmd(MotorMode::Duty, 0.1)] } else { vec![] });
-    assert_eq!(hw.truth().bridge, BridgeOutput::Off, "zero output in the same cycle");
+    let frames = run(&mut hw, 1, |k| {
+        if k == 0 {
+            vec![stop, cmd(MotorMode::Duty, 0.1)]
+        } else {
+            vec![]
+        }
+    });
+    assert_eq!(
+        hw.truth().bridge,
+        BridgeOutput::Off,
+        "zero output in the same cycle"
+    );
     assert!(last_motor_state(&frames).faults.estop_latched);
     // ClearFaults within 100 ms of the e-stop does not clear it.
     run(&mut hw, 50, |_| vec![cmd(MotorMode::ClearFaults, 0.0)]);
@@ -202,7 +271,14 @@ fn any_estop_frame_latches_the_safe_state_until_cleared_after_quiet() {
 fn two_runs_with_the_same_seed_give_identical_frames_and_another_seed_does_not() {
     let scenario = DriverScenario::seed_default(&cfg());
     let frames = |seed| {
-        let mut hw = Hardware::new(&cfg(), &DriverScenario { seed, ..scenario.clone() }).unwrap();
+        let mut hw = Hardware::new(
+            &cfg(),
+            &DriverScenario {
+                seed,
+                ..scenario.clone()
+            },
+        )
+        .unwrap();
         run(&mut hw, 3000, |_| vec![])
     };
     let a = frames(1);
@@ -218,10 +294,16 @@ fn watchdog_is_disarmed_while_the_output_is_disabled() {
     let mut cmd = |mode, duty| to_can(MotorCommand { mode, duty }.encode(tx.tick()));
     run(&mut hw, 1, |_| vec![cmd(MotorMode::Disabled, 0.0)]);
     run(&mut hw, 10 * c.nodes.motor_watchdog_cycles, |_| vec![]);
-    assert!(!hw.motor_node().watchdog_tripped(), "no trip while nothing was asked of the bridge");
+    assert!(
+        !hw.motor_node().watchdog_tripped(),
+        "no trip while nothing was asked of the bridge"
+    );
     run(&mut hw, 1, |_| vec![cmd(MotorMode::Duty, 0.1)]);
     run(&mut hw, c.nodes.motor_watchdog_cycles, |_| vec![]);
-    assert!(hw.motor_node().watchdog_tripped(), "armed by a Duty command");
+    assert!(
+        hw.motor_node().watchdog_tripped(),
+        "armed by a Duty command"
+    );
 }
 
 #[test]
@@ -232,10 +314,19 @@ fn a_scenarios_impedance_schedule_moves_the_drivers_arm_impedance() {
     // Segment 1 (0-15 s): low Z̄_H = [0.1, 0.1]; segment 2 from 15 s: high [0.5, 1].
     run(&mut hw, 14_000, |_| vec![]);
     let z = hw.truth().driver.impedance;
-    assert!((z.stiffness_nm_per_rad - 0.1).abs() < 0.05, "low segment: {z:?}");
+    assert!(
+        (z.stiffness_nm_per_rad - 0.1).abs() < 0.05,
+        "low segment: {z:?}"
+    );
     run(&mut hw, 10_000, |_| vec![]);
     let z = hw.truth().driver.impedance;
     // α = −1 s⁻¹: after 9 s the step response is within e⁻⁹ of the target, plus noise.
-    assert!((z.stiffness_nm_per_rad - 1.0).abs() < 0.1, "high segment: {z:?}");
-    assert!((z.damping_nms_per_rad - 0.5).abs() < 0.1, "high segment: {z:?}");
+    assert!(
+        (z.stiffness_nm_per_rad - 1.0).abs() < 0.1,
+        "high segment: {z:?}"
+    );
+    assert!(
+        (z.damping_nms_per_rad - 0.5).abs() < 0.1,
+        "high segment: {z:?}"
+    );
 }

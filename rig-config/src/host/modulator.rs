@@ -26,6 +26,11 @@ pub struct ModulatorService {
 impl Validate for ModulatorService {
     fn validate(&self, c: &mut Checker) {
         c.range("period_s", self.period_s, 1e-4, 1.0);
-        c.range("rig_state_stale_after_s", self.rig_state_stale_after_s, 1e-4, 10.0);
+        c.range(
+            "rig_state_stale_after_s",
+            self.rig_state_stale_after_s,
+            1e-4,
+            10.0,
+        );
     }
 }

@@ -22,8 +22,18 @@ impl Validate for MotorDriverService {
     fn validate(&self, c: &mut Checker) {
         c.range("duty_limit", self.duty_limit, 0.0, 1.0);
         c.positive("duty_rate_limit_per_s", self.duty_rate_limit_per_s);
-        c.range("request_stale_after_s", self.request_stale_after_s, 1e-4, 1.0);
-        c.range("motor_state_stale_after_s", self.motor_state_stale_after_s, 1e-4, 1.0);
+        c.range(
+            "request_stale_after_s",
+            self.request_stale_after_s,
+            1e-4,
+            1.0,
+        );
+        c.range(
+            "motor_state_stale_after_s",
+            self.motor_state_stale_after_s,
+            1e-4,
+            1.0,
+        );
         c.range("command_period_s", self.command_period_s, 1e-4, 0.1);
     }
 }

@@ -39,11 +39,37 @@ pub struct PlantService {
 impl Validate for PlantService {
     fn validate(&self, c: &mut Checker) {
         c.range("period_s", self.period_s, 1e-4, 0.1);
-        c.range("rate_filter_cutoff_hz", self.rate_filter_cutoff_hz, 0.1, 10_000.0);
-        c.range("impedance_stale_after_s", self.impedance_stale_after_s, 1e-3, 10.0);
-        c.range("sensors_stale_after_s", self.sensors_stale_after_s, 1e-4, 1.0);
-        c.non_negative("fallback_damping_nms_per_rad", self.fallback_damping_nms_per_rad);
-        c.non_negative("fallback_stiffness_nm_per_rad", self.fallback_stiffness_nm_per_rad);
-        c.int_range("timing_publish_every_cycles", self.timing_publish_every_cycles, 1, 1_000_000);
+        c.range(
+            "rate_filter_cutoff_hz",
+            self.rate_filter_cutoff_hz,
+            0.1,
+            10_000.0,
+        );
+        c.range(
+            "impedance_stale_after_s",
+            self.impedance_stale_after_s,
+            1e-3,
+            10.0,
+        );
+        c.range(
+            "sensors_stale_after_s",
+            self.sensors_stale_after_s,
+            1e-4,
+            1.0,
+        );
+        c.non_negative(
+            "fallback_damping_nms_per_rad",
+            self.fallback_damping_nms_per_rad,
+        );
+        c.non_negative(
+            "fallback_stiffness_nm_per_rad",
+            self.fallback_stiffness_nm_per_rad,
+        );
+        c.int_range(
+            "timing_publish_every_cycles",
+            self.timing_publish_every_cycles,
+            1,
+            1_000_000,
+        );
     }
 }

@@ -16,7 +16,12 @@ pub struct SensorsService {
 
 impl Validate for SensorsService {
     fn validate(&self, c: &mut Checker) {
-        c.range("steering_stale_after_s", self.steering_stale_after_s, 1e-4, 1.0);
+        c.range(
+            "steering_stale_after_s",
+            self.steering_stale_after_s,
+            1e-4,
+            1.0,
+        );
         c.range("grip_stale_after_s", self.grip_stale_after_s, 1e-3, 10.0);
         c.int_range("max_counter_delta", self.max_counter_delta, 1, 14);
     }

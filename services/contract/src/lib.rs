@@ -3,6 +3,7 @@
 //! under the rig's domain ([`ipc`]), so that two rigs or two tests on one host never collide
 //! and no process can create a service differently.
 
+pub mod ipc;
 pub mod messages;
 pub mod topics;
 

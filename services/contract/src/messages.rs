@@ -58,7 +58,11 @@ pub enum InvalidMessage {
 }
 
 /// Checks one field; used by the `validate` methods.
-pub(crate) fn finite(message: &'static str, field: &'static str, value: f64) -> Result<(), InvalidMessage> {
+pub(crate) fn finite(
+    message: &'static str,
+    field: &'static str,
+    value: f64,
+) -> Result<(), InvalidMessage> {
     if value.is_finite() {
         Ok(())
     } else {
@@ -317,7 +321,13 @@ impl ImpedanceCommand {
     pub fn validate(&self) -> Result<(), InvalidMessage> {
         const M: &str = "ImpedanceCommand";
         in_range(M, "damping_nms_per_rad", self.damping_nms_per_rad, 0.0, 1e4)?;
-        in_range(M, "stiffness_nm_per_rad", self.stiffness_nm_per_rad, 0.0, 1e5)?;
+        in_range(
+            M,
+            "stiffness_nm_per_rad",
+            self.stiffness_nm_per_rad,
+            0.0,
+            1e5,
+        )?;
         in_range(M, "intent_rad", self.intent_rad, -100.0, 100.0)?;
         finite(M, "intent_rate_rad_per_s", self.intent_rate_rad_per_s)?;
         finite(M, "intent_accel_rad_per_s2", self.intent_accel_rad_per_s2)?;
@@ -415,7 +425,11 @@ impl LoopTiming {
     /// Adds one value (ns) to a log2-µs histogram.
     pub fn record(hist: &mut [u64; HISTOGRAM_BUCKETS], ns: u64) {
         let us = ns / 1_000;
-        let k = if us == 0 { 0 } else { (63 - us.leading_zeros()) as usize };
+        let k = if us == 0 {
+            0
+        } else {
+            (63 - us.leading_zeros()) as usize
+        };
         hist[k.min(HISTOGRAM_BUCKETS - 1)] += 1;
     }
 

@@ -10,6 +10,9 @@
 //! No IPC, no clock, no allocation per step: the process shell feeds [`Modulator::on_rig_state`]
 //! and calls [`Modulator::step`] every cycle of its own timer (or every lock-step step).
 
+/// The process shell (the service binary).
+pub mod process;
+
 use rig_config::host::ModulatorPolicy;
 use rig_config::{IntentProfile, RigConfig};
 use rig_contract::{FallbackCode, ImpedanceCommand, PolicyCode, RigState, Stamp};
@@ -113,7 +116,11 @@ impl Modulator {
     }
 
     /// The modulator with a given policy (the NMPC, a test policy).
-    pub fn with_policy(cfg: &RigConfig, intent: IntentProfile, policy: Box<dyn Policy + Send>) -> Self {
+    pub fn with_policy(
+        cfg: &RigConfig,
+        intent: IntentProfile,
+        policy: Box<dyn Policy + Send>,
+    ) -> Self {
         let m = &cfg.host.modulator;
         Self {
             policy,
@@ -183,7 +190,8 @@ impl Modulator {
         let intent = self.intent.at(t_s);
         // θ̈_A by a central difference of the profile (profiles give θ and θ̇ analytically).
         let h = 1e-3;
-        let accel = (self.intent.at(t_s + h).rate_rad_per_s - self.intent.at((t_s - h).max(0.0)).rate_rad_per_s)
+        let accel = (self.intent.at(t_s + h).rate_rad_per_s
+            - self.intent.at((t_s - h).max(0.0)).rate_rad_per_s)
             / (t_s + h - (t_s - h).max(0.0));
         let fresh = self
             .state
@@ -197,18 +205,31 @@ impl Modulator {
                 if ok {
                     (o, self.policy.code(), FallbackCode::None)
                 } else {
-                    (self.fallback_output(), self.policy.code(), FallbackCode::NonFinite)
+                    (
+                        self.fallback_output(),
+                        self.policy.code(),
+                        FallbackCode::NonFinite,
+                    )
                 }
             }
             // A fixed policy needs no state; any other falls back without a fresh one.
             None if self.policy.code() == PolicyCode::Fixed => {
-                let o = self.policy.update(t_s, dt_s, &RigState::default(), intent.angle_rad);
+                let o = self
+                    .policy
+                    .update(t_s, dt_s, &RigState::default(), intent.angle_rad);
                 (o, PolicyCode::Fixed, FallbackCode::None)
             }
-            None => (self.fallback_output(), self.policy.code(), FallbackCode::StaleInput),
+            None => (
+                self.fallback_output(),
+                self.policy.code(),
+                FallbackCode::StaleInput,
+            ),
         };
         Some(ImpedanceCommand {
-            stamp: Stamp { seq: 0, t_ns: now_ns },
+            stamp: Stamp {
+                seq: 0,
+                t_ns: now_ns,
+            },
             damping_nms_per_rad: out.damping_nms_per_rad.max(0.0),
             stiffness_nm_per_rad: out.stiffness_nm_per_rad.max(0.0),
             intent_rad: intent.angle_rad,
@@ -256,8 +277,14 @@ mod tests {
         assert_eq!(out.len(), 10);
         assert_eq!(out[1].stamp.t_ns - out[0].stamp.t_ns, 10_000_000);
         for cmd in &out {
-            assert_eq!(cmd.damping_nms_per_rad, c.automation.initial_damping_nms_per_rad);
-            assert_eq!(cmd.stiffness_nm_per_rad, c.automation.initial_stiffness_nm_per_rad);
+            assert_eq!(
+                cmd.damping_nms_per_rad,
+                c.automation.initial_damping_nms_per_rad
+            );
+            assert_eq!(
+                cmd.stiffness_nm_per_rad,
+                c.automation.initial_stiffness_nm_per_rad
+            );
             assert_eq!(cmd.intent_rad, -0.3);
             assert_eq!(cmd.policy, PolicyCode::Fixed as u8);
             assert_eq!(cmd.fallback, FallbackCode::None as u8);
@@ -310,10 +337,17 @@ mod tests {
     #[test]
     fn a_policy_without_fresh_state_or_with_non_finite_output_falls_back_and_says_so() {
         let c = cfg();
-        let mut m = Modulator::with_policy(&c, IntentProfile::Constant { angle_rad: 0.1 }, Box::new(Broken));
+        let mut m = Modulator::with_policy(
+            &c,
+            IntentProfile::Constant { angle_rad: 0.1 },
+            Box::new(Broken),
+        );
         let stale = m.step(0).unwrap();
         assert_eq!(stale.fallback, FallbackCode::StaleInput as u8);
-        assert_eq!(stale.stiffness_nm_per_rad, c.host.plant.fallback_stiffness_nm_per_rad);
+        assert_eq!(
+            stale.stiffness_nm_per_rad,
+            c.host.plant.fallback_stiffness_nm_per_rad
+        );
         m.on_rig_state(&RigState::default(), 5_000_000);
         let nan = m.step(10_000_000).unwrap();
         assert_eq!(nan.fallback, FallbackCode::NonFinite as u8);

@@ -33,6 +33,9 @@
 //! assert!(out.status.limited);
 //! ```
 
+/// The process shell (the service binary).
+pub mod process;
+
 use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
 use rig_contract::{

@@ -58,6 +58,8 @@ pub mod estimator;
 pub mod grip;
 pub mod impedance;
 mod plant_loop;
+/// The process shell (the service binary).
+pub mod process;
 pub mod vehicle;
 
 pub use estimator::RateEstimator;

@@ -1,6 +1,8 @@
 //! The rig in one process, in lock-step: deterministic, and the physics of the seed's
 //! non-adaptive baseline.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use rig_config::Scenario;
 use rig_runner::{InProcessRig, StepRecord};
 
@@ -60,16 +62,32 @@ fn non_adaptive_uncooperative_baseline_torques_cancel_and_the_wheel_stays_near_z
     // (θ_H = W = 1 rad from 6 to 8 s) the static balance K_H(θ_H − θ) + K_A(θ_A − θ) = 0 puts
     // θ_S at (K_H − 0.9 K_A)/(K_H + K_A) ≈ 0.05 rad: near zero, while τ_A ≈ −τ_H.
     let recs = run("uncooperative-assistive");
-    let c = Scenario::shipped("uncooperative-assistive").unwrap().rig_config("x").unwrap();
-    for r in recs.iter().filter(|r| (6.5e9..8.0e9).contains(&(r.state.stamp.t_ns as f64))) {
+    let c = Scenario::shipped("uncooperative-assistive")
+        .unwrap()
+        .rig_config("x")
+        .unwrap();
+    for r in recs
+        .iter()
+        .filter(|r| (6.5e9..8.0e9).contains(&(r.state.stamp.t_ns as f64)))
+    {
         let p = &r.truth.plant;
         let (tau_h, tau_a) = (p.driver_torque_nm, p.column_motor_torque_nm);
         assert!(r.truth.driver.intent.angle_rad > 0.999);
-        assert!(p.state.column_angle_rad.abs() < 0.12, "θ_S = {}", p.state.column_angle_rad);
+        assert!(
+            p.state.column_angle_rad.abs() < 0.12,
+            "θ_S = {}",
+            p.state.column_angle_rad
+        );
         assert!(tau_h > 0.5, "the driver pushes: τ_H = {tau_h}");
-        assert!((tau_a + tau_h).abs() < 0.05 * tau_h, "τ_A = {tau_a}, τ_H = {tau_h}");
+        assert!(
+            (tau_a + tau_h).abs() < 0.05 * tau_h,
+            "τ_A = {tau_a}, τ_H = {tau_h}"
+        );
         // The modulator runs the fixed baseline.
-        assert_eq!(r.state.automation_stiffness_nm_per_rad, c.automation.initial_stiffness_nm_per_rad);
+        assert_eq!(
+            r.state.automation_stiffness_nm_per_rad,
+            c.automation.initial_stiffness_nm_per_rad
+        );
         // The motor commands stay within the host's limits.
         assert!(r.motor.commanded_duty.abs() <= c.host.motor_driver.duty_limit + 1e-12);
     }

@@ -27,6 +27,9 @@
 //! assert!(s.grip_stale); // no GripForce frame yet
 //! ```
 
+/// The process shell (the service binary).
+pub mod process;
+
 use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
 use rig_contract::{SensorSample, Stamp, StreamCounters};

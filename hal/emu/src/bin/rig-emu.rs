@@ -1,10 +1,19 @@
 //! `rig-emu`: the rig's steering, grip and motor nodes, emulated on a CAN bus.
+//!
+//! Two ways to run it:
+//! * stand-alone (neither `--scenario` nor `--clock`): real time, the preset's (or
+//!   `--config`'s) rig with the seed's Eq. 2.24 driver, as before;
+//! * as a service of the rig (`rig up` starts it so): the common service options
+//!   (`--scenario`, `--clock`, `--domain`, `--config`, `--hardware`) choose the scenario's
+//!   driver and configuration, on the domain's virtual bus unless `--hardware`; in
+//!   `--clock lock-step` it runs phase 0 of every step the supervisor requests.
 
 use clap::Parser;
 use rig_config::RigConfig;
-use rig_emu::IntentProfile;
-use rig_emu::shell::{EmuOptions, run};
-use std::path::PathBuf;
+use rig_contract::ServiceId;
+use rig_emu::shell::{EmuOptions, run, run_lockstep};
+use rig_emu::{DriverScenario, IntentProfile};
+use rig_service::{CommonArgs, Shell, force_virtual};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,16 +25,13 @@ use std::time::Duration;
 #[derive(Debug, Parser)]
 #[command(name = "rig-emu", version)]
 struct Cli {
-    /// Rig configuration file (TOML); it may start from a preset with `preset = "..."`.
-    #[arg(long, conflicts_with = "preset")]
-    config: Option<PathBuf>,
+    /// The rig service options (--scenario or --clock make it run as a service of `rig up`).
+    #[command(flatten)]
+    common: CommonArgs,
     /// A shipped preset (seed-ch2-assistive, seed-ch2-active-safety, seed-ch4-assistive,
-    /// seed-ch4-active-safety, rig-hardware).
-    #[arg(long)]
+    /// seed-ch4-active-safety, rig-hardware) instead of the scenario's configuration.
+    #[arg(long, conflicts_with = "config")]
     preset: Option<String>,
-    /// iceoryx2 domain of the virtual bus (overrides rig.domain).
-    #[arg(long)]
-    domain: Option<String>,
     /// Virtual bus name (overrides bus.name of a virtual bus).
     #[arg(long)]
     bus: Option<String>,
@@ -41,10 +47,10 @@ struct Cli {
     /// Seconds between status lines (0: none).
     #[arg(long, default_value_t = 1.0)]
     status_every: f64,
-    /// Seed of the driver's and the sensors' random streams.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// The driver holds this intent (rad) instead of following seed Eq. 2.24.
+    /// Seed of the driver's and the sensors' random streams [default: the scenario's, or 0].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// The driver holds this intent (rad) instead of following the scenario or seed Eq. 2.24.
     #[arg(long, allow_hyphen_values = true)]
     hold_intent: Option<f64>,
 }
@@ -59,16 +65,20 @@ fn seconds(name: &str, v: f64) -> Result<Option<Duration>, String> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    rig_service::init_tracing();
     let cli = Cli::parse();
-    match options(&cli).and_then(|o| go(&o)) {
+    let service_mode = cli.common.scenario.is_some() || cli.common.clock.is_some();
+    let result = if service_mode {
+        as_service(&cli)
+    } else {
+        options(&cli, None).and_then(|o| stand_alone(&o))
+    };
+    match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.starts_with("rig-emu: ") => {
+            eprintln!("{e}");
+            ExitCode::FAILURE
+        }
         Err(e) => {
             eprintln!("rig-emu: {e}");
             ExitCode::FAILURE
@@ -76,45 +86,103 @@ fn main() -> ExitCode {
     }
 }
 
-fn options(cli: &Cli) -> Result<EmuOptions, String> {
-    let mut config = match (&cli.config, &cli.preset) {
-        (Some(path), _) => RigConfig::load(path),
-        (None, Some(name)) => RigConfig::preset(name),
-        (None, None) => RigConfig::preset(rig_config::presets::DEFAULT),
-    }
-    .map_err(|e| e.to_string())?;
-    if let Some(d) = &cli.domain {
-        config.rig.domain = d.clone();
-    }
+fn apply_bus_override(cli: &Cli, config: &mut RigConfig) -> Result<(), String> {
     if let Some(b) = &cli.bus {
         match &mut config.bus {
             rig_config::BusSection::Virtual { name, .. } => *name = b.clone(),
-            other => return Err(format!("--bus {b}: the configured bus is not virtual ({other:?})")),
+            other => {
+                return Err(format!(
+                    "--bus {b}: the configured bus is not virtual ({other:?})"
+                ));
+            }
         }
     }
-    config.check("command line").map_err(|e| e.to_string())?;
-    let intent = match cli.hold_intent {
-        Some(a) if a.is_finite() => Some(IntentProfile::Constant { angle_rad: a }),
-        Some(a) => return Err(format!("--hold-intent {a}: expected a finite angle in rad")),
-        None => None,
+    Ok(())
+}
+
+fn hold_intent(cli: &Cli) -> Result<Option<IntentProfile>, String> {
+    match cli.hold_intent {
+        Some(a) if a.is_finite() => Ok(Some(IntentProfile::Constant { angle_rad: a })),
+        Some(a) => Err(format!("--hold-intent {a}: expected a finite angle in rad")),
+        None => Ok(None),
+    }
+}
+
+/// The options of a stand-alone run (`driver: None`) or of a service run.
+fn options(cli: &Cli, service: Option<(RigConfig, DriverScenario)>) -> Result<EmuOptions, String> {
+    let (config, driver) = match service {
+        Some((c, d)) => (c, Some(d)),
+        None => {
+            let mut config = match (&cli.common.config, &cli.preset) {
+                (Some(path), _) => RigConfig::load(path),
+                (None, Some(name)) => RigConfig::preset(name),
+                (None, None) => RigConfig::preset(rig_config::presets::DEFAULT),
+            }
+            .map_err(|e| e.to_string())?;
+            if let Some(d) = &cli.common.domain {
+                config.rig.domain = d.clone();
+            }
+            apply_bus_override(cli, &mut config)?;
+            config.check("command line").map_err(|e| e.to_string())?;
+            (config, None)
+        }
     };
     Ok(EmuOptions {
         config,
-        intent,
-        seed: cli.seed,
+        intent: hold_intent(cli)?,
+        seed: cli.seed.unwrap_or(0),
         socketcand_port: (!cli.no_socketcand).then_some(cli.socketcand_port),
         duration: match cli.duration {
             Some(d) => seconds("duration", d)?,
             None => None,
         },
         status_every: seconds("status-every", cli.status_every)?,
+        driver,
+        stats: None,
     })
 }
 
-fn go(options: &EmuOptions) -> Result<(), String> {
+fn stand_alone(options: &EmuOptions) -> Result<(), String> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, Ordering::Release))
         .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
     run(options, stop).map(|_| ()).map_err(|e| e.to_string())
+}
+
+fn as_service(cli: &Cli) -> Result<(), String> {
+    let mut resolved = cli.common.resolve("rig-emu").map_err(|e| e.to_string())?;
+    if let Some(p) = &cli.preset {
+        let mut config = RigConfig::preset(p).map_err(|e| e.to_string())?;
+        config.rig.domain = resolved.config.rig.domain.clone();
+        if !resolved.hardware {
+            force_virtual(&mut config);
+        }
+        resolved.config = config;
+    }
+    apply_bus_override(cli, &mut resolved.config)?;
+    resolved
+        .config
+        .check("command line")
+        .map_err(|e| e.to_string())?;
+    let mut driver = DriverScenario::from_scenario(&resolved.scenario);
+    if let Some(seed) = cli.seed {
+        driver.seed = seed;
+    }
+    if let Some(intent) = hold_intent(cli)? {
+        driver.intent = intent;
+    }
+    let config = resolved.config.clone();
+    let shell = Shell::start(ServiceId::Emulator, resolved).map_err(|e| e.to_string())?;
+    let mut options = options(cli, Some((config, driver)))?;
+    options.stats = Some(shell.stats_arc());
+    let result = if shell.lockstep() {
+        run_lockstep(&options, &shell).map(|_| ())
+    } else {
+        shell.running();
+        run(&options, shell.stop_flag().arc()).map(|_| ())
+    };
+    shell.stopping_state();
+    shell.finish();
+    result.map_err(|e| e.to_string())
 }

@@ -1,0 +1,132 @@
+//! The `motor-driver` process: [`MotorDriver`] between the [`MOTOR_REQUEST`] topic, the CAN
+//! bus and the [`MOTOR_STATUS`] topic.
+//!
+//! * Real time: a 1 kHz absolute-deadline [`Ticker`] (`host.motor_driver.command_period_s`,
+//!   skip-and-count after stalls); each cycle takes every request and every bus frame that
+//!   arrived, sends exactly one MotorCommand frame and publishes the status.
+//! * Lock-step, phase 3: this step's request and this step's frames, then one frame (stamped
+//!   with the step's time) and the status.
+//! * SIGINT/SIGTERM: the safe state first: [`SAFE_STATE_FRAMES`] Disabled frames with duty 0
+//!   (the motor node's bridge goes off), then exit.
+
+use crate::MotorDriver;
+use rig_can::{AnyBus, Ticker};
+use rig_contract::MotorStatus;
+use rig_contract::ipc::{Reader, Writer};
+use rig_contract::{
+    MOTOR_REQUEST, MOTOR_STATUS, MotorCommandRequest, MotorModeCode, ServiceId, Stamp,
+};
+use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus, secs, send_frame};
+
+/// The lock-step phase of the motor driver (`rig_runner::PHASES`).
+pub const PHASE: u8 = 3;
+
+/// Disabled frames sent on the way out (one per command period in real time).
+pub const SAFE_STATE_FRAMES: usize = 3;
+
+/// The `motor-driver` binary.
+pub fn main() -> std::process::ExitCode {
+    rig_service::main(|cli: ServiceCli| run(Shell::from_args(ServiceId::MotorDriver, &cli.common)?))
+}
+
+struct Io {
+    bus: AnyBus,
+    requests: Reader<MotorCommandRequest>,
+    status: Writer<MotorStatus>,
+}
+
+impl Io {
+    /// One command cycle at `now_ns`: requests, frames, one frame out, the status.
+    fn cycle(
+        &mut self,
+        shell: &Shell,
+        driver: &mut MotorDriver,
+        now_ns: u64,
+    ) -> Result<(), ServiceError> {
+        let mut rejected = 0;
+        self.requests
+            .drain(|r| {
+                if driver.on_request(&r, now_ns).is_err() {
+                    rejected += 1;
+                }
+            })
+            .map_err(|e| shell.ipc_error(e))?;
+        shell.stats().rejected(rejected);
+        drain_bus(shell, &mut self.bus, |f| driver.on_frame(f))?;
+        self.send(shell, driver, now_ns)
+    }
+
+    fn send(
+        &mut self,
+        shell: &Shell,
+        driver: &mut MotorDriver,
+        now_ns: u64,
+    ) -> Result<(), ServiceError> {
+        let out = driver.step(now_ns);
+        send_frame(shell, &mut self.bus, &out.frame)?;
+        self.status
+            .publish(out.status)
+            .map_err(|e| shell.ipc_error(e))?;
+        shell.stats().published(1);
+        Ok(())
+    }
+
+    /// Commands the bridge off: a Disabled request, then a frame.
+    fn safe_frame(
+        &mut self,
+        shell: &Shell,
+        driver: &mut MotorDriver,
+        now_ns: u64,
+    ) -> Result<(), ServiceError> {
+        let off = MotorCommandRequest {
+            stamp: Stamp {
+                seq: 0,
+                t_ns: now_ns,
+            },
+            duty: 0.0,
+            column_torque_nm: 0.0,
+            mode: MotorModeCode::Disabled as u8,
+            reserved: [0; 7],
+        };
+        let _ = driver.on_request(&off, now_ns);
+        self.send(shell, driver, now_ns)
+    }
+}
+
+/// Runs the service until SIGINT/SIGTERM (real time) or the end of the lock-step run.
+pub fn run(shell: Shell) -> Result<(), ServiceError> {
+    let mut driver = MotorDriver::new(shell.config());
+    let mut io = Io {
+        bus: shell.open_bus()?,
+        requests: shell.reader(MOTOR_REQUEST)?,
+        status: shell.writer(MOTOR_STATUS)?,
+    };
+    if shell.lockstep() {
+        shell.run_lockstep(PHASE, |ev| match ev {
+            LockstepEvent::Step { t_ns, .. } => io.cycle(&shell, &mut driver, t_ns),
+            LockstepEvent::Finish { t_ns } | LockstepEvent::Stop { t_ns } => {
+                io.safe_frame(&shell, &mut driver, t_ns)
+            }
+        })?;
+    } else {
+        let mut ticker = Ticker::new(secs(shell.config().host.motor_driver.command_period_s));
+        shell.running();
+        while !shell.stopping() {
+            ticker.wait();
+            io.cycle(&shell, &mut driver, shell.now_ns())?;
+            shell.stats().iteration();
+        }
+        shell.stopping_state();
+        for _ in 0..SAFE_STATE_FRAMES {
+            ticker.wait();
+            io.safe_frame(&shell, &mut driver, shell.now_ns())?;
+        }
+    }
+    let c = driver.counters();
+    println!(
+        "motor-driver: stopped; {} commands sent, {} requests accepted, {} rejected; motor commanded off (Disabled, duty 0)",
+        c.commands_sent, c.requests_accepted, c.requests_rejected
+    );
+    shell.finish();
+    Ok(())
+}

@@ -1,0 +1,188 @@
+//! The `plant` process: [`PlantLoop`], the rig's 1 kHz loop, between the [`SENSOR_SAMPLE`],
+//! [`IMPEDANCE`] and [`MOTOR_STATUS`] topics and the [`MOTOR_REQUEST`], [`RIG_STATE`] and
+//! [`LOOP_TIMING`] topics.
+//!
+//! * Real time: an absolute-deadline [`Ticker`] at `host.plant.period_s` (skip-and-count
+//!   after stalls). Each cycle takes the newest sample, impedance command and motor status
+//!   (received at the cycle's time), steps, publishes the request and the state, and books
+//!   wake-up lateness, compute time and skipped ticks in the loop's timing, which it
+//!   publishes every `host.plant.timing_publish_every_cycles` cycles.
+//! * Lock-step, phase 2: the sample of this step, the impedance command and motor status of
+//!   earlier steps, all received at the step's time; then the step (as `rig_runner`).
+//! * SIGINT/SIGTERM: the safe state first: a zero request (mode Disabled, duty 0), then exit.
+
+use crate::PlantLoop;
+use rig_can::Ticker;
+use rig_contract::ipc::{Reader, Writer};
+use rig_contract::{
+    IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming, MOTOR_REQUEST, MOTOR_STATUS,
+    MotorCommandRequest, MotorModeCode, MotorStatus, RIG_STATE, RigState, SENSOR_SAMPLE,
+    SensorSample, ServiceId, Stamp,
+};
+use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, timed};
+use std::time::Duration;
+
+/// The lock-step phase of the plant (`rig_runner::PHASES`).
+pub const PHASE: u8 = 2;
+
+/// The `plant` binary.
+pub fn main() -> std::process::ExitCode {
+    rig_service::main(|cli: ServiceCli| run(Shell::from_args(ServiceId::Plant, &cli.common)?))
+}
+
+struct Io {
+    samples: Reader<SensorSample>,
+    impedance: Reader<ImpedanceCommand>,
+    motor: Reader<MotorStatus>,
+    requests: Writer<MotorCommandRequest>,
+    states: Writer<RigState>,
+    timing: Writer<LoopTiming>,
+}
+
+impl Io {
+    /// Hands every new input to the loop as received at `now_ns`, in the in-process order
+    /// (sample, impedance, motor status); `newest`: only the newest of each.
+    fn inputs(
+        &mut self,
+        shell: &Shell,
+        plant: &mut PlantLoop,
+        now_ns: u64,
+        newest: bool,
+    ) -> Result<(), ServiceError> {
+        let e = |e| shell.ipc_error(e);
+        if newest {
+            if let Some(s) = self.samples.latest().map_err(e)? {
+                let _ = plant.on_sensor_sample(&s, now_ns);
+            }
+            if let Some(c) = self.impedance.latest().map_err(e)? {
+                let _ = plant.on_impedance(&c, now_ns);
+            }
+            if let Some(m) = self.motor.latest().map_err(e)? {
+                plant.on_motor_status(&m, now_ns);
+            }
+        } else {
+            self.samples
+                .drain(|s| {
+                    let _ = plant.on_sensor_sample(&s, now_ns);
+                })
+                .map_err(e)?;
+            self.impedance
+                .drain(|c| {
+                    let _ = plant.on_impedance(&c, now_ns);
+                })
+                .map_err(e)?;
+            self.motor
+                .drain(|m| plant.on_motor_status(&m, now_ns))
+                .map_err(e)?;
+        }
+        Ok(())
+    }
+
+    fn step(
+        &mut self,
+        shell: &Shell,
+        plant: &mut PlantLoop,
+        now_ns: u64,
+    ) -> Result<(), ServiceError> {
+        let out = plant.step(now_ns);
+        self.requests
+            .publish(out.request)
+            .map_err(|e| shell.ipc_error(e))?;
+        self.states
+            .publish(out.state)
+            .map_err(|e| shell.ipc_error(e))?;
+        shell.stats().published(2);
+        shell.stats().set_rejected(plant.rejected().total());
+        Ok(())
+    }
+
+    fn publish_timing(&mut self, shell: &Shell, plant: &PlantLoop) -> Result<(), ServiceError> {
+        if plant.timing_publish_due() {
+            self.timing
+                .publish(plant.timing())
+                .map_err(|e| shell.ipc_error(e))?;
+            shell.stats().published(1);
+        }
+        Ok(())
+    }
+
+    /// The safe state: a zero request.
+    fn zero_request(&mut self, shell: &Shell, now_ns: u64) -> Result<(), ServiceError> {
+        let zero = MotorCommandRequest {
+            stamp: Stamp {
+                seq: 0,
+                t_ns: now_ns,
+            },
+            duty: 0.0,
+            column_torque_nm: 0.0,
+            mode: MotorModeCode::Disabled as u8,
+            reserved: [0; 7],
+        };
+        self.requests
+            .publish(zero)
+            .map_err(|e| shell.ipc_error(e))?;
+        Ok(())
+    }
+}
+
+/// Runs the service until SIGINT/SIGTERM (real time) or the end of the lock-step run.
+pub fn run(shell: Shell) -> Result<(), ServiceError> {
+    let mut plant = PlantLoop::new(shell.config()).map_err(|e| ServiceError::Build {
+        service: shell.name(),
+        what: "the 1 kHz loop",
+        reason: e.to_string(),
+    })?;
+    let mut io = Io {
+        samples: shell.reader(SENSOR_SAMPLE)?,
+        impedance: shell.reader(IMPEDANCE)?,
+        motor: shell.reader(MOTOR_STATUS)?,
+        requests: shell.writer(MOTOR_REQUEST)?,
+        states: shell.writer(RIG_STATE)?,
+        timing: shell.writer(LOOP_TIMING)?,
+    };
+    if shell.lockstep() {
+        shell.run_lockstep(PHASE, |ev| match ev {
+            LockstepEvent::Step { t_ns, .. } => {
+                let (r, compute_ns) = timed(|| {
+                    io.inputs(&shell, &mut plant, t_ns, false)?;
+                    io.step(&shell, &mut plant, t_ns)
+                });
+                r?;
+                // Simulated time is never late; the compute time is the host's.
+                plant.record_timing(0, compute_ns, 0);
+                io.publish_timing(&shell, &plant)
+            }
+            LockstepEvent::Finish { t_ns } | LockstepEvent::Stop { t_ns } => {
+                io.zero_request(&shell, t_ns)
+            }
+        })?;
+    } else {
+        let mut ticker = Ticker::new(Duration::from_nanos(plant.period_ns()));
+        shell.running();
+        while !shell.stopping() {
+            let tick = ticker.wait();
+            let now = shell.now_ns();
+            let (r, compute_ns) = timed(|| {
+                io.inputs(&shell, &mut plant, now, true)?;
+                io.step(&shell, &mut plant, now)
+            });
+            r?;
+            plant.record_timing(tick.lateness_ns, compute_ns, tick.skipped);
+            io.publish_timing(&shell, &plant)?;
+            shell.stats().iteration();
+        }
+        shell.stopping_state();
+        io.zero_request(&shell, shell.now_ns())?;
+    }
+    let t = plant.timing();
+    println!(
+        "plant: stopped after {} cycles ({} skipped, {} overruns, max lateness {} µs, max compute {} µs); zero request published",
+        t.cycles,
+        t.skipped,
+        t.overruns,
+        t.max_lateness_ns / 1000,
+        t.max_compute_ns / 1000
+    );
+    shell.finish();
+    Ok(())
+}
