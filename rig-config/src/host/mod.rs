@@ -5,11 +5,13 @@ mod modulator;
 mod motor_driver;
 mod plant;
 mod sensors;
+mod supervisor;
 
 pub use modulator::*;
 pub use motor_driver::*;
 pub use plant::*;
 pub use sensors::*;
+pub use supervisor::*;
 
 use crate::{Checker, Validate};
 use serde::{Deserialize, Serialize};
@@ -26,6 +28,8 @@ pub struct Host {
     pub plant: PlantService,
     /// `[host.modulator]`.
     pub modulator: ModulatorService,
+    /// `[host.supervisor]`.
+    pub supervisor: SupervisorService,
 }
 
 impl Validate for Host {
@@ -34,5 +38,6 @@ impl Validate for Host {
         c.section("motor_driver", |c| self.motor_driver.validate(c));
         c.section("plant", |c| self.plant.validate(c));
         c.section("modulator", |c| self.modulator.validate(c));
+        c.section("supervisor", |c| self.supervisor.validate(c));
     }
 }

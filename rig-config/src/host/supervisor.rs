@@ -1,0 +1,50 @@
+use crate::{Checker, Validate};
+use serde::{Deserialize, Serialize};
+
+/// The supervisor (`rig`): start-up, watching, the safe state and shutdown.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorService {
+    /// How long every service has to report `Running` after it was started.
+    pub start_timeout_s: f64,
+    /// How often the supervisor checks its children and reads the rig's topics (real time).
+    pub poll_period_s: f64,
+    /// A service whose heartbeat (10 Hz) is silent this long (wall time) is taken as hung:
+    /// the supervisor drives the safe state and stops the rig.
+    pub heartbeat_silent_after_s: f64,
+    /// How often `rig up` prints the status block (0 = never).
+    pub status_period_s: f64,
+    /// Repeat period of the supervisor's `EStop_Host` frame while it drives the safe state.
+    pub estop_repeat_s: f64,
+    /// Bound on driving the safe state: the motor node must report zero applied duty within
+    /// this time after the first e-stop frame, else the supervisor says so and goes on.
+    pub safe_state_timeout_s: f64,
+    /// After SIGTERM, how long services have to exit before they get SIGKILL.
+    pub stop_grace_s: f64,
+    /// Lock-step: how long one phase may take before the run is declared stuck (and the
+    /// supervisor looks for the service that died).
+    pub lockstep_phase_timeout_s: f64,
+}
+
+impl Validate for SupervisorService {
+    fn validate(&self, c: &mut Checker) {
+        c.range("start_timeout_s", self.start_timeout_s, 0.1, 600.0);
+        c.range("poll_period_s", self.poll_period_s, 1e-3, 1.0);
+        c.range(
+            "heartbeat_silent_after_s",
+            self.heartbeat_silent_after_s,
+            0.3,
+            60.0,
+        );
+        c.range("status_period_s", self.status_period_s, 0.0, 3600.0);
+        c.range("estop_repeat_s", self.estop_repeat_s, 1e-3, 0.1);
+        c.range("safe_state_timeout_s", self.safe_state_timeout_s, 0.01, 10.0);
+        c.range("stop_grace_s", self.stop_grace_s, 0.1, 60.0);
+        c.range(
+            "lockstep_phase_timeout_s",
+            self.lockstep_phase_timeout_s,
+            0.1,
+            600.0,
+        );
+    }
+}
