@@ -11,6 +11,24 @@ pub enum ModulatorPolicy {
     Nmpc,
 }
 
+/// Where the NMPC policy's model of the driver (θ_H over the horizon, Z̄_H and its σ) comes
+/// from: the automation's higher level of seed Fig. 2.4 ("intent detection", "biomechanics
+/// identification").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DriverModelSource {
+    /// The scenario's driver part (seed §2.4: the higher level knows both): θ_H previewed
+    /// from the scenario's intent profile; Z̄_H from its impedance schedule, relaxed towards
+    /// each new segment by Eq. 2.3a with `driver.alpha_*` (as the emulated driver does), σ
+    /// from `driver.*_sigma_*`. The draw of the run's true Z_H stays unknown to the policy.
+    Scenario,
+    /// The rig's own measurements (no scenario knowledge): Ẑ_H is the grip estimate in the
+    /// rig state (§3.2.3), σ from `driver.*_sigma_*`; θ_H is estimated quasi-statically from
+    /// the arm's spring, θ̂_H = θ_SW + τ_T / max(K̂_H, `intent_estimate_min_stiffness_nm_per_rad`),
+    /// and held over the horizon.
+    Measured,
+}
+
 /// The `modulator` service.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -18,9 +36,15 @@ pub struct ModulatorService {
     /// Which policy.
     pub policy: ModulatorPolicy,
     /// Period of the modulator's updates (seed: 10 ms in chapter 2, 2 ms in chapter 4).
+    /// With the NMPC policy it must equal `nmpc.sample_time_s` (the prediction step).
     pub period_s: f64,
     /// The rig state is stale after this long: the modulator publishes its fallback.
     pub rig_state_stale_after_s: f64,
+    /// Where the NMPC policy's driver model comes from.
+    pub driver_model: DriverModelSource,
+    /// Floor on K̂_H in the `measured` intent estimate θ̂_H = θ_SW + τ_T / K̂_H (a weak grip
+    /// would otherwise turn sensor noise into huge intents).
+    pub intent_estimate_min_stiffness_nm_per_rad: f64,
 }
 
 impl Validate for ModulatorService {
@@ -31,6 +55,12 @@ impl Validate for ModulatorService {
             self.rig_state_stale_after_s,
             1e-4,
             10.0,
+        );
+        c.range(
+            "intent_estimate_min_stiffness_nm_per_rad",
+            self.intent_estimate_min_stiffness_nm_per_rad,
+            1e-3,
+            1e4,
         );
     }
 }

@@ -314,10 +314,53 @@ pub enum FallbackCode {
     NonFinite = 2,
     /// Its input (rig state) is stale.
     StaleInput = 3,
+    /// The policy rejected its input (a non-finite measurement or parameter).
+    InvalidInput = 4,
+    /// The NMPC's (re)initial solve did not converge.
+    InitFailed = 5,
+}
+
+impl PolicyCode {
+    /// From a code; `None` if unknown.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Some(match c {
+            0 => Self::Fixed,
+            1 => Self::Nmpc,
+            2 => Self::NmpcPc,
+            _ => return None,
+        })
+    }
+}
+
+impl FallbackCode {
+    /// From a code; `None` if unknown.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Some(match c {
+            0 => Self::None,
+            1 => Self::Diverged,
+            2 => Self::NonFinite,
+            3 => Self::StaleInput,
+            4 => Self::InvalidInput,
+            5 => Self::InitFailed,
+            _ => return None,
+        })
+    }
+
+    /// A short name for logs and CSV files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Diverged => "diverged",
+            Self::NonFinite => "non-finite",
+            Self::StaleInput => "stale-input",
+            Self::InvalidInput => "invalid-input",
+            Self::InitFailed => "init-failed",
+        }
+    }
 }
 
 impl ImpedanceCommand {
-    /// Checks gains are finite and non-negative and the intent finite.
+    /// Checks gains are finite and non-negative, the intent finite and the codes known.
     pub fn validate(&self) -> Result<(), InvalidMessage> {
         const M: &str = "ImpedanceCommand";
         in_range(M, "damping_nms_per_rad", self.damping_nms_per_rad, 0.0, 1e4)?;
@@ -331,6 +374,16 @@ impl ImpedanceCommand {
         in_range(M, "intent_rad", self.intent_rad, -100.0, 100.0)?;
         finite(M, "intent_rate_rad_per_s", self.intent_rate_rad_per_s)?;
         finite(M, "intent_accel_rad_per_s2", self.intent_accel_rad_per_s2)?;
+        PolicyCode::from_code(self.policy).ok_or(InvalidMessage::UnknownCode {
+            message: M,
+            field: "policy",
+            code: self.policy,
+        })?;
+        FallbackCode::from_code(self.fallback).ok_or(InvalidMessage::UnknownCode {
+            message: M,
+            field: "fallback",
+            code: self.fallback,
+        })?;
         Ok(())
     }
 }

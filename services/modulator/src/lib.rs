@@ -3,26 +3,43 @@
 //!
 //! The policy decides Z_A. [`ModulatorPolicy::Fixed`] is the seed's non-adaptive baseline
 //! (Z_A fixed at `automation.initial_*`, e.g. equal to the driver's mean impedance, §2.4);
-//! the NMPC policy plugs into [`Policy`] without changing the contract. θ_A comes from the
-//! scenario's automation intent profile (the automation's higher level, §2.2), evaluated on
-//! the run's clock.
+//! [`ModulatorPolicy::Nmpc`] is rig-nmpc's C/GMRES modulator ([`nmpc::NmpcPolicy`]), with its
+//! health (‖F‖, GMRES iterations, solve time, fallback and why) in every command. θ_A comes
+//! from the scenario's automation intent profile (the automation's higher level, §2.2),
+//! evaluated on the run's clock.
 //!
 //! No IPC, no clock, no allocation per step: the process shell feeds [`Modulator::on_rig_state`]
 //! and calls [`Modulator::step`] every cycle of its own timer (or every lock-step step).
 
+pub mod nmpc;
 /// The process shell (the service binary).
 pub mod process;
 
 use rig_config::host::ModulatorPolicy;
-use rig_config::{IntentProfile, RigConfig};
+use rig_config::{IntentProfile, RigConfig, Scenario};
 use rig_contract::{FallbackCode, ImpedanceCommand, PolicyCode, RigState, Stamp};
 
 /// Why the modulator could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum ModulatorError {
-    /// The configured policy is not available in this build.
-    #[error("host.modulator.policy = {0:?} is not available yet: use \"fixed\"")]
+    /// The configured policy needs more than an intent profile (use
+    /// [`Modulator::for_scenario`]).
+    #[error("host.modulator.policy = {0:?} needs the scenario (Modulator::for_scenario)")]
     PolicyUnavailable(ModulatorPolicy),
+    /// The NMPC's prediction step differs from the modulator's period.
+    #[error(
+        "host.modulator.period_s = {period_s} must equal nmpc.sample_time_s = {sample_time_s} \
+         with the NMPC policy (the prediction model steps by the update period)"
+    )]
+    PeriodMismatch {
+        /// `host.modulator.period_s`.
+        period_s: f64,
+        /// `nmpc.sample_time_s`.
+        sample_time_s: f64,
+    },
+    /// rig-nmpc rejected its configuration.
+    #[error("the NMPC policy: {0}")]
+    Nmpc(#[from] rig_nmpc::NmpcError),
     /// The automation's intent profile is invalid.
     #[error(transparent)]
     Intent(#[from] rig_config::ConfigError),
@@ -37,10 +54,12 @@ pub struct PolicyOutput {
     pub stiffness_nm_per_rad: f64,
     /// Γ_A.
     pub gamma: [f64; 2],
-    /// ‖F‖ (0 for a fixed policy).
+    /// ‖F‖ (0 for a fixed policy, −1 when not evaluated).
     pub kkt_norm: f64,
     /// GMRES iterations.
     pub iterations: u32,
+    /// `Some` when the output is the policy's own fallback impedance, and why.
+    pub fallback: Option<FallbackCode>,
 }
 
 /// An impedance policy: given the rig's state and the automation's intent, decide Z_A.
@@ -49,6 +68,9 @@ pub trait Policy {
     fn update(&mut self, t_s: f64, dt_s: f64, state: &RigState, intent_rad: f64) -> PolicyOutput;
     /// Which policy this is.
     fn code(&self) -> PolicyCode;
+    /// The modulator published its fallback `z_a` instead of this policy's output (stale
+    /// input, non-finite output): the impedance in force is now `z_a`.
+    fn on_fallback(&mut self, _z_a: [f64; 2]) {}
 }
 
 /// The seed's non-adaptive baseline: Z_A never changes.
@@ -85,6 +107,7 @@ pub struct Modulator {
     last_update_ns: Option<u64>,
     state: Option<(RigState, u64)>,
     rejected: u64,
+    measure_solve_time: bool,
 }
 
 impl std::fmt::Debug for Modulator {
@@ -101,7 +124,28 @@ fn secs_to_ns(s: f64) -> u64 {
 }
 
 impl Modulator {
-    /// The modulator of the configured policy, with the automation's intent profile.
+    /// The modulator of the configured policy for a scenario: the automation's intent
+    /// profile, and for the NMPC the scheme schedule and (with `driver_model = "scenario"`)
+    /// the driver's intent and impedance schedule.
+    pub fn for_scenario(cfg: &RigConfig, scenario: &Scenario) -> Result<Self, ModulatorError> {
+        let intent = scenario.automation.intent.clone();
+        match cfg.host.modulator.policy {
+            ModulatorPolicy::Fixed => Self::new(cfg, intent),
+            ModulatorPolicy::Nmpc => {
+                intent.check("automation intent")?;
+                let p = nmpc::NmpcPolicy::new(cfg, scenario)?;
+                tracing::info!(
+                    policy = ?p.code(),
+                    scheme = ?p.scheme_at(0.0),
+                    "modulator: NMPC policy"
+                );
+                Ok(Self::with_policy(cfg, intent, Box::new(p)))
+            }
+        }
+    }
+
+    /// The modulator of a policy that needs nothing but the automation's intent profile
+    /// (the fixed baseline); other policies need [`Modulator::for_scenario`].
     pub fn new(cfg: &RigConfig, intent: IntentProfile) -> Result<Self, ModulatorError> {
         intent.check("automation intent")?;
         let fixed = FixedImpedance {
@@ -136,7 +180,15 @@ impl Modulator {
             last_update_ns: None,
             state: None,
             rejected: 0,
+            measure_solve_time: true,
         }
+    }
+
+    /// Whether [`ImpedanceCommand::solve_ns`] carries the policy's measured wall-clock solve
+    /// time (default) or 0. The time is the one field of a lock-step run that is not
+    /// reproducible; switch it off where bit-identical commands are compared.
+    pub fn set_measure_solve_time(&mut self, on: bool) {
+        self.measure_solve_time = on;
     }
 
     /// Sets the run's time origin (the scenario's t = 0); by default the first step's time.
@@ -196,35 +248,54 @@ impl Modulator {
         let fresh = self
             .state
             .filter(|(_, rx)| now_ns.saturating_sub(*rx) <= self.stale_ns);
-        let (out, policy, fallback) = match fresh {
+        let code = self.policy.code();
+        let mut solve_ns = 0u64;
+        let (out, fallback) = match fresh {
             Some((state, _)) => {
+                let started = (self.measure_solve_time && code != PolicyCode::Fixed)
+                    .then(std::time::Instant::now);
                 let o = self.policy.update(t_s, dt_s, &state, intent.angle_rad);
-                let ok = [o.damping_nms_per_rad, o.stiffness_nm_per_rad, o.kkt_norm]
-                    .iter()
-                    .all(|v| v.is_finite());
-                if ok {
-                    (o, self.policy.code(), FallbackCode::None)
-                } else {
-                    (
-                        self.fallback_output(),
-                        self.policy.code(),
-                        FallbackCode::NonFinite,
-                    )
+                if let Some(s) = started {
+                    solve_ns = u64::try_from(s.elapsed().as_nanos()).unwrap_or(u64::MAX);
+                }
+                let ok = [
+                    o.damping_nms_per_rad,
+                    o.stiffness_nm_per_rad,
+                    o.kkt_norm,
+                    o.gamma[0],
+                    o.gamma[1],
+                ]
+                .iter()
+                .all(|v| v.is_finite());
+                match (ok, o.fallback) {
+                    (true, None) => (o, FallbackCode::None),
+                    // The policy's own fallback (e.g. the NMPC's configured impedance).
+                    (true, Some(why)) => (o, why),
+                    (false, _) => {
+                        let f = self.fallback_output();
+                        self.policy
+                            .on_fallback([f.damping_nms_per_rad, f.stiffness_nm_per_rad]);
+                        (f, FallbackCode::NonFinite)
+                    }
                 }
             }
             // A fixed policy needs no state; any other falls back without a fresh one.
-            None if self.policy.code() == PolicyCode::Fixed => {
+            None if code == PolicyCode::Fixed => {
                 let o = self
                     .policy
                     .update(t_s, dt_s, &RigState::default(), intent.angle_rad);
-                (o, PolicyCode::Fixed, FallbackCode::None)
+                (o, FallbackCode::None)
             }
-            None => (
-                self.fallback_output(),
-                self.policy.code(),
-                FallbackCode::StaleInput,
-            ),
+            None => {
+                let f = self.fallback_output();
+                self.policy
+                    .on_fallback([f.damping_nms_per_rad, f.stiffness_nm_per_rad]);
+                (f, FallbackCode::StaleInput)
+            }
         };
+        if fallback != FallbackCode::None {
+            tracing::debug!(t_s, reason = fallback.name(), "modulator fallback");
+        }
         Some(ImpedanceCommand {
             stamp: Stamp {
                 seq: 0,
@@ -237,9 +308,9 @@ impl Modulator {
             intent_accel_rad_per_s2: if accel.is_finite() { accel } else { 0.0 },
             gamma: out.gamma,
             kkt_norm: out.kkt_norm,
-            solve_ns: 0,
+            solve_ns,
             iterations: out.iterations,
-            policy: policy as u8,
+            policy: code as u8,
             fallback: fallback as u8,
             reserved: [0; 2],
         })

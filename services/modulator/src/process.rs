@@ -1,8 +1,8 @@
 //! The `modulator` process: [`Modulator`] between the [`RIG_STATE`] and [`IMPEDANCE`] topics.
 //!
 //! * Real time: an absolute-deadline [`Ticker`] at `host.modulator.period_s`; each cycle
-//!   takes the newest rig state and publishes the command when one is due (with its solve
-//!   time in `solve_ns`). The scenario's automation intent starts at the first cycle.
+//!   takes the newest rig state and publishes the command when one is due (with the policy's
+//!   solve time in `solve_ns`). The scenario's automation intent starts at the first cycle.
 //! * Lock-step, phase 4: every rig state of this step, then the step at the step's time;
 //!   the intent's time origin is simulated t = 0 (as `rig_runner`).
 //! * The modulator drives no actuator: on SIGINT/SIGTERM it just stops (the loop falls back
@@ -11,7 +11,7 @@
 use crate::Modulator;
 use rig_can::Ticker;
 use rig_contract::{IMPEDANCE, RIG_STATE, ServiceId};
-use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, secs, timed};
+use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, secs};
 
 /// The lock-step phase of the modulator (`rig_runner::PHASES`).
 pub const PHASE: u8 = 4;
@@ -23,12 +23,13 @@ pub fn main() -> std::process::ExitCode {
 
 /// Runs the service until SIGINT/SIGTERM (real time) or the end of the lock-step run.
 pub fn run(shell: Shell) -> Result<(), ServiceError> {
-    let mut modulator = Modulator::new(shell.config(), shell.scenario().automation.intent.clone())
-        .map_err(|e| ServiceError::Build {
+    let mut modulator = Modulator::for_scenario(shell.config(), shell.scenario()).map_err(|e| {
+        ServiceError::Build {
             service: shell.name(),
             what: "the modulator",
             reason: e.to_string(),
-        })?;
+        }
+    })?;
     let mut states = shell.reader(RIG_STATE)?;
     let mut commands = shell.writer(IMPEDANCE)?;
     let mut published = 0u64;
@@ -58,9 +59,8 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
             if let Some(s) = states.latest().map_err(|e| shell.ipc_error(e))? {
                 modulator.on_rig_state(&s, now);
             }
-            let (cmd, solve_ns) = timed(|| modulator.step(now));
-            if let Some(mut c) = cmd {
-                c.solve_ns = solve_ns;
+            // The step measures the policy's solve time itself (`solve_ns`).
+            if let Some(c) = modulator.step(now) {
                 commands.publish(c).map_err(|e| shell.ipc_error(e))?;
                 published += 1;
                 shell.stats().published(1);

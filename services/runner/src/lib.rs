@@ -113,7 +113,7 @@ impl InProcessRig {
     pub fn with_config(cfg: RigConfig, scenario: &Scenario) -> Result<Self, RunError> {
         let hw = Hardware::new(&cfg, &DriverScenario::from_scenario(scenario))?;
         let plant = PlantLoop::new(&cfg).map_err(|e| RunError::Plant(e.to_string()))?;
-        let mut modulator = Modulator::new(&cfg, scenario.automation.intent.clone())?;
+        let mut modulator = Modulator::for_scenario(&cfg, scenario)?;
         modulator.set_start_ns(0);
         let step_ns = hw.cycle_ns();
         let steps_total = (scenario.duration_s * 1e9 / step_ns as f64).round() as u64;
