@@ -1,0 +1,340 @@
+//! PNG panels of the seed's Fig. 2.5-2.9: rows (A) intents and θ_S, (B) τ_T, τ_H, τ_A,
+//! (C) damping, (D) stiffness of both agents; baseline left, adaptive right; shaded 95 %
+//! bands over the Monte-Carlo draws for θ_S, B_A and K_A (as the seed's figures).
+//!
+//! Lines and bands are drawn by plotters' bitmap backend into a buffer. Text (titles, tick
+//! labels) is drawn into the same buffer with ab_glyph from a TrueType font found at run
+//! time ([`FONT_CANDIDATES`], or the file named by `RIG_REPRO_FONT`): plotters' own font
+//! support would need font-kit and fontconfig. Without a font the figure has no text.
+
+use crate::{CaseReport, PolicyRun, ReproError, Sample};
+use ab_glyph::{Font, FontVec, PxScale, ScaleFont, point};
+use plotters::prelude::*;
+use std::path::Path;
+
+/// Where a sans-serif TrueType font is looked for (Debian/Ubuntu, Fedora, Arch).
+pub const FONT_CANDIDATES: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu-sans-fonts/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+];
+
+/// Environment variable naming a font file to use instead.
+pub const FONT_ENV: &str = "RIG_REPRO_FONT";
+
+/// Figure size in pixels.
+pub const SIZE: (u32, u32) = (1600, 1500);
+const TOP: u32 = 70;
+const LEFT: u32 = 80;
+const GAP: u32 = 40;
+const FONT_PX: f32 = 17.0;
+const TITLE_PX: f32 = 24.0;
+
+/// The first usable font.
+pub fn find_font() -> Option<FontVec> {
+    let env = std::env::var(FONT_ENV).ok();
+    env.iter()
+        .map(String::as_str)
+        .chain(FONT_CANDIDATES.iter().copied())
+        .find_map(|p| {
+            let bytes = std::fs::read(p).ok()?;
+            FontVec::try_from_vec(bytes).ok()
+        })
+}
+
+#[derive(Clone, Copy)]
+enum Anchor {
+    Left,
+    Center,
+    Right,
+}
+
+struct Canvas<'a> {
+    buf: &'a mut [u8],
+    w: u32,
+    h: u32,
+    font: Option<&'a FontVec>,
+}
+
+impl Canvas<'_> {
+    /// Text with its vertical centre at `y`.
+    fn text(&mut self, s: &str, x: f32, y: f32, px: f32, anchor: Anchor, rgb: [u8; 3]) {
+        let Some(font) = self.font else { return };
+        let f = font.as_scaled(PxScale::from(px));
+        let width: f32 = s.chars().map(|c| f.h_advance(f.glyph_id(c))).sum();
+        let mut caret = match anchor {
+            Anchor::Left => x,
+            Anchor::Center => x - width / 2.0,
+            Anchor::Right => x - width,
+        };
+        let base = y + (f.ascent() + f.descent()) / 2.0;
+        for c in s.chars() {
+            let id = f.glyph_id(c);
+            let g = id.with_scale_and_position(PxScale::from(px), point(caret, base));
+            caret += f.h_advance(id);
+            let Some(o) = font.outline_glyph(g) else {
+                continue;
+            };
+            let b = o.px_bounds();
+            let (w, h) = (self.w as i64, self.h as i64);
+            let buf = &mut *self.buf;
+            o.draw(|gx, gy, cov| {
+                let px = b.min.x as i64 + i64::from(gx);
+                let py = b.min.y as i64 + i64::from(gy);
+                if px < 0 || py < 0 || px >= w || py >= h {
+                    return;
+                }
+                let i = ((py * w + px) * 3) as usize;
+                for (k, col) in rgb.iter().enumerate() {
+                    let old = f32::from(buf[i + k]);
+                    let v = old + (f32::from(*col) - old) * cov.clamp(0.0, 1.0);
+                    buf[i + k] = v.round() as u8;
+                }
+            });
+        }
+    }
+}
+
+/// About `n` round tick values covering `[lo, hi]`.
+fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+    let span = (hi - lo).abs().max(1e-12);
+    let raw = span / n.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 2.5, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let mut v = Vec::new();
+    let mut t = (lo / step).ceil() * step;
+    while t <= hi + 1e-9 * span {
+        v.push(if t.abs() < 1e-12 * span { 0.0 } else { t });
+        t += step;
+    }
+    v
+}
+
+fn fmt_tick(v: f64) -> String {
+    if v == v.round() {
+        format!("{v:.0}")
+    } else if (v * 10.0) == (v * 10.0).round() {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+type Getter = fn(&Sample) -> f64;
+
+struct Panel {
+    title: &'static str,
+    lines: &'static [(Getter, RGBColor)],
+    band: Option<fn(&crate::Bands, usize) -> [f64; 3]>,
+}
+
+const PANELS: [Panel; 4] = [
+    Panel {
+        title: "(A) θ_H red, θ_A blue, θ_S black [rad]",
+        lines: &[
+            (|s| s.theta_h, RED),
+            (|s| s.theta_a, BLUE),
+            (|s| s.theta_s, BLACK),
+        ],
+        band: Some(|b, k| b.theta_s[k]),
+    },
+    Panel {
+        title: "(B) τ_T black, τ_H red, τ_A blue [N·m]",
+        lines: &[
+            (|s| s.tau_h, RED),
+            (|s| s.tau_a, BLUE),
+            (|s| s.tau_t, BLACK),
+        ],
+        band: None,
+    },
+    Panel {
+        title: "(C) B_H red, B_A blue [N·m·s/rad]",
+        lines: &[(|s| s.b_h, RED), (|s| s.b_a, BLUE)],
+        band: Some(|b, k| b.b_a[k]),
+    },
+    Panel {
+        title: "(D) K_H red, K_A blue [N·m/rad]",
+        lines: &[(|s| s.k_h, RED), (|s| s.k_a, BLUE)],
+        band: Some(|b, k| b.k_a[k]),
+    },
+];
+
+fn range(runs: &[&PolicyRun], p: &Panel) -> (f64, f64) {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for r in runs {
+        for s in &r.trace.samples {
+            for (g, _) in p.lines {
+                let v = g(s);
+                if v.is_finite() {
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+            }
+        }
+        if let Some(b) = p.band {
+            for k in 0..r.bands.t_s.len() {
+                let v = b(&r.bands, k);
+                lo = lo.min(v[0]);
+                hi = hi.max(v[2]);
+            }
+        }
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    let pad = 0.05 * (hi - lo).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+type Coords = plotters::coord::types::RangedCoordf64;
+
+/// Draws the case's figure into `path`.
+pub fn figure(r: &CaseReport, path: &Path) -> Result<(), ReproError> {
+    let err = |m: String| ReproError::Plot {
+        path: path.to_path_buf(),
+        message: m,
+    };
+    let (w, h) = SIZE;
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let font = find_font();
+    if font.is_none() {
+        tracing::warn!(
+            "no TrueType font found ({FONT_ENV} or {FONT_CANDIDATES:?}): figure without text"
+        );
+    }
+    let t_end = r
+        .adaptive
+        .trace
+        .samples
+        .last()
+        .map_or(1.0, |s| s.t_s)
+        .max(1e-3);
+    // Texts to draw once plotters has released the buffer: (text, x, y, px, anchor).
+    let mut texts: Vec<(String, f32, f32, f32, Anchor)> = Vec::new();
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let body = root.margin(TOP, 20, LEFT, 20);
+        let rows = body.split_evenly((4, 2));
+        let runs = [&r.baseline, &r.adaptive];
+        for (i, p) in PANELS.iter().enumerate() {
+            let (lo, hi) = range(&runs, p);
+            let yt = ticks(lo, hi, 5);
+            let xt = ticks(0.0, t_end, if t_end > 30.0 { 6 } else { 5 });
+            for (j, run) in runs.iter().enumerate() {
+                let area = &rows[i * 2 + j];
+                let mut chart = ChartBuilder::on(area)
+                    .margin_top(28)
+                    .margin_bottom(22)
+                    .margin_left(6)
+                    .margin_right(GAP)
+                    .build_cartesian_2d(0.0..t_end, lo..hi)
+                    .map_err(|e| err(e.to_string()))?;
+                let grid = RGBColor(225, 225, 225);
+                for &t in &xt {
+                    chart
+                        .draw_series(LineSeries::new([(t, lo), (t, hi)], grid))
+                        .map_err(|e| err(e.to_string()))?;
+                }
+                for &v in &yt {
+                    chart
+                        .draw_series(LineSeries::new([(0.0, v), (t_end, v)], grid))
+                        .map_err(|e| err(e.to_string()))?;
+                }
+                for seg in r.segments.iter().skip(1) {
+                    chart
+                        .draw_series(LineSeries::new(
+                            [(seg.start_s, lo), (seg.start_s, hi)],
+                            RGBColor(150, 150, 150).stroke_width(2),
+                        ))
+                        .map_err(|e| err(e.to_string()))?;
+                }
+                if let Some(b) = p.band.filter(|_| run.bands.draws > 1) {
+                    let bd = &run.bands;
+                    let upper: Vec<(f64, f64)> = (0..bd.t_s.len())
+                        .map(|k| (bd.t_s[k], b(bd, k)[2]))
+                        .collect();
+                    let lower: Vec<(f64, f64)> = (0..bd.t_s.len())
+                        .rev()
+                        .map(|k| (bd.t_s[k], b(bd, k)[0]))
+                        .collect();
+                    let poly: Vec<(f64, f64)> = upper.into_iter().chain(lower).collect();
+                    chart
+                        .draw_series(std::iter::once(Polygon::new(
+                            poly,
+                            RGBColor(120, 120, 120).mix(0.3).filled(),
+                        )))
+                        .map_err(|e| err(e.to_string()))?;
+                }
+                for (g, color) in p.lines {
+                    chart
+                        .draw_series(LineSeries::new(
+                            run.trace.samples.iter().map(|s| (s.t_s, g(s))),
+                            color.stroke_width(2),
+                        ))
+                        .map_err(|e| err(e.to_string()))?;
+                }
+                let frame: &ChartContext<'_, _, Cartesian2d<Coords, Coords>> = &chart;
+                chart
+                    .plotting_area()
+                    .draw(&Rectangle::new([(0.0, lo), (t_end, hi)], BLACK))
+                    .map_err(|e| err(e.to_string()))?;
+                let at = |x: f64, y: f64| {
+                    let (px, py) = frame.backend_coord(&(x, y));
+                    (px as f32, py as f32)
+                };
+                for &v in &yt {
+                    let (x, y) = at(0.0, v);
+                    texts.push((fmt_tick(v), x - 6.0, y, FONT_PX, Anchor::Right));
+                }
+                for &t in &xt {
+                    let (x, y) = at(t, lo);
+                    texts.push((fmt_tick(t), x, y + 12.0, FONT_PX, Anchor::Center));
+                }
+                let (x0, y0) = at(0.0, hi);
+                let title = if j == 0 {
+                    format!("{}  — non-adaptive (Z_A = Z̄_H)", p.title)
+                } else {
+                    format!("{}  — adaptive NMPC", p.title)
+                };
+                texts.push((title, x0, y0 - 14.0, FONT_PX, Anchor::Left));
+                if i == 3 {
+                    let (x, y) = at(t_end / 2.0, lo);
+                    texts.push(("t [s]".into(), x, y + 34.0, FONT_PX, Anchor::Center));
+                }
+            }
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    let draws = r.adaptive.bands.draws;
+    let head = format!(
+        "{} — {} (seed §2.4), in-process lock-step; bands: 2.5–97.5 % over {} draw{} of Z̄_H",
+        r.case.figure(),
+        r.case.name(),
+        draws,
+        if draws == 1 { "" } else { "s" }
+    );
+    let mut canvas = Canvas {
+        buf: &mut buf,
+        w,
+        h,
+        font: font.as_ref(),
+    };
+    canvas.text(
+        &head,
+        w as f32 / 2.0,
+        28.0,
+        TITLE_PX,
+        Anchor::Center,
+        [0, 0, 0],
+    );
+    for (s, x, y, px, a) in &texts {
+        canvas.text(s, *x, *y, *px, *a, [0, 0, 0]);
+    }
+    image::save_buffer(path, &buf, w, h, image::ColorType::Rgb8).map_err(|e| err(e.to_string()))
+}
