@@ -366,6 +366,24 @@ pub fn run_case(
     run_scenario(case.name(), &s, c, policy)
 }
 
+/// Runs one case with one policy at one seed, with `edit` applied to its configuration (the
+/// variants of docs/reproduction.md); the result is validated again.
+pub fn run_case_with(
+    case: Case,
+    policy: Policy,
+    seed: u64,
+    edit: impl FnOnce(&mut RigConfig),
+) -> Result<Trace, ReproError> {
+    let (mut s, mut c) = case_config(case, policy, None)?;
+    s.seed = seed;
+    edit(&mut c);
+    c.check(case.name()).map_err(|source| ReproError::Config {
+        case: case.name(),
+        source,
+    })?;
+    run_scenario(case.name(), &s, c, policy)
+}
+
 /// Runs a scenario with a configuration (e.g. a variant of the model, docs/reproduction.md).
 pub fn run_scenario(
     name: &'static str,
