@@ -12,7 +12,8 @@ pub struct RigSection {
     /// Human-readable name of this rig or run.
     pub name: String,
     /// iceoryx2 domain: every shared-memory file and service of this rig carries this prefix,
-    /// so two rigs (or two tests) on one host never see each other. `[a-z0-9_-]`, 1-32 chars.
+    /// so two rigs (or two tests) on one host never see each other. `[a-z0-9_-]`, 1 to
+    /// [`MAX_DOMAIN_LEN`] chars.
     pub domain: String,
 }
 
@@ -25,13 +26,23 @@ impl Validate for RigSection {
             "a non-empty string",
         );
         c.require(
-            is_identifier(&self.domain, 32),
+            is_identifier(&self.domain, MAX_DOMAIN_LEN),
             "domain",
             &self.domain,
-            "1-32 characters of [a-z0-9_-]",
+            DOMAIN_RULE,
         );
     }
 }
+
+/// Longest domain name. iceoryx2 0.10 puts each event listener's unix socket at
+/// `/tmp/iceoryx2/rig.<domain>/rig.<domain>.<id>.event`, the id a u128 of up to 39 decimal
+/// digits: 69 + 2·len bytes, and a socket path holds at most 107 (`sun_path` is 108 bytes with
+/// its NUL). So len ≤ 19; 16 leaves a margin. A longer domain fails deep inside iceoryx2 with
+/// `ResourceCreationFailed`, hence this rule.
+pub const MAX_DOMAIN_LEN: usize = 16;
+
+/// The domain rule, as error messages state it.
+pub const DOMAIN_RULE: &str = "1-16 characters of [a-z0-9_-] (iceoryx2's socket paths limit it)";
 
 /// `true` if `s` is 1..=max characters of `[a-z0-9_-]`.
 pub fn is_identifier(s: &str, max: usize) -> bool {

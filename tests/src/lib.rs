@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 
 static NEXT: AtomicU32 = AtomicU32::new(0);
 
-/// A fresh domain name for one test: `t<pid>-<n>-<tag>`, at most 32 chars of `[a-z0-9_-]`.
+/// A fresh domain name for one test: `t<pid hex>-<n hex>-<tag>`, cut to
+/// [`rig_config::MAX_DOMAIN_LEN`] chars of `[a-z0-9_-]` (pid and counter keep it unique).
 /// Dropping it removes the domain's files from /dev/shm.
 #[derive(Debug)]
 pub struct TestDomain {
@@ -26,8 +27,8 @@ impl TestDomain {
             .map(|c| c.to_ascii_lowercase())
             .filter(|c| c.is_ascii_alphanumeric() || *c == '-')
             .collect();
-        let mut name = format!("t{}-{n}-{tag}", std::process::id());
-        name.truncate(32);
+        let mut name = format!("t{:x}-{n:x}-{tag}", std::process::id());
+        name.truncate(rig_config::MAX_DOMAIN_LEN);
         Self { name }
     }
 
@@ -43,6 +44,19 @@ impl Drop for TestDomain {
             eprintln!("cleaning domain {}: {e}", self.name);
         }
     }
+}
+
+/// The /dev/shm entries of a domain (iceoryx2 names them `rig.<domain>.…`).
+pub fn shm_files(domain: &str) -> Vec<String> {
+    let needle = format!("rig.{domain}.");
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.contains(&needle))
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// Path of a binary of this workspace, built by `cargo test --workspace`.
@@ -137,8 +151,24 @@ impl Proc {
 
     /// Sends SIGINT and waits for the process to exit (bounded), returning its exit status.
     pub fn interrupt(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
-        // SAFETY: kill(2) on our own child's pid, which we have not reaped yet.
-        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGINT) };
+        self.signal_and_wait(libc::SIGINT, timeout)
+    }
+
+    /// Sends `sig` and waits for the process to exit (bounded), returning its exit status.
+    pub fn signal_and_wait(
+        &mut self,
+        sig: i32,
+        timeout: Duration,
+    ) -> Option<std::process::ExitStatus> {
+        if let Ok(None) = self.child.try_wait() {
+            // SAFETY: kill(2) on our own child's pid, which we have not reaped yet.
+            unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+        }
+        self.wait(timeout)
+    }
+
+    /// Waits for the process to exit (bounded), returning its exit status.
+    pub fn wait(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
         let start = Instant::now();
         while start.elapsed() < timeout {
             if let Ok(Some(s)) = self.child.try_wait() {

@@ -38,7 +38,12 @@ impl Validate for SupervisorService {
         );
         c.range("status_period_s", self.status_period_s, 0.0, 3600.0);
         c.range("estop_repeat_s", self.estop_repeat_s, 1e-3, 0.1);
-        c.range("safe_state_timeout_s", self.safe_state_timeout_s, 0.01, 10.0);
+        c.range(
+            "safe_state_timeout_s",
+            self.safe_state_timeout_s,
+            0.01,
+            10.0,
+        );
         c.range("stop_grace_s", self.stop_grace_s, 0.1, 60.0);
         c.range(
             "lockstep_phase_timeout_s",

@@ -242,7 +242,7 @@ fn domain_config(domain: &str) -> Result<iceoryx2::config::Config, IpcError> {
 
 impl Domain {
     /// Creates this process's node `node_name` (shows in `iox2 node list`) in `domain`
-    /// (1-32 characters of `[a-z0-9_-]`). iceoryx2's signal handling is disabled: processes
+    /// (1-16 characters of `[a-z0-9_-]`, rig-config's `MAX_DOMAIN_LEN`). iceoryx2's signal handling is disabled: processes
     /// handle SIGINT/SIGTERM themselves.
     pub fn open(domain: &str, node_name: &str) -> Result<Domain, IpcError> {
         let config = domain_config(domain)?;

@@ -27,8 +27,8 @@ struct TestDomain(String);
 impl TestDomain {
     fn new(tag: &str) -> Self {
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let mut s = format!("t{}-{n}-{tag}", std::process::id());
-        s.truncate(32);
+        let mut s = format!("t{:x}-{n:x}-{tag}", std::process::id());
+        s.truncate(rig_config::MAX_DOMAIN_LEN);
         TestDomain(s)
     }
     fn name(&self) -> &str {

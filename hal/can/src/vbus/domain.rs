@@ -17,13 +17,20 @@ use super::ring::Ring;
 /// Where POSIX shared memory lives on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
 
-/// `Ok` if `value` is 1-32 characters of `[a-z0-9_-]` (rig-config's rule for names).
+/// `Ok` if `value` is a valid name of its kind: a domain 1 to [`rig_config::MAX_DOMAIN_LEN`],
+/// a bus 1-32 characters of `[a-z0-9_-]` (rig-config's rules).
 pub(crate) fn check_name(what: &'static str, value: &str) -> Result<(), VbusError> {
-    if rig_config::is_identifier(value, 32) {
+    let max = if what == "domain" {
+        rig_config::MAX_DOMAIN_LEN
+    } else {
+        32
+    };
+    if rig_config::is_identifier(value, max) {
         Ok(())
     } else {
         Err(VbusError::InvalidName {
             what,
+            max,
             value: value.chars().take(64).collect(),
         })
     }
@@ -51,7 +58,7 @@ pub(crate) fn bus_shm_name(domain: &str, bus: &str) -> String {
 /// should be built with it (`NodeBuilder::new().config(&cfg)`), so two rigs or two parallel
 /// tests on one host never see each other.
 ///
-/// Fails if `domain` is not 1-32 characters of `[a-z0-9_-]`.
+/// Fails if `domain` is not 1 to [`rig_config::MAX_DOMAIN_LEN`] characters of `[a-z0-9_-]`.
 pub fn iceoryx2_config(domain: &str) -> Result<Config, VbusError> {
     check_name("domain", domain)?;
     let mut cfg = Config::default();

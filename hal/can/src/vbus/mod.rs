@@ -84,11 +84,13 @@ type Ipc = ipc_threadsafe::Service;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum VbusError {
-    /// A domain or bus name is not 1-32 characters of `[a-z0-9_-]`.
-    #[error("vbus: invalid {what} name {value:?}: expected 1-32 characters of [a-z0-9_-]")]
+    /// A domain or bus name is not 1 to `max` characters of `[a-z0-9_-]`.
+    #[error("vbus: invalid {what} name {value:?}: expected 1-{max} characters of [a-z0-9_-]")]
     InvalidName {
         /// `"domain"` or `"bus"`.
         what: &'static str,
+        /// The longest allowed.
+        max: usize,
         /// The rejected value (truncated).
         value: String,
     },

@@ -1,0 +1,210 @@
+//! The rig supervisor, `rig`.
+//!
+//! * `rig up`: starts the rig's processes ([`up`]), checks that each comes up, shows their
+//!   status once a second, and stops the rig on Ctrl-C/SIGTERM, when a service dies, at the
+//!   end of `--duration`, or at the end of a lock-step run — always by driving the safe state
+//!   first.
+//! * `rig status`: one look at a running rig ([`status`]).
+//! * `rig down`: stops a running rig ([`down`]).
+//! * `rig sim`: the scenario in one process, written as CSV ([`sim`], [`record`]).
+//!
+//! # How the supervisor and the services talk
+//! * *Start-up*: every service publishes a [`rig_contract::ServiceStatus`] heartbeat at
+//!   10 Hz on `SERVICE_STATUS`; `rig up` waits until each child's heartbeat says `Running`
+//!   (the service opened its bus and every topic, and in lock-step its client), and watches
+//!   the children with `waitpid` meanwhile: one that exits is named with its exit status.
+//! * *Status*: heartbeats (alive, loop iterations → rate), `LOOP_TIMING` (plant's lateness
+//!   and compute quantiles, overruns, skipped ticks), `SENSOR_SAMPLE` (E2E counters),
+//!   `RIG_STATE`, `MOTOR_STATUS`, `IMPEDANCE`.
+//! * *Liveness*: `waitpid` on the children (every 100 ms in real time, on every phase
+//!   timeout in lock-step), and the domain's iceoryx2 node list (a `Dead` node of a service).
+//! * *`rig down`*: the supervisor's iceoryx2 node (named `rig`) carries its pid: `rig down`
+//!   finds it in the domain's node list and sends it SIGTERM, which stops the rig as Ctrl-C
+//!   does; it waits until the domain's nodes are gone. Without a supervisor (it was killed)
+//!   it sends SIGTERM to the services' pids from the node list and cleans the domain. No pid
+//!   file to go stale.
+//! * *Safe state*: an `EStop_Host` frame on the bus (every e-stop id latches the motor
+//!   node's e-stop, whatever its content), repeated every 10 ms until the motor node reports
+//!   zero applied duty on the bus (MotorState) or in `MOTOR_STATUS`, bounded by 2 s; then
+//!   SIGTERM to every service (each drives its own part: motor-driver Disabled frames, plant
+//!   a zero request, rig-emu powers down), a bounded reap, SIGKILL for stragglers, and the
+//!   domain's files are removed from /dev/shm.
+//! * *Lock-step*: the supervisor is the [`rig_contract::ipc::LockstepRunner`]; see [`up`].
+
+pub mod children;
+pub mod down;
+pub mod record;
+pub mod sim;
+pub mod status;
+pub mod up;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use rig_config::{DEFAULT_SCENARIO, Scenario};
+
+/// Why `rig` failed. Every variant names what it was doing and with which input.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SupervisorError {
+    /// The command line, scenario or configuration is invalid.
+    #[error(transparent)]
+    Service(#[from] rig_service::ServiceError),
+    /// A service's binary is not next to `rig`.
+    #[error(
+        "rig: the binary of service {service} is missing: {path} does not exist; build it with `{build}`"
+    )]
+    MissingBinary {
+        /// The service.
+        service: &'static str,
+        /// Where it was looked for.
+        path: PathBuf,
+        /// The cargo command that builds it.
+        build: String,
+    },
+    /// A service could not be started.
+    #[error("rig: cannot start service {service} ({path}): {reason}")]
+    Spawn {
+        /// The service.
+        service: &'static str,
+        /// Its binary.
+        path: PathBuf,
+        /// The cause.
+        reason: String,
+    },
+    /// A service exited or did not report `Running` in time during start-up.
+    #[error("rig: service {service} failed to start: {reason}")]
+    StartUp {
+        /// The service.
+        service: &'static str,
+        /// Its exit status or what was missing.
+        reason: String,
+    },
+    /// A service died (or hung) while the rig ran.
+    #[error("rig: service {service} died: {status}")]
+    ServiceDied {
+        /// The service.
+        service: &'static str,
+        /// Its exit status, or how long its heartbeat was silent.
+        status: String,
+    },
+    /// A rig already runs on the domain.
+    #[error(
+        "rig: a rig is already running on domain {domain} (alive nodes: {nodes}); stop it with `rig down --domain {domain}`"
+    )]
+    AlreadyRunning {
+        /// The domain.
+        domain: String,
+        /// Its live nodes.
+        nodes: String,
+    },
+    /// The IPC layer failed.
+    #[error("rig: {0}")]
+    Ipc(#[from] rig_contract::ipc::IpcError),
+    /// The bus failed.
+    #[error("rig: CAN bus {bus}: {message}")]
+    Bus {
+        /// The bus.
+        bus: String,
+        /// The cause.
+        message: String,
+    },
+    /// Writing a record failed.
+    #[error(transparent)]
+    Record(#[from] record::RecordError),
+    /// The in-process run could not be built.
+    #[error("rig sim: {0}")]
+    Sim(#[from] rig_runner::RunError),
+    /// Anything else during set-up.
+    #[error("rig: {what}: {reason}")]
+    Setup {
+        /// What was being done.
+        what: String,
+        /// The cause.
+        reason: String,
+    },
+}
+
+/// The command line of `rig`.
+#[derive(Debug, Parser)]
+#[command(name = "rig", version, about = "The steering rig's supervisor")]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// `rig`'s subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Start the rig's processes and supervise them until Ctrl-C, `--duration`, the end of a
+    /// lock-step run, or a service's death.
+    Up(up::UpArgs),
+    /// One-shot status of a running rig.
+    Status(DomainArg),
+    /// Stop a running rig (safe state first).
+    Down(DomainArg),
+    /// Run a scenario in one process (in lock-step) and write its streams as CSV.
+    Sim(sim::SimArgs),
+}
+
+/// `--domain` of `rig status` and `rig down`.
+#[derive(Debug, clap::Args)]
+pub struct DomainArg {
+    /// iceoryx2 domain of the rig [default: the default scenario's rig.domain].
+    #[arg(long)]
+    pub domain: Option<String>,
+}
+
+impl DomainArg {
+    /// The domain named, or the default scenario's.
+    pub fn resolve(&self) -> Result<String, SupervisorError> {
+        if let Some(d) = &self.domain {
+            if !rig_config::is_identifier(d, rig_config::MAX_DOMAIN_LEN) {
+                return Err(SupervisorError::Setup {
+                    what: format!("--domain {d:?}"),
+                    reason: format!("expected {}", rig_config::DOMAIN_RULE),
+                });
+            }
+            return Ok(d.clone());
+        }
+        let cfg_err = |source| rig_service::ServiceError::Config {
+            service: "rig",
+            source,
+        };
+        let s = Scenario::shipped(DEFAULT_SCENARIO).map_err(cfg_err)?;
+        let c = s.rig_config(&s.name).map_err(cfg_err)?;
+        Ok(c.rig.domain)
+    }
+}
+
+/// The `[host.supervisor]` section of the default scenario's configuration (for commands
+/// that have no scenario of their own: `rig down`).
+pub fn default_supervisor_config() -> Result<rig_config::host::SupervisorService, SupervisorError> {
+    let cfg_err = |source| rig_service::ServiceError::Config {
+        service: "rig",
+        source,
+    };
+    let s = Scenario::shipped(DEFAULT_SCENARIO).map_err(cfg_err)?;
+    Ok(s.rig_config(&s.name).map_err(cfg_err)?.host.supervisor)
+}
+
+/// `rig`'s `main`.
+pub fn main() -> ExitCode {
+    rig_service::init_tracing();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Up(a) => up::up(&a),
+        Command::Status(d) => status::status(&d),
+        Command::Down(d) => down::down(&d),
+        Command::Sim(a) => sim::sim(&a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,167 @@
+//! The rig's data streams as CSV: one row per [`RigState`] or [`MotorStatus`], every field,
+//! floats in Rust's shortest round-trip form (so two files are equal exactly when the
+//! streams are bit-identical). `rig up --record DIR` and `rig sim --out DIR` write the same
+//! format: `DIR/rig_state.csv` and `DIR/motor_status.csv`.
+
+use rig_contract::{MotorStatus, RigState};
+use std::fmt::Write as _;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// File name of the RigState stream in a record directory.
+pub const RIG_STATE_CSV: &str = "rig_state.csv";
+/// File name of the MotorStatus stream in a record directory.
+pub const MOTOR_STATUS_CSV: &str = "motor_status.csv";
+
+/// Header of [`rig_state_row`].
+pub const RIG_STATE_HEADER: &str = "seq,t_ns,column_angle_rad,column_rate_rad_per_s,column_accel_rad_per_s2,sensor_torque_nm,grip_normalised,driver_damping_nms_per_rad,driver_stiffness_nm_per_rad,automation_damping_nms_per_rad,automation_stiffness_nm_per_rad,automation_intent_rad,automation_intent_rate_rad_per_s,automation_torque_nm,duty,vehicle_lateral_velocity_m_per_s,vehicle_yaw_rate_rad_per_s,vehicle_lateral_position_m,vehicle_yaw_rad,vehicle_distance_m,grip_level,sensors_stale,impedance_stale,motor_stale,sensor_seq,impedance_seq";
+
+/// Header of [`motor_status_row`].
+pub const MOTOR_STATUS_HEADER: &str = "seq,t_ns,motor_rx_ns,applied_duty,current_a,bus_voltage_v,commanded_duty,node_fault_bits,node_mode,request_stale,motor_state_stale,limited,ms_ok,ms_lost,ms_repeated,ms_corrupt,ms_wrong_sequence,ms_undecodable,commands_sent";
+
+/// One CSV row of a rig state.
+pub fn rig_state_row(s: &RigState) -> String {
+    let mut r = format!("{},{}", s.stamp.seq, s.stamp.t_ns);
+    for v in [
+        s.column_angle_rad,
+        s.column_rate_rad_per_s,
+        s.column_accel_rad_per_s2,
+        s.sensor_torque_nm,
+        s.grip_normalised,
+        s.driver_damping_nms_per_rad,
+        s.driver_stiffness_nm_per_rad,
+        s.automation_damping_nms_per_rad,
+        s.automation_stiffness_nm_per_rad,
+        s.automation_intent_rad,
+        s.automation_intent_rate_rad_per_s,
+        s.automation_torque_nm,
+        s.duty,
+        s.vehicle_lateral_velocity_m_per_s,
+        s.vehicle_yaw_rate_rad_per_s,
+        s.vehicle_lateral_position_m,
+        s.vehicle_yaw_rad,
+        s.vehicle_distance_m,
+    ] {
+        let _ = write!(r, ",{v}");
+    }
+    let _ = write!(
+        r,
+        ",{},{},{},{},{},{}",
+        s.grip_level,
+        u8::from(s.sensors_stale),
+        u8::from(s.impedance_stale),
+        u8::from(s.motor_stale),
+        s.sensor_seq,
+        s.impedance_seq
+    );
+    r
+}
+
+/// One CSV row of a motor status.
+pub fn motor_status_row(m: &MotorStatus) -> String {
+    let c = &m.motor_state;
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        m.stamp.seq,
+        m.stamp.t_ns,
+        m.motor_rx_ns,
+        m.applied_duty,
+        m.current_a,
+        m.bus_voltage_v,
+        m.commanded_duty,
+        m.node_fault_bits,
+        m.node_mode,
+        u8::from(m.request_stale),
+        u8::from(m.motor_state_stale),
+        u8::from(m.limited),
+        c.ok,
+        c.lost,
+        c.repeated,
+        c.corrupt,
+        c.wrong_sequence,
+        c.undecodable,
+        m.commands_sent
+    )
+}
+
+/// Why a record could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("rig: record file {path}: {source}")]
+pub struct RecordError {
+    /// The file.
+    pub path: PathBuf,
+    /// The cause.
+    #[source]
+    pub source: std::io::Error,
+}
+
+struct CsvFile {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl CsvFile {
+    fn create(path: PathBuf, header: &str) -> Result<Self, RecordError> {
+        let err = |source| RecordError {
+            path: path.clone(),
+            source,
+        };
+        let mut out = BufWriter::new(File::create(&path).map_err(err)?);
+        writeln!(out, "{header}").map_err(err)?;
+        Ok(Self { path, out })
+    }
+    fn row(&mut self, row: &str) -> Result<(), RecordError> {
+        writeln!(self.out, "{row}").map_err(|source| RecordError {
+            path: self.path.clone(),
+            source,
+        })
+    }
+    fn flush(&mut self) -> Result<(), RecordError> {
+        self.out.flush().map_err(|source| RecordError {
+            path: self.path.clone(),
+            source,
+        })
+    }
+}
+
+/// A record directory being written.
+pub struct Recorder {
+    states: CsvFile,
+    motor: CsvFile,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("states", &self.states.path)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Recorder {
+    /// Creates `dir` (if needed) and its two files.
+    pub fn create(dir: &Path) -> Result<Self, RecordError> {
+        std::fs::create_dir_all(dir).map_err(|source| RecordError {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        Ok(Self {
+            states: CsvFile::create(dir.join(RIG_STATE_CSV), RIG_STATE_HEADER)?,
+            motor: CsvFile::create(dir.join(MOTOR_STATUS_CSV), MOTOR_STATUS_HEADER)?,
+        })
+    }
+    /// Appends a rig state.
+    pub fn state(&mut self, s: &RigState) -> Result<(), RecordError> {
+        self.states.row(&rig_state_row(s))
+    }
+    /// Appends a motor status.
+    pub fn motor(&mut self, m: &MotorStatus) -> Result<(), RecordError> {
+        self.motor.row(&motor_status_row(m))
+    }
+    /// Flushes both files.
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.states.flush()?;
+        self.motor.flush()
+    }
+}

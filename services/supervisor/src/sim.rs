@@ -1,0 +1,122 @@
+//! `rig sim`: a scenario in one process, in lock-step ([`rig_runner::InProcessRig`]: the
+//! same step functions as the rig's processes), its streams written as CSV in the format of
+//! `rig up --record`, so a multi-process lock-step run and this one can be compared file
+//! for file.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use rig_config::{DEFAULT_SCENARIO, RigConfig, Scenario};
+use rig_runner::InProcessRig;
+
+use crate::SupervisorError;
+use crate::record::Recorder;
+
+/// `rig sim`'s options.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimArgs {
+    /// A shipped scenario (uncooperative-assistive, uncooperative-active-safety,
+    /// cooperative-assistive, cooperative-active-safety, four-modes) or a scenario file.
+    #[arg(long, value_name = "NAME|FILE", default_value = DEFAULT_SCENARIO)]
+    pub scenario: String,
+    /// Rig configuration file (TOML) replacing the scenario's resolved configuration.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Simulated seconds to run [default: the scenario's duration].
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Write rig_state.csv and motor_status.csv into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// What a `rig sim` run gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimSummary {
+    /// Steps run.
+    pub steps: u64,
+    /// Simulated seconds.
+    pub simulated_s: f64,
+    /// Wall seconds.
+    pub wall_s: f64,
+    /// Largest |τ_T| (sensor torque), N·m.
+    pub peak_sensor_torque_nm: f64,
+    /// θ_S at the end, rad.
+    pub final_column_angle_rad: f64,
+}
+
+fn cfg_err(source: rig_config::ConfigError) -> SupervisorError {
+    rig_service::ServiceError::Config {
+        service: "rig sim",
+        source,
+    }
+    .into()
+}
+
+/// Runs `args`' scenario in one process.
+pub fn run(args: &SimArgs) -> Result<SimSummary, SupervisorError> {
+    let mut scenario = Scenario::named_or_file(&args.scenario).map_err(cfg_err)?;
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(SupervisorError::Setup {
+                what: format!("--duration {d}"),
+                reason: "expected a positive, finite number of seconds".into(),
+            });
+        }
+        scenario.duration_s = d;
+    }
+    let cfg = match &args.config {
+        Some(p) => RigConfig::load(p).map_err(cfg_err)?,
+        None => scenario.rig_config(&scenario.name).map_err(cfg_err)?,
+    };
+    let mut rig = InProcessRig::with_config(cfg, &scenario)?;
+    let mut recorder = args.out.as_deref().map(Recorder::create).transpose()?;
+    let mut err = None;
+    let mut peak: f64 = 0.0;
+    let mut last_angle = 0.0;
+    let start = Instant::now();
+    let steps = rig.run(|r| {
+        peak = peak.max(r.state.sensor_torque_nm.abs());
+        last_angle = r.state.column_angle_rad;
+        if let Some(rec) = recorder.as_mut()
+            && err.is_none()
+            && let Err(e) = rec.state(&r.state).and_then(|()| rec.motor(&r.motor))
+        {
+            err = Some(e);
+        }
+    });
+    let wall_s = start.elapsed().as_secs_f64();
+    if let Some(e) = err {
+        return Err(e.into());
+    }
+    if let Some(rec) = recorder.as_mut() {
+        rec.flush()?;
+    }
+    Ok(SimSummary {
+        steps,
+        simulated_s: rig.time_ns() as f64 * 1e-9,
+        wall_s,
+        peak_sensor_torque_nm: peak,
+        final_column_angle_rad: last_angle,
+    })
+}
+
+/// `rig sim`.
+pub fn sim(args: &SimArgs) -> Result<ExitCode, SupervisorError> {
+    let s = run(args)?;
+    println!(
+        "rig sim: scenario {}: {} steps, {:.3} s simulated in {:.3} s ({:.0}× real time); peak |τ_T| {:.4} N·m, final θ_S {:+.4} rad{}",
+        args.scenario,
+        s.steps,
+        s.simulated_s,
+        s.wall_s,
+        s.simulated_s / s.wall_s.max(1e-9),
+        s.peak_sensor_torque_nm,
+        s.final_column_angle_rad,
+        args.out
+            .as_ref()
+            .map_or(String::new(), |d| format!("; streams in {}", d.display()))
+    );
+    Ok(ExitCode::SUCCESS)
+}

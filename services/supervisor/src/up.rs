@@ -1,0 +1,700 @@
+//! `rig up`: the rig as separate processes.
+//!
+//! 1. Resolve the scenario and configuration exactly as every service will
+//!    ([`rig_service::CommonArgs::resolve`]); refuse to start on a domain where a rig runs;
+//!    remove what a crashed earlier run left in the domain.
+//! 2. Open the supervisor's node (`rig`, its pid is how `rig down` finds it), the
+//!    [`Monitor`]'s readers (before any service starts, so nothing is missed) and, in real
+//!    time, the bus (to drive the safe state and watch the motor node).
+//! 3. Start the services in phase order (`rig-emu` unless `--hardware`, `sensors`, `plant`,
+//!    `motor-driver`, `modulator`), each in its own process group, and wait until every
+//!    heartbeat says `Running`. A service that exits or stays silent is named, with its exit
+//!    status, and the rig is stopped.
+//! 4. Run:
+//!    * *real time*: watch the children (`waitpid`) and their heartbeats every
+//!      `host.supervisor.poll_period_s`, read the topics (and record them), print the status
+//!      block; until Ctrl-C/SIGTERM, `--duration` or a service's death.
+//!    * *lock-step*: be the [`LockstepRunner`]: every step of the scenario's duration (or
+//!      `--duration`), all five phases in order, then the finish step (every service drives
+//!      its part of the safe state and exits). A phase that times out means a service died
+//!      or hangs: the supervisor names it.
+//! 5. Stop: in real time the safe state first ([`drive_safe_state`]: `EStop_Host` frames
+//!    until the motor node reports zero applied duty), then SIGTERM to every service, a
+//!    bounded reap, SIGKILL for stragglers, and the domain's files are removed.
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use rig_can::{AnyBus, CanBus, CanFrame, Clock, MonotonicClock};
+use rig_config::host::SupervisorService;
+use rig_config::{ClockMode, RigConfig};
+use rig_contract::ServiceId;
+use rig_contract::ipc::{Domain, LockstepRunner, Participant};
+use rig_protocol::{AliveCounter, EStop, EStopReason, Message, Node, decode_any};
+use rig_service::{CommonArgs, Resolved, secs};
+
+use crate::SupervisorError;
+use crate::children::{ServiceChild, bin_dir, describe_status, find_binary, stop_all};
+use crate::record::Recorder;
+use crate::status::Monitor;
+
+/// The socketcand port `rig-emu` serves the virtual bus on by default.
+pub const DEFAULT_SOCKETCAND_PORT: u16 = 29536;
+
+/// `rig up`'s options.
+#[derive(Debug, Clone, clap::Args)]
+pub struct UpArgs {
+    /// The options every service takes (handed on to each).
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Stop after this long: wall-clock seconds in real time, simulated seconds in lock-step
+    /// [default: until Ctrl-C in real time; the scenario's duration in lock-step].
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Write the rig-state and motor-status streams as CSV into DIR (rig_state.csv,
+    /// motor_status.csv), the same format as `rig sim --out`.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// TCP port (127.0.0.1) of the socketcand server that `rig-emu` runs on the virtual bus.
+    #[arg(long, default_value_t = DEFAULT_SOCKETCAND_PORT)]
+    pub socketcand_port: u16,
+    /// Run `rig-emu` without its socketcand server.
+    #[arg(long)]
+    pub no_socketcand: bool,
+    /// Print the status block every this many seconds, 0 = never [default:
+    /// host.supervisor.status_period_s].
+    #[arg(long, value_name = "SECONDS")]
+    pub status_every: Option<f64>,
+    /// Directory of the services' binaries [default: the directory of `rig`].
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+}
+
+/// Why the run ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum EndReason {
+    /// SIGINT or SIGTERM to the supervisor.
+    Signal,
+    /// `--duration` (real time) elapsed.
+    Duration,
+    /// The lock-step run reached its last step.
+    Completed,
+    /// A service exited, or went silent.
+    ServiceDied {
+        /// The service.
+        service: &'static str,
+        /// Its exit status, or "heartbeat silent for N s".
+        status: String,
+    },
+}
+
+/// How the safe state went.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafeStateReport {
+    /// `EStop_Host` frames sent.
+    pub estops_sent: u64,
+    /// Time from the first e-stop frame to the motor node's report of zero applied duty
+    /// (`None`: not confirmed within `host.supervisor.safe_state_timeout_s`).
+    pub confirmed_after: Option<Duration>,
+}
+
+fn duration_arg(name: &'static str, v: f64) -> Result<Duration, SupervisorError> {
+    if !v.is_finite() || v < 0.0 {
+        return Err(SupervisorError::Setup {
+            what: format!("--{name} {v}"),
+            reason: "expected a non-negative, finite number of seconds".into(),
+        });
+    }
+    Duration::try_from_secs_f64(v).map_err(|e| SupervisorError::Setup {
+        what: format!("--{name} {v}"),
+        reason: e.to_string(),
+    })
+}
+
+/// The services of a run, in phase order, with their lock-step phase.
+pub fn services_of(hardware: bool) -> Vec<Participant> {
+    rig_runner::PHASES
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| !(hardware && **s == ServiceId::Emulator))
+        .map(|(i, &s)| (s, i as u8))
+        .collect()
+}
+
+/// Removes what a crashed earlier run left in the domain; refuses when something of the
+/// domain still runs.
+fn claim_domain(domain: &str) -> Result<(), SupervisorError> {
+    let nodes = Domain::list_nodes_in(domain)?;
+    let alive: Vec<String> = nodes
+        .iter()
+        .filter(|n| n.alive)
+        .map(|n| format!("{} (pid {})", n.name, n.pid.unwrap_or(-1)))
+        .collect();
+    if !alive.is_empty() {
+        return Err(SupervisorError::AlreadyRunning {
+            domain: domain.into(),
+            nodes: alive.join(", "),
+        });
+    }
+    let report =
+        rig_can::vbus::remove_domain_files(domain).map_err(|e| SupervisorError::Setup {
+            what: format!("cleaning domain {domain}"),
+            reason: e.to_string(),
+        })?;
+    if report.alive_nodes > 0 || report.live_buses > 0 {
+        return Err(SupervisorError::AlreadyRunning {
+            domain: domain.into(),
+            nodes: format!(
+                "{} live nodes, {} live buses",
+                report.alive_nodes, report.live_buses
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Removes the domain's files after a run; says what it could not remove.
+pub fn release_domain(domain: &str) {
+    match rig_can::vbus::remove_domain_files(domain) {
+        Ok(r) if r.alive_nodes > 0 || r.live_buses > 0 => tracing::warn!(
+            "rig: domain {domain} still has {} live nodes and {} live buses; its files stay",
+            r.alive_nodes,
+            r.live_buses
+        ),
+        Ok(_) => {}
+        Err(e) => tracing::warn!("rig: cleaning domain {domain}: {e}"),
+    }
+}
+
+/// One e-stop frame of the supervisor (the host node).
+pub fn estop_frame(counter: AliveCounter, reason: EStopReason, detail: u8) -> Option<CanFrame> {
+    let raw = EStop {
+        source: Node::Host,
+        reason,
+        detail,
+    }
+    .encode(counter);
+    CanFrame::standard(raw.id.as_raw(), raw.payload())
+}
+
+/// Drives the safe state on the bus: an `EStop_Host` frame every
+/// `host.supervisor.estop_repeat_s` (every e-stop id latches the motor node's e-stop) until a
+/// MotorState frame received after the first e-stop reports zero applied duty, bounded by
+/// `host.supervisor.safe_state_timeout_s`.
+pub fn drive_safe_state(
+    bus: &mut AnyBus,
+    sup: &SupervisorService,
+    reason: EStopReason,
+    detail: u8,
+) -> SafeStateReport {
+    let repeat = secs(sup.estop_repeat_s);
+    let bound = secs(sup.safe_state_timeout_s);
+    let start = Instant::now();
+    let mut counter = 0u8;
+    let mut report = SafeStateReport {
+        estops_sent: 0,
+        confirmed_after: None,
+    };
+    // Frames already queued were sent before the e-stop: they prove nothing.
+    while let Ok(Some(_)) = bus.try_recv() {}
+    while start.elapsed() < bound {
+        if let Some(f) = estop_frame(AliveCounter::wrapping(counter), reason, detail) {
+            match bus.send(&f) {
+                Ok(()) => report.estops_sent += 1,
+                Err(e) => tracing::warn!("rig: sending EStop_Host: {e}"),
+            }
+        }
+        counter = counter.wrapping_add(1) % AliveCounter::MODULUS;
+        let next = Instant::now() + repeat;
+        loop {
+            let now = Instant::now();
+            if now >= next {
+                break;
+            }
+            match bus.recv_timeout(next - now) {
+                Ok(Some(f)) => {
+                    if let Ok((Message::MotorState(m), _)) = decode_any(f.id(), f.data())
+                        && m.applied_duty == 0.0
+                        && report.estops_sent > 0
+                    {
+                        report.confirmed_after = Some(start.elapsed());
+                        return report;
+                    }
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    tracing::warn!("rig: reading the bus while driving the safe state: {e}");
+                    std::thread::sleep(next.saturating_duration_since(Instant::now()));
+                }
+            }
+        }
+    }
+    report
+}
+
+/// A started rig: children, monitor, and what stops it.
+struct Rig {
+    resolved: Resolved,
+    children: Vec<ServiceChild>,
+    monitor: Monitor,
+    recorder: Option<Recorder>,
+    stop: Arc<AtomicBool>,
+    status_every: Option<Duration>,
+    last_status: Instant,
+}
+
+impl Rig {
+    fn sup(&self) -> &SupervisorService {
+        &self.resolved.config.host.supervisor
+    }
+
+    fn services(&self) -> Vec<ServiceId> {
+        self.children.iter().map(|c| c.service).collect()
+    }
+
+    /// The first child that exited, with its status.
+    fn dead_child(&mut self) -> Option<EndReason> {
+        self.children.iter_mut().find_map(|c| {
+            c.try_wait().map(|s| EndReason::ServiceDied {
+                service: c.service.name(),
+                status: describe_status(&s),
+            })
+        })
+    }
+
+    /// The first child whose heartbeat is older than `host.supervisor.heartbeat_silent_after_s`.
+    fn silent_child(&self) -> Option<EndReason> {
+        let now = rig_can::monotonic_ns();
+        let limit = secs(self.sup().heartbeat_silent_after_s);
+        self.children.iter().find_map(|c| {
+            let b = self.monitor.beats.get(&c.service)?;
+            let silent = Duration::from_nanos(now.saturating_sub(b.rx_ns));
+            (silent > limit).then(|| EndReason::ServiceDied {
+                service: c.service.name(),
+                status: format!("heartbeat silent for {:.1} s", silent.as_secs_f64()),
+            })
+        })
+    }
+
+    fn poll(&mut self) -> Result<(), SupervisorError> {
+        self.monitor.poll(self.recorder.as_mut())
+    }
+
+    fn maybe_status(&mut self) {
+        if let Some(every) = self.status_every
+            && self.last_status.elapsed() >= every
+        {
+            self.last_status = Instant::now();
+            print!("rig: status\n{}", self.monitor.report(&self.services()));
+        }
+    }
+
+    /// Waits until every child's heartbeat says `Running`.
+    fn wait_running(&mut self) -> Result<(), SupervisorError> {
+        let timeout = secs(self.sup().start_timeout_s);
+        let start = Instant::now();
+        loop {
+            if let Some(EndReason::ServiceDied { service, status }) = self.dead_child() {
+                return Err(SupervisorError::StartUp {
+                    service,
+                    reason: format!("it exited during start-up ({status})"),
+                });
+            }
+            self.monitor.poll_heartbeats()?;
+            let waiting: Vec<&'static str> = self
+                .children
+                .iter()
+                .filter(|c| {
+                    self.monitor.beats.get(&c.service).is_none_or(|b| {
+                        b.last.state != rig_contract::ServiceStateCode::Running as u8
+                    })
+                })
+                .map(|c| c.service.name())
+                .collect();
+            if waiting.is_empty() {
+                return Ok(());
+            }
+            if self.stop.load(Ordering::Acquire) {
+                return Err(SupervisorError::StartUp {
+                    service: waiting[0],
+                    reason: "interrupted (SIGINT/SIGTERM) during start-up".into(),
+                });
+            }
+            if start.elapsed() >= timeout {
+                return Err(SupervisorError::StartUp {
+                    service: waiting[0],
+                    reason: format!(
+                        "no `Running` heartbeat within host.supervisor.start_timeout_s = {} s (waiting for: {})",
+                        self.sup().start_timeout_s,
+                        waiting.join(", ")
+                    ),
+                });
+            }
+            self.monitor.wait_heartbeat(Duration::from_millis(50))?;
+        }
+    }
+
+    fn run_real_time(&mut self, duration: Option<Duration>) -> Result<EndReason, SupervisorError> {
+        let poll = secs(self.sup().poll_period_s);
+        let start = Instant::now();
+        loop {
+            if self.stop.load(Ordering::Acquire) {
+                return Ok(EndReason::Signal);
+            }
+            if let Some(d) = duration
+                && start.elapsed() >= d
+            {
+                return Ok(EndReason::Duration);
+            }
+            if let Some(dead) = self.dead_child() {
+                return Ok(dead);
+            }
+            self.poll()?;
+            if let Some(silent) = self.silent_child() {
+                return Ok(silent);
+            }
+            self.maybe_status();
+            std::thread::sleep(poll);
+        }
+    }
+
+    fn run_lockstep(
+        &mut self,
+        runner: &mut LockstepRunner,
+        steps: u64,
+        step_ns: u64,
+    ) -> Result<EndReason, SupervisorError> {
+        let phase_timeout = secs(self.sup().lockstep_phase_timeout_s);
+        runner
+            .wait_connected(secs(self.sup().start_timeout_s))
+            .map_err(|e| self.explain(e))?;
+        let mut checked = Instant::now();
+        let poll = secs(self.sup().poll_period_s);
+        for step in 0..steps {
+            if self.stop.load(Ordering::Acquire) {
+                return Ok(EndReason::Signal);
+            }
+            runner
+                .run_step(step, step * step_ns, false, phase_timeout)
+                .map_err(|e| self.explain(e))?;
+            self.poll()?;
+            if checked.elapsed() >= poll {
+                checked = Instant::now();
+                if let Some(dead) = self.dead_child() {
+                    return Ok(dead);
+                }
+                self.maybe_status();
+            }
+        }
+        // The finish step: every service drives its part of the safe state and exits.
+        runner
+            .run_step(steps, steps * step_ns, true, phase_timeout)
+            .map_err(|e| self.explain(e))?;
+        self.poll()?;
+        Ok(EndReason::Completed)
+    }
+
+    /// A lock-step failure, with the service that died if one did.
+    fn explain(&mut self, e: rig_contract::ipc::IpcError) -> SupervisorError {
+        // A dying process may need a moment to be reapable.
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_millis(500) {
+            if let Some(EndReason::ServiceDied { service, status }) = self.dead_child() {
+                return SupervisorError::ServiceDied { service, status };
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        e.into()
+    }
+}
+
+/// Installs the SIGINT/SIGTERM handler of the supervisor.
+fn stop_flag() -> Result<Arc<AtomicBool>, SupervisorError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Release)).map_err(|e| {
+        SupervisorError::Setup {
+            what: "installing the SIGINT/SIGTERM handler".into(),
+            reason: e.to_string(),
+        }
+    })?;
+    Ok(stop)
+}
+
+fn child_args(args: &UpArgs, resolved: &Resolved, service: ServiceId) -> Vec<OsString> {
+    let mut v = args.common.to_args(resolved);
+    if service == ServiceId::Emulator {
+        if args.no_socketcand {
+            v.push("--no-socketcand".into());
+        } else {
+            v.push("--socketcand-port".into());
+            v.push(args.socketcand_port.to_string().into());
+        }
+        // The supervisor prints the status; rig-emu stays quiet.
+        v.push("--status-every".into());
+        v.push("0".into());
+    }
+    v
+}
+
+/// Number of lock-step steps and the step length of a run.
+fn lockstep_plan(
+    resolved: &Resolved,
+    duration: Option<f64>,
+) -> Result<(u64, u64), SupervisorError> {
+    let hw = rig_emu::Hardware::new(
+        &resolved.config,
+        &rig_emu::DriverScenario::from_scenario(&resolved.scenario),
+    )
+    .map_err(|e| SupervisorError::Setup {
+        what: "planning the lock-step run".into(),
+        reason: e.to_string(),
+    })?;
+    let step_ns = hw.cycle_ns();
+    let seconds = duration.unwrap_or(resolved.scenario.duration_s);
+    let steps = (seconds * 1e9 / step_ns as f64).round() as u64;
+    Ok((steps, step_ns))
+}
+
+/// `rig up`.
+pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
+    let resolved = args.common.resolve("rig")?;
+    let duration = args
+        .duration
+        .map(|d| duration_arg("duration", d))
+        .transpose()?;
+    let status_every = match args.status_every {
+        Some(s) => duration_arg("status-every", s)?,
+        None => duration_arg(
+            "status-every",
+            resolved.config.host.supervisor.status_period_s,
+        )?,
+    };
+    let status_every = (!status_every.is_zero()).then_some(status_every);
+    let lockstep = resolved.clock == ClockMode::LockStep;
+    if lockstep && resolved.hardware {
+        return Err(SupervisorError::Setup {
+            what: "--hardware with --clock lock-step".into(),
+            reason: "lock-step runs need the emulated hardware on the virtual bus".into(),
+        });
+    }
+    let plan = if lockstep {
+        Some(lockstep_plan(&resolved, args.duration)?)
+    } else {
+        None
+    };
+    let dir = match &args.bin_dir {
+        Some(d) => d.clone(),
+        None => bin_dir()?,
+    };
+    let participants = services_of(resolved.hardware);
+    let binaries: Vec<(ServiceId, PathBuf)> = participants
+        .iter()
+        .map(|&(s, _)| find_binary(&dir, s).map(|p| (s, p)))
+        .collect::<Result<_, _>>()?;
+
+    let domain_name = resolved.domain().to_string();
+    claim_domain(&domain_name)?;
+    let stop = stop_flag()?;
+    let result = run_on_domain(
+        args,
+        &resolved,
+        &domain_name,
+        &participants,
+        &binaries,
+        stop,
+        Settings {
+            plan,
+            duration,
+            status_every,
+        },
+    );
+    release_domain(&domain_name);
+    match result? {
+        EndReason::ServiceDied { service, status } => {
+            eprintln!("rig: service {service} died ({status}); the rig was stopped");
+            Ok(ExitCode::FAILURE)
+        }
+        _ => Ok(ExitCode::SUCCESS),
+    }
+}
+
+/// What `rig up` resolved from its options.
+#[derive(Debug, Clone, Copy)]
+struct Settings {
+    plan: Option<(u64, u64)>,
+    duration: Option<Duration>,
+    status_every: Option<Duration>,
+}
+
+/// The run on a claimed domain: everything between claiming and releasing it.
+fn run_on_domain(
+    args: &UpArgs,
+    resolved: &Resolved,
+    domain_name: &str,
+    participants: &[Participant],
+    binaries: &[(ServiceId, PathBuf)],
+    stop: Arc<AtomicBool>,
+    settings: Settings,
+) -> Result<EndReason, SupervisorError> {
+    let Settings {
+        plan,
+        duration,
+        status_every,
+    } = settings;
+    let lockstep = plan.is_some();
+    let domain = Domain::open(domain_name, ServiceId::Supervisor.name())?;
+    let monitor = Monitor::open(&domain)?;
+    let mut runner = if lockstep {
+        Some(LockstepRunner::new(&domain, participants)?)
+    } else {
+        None
+    };
+    let mut bus = if lockstep {
+        None
+    } else {
+        Some(open_bus(&resolved.config)?)
+    };
+    let recorder = args.record.as_deref().map(Recorder::create).transpose()?;
+    let mut rig = Rig {
+        resolved: resolved.clone(),
+        children: Vec::new(),
+        monitor,
+        recorder,
+        stop,
+        status_every,
+        last_status: Instant::now(),
+    };
+    println!(
+        "rig: starting {} on domain {domain_name} ({}, {}, scenario {})",
+        resolved.config.rig.name,
+        rig_service::describe_bus(domain_name, &resolved.config.bus),
+        if lockstep { "lock-step" } else { "real time" },
+        resolved.scenario.name
+    );
+    let outcome = start_and_run(&mut rig, args, binaries, runner.as_mut(), plan, duration);
+    let end = match &outcome {
+        Ok(end) => end.clone(),
+        Err(SupervisorError::ServiceDied { service, status }) => EndReason::ServiceDied {
+            service,
+            status: status.clone(),
+        },
+        Err(e) => EndReason::ServiceDied {
+            service: "rig",
+            status: e.to_string(),
+        },
+    };
+    // The safe state first.
+    if let Some(bus) = bus.as_mut() {
+        let (reason, detail) = match &end {
+            EndReason::ServiceDied { service, .. } => (
+                EStopReason::HeartbeatLost,
+                rig_contract::ServiceId::ALL
+                    .iter()
+                    .find(|s| s.name() == *service)
+                    .map_or(0, |s| *s as u8),
+            ),
+            _ => (EStopReason::SupervisorCommand, 0),
+        };
+        let r = drive_safe_state(bus, rig.sup(), reason, detail);
+        match r.confirmed_after {
+            Some(t) => println!(
+                "rig: safe state: motor output zero {:.1} ms after the first of {} EStop_Host frames",
+                t.as_secs_f64() * 1e3,
+                r.estops_sent
+            ),
+            None => println!(
+                "rig: safe state NOT confirmed: no MotorState with zero applied duty within host.supervisor.safe_state_timeout_s = {} s ({} EStop_Host frames sent)",
+                rig.sup().safe_state_timeout_s,
+                r.estops_sent
+            ),
+        }
+    }
+    let grace = secs(rig.sup().stop_grace_s);
+    let killed = stop_all(&mut rig.children, grace);
+    if !killed.is_empty() {
+        println!(
+            "rig: {} did not exit within host.supervisor.stop_grace_s = {} s and were killed",
+            killed.join(", "),
+            rig.sup().stop_grace_s
+        );
+    }
+    for c in &mut rig.children {
+        if let Some(s) = c.try_wait()
+            && !s.success()
+        {
+            println!(
+                "rig: {} ended with {}",
+                c.service.name(),
+                describe_status(&s)
+            );
+        }
+    }
+    let _ = rig.poll();
+    if let Some(r) = rig.recorder.as_mut() {
+        r.flush()?;
+    }
+    print_summary(&rig, &end);
+    drop(bus);
+    drop(runner);
+    outcome.map(|_| end)
+}
+
+fn start_and_run(
+    rig: &mut Rig,
+    args: &UpArgs,
+    binaries: &[(ServiceId, PathBuf)],
+    runner: Option<&mut LockstepRunner>,
+    plan: Option<(u64, u64)>,
+    duration: Option<Duration>,
+) -> Result<EndReason, SupervisorError> {
+    for (service, path) in binaries {
+        let child =
+            ServiceChild::spawn(*service, path, &child_args(args, &rig.resolved, *service))?;
+        tracing::info!("rig: started {} (pid {})", service.name(), child.pid());
+        rig.children.push(child);
+    }
+    rig.wait_running()?;
+    println!(
+        "rig: running: {}",
+        rig.children
+            .iter()
+            .map(|c| format!("{} (pid {})", c.service.name(), c.pid()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    match (runner, plan) {
+        (Some(runner), Some((steps, step_ns))) => rig.run_lockstep(runner, steps, step_ns),
+        _ => rig.run_real_time(duration),
+    }
+}
+
+fn open_bus(cfg: &RigConfig) -> Result<AnyBus, SupervisorError> {
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock);
+    AnyBus::open(&cfg.rig.domain, &cfg.bus, "rig", clock).map_err(|e| SupervisorError::Bus {
+        bus: rig_service::describe_bus(&cfg.rig.domain, &cfg.bus),
+        message: e.to_string(),
+    })
+}
+
+fn print_summary(rig: &Rig, end: &EndReason) {
+    let m = &rig.monitor;
+    let (lost_states, lost_motor) = m.reader_losses();
+    let why = match end {
+        EndReason::Signal => "stopped by signal".to_string(),
+        EndReason::Duration => "--duration elapsed".to_string(),
+        EndReason::Completed => "lock-step run completed".to_string(),
+        EndReason::ServiceDied { service, status } => format!("service {service} died ({status})"),
+    };
+    print!("rig: final status\n{}", m.report(&rig.services()));
+    println!(
+        "rig: stopped ({why}); rig states received {} (first seq {}), gaps {}, reader losses: rig state {lost_states}, motor status {lost_motor}",
+        m.states_seen,
+        m.first_state_seq.map_or("-".into(), |s| s.to_string()),
+        m.state_gaps,
+    );
+}
