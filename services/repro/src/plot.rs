@@ -24,12 +24,12 @@ pub const FONT_CANDIDATES: &[&str] = &[
 pub const FONT_ENV: &str = "RIG_REPRO_FONT";
 
 /// Figure size in pixels.
-pub const SIZE: (u32, u32) = (1600, 1500);
-const TOP: u32 = 70;
-const LEFT: u32 = 80;
-const GAP: u32 = 40;
-const FONT_PX: f32 = 17.0;
-const TITLE_PX: f32 = 24.0;
+pub const SIZE: (u32, u32) = (1200, 1120);
+const TOP: u32 = 55;
+const LEFT: u32 = 60;
+const GAP: u32 = 30;
+const FONT_PX: f32 = 14.0;
+const TITLE_PX: f32 = 18.0;
 
 /// The first usable font.
 pub fn find_font() -> Option<FontVec> {
