@@ -61,9 +61,10 @@ fn the_policy_is_selected_by_the_configuration() {
     assert_eq!(m.step(0).unwrap().policy, PolicyCode::Fixed as u8);
 
     // A scenario selects the NMPC through its [config] overrides.
-    let text = include_str!("../../../rig-config/scenarios/uncooperative-assistive.toml").replace(
-        "clock = \"lock-step\"",
-        "clock = \"lock-step\"\n\n[config]\nhost.modulator.policy = \"nmpc\"",
+    let text = include_str!("../../../rig-config/scenarios/uncooperative-assistive.toml").replacen(
+        "[driver]",
+        "[config]\nhost.modulator.policy = \"nmpc\"\n\n[driver]",
+        1,
     );
     let s = Scenario::from_toml_str(&text, "test").unwrap();
     let c = s.rig_config("test").unwrap();
