@@ -8,7 +8,7 @@
 //! preset = "seed-ch2-assistive"
 //! duration_s = 15.0
 //! seed = 1
-//! clock = "lock-step"
+//! clock = "real-time"     # or "lock-step"; `rig up --clock` overrides it
 //!
 //! [config]                 # optional: overrides of the preset, same keys as a config file
 //! host.modulator.policy = "fixed"
@@ -104,11 +104,13 @@ pub struct Scenario {
     /// Overrides of the preset (same keys as a config file).
     #[serde(default)]
     pub config: toml::Table,
-    /// Length of the run.
+    /// Length of the run (`rig up --duration` overrides it).
     pub duration_s: f64,
     /// Seed of every random stream.
     pub seed: u64,
-    /// Real time or lock-step.
+    /// Real time or lock-step, for `rig up` (`--clock` overrides it). The shipped scenarios
+    /// say real time, so that they run on the real rig as they are; tests, benches and
+    /// `rig sim` choose lock-step.
     pub clock: ClockMode,
     /// The simulated driver.
     pub driver: DriverPart,

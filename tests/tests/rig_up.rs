@@ -169,7 +169,7 @@ fn real_time_run_works_and_prints_its_timing() {
         ],
     );
     assert!(ok, "rig up failed");
-    assert!(out.contains("--duration elapsed"), "{out}");
+    assert!(out.contains("duration elapsed"), "{out}");
     for s in ["rig-emu", "sensors", "plant", "motor-driver", "modulator"] {
         assert!(
             out.lines()
@@ -205,6 +205,8 @@ fn start_rig(domain: &TestDomain) -> (Proc, Vec<(String, i32)>) {
         "--no-socketcand",
         "--clock",
         "real-time",
+        "--duration",
+        "0",
         "--status-every",
         "0",
     ]);

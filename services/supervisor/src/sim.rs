@@ -13,9 +13,29 @@ use rig_runner::InProcessRig;
 use crate::SupervisorError;
 use crate::record::Recorder;
 
-/// `rig sim`'s options.
+/// `rig sim`'s options: a scenario, or a reproduction of the seed's results.
 #[derive(Debug, Clone, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct SimArgs {
+    /// A reproduction instead of one scenario.
+    #[command(subcommand)]
+    pub reproduce: Option<Reproduce>,
+    /// The scenario run.
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// `rig sim <reproduction>`.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum Reproduce {
+    /// Seed §2.4 (Fig. 2.5-2.9): adaptive NMPC against the non-adaptive baseline, CSV and PNG
+    /// per case; see docs/reproduction.md.
+    Chapter2(rig_repro::Args),
+}
+
+/// `rig sim`'s options for one scenario.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
     /// A shipped scenario (uncooperative-assistive, uncooperative-active-safety,
     /// cooperative-assistive, cooperative-active-safety, four-modes) or a scenario file.
     #[arg(long, value_name = "NAME|FILE", default_value = DEFAULT_SCENARIO)]
@@ -55,7 +75,7 @@ fn cfg_err(source: rig_config::ConfigError) -> SupervisorError {
 }
 
 /// Runs `args`' scenario in one process.
-pub fn run(args: &SimArgs) -> Result<SimSummary, SupervisorError> {
+pub fn run(args: &RunArgs) -> Result<SimSummary, SupervisorError> {
     let mut scenario = Scenario::named_or_file(&args.scenario).map_err(cfg_err)?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
@@ -104,6 +124,29 @@ pub fn run(args: &SimArgs) -> Result<SimSummary, SupervisorError> {
 
 /// `rig sim`.
 pub fn sim(args: &SimArgs) -> Result<ExitCode, SupervisorError> {
+    match &args.reproduce {
+        Some(Reproduce::Chapter2(a)) => chapter2(a),
+        None => run_scenario(&args.run),
+    }
+}
+
+fn chapter2(args: &rig_repro::Args) -> Result<ExitCode, SupervisorError> {
+    let start = Instant::now();
+    let report = rig_repro::chapter2(args).map_err(|e| SupervisorError::Setup {
+        what: "rig sim chapter2".into(),
+        reason: e.to_string(),
+    })?;
+    println!(
+        "rig sim chapter2: {} cases in {:.1} s; {} files in {} (summary.csv lists the figures' numbers)",
+        report.cases.len(),
+        start.elapsed().as_secs_f64(),
+        report.files.len(),
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_scenario(args: &RunArgs) -> Result<ExitCode, SupervisorError> {
     let s = run(args)?;
     println!(
         "rig sim: scenario {}: {} steps, {:.3} s simulated in {:.3} s ({:.0}× real time); peak |τ_T| {:.4} N·m, final θ_S {:+.4} rad{}",

@@ -13,7 +13,8 @@
 //! 4. Run:
 //!    * *real time*: watch the children (`waitpid`) and their heartbeats every
 //!      `host.supervisor.poll_period_s`, read the topics (and record them), print the status
-//!      block; until Ctrl-C/SIGTERM, `--duration` or a service's death.
+//!      block; until the scenario's duration (or `--duration`; 0 = no limit) has passed,
+//!      Ctrl-C/SIGTERM, or a service's death.
 //!    * *lock-step*: be the [`LockstepRunner`]: every step of the scenario's duration (or
 //!      `--duration`), all five phases in order, then the finish step (every service drives
 //!      its part of the safe state and exits). A phase that times out means a service died
@@ -51,8 +52,8 @@ pub struct UpArgs {
     /// The options every service takes (handed on to each).
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Stop after this long: wall-clock seconds in real time, simulated seconds in lock-step
-    /// [default: until Ctrl-C in real time; the scenario's duration in lock-step].
+    /// Stop after this long: wall-clock seconds in real time (0: until Ctrl-C), simulated
+    /// seconds in lock-step [default: the scenario's duration_s].
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
     /// Write the rig-state and motor-status streams as CSV into DIR (rig_state.csv,
@@ -79,7 +80,7 @@ pub struct UpArgs {
 pub enum EndReason {
     /// SIGINT or SIGTERM to the supervisor.
     Signal,
-    /// `--duration` (real time) elapsed.
+    /// The run's duration (real time) elapsed.
     Duration,
     /// The lock-step run reached its last step.
     Completed,
@@ -444,7 +445,7 @@ fn child_args(args: &UpArgs, resolved: &Resolved, service: ServiceId) -> Vec<OsS
 /// Number of lock-step steps and the step length of a run.
 fn lockstep_plan(
     resolved: &Resolved,
-    duration: Option<f64>,
+    seconds: f64,
 ) -> Result<(u64, u64), SupervisorError> {
     let hw = rig_emu::Hardware::new(
         &resolved.config,
@@ -455,7 +456,6 @@ fn lockstep_plan(
         reason: e.to_string(),
     })?;
     let step_ns = hw.cycle_ns();
-    let seconds = duration.unwrap_or(resolved.scenario.duration_s);
     let steps = (seconds * 1e9 / step_ns as f64).round() as u64;
     Ok((steps, step_ns))
 }
@@ -463,10 +463,8 @@ fn lockstep_plan(
 /// `rig up`.
 pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
     let resolved = args.common.resolve("rig")?;
-    let duration = args
-        .duration
-        .map(|d| duration_arg("duration", d))
-        .transpose()?;
+    let seconds = args.duration.unwrap_or(resolved.scenario.duration_s);
+    let duration = Some(duration_arg("duration", seconds)?).filter(|d| !d.is_zero());
     let status_every = match args.status_every {
         Some(s) => duration_arg("status-every", s)?,
         None => duration_arg(
@@ -483,7 +481,13 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
         });
     }
     let plan = if lockstep {
-        Some(lockstep_plan(&resolved, args.duration)?)
+        if duration.is_none() {
+            return Err(SupervisorError::Setup {
+                what: format!("--duration {seconds}"),
+                reason: "a lock-step run needs a positive duration".into(),
+            });
+        }
+        Some(lockstep_plan(&resolved, seconds)?)
     } else {
         None
     };
@@ -686,7 +690,7 @@ fn print_summary(rig: &Rig, end: &EndReason) {
     let (lost_states, lost_motor) = m.reader_losses();
     let why = match end {
         EndReason::Signal => "stopped by signal".to_string(),
-        EndReason::Duration => "--duration elapsed".to_string(),
+        EndReason::Duration => "duration elapsed".to_string(),
         EndReason::Completed => "lock-step run completed".to_string(),
         EndReason::ServiceDied { service, status } => format!("service {service} died ({status})"),
     };
