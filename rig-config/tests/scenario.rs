@@ -9,7 +9,11 @@ fn every_shipped_scenario_loads_with_its_config() {
     for name in Scenario::shipped_names() {
         let s = Scenario::shipped(name).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(s.name, name);
-        assert_eq!(s.clock, ClockMode::RealTime, "shipped scenarios run on the real rig as they are");
+        assert_eq!(
+            s.clock,
+            ClockMode::RealTime,
+            "shipped scenarios run on the real rig as they are"
+        );
         let cfg = s.rig_config(name).unwrap();
         assert_eq!(cfg.rig.name, s.preset, "{name} starts from its preset");
     }
