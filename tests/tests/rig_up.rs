@@ -389,3 +389,59 @@ fn start_up_failures_name_the_service_or_the_input() {
     let _ = std::fs::remove_dir_all(empty);
     assert_no_shm(&domain);
 }
+
+#[test]
+fn the_nmpc_modulator_runs_inside_rig_up_with_the_scheme_chosen_and_equals_in_process() {
+    let domain = TestDomain::new("nmpc");
+    let (rec, sim) = (tmp_dir("nmpc-rec"), tmp_dir("nmpc-sim"));
+    let opts = [
+        "--policy",
+        "nmpc",
+        "--scheme",
+        "assistive",
+        "--duration",
+        "4",
+    ];
+    let (ok, out) = rig_up(
+        &domain,
+        &[
+            &["--clock", "lock-step", "--record", rec.to_str().unwrap()][..],
+            &opts[..],
+        ]
+        .concat(),
+    );
+    assert!(ok, "rig up failed: {out}");
+    let st = rig()
+        .arg("sim")
+        .args(opts)
+        .args(["--out", sim.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let recorded = std::fs::read(rec.join("rig_state.csv")).unwrap();
+    assert_eq!(
+        recorded,
+        std::fs::read(sim.join("rig_state.csv")).unwrap(),
+        "multi-process and in-process NMPC runs differ"
+    );
+    // Uncooperative, driver impedance sufficient, assistive weights (seed Fig. 2.5): the
+    // adaptive automation lowers its impedance from the preset's [0.5, 1] and the wheel
+    // follows the driver instead of staying at zero.
+    let b = column(&rec.join("rig_state.csv"), "automation_damping_nms_per_rad");
+    let k = column(
+        &rec.join("rig_state.csv"),
+        "automation_stiffness_nm_per_rad",
+    );
+    let theta = column(&rec.join("rig_state.csv"), "column_angle_rad");
+    let (b_end, k_end, th_end) = (b[b.len() - 1], k[k.len() - 1], theta[theta.len() - 1]);
+    println!("NMPC at 4 s: B_A {b_end:.4}, K_A {k_end:.4}, θ_S {th_end:.4}");
+    assert!(
+        b_end < 0.25 && k_end < 0.5,
+        "Z_A did not go down: {b_end}, {k_end}"
+    );
+    assert!(b.iter().chain(&k).all(|v| *v >= 0.0), "negative impedance");
+    assert!(th_end > 0.1, "θ_S {th_end} did not follow the driver");
+    for d in [rec, sim] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}

@@ -147,6 +147,83 @@ impl From<ClockMode> for ClockArg {
     }
 }
 
+/// `--policy`: the modulator's policy (`host.modulator.policy`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PolicyArg {
+    /// The seed's non-adaptive baseline (Z_A fixed).
+    Fixed,
+    /// The NMPC of seed §2.3 (C/GMRES; nominal or PC as `[nmpc] variant` says).
+    Nmpc,
+}
+
+/// `--scheme`: the sharing scheme for the whole run (replaces the scenario's schedule).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SchemeArg {
+    /// The automation yields to a sufficient driver (w1 = 0.2, w2 = 0, w3 = 0.8).
+    Assistive,
+    /// The automation holds its own intent (w1 = 0, w2 = 0.8, w3 = 0.2).
+    ActiveSafety,
+}
+
+/// How the automation modulates its impedance, chosen on the command line (the same for
+/// `rig up`, every service it starts, and `rig sim`).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Args)]
+pub struct ModulationArgs {
+    /// The modulator's policy [default: the configuration's host.modulator.policy].
+    #[arg(long, value_enum)]
+    pub policy: Option<PolicyArg>,
+    /// The sharing scheme for the whole run [default: the scenario's schedule].
+    #[arg(long, value_enum)]
+    pub scheme: Option<SchemeArg>,
+}
+
+impl ModulationArgs {
+    /// Applies the options to a scenario and its configuration.
+    pub fn apply(&self, scenario: &mut Scenario, config: &mut RigConfig) {
+        if let Some(p) = self.policy {
+            config.host.modulator.policy = match p {
+                PolicyArg::Fixed => rig_config::host::ModulatorPolicy::Fixed,
+                PolicyArg::Nmpc => rig_config::host::ModulatorPolicy::Nmpc,
+            };
+        }
+        if let Some(s) = self.scheme {
+            scenario.automation.schemes = vec![rig_config::SchemeStep {
+                at_s: 0.0,
+                scheme: match s {
+                    SchemeArg::Assistive => rig_config::Scheme::Assistive,
+                    SchemeArg::ActiveSafety => rig_config::Scheme::ActiveSafety,
+                },
+            }];
+        }
+    }
+
+    /// The options as arguments for a child process.
+    pub fn to_args(&self) -> Vec<OsString> {
+        let mut v: Vec<OsString> = Vec::new();
+        if let Some(p) = self.policy {
+            v.push("--policy".into());
+            v.push(
+                match p {
+                    PolicyArg::Fixed => "fixed",
+                    PolicyArg::Nmpc => "nmpc",
+                }
+                .into(),
+            );
+        }
+        if let Some(s) = self.scheme {
+            v.push("--scheme".into());
+            v.push(
+                match s {
+                    SchemeArg::Assistive => "assistive",
+                    SchemeArg::ActiveSafety => "active-safety",
+                }
+                .into(),
+            );
+        }
+        v
+    }
+}
+
 /// The options every service and `rig up` take.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Args)]
 pub struct CommonArgs {
@@ -168,6 +245,9 @@ pub struct CommonArgs {
     /// runs on the domain's virtual bus with emulated hardware.
     #[arg(long)]
     pub hardware: bool,
+    /// The modulator's policy and scheme.
+    #[command(flatten)]
+    pub modulation: ModulationArgs,
 }
 
 /// What a run is: the scenario, its configuration (domain and bus applied) and the clock.
@@ -197,7 +277,7 @@ impl CommonArgs {
     pub fn resolve(&self, service: &'static str) -> Result<Resolved, ServiceError> {
         let cfg_err = |source| ServiceError::Config { service, source };
         let name = self.scenario.as_deref().unwrap_or(DEFAULT_SCENARIO);
-        let scenario = Scenario::named_or_file(name).map_err(cfg_err)?;
+        let mut scenario = Scenario::named_or_file(name).map_err(cfg_err)?;
         let mut config = match &self.config {
             Some(path) => RigConfig::load(path).map_err(cfg_err)?,
             None => scenario.rig_config(&scenario.name).map_err(cfg_err)?,
@@ -205,6 +285,7 @@ impl CommonArgs {
         if let Some(d) = &self.domain {
             config.rig.domain = d.clone();
         }
+        self.modulation.apply(&mut scenario, &mut config);
         if !self.hardware {
             force_virtual(&mut config);
         }
@@ -239,6 +320,7 @@ impl CommonArgs {
         if self.hardware {
             v.push("--hardware".into());
         }
+        v.extend(self.modulation.to_args());
         v
     }
 }

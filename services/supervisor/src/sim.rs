@@ -49,6 +49,9 @@ pub struct RunArgs {
     /// Write rig_state.csv and motor_status.csv into DIR.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// The modulator's policy and scheme.
+    #[command(flatten)]
+    pub modulation: rig_service::ModulationArgs,
 }
 
 /// What a `rig sim` run gives.
@@ -86,10 +89,12 @@ pub fn run(args: &RunArgs) -> Result<SimSummary, SupervisorError> {
         }
         scenario.duration_s = d;
     }
-    let cfg = match &args.config {
+    let mut cfg = match &args.config {
         Some(p) => RigConfig::load(p).map_err(cfg_err)?,
         None => scenario.rig_config(&scenario.name).map_err(cfg_err)?,
     };
+    args.modulation.apply(&mut scenario, &mut cfg);
+    cfg.check("command line").map_err(cfg_err)?;
     let mut rig = InProcessRig::with_config(cfg, &scenario)?;
     let mut recorder = args.out.as_deref().map(Recorder::create).transpose()?;
     let mut err = None;

@@ -443,10 +443,7 @@ fn child_args(args: &UpArgs, resolved: &Resolved, service: ServiceId) -> Vec<OsS
 }
 
 /// Number of lock-step steps and the step length of a run.
-fn lockstep_plan(
-    resolved: &Resolved,
-    seconds: f64,
-) -> Result<(u64, u64), SupervisorError> {
+fn lockstep_plan(resolved: &Resolved, seconds: f64) -> Result<(u64, u64), SupervisorError> {
     let hw = rig_emu::Hardware::new(
         &resolved.config,
         &rig_emu::DriverScenario::from_scenario(&resolved.scenario),
