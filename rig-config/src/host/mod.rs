@@ -4,12 +4,14 @@
 mod modulator;
 mod motor_driver;
 mod plant;
+mod safety;
 mod sensors;
 mod supervisor;
 
 pub use modulator::*;
 pub use motor_driver::*;
 pub use plant::*;
+pub use safety::*;
 pub use sensors::*;
 pub use supervisor::*;
 
@@ -30,6 +32,8 @@ pub struct Host {
     pub modulator: ModulatorService,
     /// `[host.supervisor]`.
     pub supervisor: SupervisorService,
+    /// `[host.safety]`.
+    pub safety: SafetyService,
 }
 
 impl Validate for Host {
@@ -39,5 +43,6 @@ impl Validate for Host {
         c.section("plant", |c| self.plant.validate(c));
         c.section("modulator", |c| self.modulator.validate(c));
         c.section("supervisor", |c| self.supervisor.validate(c));
+        c.section("safety", |c| self.safety.validate(c));
     }
 }

@@ -192,6 +192,8 @@ stamped!(
     StepRequest,
     StepDone,
     ServiceStatus,
+    crate::safety::Fault,
+    crate::safety::SafetyCommand,
 );
 
 /// The service code a [`LockstepClient`] writes into a [`StepDone`]: `reserved[0]` (the

@@ -5,7 +5,9 @@
 
 pub mod ipc;
 pub mod messages;
+pub mod safety;
 pub mod topics;
 
 pub use messages::*;
+pub use safety::{Fault, FaultCode, SafetyCommand, SafetyCommandCode, Severity};
 pub use topics::*;

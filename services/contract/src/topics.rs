@@ -3,6 +3,7 @@
 //! them through [`crate::ipc`] with these specs and no process can create one differently.
 
 use crate::messages::*;
+use crate::safety::{Fault, SafetyCommand};
 use std::marker::PhantomData;
 
 /// Name and QoS of one publish-subscribe topic (and of the event service paired with it,
@@ -100,8 +101,28 @@ pub const STEP_DONE: Topic<StepDone> = Topic::new(TopicSpec {
     deadline_ns: 0,
 });
 
+/// Every service → motor-driver (its safe-state latch), supervisor, `rig status`: detected
+/// faults, edge-triggered; many publishers. A late joiner gets each publisher's last few.
+pub const FAULT: Topic<Fault> = Topic::new(TopicSpec {
+    name: "rig/safety/fault",
+    history: 8,
+    subscriber_buffer: 256,
+    max_publishers: 16,
+    max_subscribers: 8,
+    deadline_ns: 0,
+});
+/// `rig reset` / `rig estop` → motor-driver: the operator's safety commands.
+pub const SAFETY_COMMAND: Topic<SafetyCommand> = Topic::new(TopicSpec {
+    name: "rig/safety/command",
+    history: 0,
+    subscriber_buffer: 16,
+    max_publishers: 4,
+    max_subscribers: 4,
+    deadline_ns: 0,
+});
+
 /// Every topic's spec (for `rig status`, the recorder, and the test that names are unique).
-pub const ALL_TOPICS: [TopicSpec; 9] = [
+pub const ALL_TOPICS: [TopicSpec; 11] = [
     SENSOR_SAMPLE.spec,
     MOTOR_REQUEST.spec,
     MOTOR_STATUS.spec,
@@ -111,6 +132,8 @@ pub const ALL_TOPICS: [TopicSpec; 9] = [
     SERVICE_STATUS.spec,
     STEP_REQUEST.spec,
     STEP_DONE.spec,
+    FAULT.spec,
+    SAFETY_COMMAND.spec,
 ];
 
 #[cfg(test)]

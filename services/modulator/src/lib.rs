@@ -325,6 +325,24 @@ impl Modulator {
     }
 }
 
+/// The modulator's fault: [`rig_contract::FaultCode::ModulatorFallback`] (a warning: the
+/// plant runs on the fallback impedance, a degraded mode) while a command carries a
+/// fallback code, edge-triggered; detail = the `FallbackCode`, value = ‖F‖.
+pub fn fallback_fault(
+    tracker: &mut rig_contract::safety::FaultTracker,
+    c: &ImpedanceCommand,
+    t_ns: u64,
+) -> Option<rig_contract::Fault> {
+    tracker.update(
+        rig_contract::FaultCode::ModulatorFallback,
+        c.fallback != FallbackCode::None as u8,
+        t_ns,
+        u64::from(c.fallback),
+        c.kkt_norm,
+        0.0,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

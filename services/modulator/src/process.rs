@@ -32,6 +32,8 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
     })?;
     let mut states = shell.reader(RIG_STATE)?;
     let mut commands = shell.writer(IMPEDANCE)?;
+    let mut faults = shell.writer(rig_contract::FAULT)?;
+    let mut tracker = rig_contract::safety::FaultTracker::new(ServiceId::Modulator);
     let mut published = 0u64;
     if shell.lockstep() {
         modulator.set_start_ns(0);
@@ -41,6 +43,9 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
                     .drain(|s| modulator.on_rig_state(&s, t_ns))
                     .map_err(|e| shell.ipc_error(e))?;
                 if let Some(c) = modulator.step(t_ns) {
+                    if let Some(f) = crate::fallback_fault(&mut tracker, &c, t_ns) {
+                        faults.publish(f).map_err(|e| shell.ipc_error(e))?;
+                    }
                     commands.publish(c).map_err(|e| shell.ipc_error(e))?;
                     published += 1;
                     shell.stats().published(1);
@@ -61,6 +66,9 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
             }
             // The step measures the policy's solve time itself (`solve_ns`).
             if let Some(c) = modulator.step(now) {
+                if let Some(f) = crate::fallback_fault(&mut tracker, &c, now) {
+                    faults.publish(f).map_err(|e| shell.ipc_error(e))?;
+                }
                 commands.publish(c).map_err(|e| shell.ipc_error(e))?;
                 published += 1;
                 shell.stats().published(1);

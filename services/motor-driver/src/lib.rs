@@ -35,11 +35,14 @@
 
 /// The process shell (the service binary).
 pub mod process;
+/// The safe-state latch and the motor driver's own fault detection.
+pub mod safety;
 
 use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
 use rig_contract::{
-    InvalidMessage, MotorCommandRequest, MotorModeCode, MotorStatus, Stamp, StreamCounters,
+    Fault, InvalidMessage, MotorCommandRequest, MotorModeCode, MotorStatus, SafetyCommand,
+    SafetyCommandCode, Stamp, StreamCounters,
 };
 use rig_protocol::{
     Checker, CounterGen, MotorCommand, MotorFaults, MotorMode, MotorState, Verdict,
@@ -125,6 +128,9 @@ pub struct MotorDriver {
     tx: CounterGen,
     motor_state: Stream,
     counters: MotorDriverCounters,
+    safety: safety::SafetyLatch,
+    /// A reset cleared the latch: send one ClearFaults frame next.
+    reset_clear_pending: bool,
 }
 
 impl MotorDriver {
@@ -155,7 +161,40 @@ impl MotorDriver {
                 secs_to_ns(m.motor_state_stale_after_s),
             ),
             counters: MotorDriverCounters::default(),
+            safety: safety::SafetyLatch::new(cfg),
+            reset_clear_pending: false,
         }
+    }
+
+    /// A fault another service published (`rig/safety/fault`): a safety fault's onset
+    /// sets the safe-state latch (see [`safety`]).
+    pub fn on_fault(&mut self, f: &Fault) {
+        self.safety.on_fault(f);
+    }
+
+    /// An operator's command (`rig reset`, `rig estop`) at `now_ns`. Unknown codes are
+    /// ignored.
+    pub fn on_safety_command(&mut self, c: &SafetyCommand, now_ns: u64) {
+        match SafetyCommandCode::from_code(c.command) {
+            Some(SafetyCommandCode::Reset) => {
+                if self.safety.latched().is_some() && self.safety.reset(now_ns) {
+                    self.reset_clear_pending = true;
+                    self.last_duty = 0.0;
+                }
+            }
+            Some(SafetyCommandCode::EStop) => self.safety.estop_command(now_ns),
+            None => tracing::warn!(code = c.command, "motor-driver: unknown safety command"),
+        }
+    }
+
+    /// The fault that set the safe-state latch, while it is set.
+    pub fn latched(&self) -> Option<Fault> {
+        self.safety.latched()
+    }
+
+    /// Hands every fault detected (or latch change) since the last call to `sink`.
+    pub fn drain_faults(&mut self, sink: impl FnMut(Fault)) {
+        self.safety.drain(sink);
     }
 
     /// Takes a request from the loop, received at `now_ns` (our clock). It is checked with
@@ -186,6 +225,13 @@ impl MotorDriver {
     /// E2E-checked, decoded and, if usable, kept with `frame.timestamp_ns` as its receive
     /// time. Every other frame is ignored. Never panics.
     pub fn on_frame(&mut self, frame: &CanFrame) {
+        if !frame.is_extended()
+            && let Ok(id) = u16::try_from(frame.raw_id())
+            && rig_protocol::spec::is_estop_id(id)
+        {
+            self.safety.on_estop_frame(id, frame.timestamp_ns);
+            return;
+        }
         if frame.is_extended()
             || frame.kind() != FrameKind::Data
             || frame.raw_id() != u32::from(MotorState::SPEC.id)
@@ -202,7 +248,18 @@ impl MotorDriver {
             .request
             .filter(|(_, rx)| now_ns.saturating_sub(*rx) <= self.request_stale_after_ns)
             .map(|(req, _)| req);
+        self.safety
+            .check(now_ns, self.motor_state.latest, &self.motor_state.counters);
+        let latched = self.safety.latched().is_some();
         let (mode, duty, limited) = match fresh {
+            _ if latched => {
+                self.clear_pending = false;
+                (MotorMode::Disabled, 0.0, false)
+            }
+            _ if self.reset_clear_pending => {
+                self.reset_clear_pending = false;
+                (MotorMode::ClearFaults, 0.0, false)
+            }
             None => {
                 self.clear_pending = false;
                 (MotorMode::Disabled, 0.0, false)

@@ -33,6 +33,9 @@ struct Io {
     bus: AnyBus,
     requests: Reader<MotorCommandRequest>,
     status: Writer<MotorStatus>,
+    faults_in: Reader<rig_contract::Fault>,
+    commands: Reader<rig_contract::SafetyCommand>,
+    faults_out: Writer<rig_contract::Fault>,
 }
 
 impl Io {
@@ -43,6 +46,12 @@ impl Io {
         driver: &mut MotorDriver,
         now_ns: u64,
     ) -> Result<(), ServiceError> {
+        self.faults_in
+            .drain(|f| driver.on_fault(&f))
+            .map_err(|e| shell.ipc_error(e))?;
+        self.commands
+            .drain(|c| driver.on_safety_command(&c, now_ns))
+            .map_err(|e| shell.ipc_error(e))?;
         let mut rejected = 0;
         self.requests
             .drain(|r| {
@@ -68,7 +77,17 @@ impl Io {
             .publish(out.status)
             .map_err(|e| shell.ipc_error(e))?;
         shell.stats().published(1);
-        Ok(())
+        let mut result = Ok(());
+        let faults = &mut self.faults_out;
+        driver.drain_faults(|f| {
+            if result.is_ok() {
+                result = faults
+                    .publish(f)
+                    .map(|_| ())
+                    .map_err(|e| shell.ipc_error(e));
+            }
+        });
+        result
     }
 
     /// Commands the bridge off: a Disabled request, then a frame.
@@ -100,6 +119,9 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
         bus: shell.open_bus()?,
         requests: shell.reader(MOTOR_REQUEST)?,
         status: shell.writer(MOTOR_STATUS)?,
+        faults_in: shell.reader(rig_contract::FAULT)?,
+        commands: shell.reader(rig_contract::SAFETY_COMMAND)?,
+        faults_out: shell.writer(rig_contract::FAULT)?,
     };
     if shell.lockstep() {
         shell.run_lockstep(PHASE, |ev| match ev {

@@ -18,8 +18,13 @@ use rig_protocol::{
 const MS: u64 = 1_000_000;
 const EPS: f64 = 1e-9;
 
+/// The preset, with the MotorState timeout at its maximum: these tests drive the driver
+/// without a motor node for up to 1 s (a missing MotorState latches the safe state after
+/// `host.safety.motor_state_timeout_s`: tests/safety.rs).
 fn cfg() -> RigConfig {
-    RigConfig::preset("seed-ch2-assistive").unwrap()
+    let mut c = RigConfig::preset("seed-ch2-assistive").unwrap();
+    c.host.safety.motor_state_timeout_s = 1.0;
+    c
 }
 
 fn req(mode: MotorModeCode, duty: f64) -> MotorCommandRequest {

@@ -57,7 +57,10 @@ fn duty(d: f64) -> Option<MotorCommandRequest> {
 
 #[test]
 fn the_emulated_motor_node_follows_the_limited_duty() {
-    let cfg = RigConfig::preset("seed-ch2-assistive").unwrap();
+    let mut cfg = RigConfig::preset("seed-ch2-assistive").unwrap();
+    // Full duty into a free motor draws the 100 A chopper limit: above the host's current
+    // fault (host.safety.current_limit_a, tests/safety.rs), which this test is not about.
+    cfg.host.safety.current_limit_a = 1000.0;
     let hw = Hardware::new(
         &cfg,
         &DriverScenario {
@@ -89,7 +92,12 @@ fn the_emulated_motor_node_follows_the_limited_duty() {
             // MotorStatus mirrors the node's MotorState of the cycle that just ended.
             assert!((status.applied_duty - sent).abs() < 1e-4, "cycle {k}");
             assert!(!status.motor_state_stale);
-            assert_eq!(status.node_mode, MotorMode::Duty as u8);
+            assert_eq!(
+                status.node_mode,
+                MotorMode::Duty as u8,
+                "cycle {k}: latched by {:?}",
+                rig.driver.latched().map(|f| f.describe())
+            );
         }
         assert!(cmd.duty <= limit + EPS);
         sent = cmd.duty;

@@ -60,6 +60,7 @@ pub mod impedance;
 mod plant_loop;
 /// The process shell (the service binary).
 pub mod process;
+pub mod safety;
 pub mod vehicle;
 
 pub use estimator::RateEstimator;

@@ -7,6 +7,7 @@ use crate::grip::{GripEstimate, GripMap};
 use crate::impedance::{
     ImpedanceInForce, MotorModel, clamp_duty, impedance_torque_nm, voltage_eq36_v,
 };
+use crate::safety::PlantSafety;
 use crate::vehicle::Bicycle;
 use rig_config::RigConfig;
 use rig_config::host::ImpedanceOutput;
@@ -97,6 +98,7 @@ pub struct PlantLoop {
     timing: LoopTiming,
     sensors_were_usable: bool,
     impedance_was_fresh: bool,
+    safety: PlantSafety,
 }
 
 fn positive(name: &'static str, value: f64) -> Result<f64, PlantLoopError> {
@@ -226,6 +228,7 @@ impl PlantLoop {
             current_limit_a: positive("motor.current_limit_a", m.current_limit_a)?,
         };
         let grip_map = GripMap::from_config(&cfg.grip)?;
+        let safety = PlantSafety::new(cfg, p.period_ns);
         let grip = grip_map.lowest();
         Ok(Self {
             p,
@@ -245,6 +248,7 @@ impl PlantLoop {
             timing: LoopTiming::default(),
             sensors_were_usable: false,
             impedance_was_fresh: false,
+            safety,
         })
     }
 
@@ -473,6 +477,7 @@ impl PlantLoop {
                 tracing::info!(cycle = self.cycles, "plant: impedance command fresh");
             }
         }
+        self.safety.check_state(&state);
         self.cycles += 1;
         PlantOutput {
             request,
@@ -495,6 +500,19 @@ impl PlantLoop {
         t.max_compute_ns = t.max_compute_ns.max(compute_ns);
         LoopTiming::record(&mut t.lateness_us_log2, lateness_ns);
         LoopTiming::record(&mut t.compute_us_log2, compute_ns);
+    }
+
+    /// Real time only (lock-step runs are immune): checks one cycle's timing for repeated
+    /// overruns and stalls (`host.safety`), at the cycle's time `t_ns`.
+    pub fn check_timing(&mut self, t_ns: u64, lateness_ns: u64, compute_ns: u64, skipped: u64) {
+        self.safety
+            .check_timing(t_ns, lateness_ns, compute_ns, skipped);
+    }
+
+    /// Hands every fault the loop detected since the last call to `sink` (to publish on
+    /// `rig/safety/fault`).
+    pub fn drain_faults(&mut self, sink: impl FnMut(rig_contract::Fault)) {
+        self.safety.drain(sink);
     }
 
     /// The loop's timing since construction: `cycles` = steps run, the rest as booked by

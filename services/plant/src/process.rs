@@ -37,6 +37,7 @@ struct Io {
     requests: Writer<MotorCommandRequest>,
     states: Writer<RigState>,
     timing: Writer<LoopTiming>,
+    faults: Writer<rig_contract::Fault>,
 }
 
 impl Io {
@@ -96,6 +97,21 @@ impl Io {
         Ok(())
     }
 
+    /// Publishes the faults the loop raised or ended this cycle.
+    fn publish_faults(&mut self, shell: &Shell, plant: &mut PlantLoop) -> Result<(), ServiceError> {
+        let mut result = Ok(());
+        let faults = &mut self.faults;
+        plant.drain_faults(|f| {
+            if result.is_ok() {
+                result = faults
+                    .publish(f)
+                    .map(|_| ())
+                    .map_err(|e| shell.ipc_error(e));
+            }
+        });
+        result
+    }
+
     fn publish_timing(&mut self, shell: &Shell, plant: &PlantLoop) -> Result<(), ServiceError> {
         if plant.timing_publish_due() {
             self.timing
@@ -139,6 +155,7 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
         requests: shell.writer(MOTOR_REQUEST)?,
         states: shell.writer(RIG_STATE)?,
         timing: shell.writer(LOOP_TIMING)?,
+        faults: shell.writer(rig_contract::FAULT)?,
     };
     if shell.lockstep() {
         shell.run_lockstep(PHASE, |ev| match ev {
@@ -150,6 +167,8 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
                 r?;
                 // Simulated time is never late; the compute time is the host's.
                 plant.record_timing(0, compute_ns, 0);
+                // Lock-step is immune to the host's timing: no overrun/stall checks.
+                io.publish_faults(&shell, &mut plant)?;
                 io.publish_timing(&shell, &plant)
             }
             LockstepEvent::Finish { t_ns } | LockstepEvent::Stop { t_ns } => {
@@ -168,6 +187,8 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
             });
             r?;
             plant.record_timing(tick.lateness_ns, compute_ns, tick.skipped);
+            plant.check_timing(now, tick.lateness_ns, compute_ns, tick.skipped);
+            io.publish_faults(&shell, &mut plant)?;
             io.publish_timing(&shell, &plant)?;
             shell.stats().iteration();
         }

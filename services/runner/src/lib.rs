@@ -18,12 +18,22 @@
 
 use rig_can::CanFrame;
 use rig_config::{ConfigError, RigConfig, Scenario};
-use rig_contract::{ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SensorSample};
+use rig_contract::safety::FaultTracker;
+use rig_contract::{
+    Fault, ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SafetyCommand,
+    SensorSample, ServiceId,
+};
 use rig_emu::{DriverScenario, EmuError, Hardware, Truth};
 use rig_modulator::{Modulator, ModulatorError};
 use rig_motor_driver::MotorDriver;
 use rig_plant::PlantLoop;
 use rig_sensors::Sensors;
+use rig_sensors::safety::SensorsSafety;
+
+/// A hook on the frames the emulated hardware sent in one step (phase 0), before the
+/// sensors and the motor driver read them: drop, change or add frames (fault injection).
+/// Arguments: the step index and the frames.
+pub type FrameTap = Box<dyn FnMut(u64, &mut Vec<CanFrame>) + Send>;
 
 /// The lock-step phases, in order. Phase numbers are the index.
 pub const PHASES: [rig_contract::ServiceId; 5] = [
@@ -84,7 +94,6 @@ fn next(seq: &mut u64) -> u64 {
 }
 
 /// The rig in one process.
-#[derive(Debug)]
 pub struct InProcessRig {
     cfg: RigConfig,
     hw: Hardware,
@@ -100,6 +109,24 @@ pub struct InProcessRig {
     pending_impedance: Option<ImpedanceCommand>,
     pending_motor: Option<MotorStatus>,
     seqs: Seqs,
+    sensors_safety: SensorsSafety,
+    modulator_faults: FaultTracker,
+    /// Faults published in earlier phases, not yet read by the motor driver.
+    fault_queue: Vec<Fault>,
+    /// Every fault published so far (with the step it was published in).
+    fault_log: Vec<(u64, Fault)>,
+    pending_commands: Vec<SafetyCommand>,
+    tap: Option<FrameTap>,
+}
+
+impl std::fmt::Debug for InProcessRig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InProcessRig")
+            .field("step", &self.step)
+            .field("steps_total", &self.steps_total)
+            .field("faults", &self.fault_log.len())
+            .finish_non_exhaustive()
+    }
 }
 
 impl InProcessRig {
@@ -117,6 +144,7 @@ impl InProcessRig {
         modulator.set_start_ns(0);
         let step_ns = hw.cycle_ns();
         let steps_total = (scenario.duration_s * 1e9 / step_ns as f64).round() as u64;
+        let cfg_for_safety = cfg.clone();
         Ok(Self {
             sensors: Sensors::new(&cfg),
             motor_driver: MotorDriver::new(&cfg),
@@ -132,6 +160,12 @@ impl InProcessRig {
             pending_impedance: None,
             pending_motor: None,
             seqs: Seqs::default(),
+            sensors_safety: SensorsSafety::new(&cfg_for_safety),
+            modulator_faults: FaultTracker::new(ServiceId::Modulator),
+            fault_queue: Vec::with_capacity(16),
+            fault_log: Vec::new(),
+            pending_commands: Vec::new(),
+            tap: None,
         })
     }
 
@@ -155,6 +189,40 @@ impl InProcessRig {
         &self.hw
     }
 
+    /// Installs a hook on the emulated hardware's frames (fault injection, see [`FrameTap`]).
+    pub fn set_frame_tap(&mut self, tap: FrameTap) {
+        self.tap = Some(tap);
+    }
+
+    /// Puts a frame on the bus as if another node sent it now: the emulated hardware gets
+    /// it in the next step's phase 0, the motor driver in this step's phase 3 (e.g. an
+    /// e-stop frame of `rig estop`).
+    pub fn inject_frame(&mut self, frame: CanFrame) {
+        self.to_emulator.push(frame);
+        self.frames.push(frame);
+    }
+
+    /// An operator's safety command (`rig reset`, `rig estop`): the motor driver reads it
+    /// in the next step's phase 3.
+    pub fn safety_command(&mut self, c: SafetyCommand) {
+        self.pending_commands.push(c);
+    }
+
+    /// Every fault published so far, with the step it was published in.
+    pub fn faults(&self) -> &[(u64, Fault)] {
+        &self.fault_log
+    }
+
+    /// The motor driver (its safe-state latch, counters).
+    pub fn motor_driver(&self) -> &MotorDriver {
+        &self.motor_driver
+    }
+
+    /// The 1 kHz loop (e.g. to feed it timing in a test: `check_timing`).
+    pub fn plant_mut(&mut self) -> &mut PlantLoop {
+        &mut self.plant
+    }
+
     /// Runs one step (all five phases).
     pub fn step(&mut self) -> StepRecord {
         let t = self.time_ns();
@@ -165,12 +233,19 @@ impl InProcessRig {
         self.frames.clear();
         let frames = &mut self.frames;
         self.hw.tick(&mut |f| frames.push(f.with_timestamp(t)));
+        if let Some(tap) = self.tap.as_mut() {
+            tap(self.step, &mut self.frames);
+        }
         // Phase 1: sensors.
         for f in &self.frames {
             self.sensors.on_frame(f);
         }
         let mut sample = self.sensors.sample(t);
         sample.stamp.seq = next(&mut self.seqs.sample);
+        self.sensors_safety.check(&sample);
+        let carried = std::mem::take(&mut self.fault_queue);
+        let mut faults = Vec::new();
+        self.sensors_safety.drain(|f| faults.push(f));
         // Phase 2: plant. Rejected inputs are counted by the loop and never used.
         let _ = self.plant.on_sensor_sample(&sample, t);
         if let Some(c) = self.pending_impedance.take() {
@@ -180,16 +255,26 @@ impl InProcessRig {
             self.plant.on_motor_status(&m, t);
         }
         let out = self.plant.step(t);
+        self.plant.drain_faults(|f| faults.push(f));
         let mut request = out.request;
         request.stamp.seq = next(&mut self.seqs.request);
         let mut state = out.state;
         state.stamp.seq = next(&mut self.seqs.state);
-        // Phase 3: motor driver.
+        // Phase 3: motor driver: the faults of phases 1-2 of this step and of phase 4 of
+        // the previous one, the operator's commands, then the request and the frames.
+        for f in carried.iter().chain(faults.iter()) {
+            self.motor_driver.on_fault(f);
+        }
+        for c in std::mem::take(&mut self.pending_commands) {
+            self.motor_driver.on_safety_command(&c, t);
+        }
         let _ = self.motor_driver.on_request(&request, t);
         for f in &self.frames {
             self.motor_driver.on_frame(f);
         }
         let md = self.motor_driver.step(t);
+        self.motor_driver.drain_faults(|f| faults.push(f));
+        let before_modulator = faults.len();
         self.to_emulator.push(md.frame.with_timestamp(t));
         let mut motor = md.status;
         motor.stamp.seq = next(&mut self.seqs.motor);
@@ -200,6 +285,19 @@ impl InProcessRig {
             c.stamp.seq = next(&mut self.seqs.impedance);
             c
         });
+        if let Some(c) = &impedance
+            && let Some(f) = rig_modulator::fallback_fault(&mut self.modulator_faults, c, t)
+        {
+            faults.push(f);
+        }
+        // Everything published this step goes to the log; the motor driver has read all
+        // but the modulator's, which it reads next step (as in the multi-process run).
+        for (i, f) in faults.into_iter().enumerate() {
+            self.fault_log.push((self.step, f));
+            if i >= before_modulator {
+                self.fault_queue.push(f);
+            }
+        }
         self.pending_impedance = impedance;
         self.step += 1;
         StepRecord {

@@ -29,6 +29,8 @@
 
 /// The process shell (the service binary).
 pub mod process;
+/// Fault detection on the published samples.
+pub mod safety;
 
 use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;

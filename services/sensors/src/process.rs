@@ -22,21 +22,42 @@ pub fn main() -> std::process::ExitCode {
     rig_service::main(|cli: ServiceCli| run(Shell::from_args(ServiceId::Sensors, &cli.common)?))
 }
 
+/// Checks the sample just published and publishes the faults it raised or ended.
+fn publish_faults(
+    shell: &Shell,
+    safety: &mut crate::safety::SensorsSafety,
+    faults: &mut rig_contract::ipc::Writer<rig_contract::Fault>,
+    sample: &rig_contract::SensorSample,
+) -> Result<(), ServiceError> {
+    safety.check(sample);
+    let mut result = Ok(());
+    safety.drain(|f| {
+        if result.is_ok() {
+            result = faults
+                .publish(f)
+                .map(|_| ())
+                .map_err(|e| shell.ipc_error(e));
+        }
+    });
+    result
+}
+
 /// Runs the service until SIGINT/SIGTERM (real time) or the end of the lock-step run.
 pub fn run(shell: Shell) -> Result<(), ServiceError> {
     let mut sensors = Sensors::new(shell.config());
     let mut bus = shell.open_bus()?;
     let mut writer = shell.writer(SENSOR_SAMPLE)?;
+    let mut faults = shell.writer(rig_contract::FAULT)?;
+    let mut safety = crate::safety::SensorsSafety::new(shell.config());
     let steering_id = u32::from(SteeringState::SPEC.id);
     if shell.lockstep() {
         shell.run_lockstep(PHASE, |ev| match ev {
             LockstepEvent::Step { t_ns, .. } => {
                 drain_bus(&shell, &mut bus, |f| sensors.on_frame(f))?;
-                writer
-                    .publish(sensors.sample(t_ns))
-                    .map_err(|e| shell.ipc_error(e))?;
+                let sample = sensors.sample(t_ns);
+                writer.publish(sample).map_err(|e| shell.ipc_error(e))?;
                 shell.stats().published(1);
-                Ok(())
+                publish_faults(&shell, &mut safety, &mut faults, &sample)
             }
             LockstepEvent::Finish { .. } | LockstepEvent::Stop { .. } => Ok(()),
         })?;
@@ -63,10 +84,10 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
                 None => true,
             };
             if publish {
-                writer
-                    .publish(sensors.sample(shell.now_ns()))
-                    .map_err(|e| shell.ipc_error(e))?;
+                let sample = sensors.sample(shell.now_ns());
+                writer.publish(sample).map_err(|e| shell.ipc_error(e))?;
                 shell.stats().published(1);
+                publish_faults(&shell, &mut safety, &mut faults, &sample)?;
             }
         }
         shell.stopping_state();

@@ -1,0 +1,86 @@
+use crate::{Checker, Validate};
+use serde::{Deserialize, Serialize};
+
+/// The rig's safety thresholds (docs/safety.md): when a condition the services can see
+/// becomes a fault, and the physical ranges outside of which the rig goes to its safe
+/// state. Durations are given in seconds and turned into whole cycles of
+/// `host.plant.period_s` (rounded, at least 1), so every bound is a number of 1 kHz cycles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyService {
+    /// SteeringState stale (no usable frame) this long: safety fault (the loop already
+    /// commands zero torque after `host.plant.sensors_stale_after_s`).
+    pub steering_timeout_s: f64,
+    /// GripForce stale this long: warning (the loop uses the lowest grip level).
+    pub grip_timeout_s: f64,
+    /// MotorState stale this long: safety fault.
+    pub motor_state_timeout_s: f64,
+    /// Sliding window of the E2E error rate.
+    pub e2e_window_s: f64,
+    /// E2E errors of one stream (lost + repeated + corrupt + wrong sequence + undecodable)
+    /// within `e2e_window_s` above this: an E2E burst fault.
+    pub e2e_max_errors_per_window: u64,
+    /// The 1 kHz loop overran its period (compute time > period) this many cycles in a row:
+    /// safety fault. Real time only: lock-step runs are immune.
+    pub overrun_fault_cycles: u64,
+    /// One wake-up of the loop later than this (lateness plus skipped periods): safety
+    /// fault (real time only). On the real rig the motor node's watchdog
+    /// (`nodes.motor_watchdog_cycles`) has zeroed the output by then anyway.
+    pub stall_fault_after_s: f64,
+    /// |θ_S| above this: safety fault (beyond the mechanical lock the encoder is wrong).
+    pub angle_limit_rad: f64,
+    /// |θ̇_S| above this: safety fault.
+    pub rate_limit_rad_per_s: f64,
+    /// |τ_T| above this: safety fault (below the sensor's range, so it is seen).
+    pub sensor_torque_limit_nm: f64,
+    /// |motor current| above this: safety fault.
+    pub current_limit_a: f64,
+    /// Bus voltage below this: safety fault.
+    pub bus_voltage_min_v: f64,
+    /// Bus voltage above this: safety fault.
+    pub bus_voltage_max_v: f64,
+}
+
+impl Validate for SafetyService {
+    fn validate(&self, c: &mut Checker) {
+        c.range("steering_timeout_s", self.steering_timeout_s, 1e-3, 1.0);
+        c.range("grip_timeout_s", self.grip_timeout_s, 1e-2, 10.0);
+        c.range(
+            "motor_state_timeout_s",
+            self.motor_state_timeout_s,
+            1e-3,
+            1.0,
+        );
+        c.range("e2e_window_s", self.e2e_window_s, 1e-3, 10.0);
+        c.int_range(
+            "e2e_max_errors_per_window",
+            self.e2e_max_errors_per_window,
+            0,
+            1_000_000,
+        );
+        c.int_range(
+            "overrun_fault_cycles",
+            self.overrun_fault_cycles,
+            1,
+            1_000_000,
+        );
+        c.range("stall_fault_after_s", self.stall_fault_after_s, 1e-3, 60.0);
+        c.range("angle_limit_rad", self.angle_limit_rad, 1e-3, 100.0);
+        c.range("rate_limit_rad_per_s", self.rate_limit_rad_per_s, 1e-3, 1e4);
+        c.range(
+            "sensor_torque_limit_nm",
+            self.sensor_torque_limit_nm,
+            1e-3,
+            1e3,
+        );
+        c.range("current_limit_a", self.current_limit_a, 1e-3, 1e4);
+        c.range("bus_voltage_min_v", self.bus_voltage_min_v, 0.0, 1e3);
+        c.range("bus_voltage_max_v", self.bus_voltage_max_v, 0.0, 1e3);
+        c.require(
+            self.bus_voltage_min_v < self.bus_voltage_max_v,
+            "bus_voltage_min_v",
+            self.bus_voltage_min_v,
+            "below host.safety.bus_voltage_max_v",
+        );
+    }
+}

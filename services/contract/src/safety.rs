@@ -1,0 +1,410 @@
+//! The rig's safety contract: the [`Fault`] message every service publishes its detected
+//! faults on (topic `rig/safety/fault`), the operator's [`SafetyCommand`] (`rig reset`,
+//! `rig estop`; topic `rig/safety/command`), and the small detectors every service's step
+//! function uses to turn a condition into edge-triggered faults ([`FaultTracker`],
+//! [`RateWindow`], [`Persistence`]). Pure: no IPC, no clock. See `docs/safety.md`.
+
+use crate::messages::{ServiceId, Stamp};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// How a fault is handled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum Severity {
+    /// For the log and the status block only (a reset, a refused reset).
+    Info = 0,
+    /// A degraded mode the rig's logic covers (modulator fallback, grip lost): no latch.
+    Warning = 1,
+    /// The safe state: the motor driver latches zero output until `rig reset`.
+    Safety = 2,
+}
+
+impl Severity {
+    /// A short name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Info => "info",
+            Self::Warning => "warning",
+            Self::Safety => "SAFETY",
+        }
+    }
+}
+
+macro_rules! fault_codes {
+    ($($(#[$m:meta])* $v:ident = $n:literal, $name:literal, $sev:ident;)*) => {
+        /// What was detected ([`Fault::code`]). Each code has one severity.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        #[repr(u8)]
+        pub enum FaultCode {
+            $($(#[$m])* $v = $n,)*
+        }
+
+        impl FaultCode {
+            /// Every code.
+            pub const ALL: &'static [FaultCode] = &[$(FaultCode::$v),*];
+
+            /// From a code; `None` if unknown.
+            pub fn from_code(c: u8) -> Option<Self> {
+                match c {
+                    $($n => Some(Self::$v),)*
+                    _ => None,
+                }
+            }
+
+            /// A short name for logs and the status block.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(Self::$v => $name,)*
+                }
+            }
+
+            /// How the rig reacts to it.
+            pub fn severity(self) -> Severity {
+                match self {
+                    $(Self::$v => Severity::$sev,)*
+                }
+            }
+        }
+    };
+}
+
+fault_codes! {
+    /// `sensors`: no usable SteeringState for longer than `host.safety.steering_timeout_s`.
+    SteeringTimeout = 1, "steering-timeout", Safety;
+    /// `sensors`: no usable GripForce for longer than `host.safety.grip_timeout_s` (the
+    /// loop falls back to the lowest grip level).
+    GripTimeout = 2, "grip-timeout", Warning;
+    /// `sensors`: SteeringState E2E errors above the configured rate.
+    SteeringE2eBurst = 3, "steering-e2e-burst", Safety;
+    /// `sensors`: GripForce E2E errors above the configured rate.
+    GripE2eBurst = 4, "grip-e2e-burst", Warning;
+    /// `motor-driver`: MotorState E2E errors above the configured rate.
+    MotorStateE2eBurst = 5, "motor-state-e2e-burst", Safety;
+    /// `motor-driver`: no usable MotorState for longer than `host.safety.motor_state_timeout_s`.
+    MotorStateTimeout = 6, "motor-state-timeout", Safety;
+    /// `plant`: the 1 kHz loop overran its period `host.safety.overrun_fault_cycles` times in a row.
+    LoopOverrun = 7, "loop-overrun", Safety;
+    /// `plant`: one wake-up of the loop came later than `host.safety.stall_fault_after_s`.
+    LoopStall = 8, "loop-stall", Safety;
+    /// `plant`: |θ_S| above `host.safety.angle_limit_rad`.
+    AngleRange = 9, "angle-range", Safety;
+    /// `plant`: |θ̇_S| above `host.safety.rate_limit_rad_per_s`.
+    RateRange = 10, "rate-range", Safety;
+    /// `plant`: |τ_T| above `host.safety.sensor_torque_limit_nm`.
+    TorqueRange = 11, "torque-range", Safety;
+    /// `motor-driver`: |motor current| above `host.safety.current_limit_a`.
+    CurrentRange = 12, "current-range", Safety;
+    /// `motor-driver`: bus voltage outside `host.safety.bus_voltage_{min,max}_v`.
+    BusVoltageRange = 13, "bus-voltage-range", Safety;
+    /// `modulator`: in its fallback (detail: the `FallbackCode`); the plant uses the
+    /// fallback impedance (degraded mode).
+    ModulatorFallback = 14, "modulator-fallback", Warning;
+    /// `motor-driver`: an e-stop frame on the bus, or the motor node reports its e-stop
+    /// latched (detail: the sending node id, 0 = from the node's status).
+    EStop = 15, "e-stop", Safety;
+    /// `motor-driver`: the motor node reports a latched fault (detail: its fault bits).
+    MotorNodeFault = 16, "motor-node-fault", Safety;
+    /// supervisor: a service exited (detail: its `ServiceId`).
+    ServiceDead = 17, "service-dead", Safety;
+    /// supervisor: a service's heartbeat is silent (detail: its `ServiceId`).
+    ServiceHung = 18, "service-hung", Safety;
+    /// `motor-driver`: its safe-state latch is set (detail: the cause's code).
+    Latched = 19, "latched", Info;
+    /// `motor-driver`: `rig reset` cleared the latch.
+    Reset = 20, "reset", Info;
+    /// `motor-driver`: `rig reset` refused (detail: the code of a cause still active).
+    ResetRefused = 21, "reset-refused", Info;
+}
+
+/// A detected fault, or the end of one (`active = false`). Published on `rig/safety/fault`
+/// by the service that detected it; edge-triggered (one message when a condition starts,
+/// one when it ends), so a reader can keep the set of active faults.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_contract::Fault")]
+pub struct Fault {
+    /// Sequence number and the time of detection (the detecting service's clock).
+    pub stamp: Stamp,
+    /// Which service detected it ([`ServiceId`] code).
+    pub source: u8,
+    /// What ([`FaultCode`]).
+    pub code: u8,
+    /// [`Severity`] of the code (redundant, for readers that do not know a newer code).
+    pub severity: u8,
+    /// The condition started (true) or ended (false).
+    pub active: bool,
+    /// Padding, zero.
+    pub reserved: [u8; 4],
+    /// Code-specific detail: a node id, a service id, fault bits, a count.
+    pub detail: u64,
+    /// The measured value that crossed the limit (0 when there is none).
+    pub value: f64,
+    /// The limit it crossed (0 when there is none).
+    pub limit: f64,
+}
+
+impl Fault {
+    /// The code, if known.
+    pub fn fault_code(&self) -> Option<FaultCode> {
+        FaultCode::from_code(self.code)
+    }
+
+    /// The source service, if known.
+    pub fn source_service(&self) -> Option<ServiceId> {
+        ServiceId::from_code(self.source)
+    }
+
+    /// A safety fault's start: the motor driver latches on it.
+    pub fn is_safety_onset(&self) -> bool {
+        self.active && self.severity >= Severity::Safety as u8
+    }
+
+    /// One line for logs and the status block.
+    pub fn describe(&self) -> String {
+        let source = self.source_service().map_or("?", ServiceId::name);
+        let code = self.fault_code().map_or("unknown", FaultCode::name);
+        let sev = match self.severity {
+            0 => "info",
+            1 => "warning",
+            _ => "SAFETY",
+        };
+        format!(
+            "t={:.3}s {sev} {code} from {source}{} detail {} value {} limit {}",
+            self.stamp.t_ns as f64 * 1e-9,
+            if self.active { "" } else { " (ended)" },
+            self.detail,
+            self.value,
+            self.limit
+        )
+    }
+}
+
+/// What the operator asks of the safety logic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum SafetyCommandCode {
+    /// Clear the safe-state latch if every cause is gone (`rig reset`).
+    Reset = 1,
+    /// Latch the safe state (`rig estop`, besides its `EStop_Host` frames).
+    EStop = 2,
+}
+
+impl SafetyCommandCode {
+    /// From a code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        match c {
+            1 => Some(Self::Reset),
+            2 => Some(Self::EStop),
+            _ => None,
+        }
+    }
+}
+
+/// `rig reset` / `rig estop` → `motor-driver`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rig_contract::SafetyCommand")]
+pub struct SafetyCommand {
+    /// Sequence number and time.
+    pub stamp: Stamp,
+    /// [`SafetyCommandCode`].
+    pub command: u8,
+    /// Padding, zero.
+    pub reserved: [u8; 7],
+    /// Process id of the requester (for the log).
+    pub requester_pid: u64,
+}
+
+/// Turns per-cycle conditions into edge-triggered [`Fault`]s and remembers which are active.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FaultTracker {
+    source: ServiceId,
+    active: u64,
+}
+
+impl FaultTracker {
+    /// A tracker for faults detected by `source`.
+    pub fn new(source: ServiceId) -> Self {
+        Self { source, active: 0 }
+    }
+
+    fn bit(code: FaultCode) -> u64 {
+        1u64 << (code as u8 % 64)
+    }
+
+    /// The condition of `code` at `t_ns`: a [`Fault`] when it starts or ends, else `None`.
+    pub fn update(
+        &mut self,
+        code: FaultCode,
+        condition: bool,
+        t_ns: u64,
+        detail: u64,
+        value: f64,
+        limit: f64,
+    ) -> Option<Fault> {
+        let was = self.active & Self::bit(code) != 0;
+        if was == condition {
+            return None;
+        }
+        if condition {
+            self.active |= Self::bit(code);
+        } else {
+            self.active &= !Self::bit(code);
+        }
+        let f = self.fault(code, condition, t_ns, detail, value, limit);
+        if condition {
+            tracing::warn!(fault = %f.describe(), "{}: fault", self.source.name());
+        } else {
+            tracing::info!(fault = %f.describe(), "{}: fault ended", self.source.name());
+        }
+        Some(f)
+    }
+
+    /// A one-off fault message (no state kept).
+    pub fn fault(
+        &self,
+        code: FaultCode,
+        active: bool,
+        t_ns: u64,
+        detail: u64,
+        value: f64,
+        limit: f64,
+    ) -> Fault {
+        Fault {
+            stamp: Stamp { seq: 0, t_ns },
+            source: self.source as u8,
+            code: code as u8,
+            severity: code.severity() as u8,
+            active,
+            reserved: [0; 4],
+            detail,
+            value: if value.is_finite() { value } else { f64::MAX },
+            limit,
+        }
+    }
+
+    /// Forgets that `code` is active (without a message): if the condition still holds at
+    /// the next [`update`](Self::update), it starts again.
+    pub fn forget(&mut self, code: FaultCode) {
+        self.active &= !Self::bit(code);
+    }
+
+    /// Whether `code` is active.
+    pub fn is_active(&self, code: FaultCode) -> bool {
+        self.active & Self::bit(code) != 0
+    }
+
+    /// The first active code of severity [`Severity::Safety`], if any.
+    pub fn active_safety(&self) -> Option<FaultCode> {
+        FaultCode::ALL
+            .iter()
+            .copied()
+            .find(|c| c.severity() == Severity::Safety && self.is_active(*c))
+    }
+}
+
+/// Errors of a monotone counter within the last `cycles` cycles (a sliding window).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RateWindow {
+    ring: Vec<u64>,
+    idx: usize,
+    sum: u64,
+    last_total: Option<u64>,
+}
+
+impl RateWindow {
+    /// A window of `cycles` cycles (at least 1).
+    pub fn new(cycles: usize) -> Self {
+        Self {
+            ring: vec![0; cycles.max(1)],
+            idx: 0,
+            sum: 0,
+            last_total: None,
+        }
+    }
+
+    /// One cycle: the counter's total now. Returns the increase within the window.
+    pub fn push_total(&mut self, total: u64) -> u64 {
+        let delta = self.last_total.map_or(0, |last| total.saturating_sub(last));
+        self.last_total = Some(total);
+        self.sum = self.sum - self.ring[self.idx] + delta;
+        self.ring[self.idx] = delta;
+        self.idx = (self.idx + 1) % self.ring.len();
+        self.sum
+    }
+}
+
+/// How many cycles in a row a condition has held.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Persistence(u64);
+
+impl Persistence {
+    /// One cycle; returns the number of consecutive cycles the condition has held.
+    pub fn update(&mut self, condition: bool) -> u64 {
+        self.0 = if condition {
+            self.0.saturating_add(1)
+        } else {
+            0
+        };
+        self.0
+    }
+}
+
+/// Seconds → whole cycles of `period_s` (rounded, at least 1).
+pub fn cycles_of(seconds: f64, period_s: f64) -> u64 {
+    let c = seconds / period_s;
+    if c.is_finite() && c >= 1.0 {
+        c.round() as u64
+    } else {
+        1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn tracker_emits_edges_only() {
+        let mut t = FaultTracker::new(ServiceId::Plant);
+        assert!(
+            t.update(FaultCode::AngleRange, false, 0, 0, 0.0, 1.0)
+                .is_none()
+        );
+        let f = t
+            .update(FaultCode::AngleRange, true, 1, 0, 2.0, 1.0)
+            .unwrap();
+        assert!(f.is_safety_onset());
+        assert_eq!(f.source, ServiceId::Plant as u8);
+        assert!(
+            t.update(FaultCode::AngleRange, true, 2, 0, 2.0, 1.0)
+                .is_none()
+        );
+        assert_eq!(t.active_safety(), Some(FaultCode::AngleRange));
+        let f = t
+            .update(FaultCode::AngleRange, false, 3, 0, 0.0, 1.0)
+            .unwrap();
+        assert!(!f.active);
+        assert_eq!(t.active_safety(), None);
+    }
+
+    #[test]
+    fn rate_window_counts_the_last_cycles() {
+        let mut w = RateWindow::new(3);
+        assert_eq!(w.push_total(10), 0); // first total is the reference
+        assert_eq!(w.push_total(12), 2);
+        assert_eq!(w.push_total(13), 3);
+        assert_eq!(w.push_total(13), 3);
+        assert_eq!(w.push_total(13), 1); // the +2 left the window
+        assert_eq!(w.push_total(13), 0);
+    }
+
+    #[test]
+    fn codes_round_trip() {
+        for c in FaultCode::ALL {
+            assert_eq!(FaultCode::from_code(*c as u8), Some(*c));
+            assert!((*c as u8) < 64);
+        }
+    }
+}

@@ -1,0 +1,314 @@
+//! The motor driver's safety logic: the host's **safe-state latch** and the faults the motor
+//! driver detects itself (docs/safety.md).
+//!
+//! * *Latch*: a [`Fault`] of severity Safety from any service (read from `rig/safety/fault`),
+//!   one the driver detects itself, or a `rig estop` command sets it. While it is set every
+//!   MotorCommand frame says `Disabled` with duty 0, whatever the loop requests. It stays set
+//!   until a `rig reset` ([`SafetyCommandCode::Reset`]) finds every cause gone: no safety
+//!   fault active in any service (the faults are edge-triggered, so the driver keeps the set
+//!   of active ones per source), and no e-stop frame on the bus for
+//!   `rig_protocol::spec::ESTOP_QUIET_US`. A reset sends one `ClearFaults` frame (which
+//!   clears the motor node's own latches); the duty then slews up again from 0.
+//! * *Own detection*, each cycle: MotorState missing for `host.safety.motor_state_timeout_s`,
+//!   MotorState E2E errors above `host.safety.e2e_max_errors_per_window` in
+//!   `e2e_window_s`, |current| above `current_limit_a`, bus voltage outside
+//!   `[bus_voltage_min_v, bus_voltage_max_v]`, an e-stop frame on the bus or the node's
+//!   `EStopLatched` bit, and the node's latched faults (watchdog, overtemperature, bridge;
+//!   not its current chopper, which is the node's protection acting).
+
+use rig_config::RigConfig;
+use rig_contract::safety::{FaultTracker, RateWindow, cycles_of};
+use rig_contract::{Fault, FaultCode, ServiceId, Severity, StreamCounters};
+use rig_protocol::{MotorState, spec};
+
+/// Sources whose active faults are tracked (every `ServiceId` code is below this).
+const SOURCES: usize = 8;
+
+/// The latch and the motor driver's own detectors.
+#[derive(Debug, Clone)]
+pub struct SafetyLatch {
+    tracker: FaultTracker,
+    /// Active safety faults per source, one bit per code.
+    active: [u64; SOURCES],
+    latched: Option<Fault>,
+    e2e: RateWindow,
+    e2e_max: u64,
+    motor_state_timeout_ns: u64,
+    current_limit_a: f64,
+    bus_voltage_min_v: f64,
+    bus_voltage_max_v: f64,
+    last_estop_ns: Option<u64>,
+    estop_node: u8,
+    first_step_ns: Option<u64>,
+    /// MotorState frames up to this time predate the reset's ClearFaults: their node
+    /// latches are not new.
+    node_latch_ignored_until_ns: u64,
+    cycle_ns: u64,
+    out: Vec<Fault>,
+}
+
+fn secs_ns(s: f64) -> u64 {
+    if s.is_finite() && s > 0.0 {
+        (s * 1e9).round() as u64
+    } else {
+        0
+    }
+}
+
+impl SafetyLatch {
+    /// From `host.safety` and `host.plant.period_s` (the cycle of the E2E window).
+    pub fn new(cfg: &RigConfig) -> Self {
+        let s = &cfg.host.safety;
+        Self {
+            tracker: FaultTracker::new(ServiceId::MotorDriver),
+            active: [0; SOURCES],
+            latched: None,
+            e2e: RateWindow::new(cycles_of(s.e2e_window_s, cfg.host.plant.period_s) as usize),
+            e2e_max: s.e2e_max_errors_per_window,
+            motor_state_timeout_ns: secs_ns(s.motor_state_timeout_s),
+            current_limit_a: s.current_limit_a,
+            bus_voltage_min_v: s.bus_voltage_min_v,
+            bus_voltage_max_v: s.bus_voltage_max_v,
+            last_estop_ns: None,
+            estop_node: 0,
+            first_step_ns: None,
+            node_latch_ignored_until_ns: 0,
+            cycle_ns: secs_ns(cfg.nodes.fast_cycle_s),
+            out: Vec::with_capacity(32),
+        }
+    }
+
+    /// The fault that set the latch, while it is set.
+    pub fn latched(&self) -> Option<Fault> {
+        self.latched
+    }
+
+    fn latch(&mut self, cause: Fault) {
+        if self.latched.is_none() {
+            self.latched = Some(cause);
+            let f = self.tracker.fault(
+                FaultCode::Latched,
+                true,
+                cause.stamp.t_ns,
+                u64::from(cause.code),
+                f64::from(cause.source),
+                0.0,
+            );
+            tracing::error!(
+                cause = %cause.describe(),
+                "motor-driver: SAFE STATE latched: motor output zero until `rig reset`"
+            );
+            self.out.push(f);
+        }
+    }
+
+    fn emit(&mut self, f: Option<Fault>) {
+        if let Some(f) = f {
+            self.record(&f);
+            self.out.push(f);
+        }
+    }
+
+    /// Books a fault (own or another service's): keeps the active set, latches on a
+    /// safety onset.
+    fn record(&mut self, f: &Fault) {
+        let src = usize::from(f.source) % SOURCES;
+        let bit = 1u64 << (f.code % 64);
+        if f.severity >= Severity::Safety as u8 {
+            if f.active {
+                self.active[src] |= bit;
+            } else {
+                self.active[src] &= !bit;
+            }
+        }
+        if f.is_safety_onset() {
+            self.latch(*f);
+        }
+    }
+
+    /// A fault another service published.
+    pub fn on_fault(&mut self, f: &Fault) {
+        if f.source == ServiceId::MotorDriver as u8 {
+            return; // our own, already booked
+        }
+        self.record(f);
+    }
+
+    /// An e-stop frame (any id 0x001..0x004) on the bus at `t_ns`.
+    pub fn on_estop_frame(&mut self, id: u16, t_ns: u64) {
+        self.last_estop_ns = Some(self.last_estop_ns.map_or(t_ns, |t| t.max(t_ns)));
+        self.estop_node = (id & 0x7f) as u8;
+    }
+
+    /// `rig estop` at `t_ns`.
+    pub fn estop_command(&mut self, t_ns: u64) {
+        let f = self.tracker.fault(
+            FaultCode::EStop,
+            true,
+            t_ns,
+            u64::from(spec::Node::Host as u8),
+            0.0,
+            0.0,
+        );
+        self.out.push(f);
+        self.latch(f);
+    }
+
+    /// `rig reset` at `t_ns`: clears the latch when every cause is gone. Returns whether
+    /// the latch was cleared (then the driver sends one ClearFaults frame).
+    pub fn reset(&mut self, t_ns: u64) -> bool {
+        // The motor node's own latches (its EStopLatched bit, watchdog, overcurrent, ...)
+        // are cleared by the reset's ClearFaults frame: they are not a reason to refuse. If
+        // the node's cause persists it latches again, and so does the driver (a new onset).
+        let own = ServiceId::MotorDriver as usize;
+        let node_bits =
+            1u64 << (FaultCode::EStop as u8) | 1u64 << (FaultCode::MotorNodeFault as u8);
+        let mut active = self.active;
+        active[own] &= !node_bits;
+        let still = active.iter().enumerate().find_map(|(src, bits)| {
+            (*bits != 0).then(|| (src as u64, bits.trailing_zeros() as u64))
+        });
+        let estop_recent = self
+            .last_estop_ns
+            .is_some_and(|t| t_ns.saturating_sub(t) < u64::from(spec::ESTOP_QUIET_US) * 1_000);
+        let refused = match (still, estop_recent) {
+            (Some((src, code)), _) => Some((code, src as f64)),
+            (None, true) => Some((FaultCode::EStop as u64, f64::from(self.estop_node))),
+            (None, false) => None,
+        };
+        if let Some((code, src)) = refused {
+            let f = self
+                .tracker
+                .fault(FaultCode::ResetRefused, true, t_ns, code, src, 0.0);
+            tracing::warn!(
+                "motor-driver: rig reset refused: {} (from service code {src}) is still active",
+                FaultCode::from_code(code as u8).map_or("?", FaultCode::name)
+            );
+            self.out.push(f);
+            return false;
+        }
+        let cause = self.latched.take();
+        self.active[own] &= !node_bits;
+        self.tracker.forget(FaultCode::EStop);
+        self.tracker.forget(FaultCode::MotorNodeFault);
+        // The ClearFaults frame reaches the node within a cycle; its answer a cycle later.
+        self.node_latch_ignored_until_ns = t_ns.saturating_add(2 * self.cycle_ns);
+        let f = self.tracker.fault(
+            FaultCode::Reset,
+            true,
+            t_ns,
+            cause.map_or(0, |c| u64::from(c.code)),
+            0.0,
+            0.0,
+        );
+        tracing::info!(
+            "motor-driver: rig reset: latch cleared, ClearFaults sent to the motor node"
+        );
+        self.out.push(f);
+        true
+    }
+
+    /// The driver's own checks at `now_ns`, with the newest MotorState (and its receive
+    /// time) and the MotorState stream's counters.
+    pub fn check(
+        &mut self,
+        now_ns: u64,
+        latest: Option<(MotorState, u64)>,
+        counters: &StreamCounters,
+    ) {
+        let first = *self.first_step_ns.get_or_insert(now_ns);
+        // Missing: measured from the newest frame, or from the first step before any.
+        let since = latest.map_or(first, |(_, rx)| rx.max(first));
+        let age = now_ns.saturating_sub(since);
+        let f = self.tracker.update(
+            FaultCode::MotorStateTimeout,
+            age > self.motor_state_timeout_ns,
+            now_ns,
+            0,
+            age as f64 * 1e-9,
+            self.motor_state_timeout_ns as f64 * 1e-9,
+        );
+        self.emit(f);
+        let errors = counters.lost
+            + counters.repeated
+            + counters.corrupt
+            + counters.wrong_sequence
+            + counters.undecodable;
+        let in_window = self.e2e.push_total(errors);
+        let f = self.tracker.update(
+            FaultCode::MotorStateE2eBurst,
+            in_window > self.e2e_max,
+            now_ns,
+            in_window,
+            in_window as f64,
+            self.e2e_max as f64,
+        );
+        self.emit(f);
+        let estop_active = self
+            .last_estop_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) < u64::from(spec::ESTOP_QUIET_US) * 1_000);
+        let fresh = latest.filter(|_| age <= self.motor_state_timeout_ns);
+        let node_latches = latest.filter(|(_, rx)| *rx > self.node_latch_ignored_until_ns);
+        let node_estop =
+            fresh.is_some() && node_latches.is_some_and(|(s, _)| s.faults.estop_latched);
+        let f = self.tracker.update(
+            FaultCode::EStop,
+            estop_active || node_estop,
+            now_ns,
+            u64::from(if estop_active { self.estop_node } else { 0 }),
+            0.0,
+            0.0,
+        );
+        self.emit(f);
+        let (current, voltage) =
+            fresh.map_or((0.0, f64::NAN), |(s, _)| (s.current_a, s.bus_voltage_v));
+        let node_faults = fresh.is_some()
+            && node_latches.is_some_and(|(s, _)| {
+                // Not `overcurrent`: the node's chopper limiting the current is its own
+                // protection acting (the emulator reports it live); the host's own
+                // current range (CurrentRange) is the fault.
+                s.faults.watchdog_tripped || s.faults.overtemperature || s.faults.bridge_fault
+            });
+        let f = self.tracker.update(
+            FaultCode::CurrentRange,
+            current.is_nan() || current.abs() > self.current_limit_a,
+            now_ns,
+            0,
+            current,
+            self.current_limit_a,
+        );
+        self.emit(f);
+        let bad_voltage = voltage.is_finite()
+            && !(self.bus_voltage_min_v..=self.bus_voltage_max_v).contains(&voltage);
+        let f = self.tracker.update(
+            FaultCode::BusVoltageRange,
+            bad_voltage,
+            now_ns,
+            0,
+            voltage,
+            if voltage < self.bus_voltage_min_v {
+                self.bus_voltage_min_v
+            } else {
+                self.bus_voltage_max_v
+            },
+        );
+        self.emit(f);
+        let bits = fresh.map_or(0, |(s, _)| crate::motor_fault_bits(&s.faults));
+        let f = self.tracker.update(
+            FaultCode::MotorNodeFault,
+            node_faults,
+            now_ns,
+            u64::from(bits),
+            0.0,
+            0.0,
+        );
+        self.emit(f);
+    }
+
+    /// Hands every fault produced since the last call to `sink` (to publish).
+    pub fn drain(&mut self, mut sink: impl FnMut(Fault)) {
+        for f in self.out.drain(..) {
+            sink(f);
+        }
+    }
+}
