@@ -4,6 +4,7 @@
 mod modulator;
 mod motor_driver;
 mod plant;
+mod recorder;
 mod safety;
 mod sensors;
 mod supervisor;
@@ -11,6 +12,7 @@ mod supervisor;
 pub use modulator::*;
 pub use motor_driver::*;
 pub use plant::*;
+pub use recorder::*;
 pub use safety::*;
 pub use sensors::*;
 pub use supervisor::*;
@@ -34,6 +36,9 @@ pub struct Host {
     pub supervisor: SupervisorService,
     /// `[host.safety]`.
     pub safety: SafetyService,
+    /// `[host.recorder]` (optional: defaults).
+    #[serde(default)]
+    pub recorder: RecorderService,
 }
 
 impl Validate for Host {
@@ -44,5 +49,6 @@ impl Validate for Host {
         c.section("modulator", |c| self.modulator.validate(c));
         c.section("supervisor", |c| self.supervisor.validate(c));
         c.section("safety", |c| self.safety.validate(c));
+        c.section("recorder", |c| self.recorder.validate(c));
     }
 }

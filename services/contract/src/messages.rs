@@ -575,17 +575,20 @@ pub enum ServiceId {
     Modulator = 4,
     /// The supervisor (`rig`).
     Supervisor = 5,
+    /// The recorder (`recorder`, rig-recorder): every topic and the CAN traffic to a file.
+    Recorder = 6,
 }
 
 impl ServiceId {
     /// All services, in lock-step phase order.
-    pub const ALL: [ServiceId; 6] = [
+    pub const ALL: [ServiceId; 7] = [
         ServiceId::Emulator,
         ServiceId::Sensors,
         ServiceId::Plant,
         ServiceId::MotorDriver,
         ServiceId::Modulator,
         ServiceId::Supervisor,
+        ServiceId::Recorder,
     ];
 
     /// From a code.
@@ -602,6 +605,7 @@ impl ServiceId {
             ServiceId::Plant => "plant",
             ServiceId::Modulator => "modulator",
             ServiceId::Supervisor => "rig",
+            ServiceId::Recorder => "recorder",
         }
     }
 }

@@ -19,6 +19,7 @@ pub fn package_of(service: ServiceId) -> &'static str {
         ServiceId::Plant => "rig-plant",
         ServiceId::Modulator => "rig-modulator",
         ServiceId::Supervisor => "rig-supervisor",
+        ServiceId::Recorder => "rig-recorder",
     }
 }
 

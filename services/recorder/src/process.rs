@@ -1,0 +1,384 @@
+//! The `recorder` process: every contract topic and the CAN traffic into one recording
+//! (`--out DIR` → `DIR/run.rigrec`). `rig up --record DIR` starts it first, before the rig's
+//! services, so its readers exist before anything is published.
+//!
+//! * Lock-step: a participant in phase 5, after every other service ([`PHASE`]). All
+//!   messages and frames of step k are published before phase 5 of step k starts, so
+//!   the recorder writes a step marker and then exactly the messages of step k, every
+//!   topic drained in stream-id order, then the CAN frames: the recording of a lock-step
+//!   run is deterministic (except the wall-clock fields: heartbeats and compute times), and
+//!   the barrier means the recorder can never fall behind and lose a sample.
+//! * Real time: woken by every CAN frame (the rig's nodes send at 1 kHz; at most every
+//!   10 ms otherwise), it drains the bus and every topic (each buffers 1024 samples, a second
+//!   of the fastest one). After SIGTERM it goes on reading for `host.recorder.stop_drain_s`
+//!   while the services drive their safe state, or until every data writer is gone.
+//! * Every `host.recorder.flush_period_s` the buffer goes to the file, every
+//!   `host.recorder.stats_period_s` a counters record; at the end the end record with the
+//!   final counters (received and lost per topic and for the bus).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Parser;
+use rig_can::{AnyBus, BusError, CanBus, CanFrame};
+use rig_config::{BusSection, ClockMode};
+use rig_contract::ipc::Reader;
+use rig_contract::{
+    IMPEDANCE, LOOP_TIMING, MOTOR_REQUEST, MOTOR_STATUS, RIG_STATE, SENSOR_SAMPLE, SERVICE_STATUS,
+    STEP_DONE, STEP_REQUEST, ServiceId,
+};
+use rig_service::{CommonArgs, LockstepEvent, ServiceError, Shell, secs};
+
+use crate::format::{CanRecord, Counters, Header, RECORDING_FILE, StreamCount};
+use crate::streams::Recorded;
+use crate::writer::{RecordingWriter, WriteError};
+
+/// The recorder's lock-step phase: after the modulator (phase 4), the last.
+pub const PHASE: u8 = 5;
+
+/// Longest sleep for a CAN frame in real time.
+const REAL_TIME_WAIT: Duration = Duration::from_millis(10);
+
+/// The `recorder` command line.
+#[derive(Debug, Parser)]
+#[command(
+    name = "recorder",
+    about = "Records every topic and the CAN traffic of a rig run"
+)]
+pub struct RecorderCli {
+    /// The options every service takes.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Run directory: the recording is `DIR/run.rigrec`.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// The `recorder` binary.
+pub fn main() -> std::process::ExitCode {
+    rig_service::main(|cli: RecorderCli| {
+        let shell = Shell::from_args(ServiceId::Recorder, &cli.common)?;
+        run(shell, &cli.out)
+    })
+}
+
+/// The bus's interface name for exports.
+pub fn bus_name(bus: &BusSection) -> String {
+    match bus {
+        BusSection::Virtual { name, .. } => name.clone(),
+        BusSection::Socketcan { interface } => interface.clone(),
+        BusSection::Socketcand { bus, .. } => bus.clone(),
+    }
+}
+
+/// The header of a run.
+pub fn header_of(resolved: &rig_service::Resolved) -> Result<Header, String> {
+    let scenario_toml = toml::to_string(&resolved.scenario).map_err(|e| e.to_string())?;
+    let config_toml = resolved
+        .config
+        .to_toml_string()
+        .map_err(|e| e.to_string())?;
+    let created_unix_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    Ok(Header {
+        format_version: crate::format::FORMAT_VERSION,
+        versions: crate::versions(),
+        created_unix_ns,
+        domain: resolved.domain().into(),
+        clock: match resolved.clock {
+            ClockMode::LockStep => "lock-step",
+            ClockMode::RealTime => "real-time",
+        }
+        .into(),
+        bus: rig_service::describe_bus(resolved.domain(), &resolved.config.bus),
+        bus_name: bus_name(&resolved.config.bus),
+        step_ns: (resolved.config.host.plant.period_s * 1e9).round() as u64,
+        scenario_name: resolved.scenario.name.clone(),
+        scenario_toml,
+        config_toml,
+        streams: crate::all_streams(),
+    })
+}
+
+struct Inputs {
+    samples: Reader<rig_contract::SensorSample>,
+    requests: Reader<rig_contract::MotorCommandRequest>,
+    motor: Reader<rig_contract::MotorStatus>,
+    states: Reader<rig_contract::RigState>,
+    timing: Reader<rig_contract::LoopTiming>,
+    impedance: Reader<rig_contract::ImpedanceCommand>,
+    status: Reader<rig_contract::ServiceStatus>,
+    step_requests: Reader<rig_contract::StepRequest>,
+    step_done: Reader<rig_contract::StepDone>,
+    bus: AnyBus,
+    frames: Vec<CanFrame>,
+    can_received: u64,
+}
+
+fn drain_one<T: Recorded>(
+    r: &mut Reader<T>,
+    w: &mut RecordingWriter,
+    rx_ns: u64,
+) -> Result<Result<(), WriteError>, rig_contract::ipc::IpcError> {
+    while let Some(m) = r.try_take()? {
+        if let Err(e) = w.message(&m, rx_ns) {
+            return Ok(Err(e));
+        }
+    }
+    Ok(Ok(()))
+}
+
+fn count<T: Recorded>(r: &Reader<T>) -> StreamCount {
+    StreamCount {
+        stream: T::STREAM as u8,
+        received: r.received(),
+        lost: r.lost(),
+    }
+}
+
+impl Inputs {
+    fn open(shell: &Shell) -> Result<Self, ServiceError> {
+        Ok(Self {
+            samples: shell.reader(SENSOR_SAMPLE)?,
+            requests: shell.reader(MOTOR_REQUEST)?,
+            motor: shell.reader(MOTOR_STATUS)?,
+            states: shell.reader(RIG_STATE)?,
+            timing: shell.reader(LOOP_TIMING)?,
+            impedance: shell.reader(IMPEDANCE)?,
+            status: shell.reader(SERVICE_STATUS)?,
+            step_requests: shell.reader(STEP_REQUEST)?,
+            step_done: shell.reader(STEP_DONE)?,
+            bus: shell.open_bus()?,
+            frames: Vec::with_capacity(256),
+            can_received: 0,
+        })
+    }
+
+    /// Records everything waiting: every topic in stream-id order, then the bus.
+    fn drain(
+        &mut self,
+        shell: &Shell,
+        w: &mut RecordingWriter,
+        rx_ns: u64,
+    ) -> Result<(), ServiceError> {
+        let ipc = |e| shell.ipc_error(e);
+        let wr = |e: WriteError| write_error(shell, &e);
+        drain_one(&mut self.samples, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        drain_one(&mut self.requests, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        drain_one(&mut self.motor, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        drain_one(&mut self.states, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        drain_one(&mut self.timing, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        drain_one(&mut self.impedance, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        drain_one(&mut self.status, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        drain_one(&mut self.step_requests, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        drain_one(&mut self.step_done, w, rx_ns)
+            .map_err(ipc)?
+            .map_err(wr)?;
+        self.frames.clear();
+        let frames = &mut self.frames;
+        rig_service::drain_bus(shell, &mut self.bus, |f| frames.push(*f))?;
+        self.record_frames(shell, w, rx_ns)
+    }
+
+    fn record_frames(
+        &mut self,
+        shell: &Shell,
+        w: &mut RecordingWriter,
+        rx_ns: u64,
+    ) -> Result<(), ServiceError> {
+        for f in &self.frames {
+            let rec = CanRecord {
+                t_ns: f.timestamp_ns,
+                id: f.raw_id(),
+                extended: f.is_extended(),
+                error: f.is_error(),
+                data: f.data().to_vec(),
+            };
+            w.can(&rec, rx_ns).map_err(|e| write_error(shell, &e))?;
+            self.can_received += 1;
+        }
+        shell.stats().published(self.frames.len() as u64);
+        Ok(())
+    }
+
+    /// Waits for the next frame (real time) and records it with everything else waiting.
+    fn wait_and_drain(
+        &mut self,
+        shell: &Shell,
+        w: &mut RecordingWriter,
+        timeout: Duration,
+    ) -> Result<(), ServiceError> {
+        self.frames.clear();
+        match self.bus.recv_timeout(timeout) {
+            Ok(Some(f)) => self.frames.push(f),
+            Ok(None) => {}
+            Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => {
+                return Err(shell.bus_error(&self.bus, &e));
+            }
+            Err(e) => tracing::debug!("recorder: receive failed: {e}"),
+        }
+        let now = rig_can::monotonic_ns();
+        self.record_frames(shell, w, now)?;
+        self.drain(shell, w, now)
+    }
+
+    fn counters(&self, at_ns: u64, records: u64) -> Counters {
+        Counters {
+            at_ns,
+            streams: vec![
+                count(&self.samples),
+                count(&self.requests),
+                count(&self.motor),
+                count(&self.states),
+                count(&self.timing),
+                count(&self.impedance),
+                count(&self.status),
+                count(&self.step_requests),
+                count(&self.step_done),
+            ],
+            can_received: self.can_received,
+            can_lost: self.bus.stats().rx_lost,
+            records,
+        }
+    }
+
+    /// Every data topic's writer is gone (real-time stop).
+    fn writers_gone(&self) -> bool {
+        self.samples.writers() == 0
+            && self.requests.writers() == 0
+            && self.motor.writers() == 0
+            && self.states.writers() == 0
+    }
+}
+
+fn write_error(shell: &Shell, e: &WriteError) -> ServiceError {
+    ServiceError::Build {
+        service: shell.name(),
+        what: "the recording",
+        reason: e.to_string(),
+    }
+}
+
+/// Periodic flush and counters, on the run's clock.
+struct Schedule {
+    flush_ns: u64,
+    stats_ns: u64,
+    next_flush: u64,
+    next_stats: u64,
+}
+
+impl Schedule {
+    fn new(cfg: &rig_config::host::RecorderService, now: u64) -> Self {
+        let flush_ns = secs(cfg.flush_period_s).as_nanos() as u64;
+        let stats_ns = secs(cfg.stats_period_s).as_nanos() as u64;
+        Self {
+            flush_ns,
+            stats_ns,
+            next_flush: now + flush_ns,
+            next_stats: now + stats_ns,
+        }
+    }
+
+    fn tick(
+        &mut self,
+        shell: &Shell,
+        inputs: &Inputs,
+        w: &mut RecordingWriter,
+        now: u64,
+    ) -> Result<(), ServiceError> {
+        if now >= self.next_stats {
+            self.next_stats = now + self.stats_ns;
+            w.counters(&inputs.counters(now, w.records()))
+                .map_err(|e| write_error(shell, &e))?;
+        }
+        if now >= self.next_flush {
+            self.next_flush = now + self.flush_ns;
+            w.flush().map_err(|e| write_error(shell, &e))?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs the recorder until the end of the lock-step run or SIGTERM.
+pub fn run(shell: Shell, dir: &std::path::Path) -> Result<(), ServiceError> {
+    let cfg = shell.config().host.recorder.clone();
+    std::fs::create_dir_all(dir).map_err(|e| ServiceError::Arg {
+        service: shell.name(),
+        arg: "--out",
+        value: dir.display().to_string(),
+        reason: format!("cannot create the directory: {e}"),
+    })?;
+    let path = dir.join(RECORDING_FILE);
+    let header = header_of(shell.resolved()).map_err(|reason| ServiceError::Build {
+        service: shell.name(),
+        what: "the recording's header",
+        reason,
+    })?;
+    let buffer = usize::try_from(cfg.buffer_bytes).unwrap_or(usize::MAX);
+    let mut w = RecordingWriter::create(&path, &header, buffer, cfg.fsync)
+        .map_err(|e| write_error(&shell, &e))?;
+    let mut inputs = Inputs::open(&shell)?;
+    tracing::info!("recorder: writing {}", path.display());
+    if shell.lockstep() {
+        let mut sched = Schedule::new(&cfg, 0);
+        let mut next_step = 0u64;
+        shell.run_lockstep(PHASE, |ev| match ev {
+            LockstepEvent::Step { step, t_ns } => {
+                next_step = step + 1;
+                w.step(step, t_ns, false)
+                    .map_err(|e| write_error(&shell, &e))?;
+                inputs.drain(&shell, &mut w, t_ns)?;
+                sched.tick(&shell, &inputs, &mut w, t_ns)
+            }
+            LockstepEvent::Finish { t_ns } => {
+                w.step(next_step, t_ns, true)
+                    .map_err(|e| write_error(&shell, &e))?;
+                inputs.drain(&shell, &mut w, t_ns)
+            }
+            LockstepEvent::Stop { t_ns } => inputs.drain(&shell, &mut w, t_ns),
+        })?;
+    } else {
+        let mut sched = Schedule::new(&cfg, rig_can::monotonic_ns());
+        shell.running();
+        while !shell.stopping() {
+            inputs.wait_and_drain(&shell, &mut w, REAL_TIME_WAIT)?;
+            sched.tick(&shell, &inputs, &mut w, rig_can::monotonic_ns())?;
+            shell.stats().iteration();
+        }
+        shell.stopping_state();
+        let drain_until = rig_can::monotonic_ns() + secs(cfg.stop_drain_s).as_nanos() as u64;
+        while rig_can::monotonic_ns() < drain_until && !inputs.writers_gone() {
+            inputs.wait_and_drain(&shell, &mut w, Duration::from_millis(5))?;
+        }
+        inputs.drain(&shell, &mut w, rig_can::monotonic_ns())?;
+    }
+    let end = inputs.counters(shell.now_ns(), w.records());
+    let bytes = w.bytes();
+    let records = w.finish(&end).map_err(|e| write_error(&shell, &e))?;
+    let lost: u64 = end.can_lost + end.streams.iter().map(|s| s.lost).sum::<u64>();
+    println!(
+        "recorder: {} records ({bytes} bytes) in {}; {} CAN frames; lost {lost}",
+        records,
+        path.display(),
+        end.can_received
+    );
+    shell.finish();
+    Ok(())
+}
