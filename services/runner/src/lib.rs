@@ -117,6 +117,9 @@ pub struct InProcessRig {
     fault_log: Vec<(u64, Fault)>,
     pending_commands: Vec<SafetyCommand>,
     tap: Option<FrameTap>,
+    /// Frames injected since the last step: the sensors and the motor driver read them
+    /// with the step's frames.
+    injected: Vec<CanFrame>,
 }
 
 impl std::fmt::Debug for InProcessRig {
@@ -166,6 +169,7 @@ impl InProcessRig {
             fault_log: Vec::new(),
             pending_commands: Vec::new(),
             tap: None,
+            injected: Vec::new(),
         })
     }
 
@@ -194,12 +198,12 @@ impl InProcessRig {
         self.tap = Some(tap);
     }
 
-    /// Puts a frame on the bus as if another node sent it now: the emulated hardware gets
-    /// it in the next step's phase 0, the motor driver in this step's phase 3 (e.g. an
-    /// e-stop frame of `rig estop`).
+    /// Puts a frame on the bus as if another node sent it just before the next step: the
+    /// emulated hardware gets it in that step's phase 0, the sensors and the motor driver
+    /// with that step's frames (e.g. an e-stop frame of another node).
     pub fn inject_frame(&mut self, frame: CanFrame) {
         self.to_emulator.push(frame);
-        self.frames.push(frame);
+        self.injected.push(frame);
     }
 
     /// An operator's safety command (`rig reset`, `rig estop`): the motor driver reads it
@@ -233,6 +237,7 @@ impl InProcessRig {
         self.frames.clear();
         let frames = &mut self.frames;
         self.hw.tick(&mut |f| frames.push(f.with_timestamp(t)));
+        self.frames.append(&mut self.injected);
         if let Some(tap) = self.tap.as_mut() {
             tap(self.step, &mut self.frames);
         }

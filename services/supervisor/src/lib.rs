@@ -34,6 +34,7 @@
 pub mod children;
 pub mod down;
 pub mod record;
+pub mod safety;
 pub mod sim;
 pub mod status;
 pub mod up;
@@ -147,6 +148,11 @@ pub enum Command {
     Down(DomainArg),
     /// Run a scenario in one process (in lock-step) and write its streams as CSV.
     Sim(sim::SimArgs),
+    /// Emergency stop: EStop_Host frames on the rig's bus and the motor driver's safe-state
+    /// latch (zero output until `rig reset`).
+    Estop(safety::SafetyArgs),
+    /// Clear the safe-state latch, if every cause is gone (the motor driver checks).
+    Reset(safety::SafetyArgs),
 }
 
 /// `--domain` of `rig status` and `rig down`.
@@ -199,6 +205,8 @@ pub fn main() -> ExitCode {
         Command::Status(d) => status::status(&d),
         Command::Down(d) => down::down(&d),
         Command::Sim(a) => sim::sim(&a),
+        Command::Estop(a) => safety::estop(&a),
+        Command::Reset(a) => safety::reset(&a),
     };
     match result {
         Ok(code) => code,

@@ -57,6 +57,9 @@ pub struct Monitor {
     timing: Reader<LoopTiming>,
     samples: Reader<SensorSample>,
     impedance: Reader<ImpedanceCommand>,
+    faults: Reader<rig_contract::Fault>,
+    /// What the fault topic said (active faults, the safe-state latch, last events).
+    pub fault_board: crate::safety::FaultBoard,
     /// Heartbeats per service.
     pub beats: BTreeMap<ServiceId, Beat>,
     /// The newest rig state.
@@ -97,6 +100,8 @@ impl Monitor {
             timing: domain.reader(LOOP_TIMING)?,
             samples: domain.reader(SENSOR_SAMPLE)?,
             impedance: domain.reader(IMPEDANCE)?,
+            faults: domain.reader(rig_contract::FAULT)?,
+            fault_board: crate::safety::FaultBoard::default(),
             beats: BTreeMap::new(),
             state: None,
             motor_status: None,
@@ -195,6 +200,8 @@ impl Monitor {
         if let Some(c) = self.impedance.latest()? {
             self.command = Some(c);
         }
+        let board = &mut self.fault_board;
+        self.faults.drain(|f| board.on_fault(&f))?;
         match record_err {
             Some(e) => Err(e.into()),
             None => Ok(()),
@@ -281,6 +288,7 @@ impl Monitor {
                 if r.motor_stale { " motor-stale" } else { "" },
             ));
         }
+        out.push_str(&self.fault_board.report());
         out
     }
 }

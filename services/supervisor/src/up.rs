@@ -589,7 +589,11 @@ fn run_on_domain(
             status: e.to_string(),
         },
     };
-    // The safe state first.
+    // Publish the fault (the motor driver latches, `rig status` shows it), then the safe
+    // state.
+    if let EndReason::ServiceDied { service, status } = &end {
+        crate::safety::publish_service_fault(&domain, service, status);
+    }
     if let Some(bus) = bus.as_mut() {
         let (reason, detail) = match &end {
             EndReason::ServiceDied { service, .. } => (

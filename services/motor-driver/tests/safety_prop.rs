@@ -1,0 +1,124 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! Property: whatever sequence of requests (any mode, any duty: huge, NaN, infinite),
+//! safety faults, their ends, resets, e-stop commands and e-stop frames the motor driver
+//! gets, the duty on the bus never exceeds `host.motor_driver.duty_limit`, grows by at most
+//! `duty_rate_limit_per_s × command_period_s` per frame, and is 0 (mode Disabled) in every
+//! frame while the safe-state latch is set.
+
+use proptest::prelude::*;
+use rig_can::CanFrame;
+use rig_config::RigConfig;
+use rig_contract::safety::FaultTracker;
+use rig_contract::{FaultCode, MotorCommandRequest, SafetyCommand, SafetyCommandCode, ServiceId};
+use rig_motor_driver::MotorDriver;
+use rig_protocol::{MotorCommand, MotorMode};
+
+const MS: u64 = 1_000_000;
+
+#[derive(Debug, Clone)]
+enum Op {
+    Request(u8, f64),
+    FaultOn(u8),
+    FaultOff(u8),
+    Reset,
+    EStop,
+    EStopFrame,
+    Steps(u8),
+}
+
+fn duty() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        -1.5f64..1.5,
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(-1e300),
+        Just(0.8),
+        Just(-0.8),
+    ]
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        4 => (0u8..5, duty()).prop_map(|(m, d)| Op::Request(m, d)),
+        1 => (0u8..3).prop_map(Op::FaultOn),
+        1 => (0u8..3).prop_map(Op::FaultOff),
+        1 => Just(Op::Reset),
+        1 => Just(Op::EStop),
+        1 => Just(Op::EStopFrame),
+        4 => (1u8..20).prop_map(Op::Steps),
+    ]
+}
+
+const CODES: [FaultCode; 3] = [
+    FaultCode::TorqueRange,
+    FaultCode::SteeringTimeout,
+    FaultCode::LoopOverrun,
+];
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+    #[test]
+    fn duty_on_the_bus_stays_within_the_limits_and_zero_while_latched(
+        ops in proptest::collection::vec(op(), 1..80)
+    ) {
+        let mut cfg = RigConfig::preset("seed-ch2-assistive").unwrap();
+        cfg.host.safety.motor_state_timeout_s = 1.0; // no motor node in this test
+        let mut d = MotorDriver::new(&cfg);
+        let limit = d.duty_limit();
+        let step = d.duty_step();
+        let mut plant = FaultTracker::new(ServiceId::Plant);
+        let mut t = 0u64;
+        let mut prev = 0.0f64;
+        for op in ops {
+            match op {
+                Op::Request(m, duty) => {
+                    let r = MotorCommandRequest { duty, mode: m, ..Default::default() };
+                    let _ = d.on_request(&r, t);
+                }
+                Op::FaultOn(i) | Op::FaultOff(i) => {
+                    let on = matches!(op, Op::FaultOn(_));
+                    if let Some(f) = plant.update(CODES[i as usize], on, t, 0, 1.0, 0.5) {
+                        d.on_fault(&f);
+                    }
+                }
+                Op::Reset | Op::EStop => {
+                    let code = if matches!(op, Op::Reset) {
+                        SafetyCommandCode::Reset
+                    } else {
+                        SafetyCommandCode::EStop
+                    };
+                    let c = SafetyCommand { command: code as u8, ..Default::default() };
+                    d.on_safety_command(&c, t);
+                }
+                Op::EStopFrame => {
+                    d.on_frame(&CanFrame::standard(0x002, &[1, 2, 3, 4]).unwrap().with_timestamp(t));
+                }
+                Op::Steps(n) => {
+                    for _ in 0..n {
+                        let latched = d.latched().is_some();
+                        let out = d.step(t);
+                        let (cmd, _) = MotorCommand::decode(out.frame.id(), out.frame.data()).unwrap();
+                        prop_assert!(cmd.duty.abs() <= limit + 1e-12, "duty {} > {limit}", cmd.duty);
+                        prop_assert!(cmd.duty.is_finite());
+                        let grows = cmd.duty * prev > 0.0 && cmd.duty.abs() > prev.abs();
+                        let from_zero = cmd.duty * prev <= 0.0;
+                        if grows {
+                            prop_assert!(cmd.duty.abs() - prev.abs() <= step + 1e-9);
+                        } else if from_zero {
+                            prop_assert!(cmd.duty.abs() <= step + 1e-9);
+                        }
+                        if latched {
+                            prop_assert_eq!(cmd.mode, MotorMode::Disabled);
+                            prop_assert_eq!(cmd.duty, 0.0);
+                        }
+                        if cmd.mode != MotorMode::Duty {
+                            prop_assert_eq!(cmd.duty, 0.0);
+                        }
+                        prev = cmd.duty;
+                        t += MS;
+                    }
+                }
+            }
+        }
+    }
+}
