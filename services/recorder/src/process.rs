@@ -24,8 +24,8 @@ use rig_can::{AnyBus, BusError, CanBus, CanFrame};
 use rig_config::{BusSection, ClockMode};
 use rig_contract::ipc::Reader;
 use rig_contract::{
-    IMPEDANCE, LOOP_TIMING, MOTOR_REQUEST, MOTOR_STATUS, RIG_STATE, SENSOR_SAMPLE, SERVICE_STATUS,
-    STEP_DONE, STEP_REQUEST, ServiceId,
+    FAULT, IMPEDANCE, LOOP_TIMING, MOTOR_REQUEST, MOTOR_STATUS, RIG_STATE, SAFETY_COMMAND,
+    SENSOR_SAMPLE, SERVICE_STATUS, STEP_DONE, STEP_REQUEST, ServiceId,
 };
 use rig_service::{CommonArgs, LockstepEvent, ServiceError, Shell, secs};
 
@@ -111,6 +111,8 @@ struct Inputs {
     status: Reader<rig_contract::ServiceStatus>,
     step_requests: Reader<rig_contract::StepRequest>,
     step_done: Reader<rig_contract::StepDone>,
+    faults: Reader<rig_contract::Fault>,
+    safety_commands: Reader<rig_contract::SafetyCommand>,
     bus: AnyBus,
     frames: Vec<CanFrame>,
     can_received: u64,
@@ -149,6 +151,8 @@ impl Inputs {
             status: shell.reader(SERVICE_STATUS)?,
             step_requests: shell.reader(STEP_REQUEST)?,
             step_done: shell.reader(STEP_DONE)?,
+            faults: shell.reader(FAULT)?,
+            safety_commands: shell.reader(SAFETY_COMMAND)?,
             bus: shell.open_bus()?,
             frames: Vec::with_capacity(256),
             can_received: 0,
@@ -162,35 +166,26 @@ impl Inputs {
         w: &mut RecordingWriter,
         rx_ns: u64,
     ) -> Result<(), ServiceError> {
-        let ipc = |e| shell.ipc_error(e);
-        let wr = |e: WriteError| write_error(shell, &e);
-        drain_one(&mut self.samples, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
-        drain_one(&mut self.requests, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
-        drain_one(&mut self.motor, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
-        drain_one(&mut self.states, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
-        drain_one(&mut self.timing, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
-        drain_one(&mut self.impedance, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
-        drain_one(&mut self.status, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
-        drain_one(&mut self.step_requests, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
-        drain_one(&mut self.step_done, w, rx_ns)
-            .map_err(ipc)?
-            .map_err(wr)?;
+        macro_rules! drain {
+            ($($r:ident),*) => {$(
+                drain_one(&mut self.$r, w, rx_ns)
+                    .map_err(|e| shell.ipc_error(e))?
+                    .map_err(|e| write_error(shell, &e))?;
+            )*};
+        }
+        drain!(
+            samples,
+            requests,
+            motor,
+            states,
+            timing,
+            impedance,
+            status,
+            step_requests,
+            step_done,
+            faults,
+            safety_commands
+        );
         self.frames.clear();
         let frames = &mut self.frames;
         rig_service::drain_bus(shell, &mut self.bus, |f| frames.push(*f))?;
@@ -252,6 +247,8 @@ impl Inputs {
                 count(&self.status),
                 count(&self.step_requests),
                 count(&self.step_done),
+                count(&self.faults),
+                count(&self.safety_commands),
             ],
             can_received: self.can_received,
             can_lost: self.bus.stats().rx_lost,

@@ -6,8 +6,8 @@
 //! recorded (NaN payloads and signed zeros included).
 
 use rig_contract::{
-    ImpedanceCommand, LoopTiming, MotorCommandRequest, MotorStatus, RigState, SensorSample,
-    ServiceStatus, StepDone, StepRequest,
+    Fault, ImpedanceCommand, LoopTiming, MotorCommandRequest, MotorStatus, RigState, SafetyCommand,
+    SensorSample, ServiceStatus, StepDone, StepRequest,
 };
 use serde::{Deserialize, Serialize};
 
@@ -370,6 +370,25 @@ fields!(StepDone, "StepDone", m, [
     "step": u64 => m.step,
     "phase": u8 => m.phase,
     "service": u8 => m.reserved[0],
+]);
+
+fields!(Fault, "Fault", m, [
+    "seq": u64 => m.stamp.seq,
+    "t_ns": u64 => m.stamp.t_ns,
+    "source": u8 => m.source,
+    "code": u8 => m.code,
+    "severity": u8 => m.severity,
+    "active": bool => m.active,
+    "detail": u64 => m.detail,
+    "value": f64 => m.value,
+    "limit": f64 => m.limit,
+]);
+
+fields!(SafetyCommand, "SafetyCommand", m, [
+    "seq": u64 => m.stamp.seq,
+    "t_ns": u64 => m.stamp.t_ns,
+    "command": u8 => m.command,
+    "requester_pid": u64 => m.requester_pid,
 ]);
 
 #[cfg(test)]

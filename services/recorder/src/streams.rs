@@ -1,9 +1,10 @@
 //! The recorded streams: every contract topic, with a fixed id.
 
 use rig_contract::{
-    IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming, MOTOR_REQUEST, MOTOR_STATUS,
-    MotorCommandRequest, MotorStatus, RIG_STATE, RigState, SENSOR_SAMPLE, SERVICE_STATUS,
-    STEP_DONE, STEP_REQUEST, SensorSample, ServiceStatus, StepDone, StepRequest, Topic,
+    FAULT, Fault, IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming, MOTOR_REQUEST,
+    MOTOR_STATUS, MotorCommandRequest, MotorStatus, RIG_STATE, RigState, SAFETY_COMMAND,
+    SENSOR_SAMPLE, SERVICE_STATUS, STEP_DONE, STEP_REQUEST, SafetyCommand, SensorSample,
+    ServiceStatus, StepDone, StepRequest, Topic,
 };
 
 use crate::format::{FieldInfo, StreamInfo};
@@ -31,11 +32,15 @@ pub enum StreamId {
     StepRequest = 7,
     /// `rig/lockstep/done`.
     StepDone = 8,
+    /// `rig/safety/fault`.
+    Fault = 9,
+    /// `rig/safety/command`.
+    SafetyCommand = 10,
 }
 
 impl StreamId {
     /// Every stream, in id order (the order the recorder drains them in each step).
-    pub const ALL: [StreamId; 9] = [
+    pub const ALL: [StreamId; 11] = [
         StreamId::SensorSample,
         StreamId::MotorRequest,
         StreamId::MotorStatus,
@@ -45,6 +50,8 @@ impl StreamId {
         StreamId::ServiceStatus,
         StreamId::StepRequest,
         StreamId::StepDone,
+        StreamId::Fault,
+        StreamId::SafetyCommand,
     ];
 
     /// From an id.
@@ -64,6 +71,8 @@ impl StreamId {
             StreamId::ServiceStatus => SERVICE_STATUS.spec.name,
             StreamId::StepRequest => STEP_REQUEST.spec.name,
             StreamId::StepDone => STEP_DONE.spec.name,
+            StreamId::Fault => FAULT.spec.name,
+            StreamId::SafetyCommand => SAFETY_COMMAND.spec.name,
         }
     }
 
@@ -79,6 +88,8 @@ impl StreamId {
             StreamId::ServiceStatus => "service_status",
             StreamId::StepRequest => "step_request",
             StreamId::StepDone => "step_done",
+            StreamId::Fault => "fault",
+            StreamId::SafetyCommand => "safety_command",
         }
     }
 
@@ -108,6 +119,8 @@ impl StreamId {
             StreamId::ServiceStatus => info::<ServiceStatus>(self, SERVICE_STATUS),
             StreamId::StepRequest => info::<StepRequest>(self, STEP_REQUEST),
             StreamId::StepDone => info::<StepDone>(self, STEP_DONE),
+            StreamId::Fault => info::<Fault>(self, FAULT),
+            StreamId::SafetyCommand => info::<SafetyCommand>(self, SAFETY_COMMAND),
         }
     }
 
@@ -116,6 +129,7 @@ impl StreamId {
     pub fn publisher_field(self) -> Option<&'static str> {
         match self {
             StreamId::ServiceStatus | StreamId::StepDone => Some("service"),
+            StreamId::Fault => Some("source"),
             _ => None,
         }
     }
@@ -156,4 +170,6 @@ recorded!(
     ServiceStatus => ServiceStatus,
     StepRequest => StepRequest,
     StepDone => StepDone,
+    Fault => Fault,
+    SafetyCommand => SafetyCommand,
 );

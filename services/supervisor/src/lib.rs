@@ -34,6 +34,8 @@
 pub mod children;
 pub mod down;
 pub mod record;
+pub mod recording;
+pub mod replay;
 pub mod safety;
 pub mod sim;
 pub mod status;
@@ -148,6 +150,12 @@ pub enum Command {
     Down(DomainArg),
     /// Run a scenario in one process (in lock-step) and write its streams as CSV.
     Sim(sim::SimArgs),
+    /// Check a recording (`rig up --record`) and export it: CSV per topic, candump -L.
+    Export(recording::ExportArgs),
+    /// Replay a lock-step recording's inputs through the plant and the modulator:
+    /// `--verify` checks the outputs are bit-identical; `--modulator-config` writes a new
+    /// recording with another modulator.
+    Replay(replay::ReplayArgs),
     /// Emergency stop: EStop_Host frames on the rig's bus and the motor driver's safe-state
     /// latch (zero output until `rig reset`).
     Estop(safety::SafetyArgs),
@@ -205,6 +213,8 @@ pub fn main() -> ExitCode {
         Command::Status(d) => status::status(&d),
         Command::Down(d) => down::down(&d),
         Command::Sim(a) => sim::sim(&a),
+        Command::Export(a) => recording::export(&a),
+        Command::Replay(a) => replay::replay(&a),
         Command::Estop(a) => safety::estop(&a),
         Command::Reset(a) => safety::reset(&a),
     };

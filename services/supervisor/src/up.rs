@@ -56,8 +56,9 @@ pub struct UpArgs {
     /// seconds in lock-step [default: the scenario's duration_s].
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
-    /// Write the rig-state and motor-status streams as CSV into DIR (rig_state.csv,
-    /// motor_status.csv), the same format as `rig sim --out`.
+    /// Record the run into DIR: the `recorder` process writes every topic and the CAN
+    /// traffic to DIR/run.rigrec; afterwards DIR gets one CSV per topic (rig_state.csv in the
+    /// format of `rig sim --out`) and can.log (candump -L). See docs/data.md.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
     /// TCP port (127.0.0.1) of the socketcand server that `rig-emu` runs on the virtual bus.
@@ -439,6 +440,11 @@ fn child_args(args: &UpArgs, resolved: &Resolved, service: ServiceId) -> Vec<OsS
         v.push("--status-every".into());
         v.push("0".into());
     }
+    if service == ServiceId::Recorder
+        && let Some(dir) = &args.record
+    {
+        v.extend(crate::recording::child_args(dir));
+    }
     v
 }
 
@@ -492,7 +498,11 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
         Some(d) => d.clone(),
         None => bin_dir()?,
     };
-    let participants = services_of(resolved.hardware);
+    let mut participants = services_of(resolved.hardware);
+    if args.record.is_some() {
+        // First: the recorder runs before anything is published.
+        participants.insert(0, crate::recording::participant());
+    }
     let binaries: Vec<(ServiceId, PathBuf)> = participants
         .iter()
         .map(|&(s, _)| find_binary(&dir, s).map(|p| (s, p)))
@@ -560,7 +570,9 @@ fn run_on_domain(
     } else {
         Some(open_bus(&resolved.config)?)
     };
-    let recorder = args.record.as_deref().map(Recorder::create).transpose()?;
+    // `--record`: the recorder process records; DIR's CSV files are exported from its
+    // recording after the run (crate::recording::after_run).
+    let recorder: Option<Recorder> = None;
     let mut rig = Rig {
         resolved: resolved.clone(),
         children: Vec::new(),
@@ -646,6 +658,14 @@ fn run_on_domain(
     print_summary(&rig, &end);
     drop(bus);
     drop(runner);
+    if let Some(dir) = &args.record
+        && let Err(e) = crate::recording::after_run(dir)
+    {
+        if outcome.is_ok() {
+            return Err(e);
+        }
+        eprintln!("{e}");
+    }
     outcome.map(|_| end)
 }
 
@@ -662,6 +682,9 @@ fn start_and_run(
             ServiceChild::spawn(*service, path, &child_args(args, &rig.resolved, *service))?;
         tracing::info!("rig: started {} (pid {})", service.name(), child.pid());
         rig.children.push(child);
+        if *service == ServiceId::Recorder {
+            rig.wait_running()?;
+        }
     }
     rig.wait_running()?;
     println!(
