@@ -23,6 +23,15 @@ const WARMUP: usize = 500;
 const HOPS: usize = 10_000;
 const STEPS: usize = 5_000;
 const STOP: u8 = 255;
+const PHASE: &str = "IPC_BENCH_PHASE";
+/// The rig's five lock-step participants, one per phase (as `rig up` runs them).
+const SERVICES: [ServiceId; 5] = [
+    ServiceId::Emulator,
+    ServiceId::Sensors,
+    ServiceId::Plant,
+    ServiceId::MotorDriver,
+    ServiceId::Modulator,
+];
 
 fn stats(name: &str, v: &mut [u64]) {
     v.sort_unstable();
@@ -37,7 +46,12 @@ fn stats(name: &str, v: &mut [u64]) {
 }
 
 fn spawn(role: &str, domain: &str, label: &str) -> Child {
+    spawn_with(role, domain, label, &[])
+}
+
+fn spawn_with(role: &str, domain: &str, label: &str, env: &[(&str, String)]) -> Child {
     Command::new(std::env::current_exe().unwrap())
+        .envs(env.iter().map(|(k, v)| (*k, v.as_str())))
         .env(ROLE, role)
         .env("IPC_BENCH_LABEL", label)
         .env(DOMAIN, domain)
@@ -91,7 +105,16 @@ fn child(role: &str, domain: &str) {
             );
         }
         "ls-client" => {
-            let mut c = LockstepClient::new(&d, ServiceId::Plant, 0).unwrap();
+            let phase: u8 = std::env::var(PHASE)
+                .ok()
+                .and_then(|p| p.parse().ok())
+                .unwrap_or(0);
+            let service = if std::env::var(PHASE).is_ok() {
+                SERVICES[usize::from(phase)]
+            } else {
+                ServiceId::Plant
+            };
+            let mut c = LockstepClient::new(&d, service, phase).unwrap();
             while let Some(req) = c.next_request(Duration::from_secs(10)).unwrap() {
                 c.done(&req).unwrap();
                 if req.last {
@@ -188,6 +211,65 @@ fn lockstep(domain: &Domain, label: &str) {
     stats(&format!("lock-step phase round trip, {label}"), &mut v);
 }
 
+/// One whole lock-step step as `rig up` runs it: five clients, one per phase, all reading
+/// the one `STEP_REQUEST` topic (each is woken by every phase's request and skips the
+/// others'). Returns the median step time, ns.
+fn lockstep_step(domain: &Domain, label: &str) -> u64 {
+    let participants: Vec<(ServiceId, u8)> = SERVICES
+        .iter()
+        .enumerate()
+        .map(|(i, &s)| (s, i as u8))
+        .collect();
+    let mut runner = LockstepRunner::new(domain, &participants).unwrap();
+    let mut kids: Vec<Child> = (0..SERVICES.len())
+        .map(|i| spawn_with("ls-client", domain.name(), label, &[(PHASE, i.to_string())]))
+        .collect();
+    runner.wait_connected(Duration::from_secs(30)).unwrap();
+    let mut v = Vec::with_capacity(STEPS);
+    let n = (WARMUP + STEPS) as u64;
+    for step in 0..n {
+        let t0 = monotonic_ns();
+        runner
+            .run_step(step, step, step == n - 1, Duration::from_secs(10))
+            .unwrap();
+        if step >= WARMUP as u64 {
+            v.push(monotonic_ns() - t0);
+        }
+    }
+    for k in &mut kids {
+        k.wait().unwrap();
+    }
+    stats(
+        &format!("lock-step step (5 phases, 5 clients), {label}"),
+        &mut v,
+    );
+    v[v.len() / 2]
+}
+
+/// Median of one single-client phase round trip, ns (for the ratio).
+fn lockstep_median(domain: &Domain, label: &str) -> u64 {
+    let mut runner = LockstepRunner::new(domain, &[(ServiceId::Plant, 0)]).unwrap();
+    let mut kid = spawn("ls-client", domain.name(), label);
+    runner.wait_connected(Duration::from_secs(30)).unwrap();
+    let mut v = Vec::with_capacity(STEPS);
+    let n = (WARMUP + STEPS) as u64;
+    for step in 0..n {
+        let t0 = monotonic_ns();
+        runner
+            .run_phase(step, step, 0, Duration::from_secs(10))
+            .unwrap();
+        if step >= WARMUP as u64 {
+            v.push(monotonic_ns() - t0);
+        }
+    }
+    runner
+        .run_last_phase(n, n, 0, Duration::from_secs(10))
+        .unwrap();
+    kid.wait().unwrap();
+    v.sort_unstable();
+    v[v.len() / 2]
+}
+
 fn main() {
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
     if let (Ok(role), Ok(domain)) = (std::env::var(ROLE), std::env::var(DOMAIN)) {
@@ -203,6 +285,14 @@ fn main() {
         hop(&d, false, "event");
         hop(&d, true, "busy-poll");
         lockstep(&d, "1 client, event");
+        let one = lockstep_median(&d, "1 client, event (reference)");
+        let five = lockstep_step(&d, "event");
+        println!(
+            "ratio: a 5-phase step / 5 x one 1-client phase (medians, same run) = {:.2} ({:.1} us / {:.1} us)",
+            five as f64 / (5 * one) as f64,
+            five as f64 / 1e3,
+            5.0 * one as f64 / 1e3
+        );
         let all: Vec<usize> =
             (0..std::thread::available_parallelism().map_or(1, |n| n.get())).collect();
         pin(&[0]);
