@@ -8,7 +8,7 @@
 //! preset = "seed-ch2-assistive"
 //! duration_s = 15.0
 //! seed = 1
-//! clock = "real-time"     # or "lock-step"; `rig up --clock` overrides it
+//! clock = "lock-step"     # or "real-time"; `rig up --clock` overrides it
 //!
 //! [config]                 # optional: overrides of the preset, same keys as a config file
 //! host.modulator.policy = "fixed"
@@ -108,9 +108,10 @@ pub struct Scenario {
     pub duration_s: f64,
     /// Seed of every random stream.
     pub seed: u64,
-    /// Real time or lock-step, for `rig up` (`--clock` overrides it). The shipped scenarios
-    /// say real time, so that they run on the real rig as they are; tests, benches and
-    /// `rig sim` choose lock-step.
+    /// Real time or lock-step, for `rig up` on emulated hardware (`--clock` overrides it; a
+    /// run with `--hardware` is real time). The shipped scenarios say lock-step: on a noisy
+    /// host a real-time run trips the safety timeouts (docs/safety.md), a lock-step run is
+    /// deterministic and immune.
     pub clock: ClockMode,
     /// The simulated driver.
     pub driver: DriverPart,

@@ -11,8 +11,8 @@ fn every_shipped_scenario_loads_with_its_config() {
         assert_eq!(s.name, name);
         assert_eq!(
             s.clock,
-            ClockMode::RealTime,
-            "shipped scenarios run on the real rig as they are"
+            ClockMode::LockStep,
+            "shipped scenarios are lock-step simulations of the seed's cases"
         );
         let cfg = s.rig_config(name).unwrap();
         assert_eq!(cfg.rig.name, s.preset, "{name} starts from its preset");

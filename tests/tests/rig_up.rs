@@ -386,6 +386,17 @@ fn start_up_failures_name_the_service_or_the_input() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("--duration -1"), "{err}");
+    // --hardware with the scenario's virtual-bus configuration: no hardware is there.
+    let out = rig()
+        .args(["up", "--domain", domain.name(), "--hardware"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--hardware") && err.contains("virtual bus"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(empty);
     assert_no_shm(&domain);
 }

@@ -290,7 +290,21 @@ impl CommonArgs {
             force_virtual(&mut config);
         }
         config.check("command line").map_err(cfg_err)?;
-        let clock = self.clock.map_or(scenario.clock, ClockMode::from);
+        // Hardware cannot be stepped: a run on the real bus is real time unless the command
+        // line insists (and is refused below).
+        let clock = match (self.clock, self.hardware) {
+            (Some(c), _) => ClockMode::from(c),
+            (None, true) => ClockMode::RealTime,
+            (None, false) => scenario.clock,
+        };
+        if self.hardware && matches!(config.bus, BusSection::Virtual { .. }) {
+            return Err(ServiceError::Arg {
+                service,
+                arg: "--hardware",
+                value: describe_bus(&config.rig.domain, &config.bus),
+                reason: "the configuration's bus is the virtual bus, where no hardware is; give a configuration with a SocketCAN or socketcand bus (e.g. `preset = \"rig-hardware\"` in a file passed with --config)".into(),
+            });
+        }
         Ok(Resolved {
             scenario,
             config,
