@@ -186,12 +186,14 @@ pub fn estop_frame(counter: AliveCounter, reason: EStopReason, detail: u8) -> Op
 /// Drives the safe state on the bus: an `EStop_Host` frame every
 /// `host.supervisor.estop_repeat_s` (every e-stop id latches the motor node's e-stop) until a
 /// MotorState frame received after the first e-stop reports zero applied duty, bounded by
-/// `host.supervisor.safe_state_timeout_s`.
+/// `host.supervisor.safe_state_timeout_s`. `between` runs after every e-stop frame (the
+/// supervisor keeps reading the rig's topics meanwhile, so its readers lose nothing).
 pub fn drive_safe_state(
     bus: &mut AnyBus,
     sup: &SupervisorService,
     reason: EStopReason,
     detail: u8,
+    mut between: impl FnMut(),
 ) -> SafeStateReport {
     let repeat = secs(sup.estop_repeat_s);
     let bound = secs(sup.safe_state_timeout_s);
@@ -211,6 +213,7 @@ pub fn drive_safe_state(
             }
         }
         counter = counter.wrapping_add(1) % AliveCounter::MODULUS;
+        between();
         let next = Instant::now() + repeat;
         loop {
             let now = Instant::now();
@@ -617,7 +620,12 @@ fn run_on_domain(
             ),
             _ => (EStopReason::SupervisorCommand, 0),
         };
-        let r = drive_safe_state(bus, rig.sup(), reason, detail);
+        let sup = rig.sup().clone();
+        let r = drive_safe_state(bus, &sup, reason, detail, || {
+            if let Err(e) = rig.poll() {
+                tracing::warn!("rig: reading the rig's topics during the safe state: {e}");
+            }
+        });
         match r.confirmed_after {
             Some(t) => println!(
                 "rig: safe state: motor output zero {:.1} ms after the first of {} EStop_Host frames",
