@@ -2,7 +2,7 @@
 //! open, so that the same process runs on the virtual bus, a kernel vcan or can0, or a remote
 //! socketcand server.
 
-use crate::socketcan::{SocketCanBus, SocketCanError};
+use crate::socketcan::{ReceiveClock, SocketCanBus, SocketCanError, SocketCanOptions};
 use crate::socketcand::{SocketcandClient, SocketcandError};
 use crate::vbus::{VbusError, VbusOptions, VirtualBus};
 use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, Clock};
@@ -48,7 +48,9 @@ pub enum AnyBus {
 impl AnyBus {
     /// Opens the bus of `section` for a process of `domain` named `node_name`. Timestamps
     /// of the virtual bus come from `clock` (simulated time in lock-step runs); the kernel
-    /// and socketcand stamp frames themselves (CLOCK_MONOTONIC).
+    /// and socketcand stamp frames themselves (CLOCK_MONOTONIC), except that a SocketCAN
+    /// endpoint on a simulated `clock` stamps received frames with it
+    /// ([`crate::socketcan::SocketCanOptions::receive_clock`]).
     pub fn open(
         domain: &str,
         section: &BusSection,
@@ -62,7 +64,11 @@ impl AnyBus {
                 VbusOptions::default().node_name(node_name).clock(clock),
             )?),
             BusSection::Socketcan { interface } => {
-                AnyBus::SocketCan(SocketCanBus::open(interface)?)
+                let options = SocketCanOptions {
+                    receive_clock: clock.is_simulated().then(|| ReceiveClock(clock)),
+                    ..SocketCanOptions::default()
+                };
+                AnyBus::SocketCan(SocketCanBus::open_with(interface, &options)?)
             }
             BusSection::Socketcand { host, port, bus } => {
                 AnyBus::Socketcand(SocketcandClient::connect((host.as_str(), *port), bus)?)

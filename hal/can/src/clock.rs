@@ -9,6 +9,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 pub trait Clock: Send + Sync {
     /// Now, in ns.
     fn now_ns(&self) -> u64;
+
+    /// `true` for simulated time (a lock-step run), which the kernel's own timestamps know
+    /// nothing of: a SocketCAN endpoint on such a clock stamps received frames with it
+    /// ([`crate::socketcan::SocketCanOptions::receive_clock`], set by [`crate::AnyBus::open`]).
+    fn is_simulated(&self) -> bool {
+        false
+    }
 }
 
 /// CLOCK_MONOTONIC, the kernel's clock for SocketCAN timestamps and iceoryx2 deadlines.
@@ -55,6 +62,9 @@ impl SimClock {
 impl Clock for SimClock {
     fn now_ns(&self) -> u64 {
         self.0.load(Ordering::Acquire)
+    }
+    fn is_simulated(&self) -> bool {
+        true
     }
 }
 

@@ -8,13 +8,15 @@
 //!
 //! Received frames carry the kernel's receive timestamp (`SO_TIMESTAMPNS`, taken on
 //! CLOCK_REALTIME) converted to CLOCK_MONOTONIC, or the time of the read if the kernel gives
-//! none. Kernel queue overflows (`SO_RXQ_OVFL`) are counted in [`BusStats::rx_lost`]. Error
+//! none; with [`SocketCanOptions::receive_clock`] (simulated time in lock-step runs on a vcan)
+//! the time of the read on that clock. Kernel queue overflows (`SO_RXQ_OVFL`) are counted in [`BusStats::rx_lost`]. Error
 //! frames are enabled (all classes by default) and arrive as [`CanFrame::error_frame`].
 
-use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, FrameKind, monotonic_ns};
+use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, Clock, FrameKind, monotonic_ns};
 use socketcan::{CanSocket, EmbeddedFrame, Socket, SocketOptions};
 use std::io;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 pub use socketcan::CanFilter;
@@ -128,6 +130,23 @@ pub struct SocketCanOptions {
     pub error_mask: u32,
     /// Ask the kernel for receive timestamps (`SO_TIMESTAMPNS`). Default on.
     pub kernel_timestamps: bool,
+    /// Stamp every received frame with this clock's time of the read instead of the kernel's
+    /// receive time. For lock-step runs on a vcan: a kernel frame carries no sender time,
+    /// the kernel stamps it on the wall clock, and the run's time is simulated. The
+    /// virtual bus stamps a frame with its sender's simulated time; in lock-step a service
+    /// reads the frames it uses in the step they were sent in, so both give the same
+    /// times. Default `None`.
+    pub receive_clock: Option<ReceiveClock>,
+}
+
+/// A clock for [`SocketCanOptions::receive_clock`].
+#[derive(Clone)]
+pub struct ReceiveClock(pub Arc<dyn Clock>);
+
+impl std::fmt::Debug for ReceiveClock {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "ReceiveClock(simulated: {})", self.0.is_simulated())
+    }
 }
 
 impl Default for SocketCanOptions {
@@ -138,6 +157,7 @@ impl Default for SocketCanOptions {
             filters: None,
             error_mask: CAN_ERR_MASK,
             kernel_timestamps: true,
+            receive_clock: None,
         }
     }
 }
@@ -152,6 +172,7 @@ pub struct SocketCanBus {
     /// Last SO_RXQ_OVFL counter seen.
     drops_seen: Option<u32>,
     bus_off: bool,
+    receive_clock: Option<ReceiveClock>,
 }
 
 /// Probes whether this kernel can open a raw CAN socket.
@@ -239,6 +260,7 @@ impl SocketCanBus {
             kernel_timestamps,
             drops_seen: None,
             bus_off: false,
+            receive_clock: options.receive_clock.clone(),
         })
     }
 
@@ -310,10 +332,10 @@ impl SocketCanBus {
             self.stats.rx_lost += 1;
             return Ok(None);
         }
-        let now_mono = monotonic_ns();
-        let timestamp_ns = match ts {
-            Some(rt_ns) => realtime_to_monotonic(rt_ns, now_mono),
-            None => now_mono,
+        let timestamp_ns = match (&self.receive_clock, ts) {
+            (Some(clock), _) => clock.0.now_ns(),
+            (None, Some(rt_ns)) => realtime_to_monotonic(rt_ns, monotonic_ns()),
+            (None, None) => monotonic_ns(),
         };
         let Some(frame) = from_raw(&raw) else {
             self.stats.rx_lost += 1;

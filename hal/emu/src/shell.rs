@@ -12,7 +12,7 @@
 //! the bus with stale frames.
 
 use crate::{DriverScenario, EmuError, Hardware, IntentProfile};
-use rig_can::socketcan::SocketCanBus;
+use rig_can::socketcan::{ReceiveClock, SocketCanBus, SocketCanOptions};
 use rig_can::socketcand::{ServerConfig, ServerHandle, SocketcandServer};
 use rig_can::vbus::{VbusOptions, VirtualBus};
 use rig_can::{BusError, CanBus, CanFrame, Ticker};
@@ -291,38 +291,68 @@ pub const LOCKSTEP_PHASE: u8 = 0;
 /// the frames sent in earlier steps reach the nodes, then one fast cycle runs and its frames
 /// go on the bus stamped with the step's time, exactly as `rig_runner::InProcessRig` does.
 /// On the finish request, or SIGINT/SIGTERM, the hardware powers down (the motor node's
-/// output goes to zero and its last MotorState says so). Needs the virtual bus.
+/// output goes to zero and its last MotorState says so).
+///
+/// On the virtual bus, or on kernel SocketCAN (a vcan: `--hardware` with a `socketcan`
+/// bus). Lock-step needs every frame of a phase to be at its receivers before the next
+/// phase starts; both give that: the virtual bus writes the frame into the shared ring
+/// within `send`, and the kernel queues a vcan frame at every other socket of the interface
+/// within the sender's `send(2)`, before the phase's answer reaches the supervisor
+/// (`frames_reach_every_other_socket_within_the_send_call` in `hal/can/tests/socketcan_vcan.rs`
+/// checks this on a real kernel). A real CAN controller does not (the frame is on the wire
+/// later), so lock-step on `can0` is not meaningful; the emulator only serves as the
+/// hardware on a bus it owns. Received frames are stamped on the run's clock, as every
+/// service's are (`rig_can::AnyBus::open`); the nodes do not use the stamps.
 pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, ShellError> {
     let cfg = &options.config;
-    let mut hw = Hardware::new(cfg, &options.driver_scenario())?;
-    let BusSection::Virtual { name, .. } = &cfg.bus else {
-        return Err(ShellError::Backend(format!(
-            "{} (lock-step runs need the virtual bus)",
-            rig_service::describe_bus(&cfg.rig.domain, &cfg.bus)
-        )));
-    };
-    let domain = cfg.rig.domain.clone();
-    let bus_name = format!("virtual:{domain}/{name}");
-    let mut bus = VirtualBus::open_section(
-        &domain,
-        &cfg.bus,
-        VbusOptions::default()
-            .node_name("rig-emu")
-            .clock(shell.clock()),
-    )
-    .map_err(|e| ShellError::Bus {
+    let hw = Hardware::new(cfg, &options.driver_scenario())?;
+    let bus_name = rig_service::describe_bus(&cfg.rig.domain, &cfg.bus);
+    let open_err = |e: &dyn std::fmt::Display| ShellError::Bus {
         bus: bus_name.clone(),
         message: e.to_string(),
-    })?;
+    };
+    match &cfg.bus {
+        BusSection::Virtual { .. } => {
+            let bus = VirtualBus::open_section(
+                &cfg.rig.domain,
+                &cfg.bus,
+                VbusOptions::default()
+                    .node_name("rig-emu")
+                    .clock(shell.clock()),
+            )
+            .map_err(|e| open_err(&e))?;
+            lockstep_on(hw, bus, &bus_name, cfg, shell)
+        }
+        BusSection::Socketcan { interface } => {
+            let options = SocketCanOptions {
+                receive_clock: Some(ReceiveClock(shell.clock())),
+                ..SocketCanOptions::default()
+            };
+            let bus = SocketCanBus::open_with(interface, &options).map_err(|e| open_err(&e))?;
+            lockstep_on(hw, bus, &bus_name, cfg, shell)
+        }
+        BusSection::Socketcand { .. } => Err(ShellError::Backend(format!(
+            "{bus_name} (lock-step runs need the virtual bus or a vcan)"
+        ))),
+    }
+}
+
+fn lockstep_on<B: CanBus>(
+    mut hw: Hardware,
+    mut bus: B,
+    bus_name: &str,
+    cfg: &RigConfig,
+    shell: &Shell,
+) -> Result<RunSummary, ShellError> {
     println!(
-        "rig-emu: emulated steering, grip and motor nodes on virtual bus {domain}/{name} ({}), lock-step phase {LOCKSTEP_PHASE}",
+        "rig-emu: emulated steering, grip and motor nodes on {bus_name} ({}), lock-step phase {LOCKSTEP_PHASE}",
         cfg.rig.name
     );
     let mut summary = RunSummary::default();
     let mut out: Vec<CanFrame> = Vec::with_capacity(16);
     let bus_err = |e: &dyn std::fmt::Display| ServiceError::Bus {
         service: "rig-emu",
-        bus: bus_name.clone(),
+        bus: bus_name.to_string(),
         message: e.to_string(),
     };
     shell.run_lockstep(LOCKSTEP_PHASE, |ev| {
