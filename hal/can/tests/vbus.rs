@@ -4,11 +4,9 @@
 //! under `cargo test` and `cargo nextest` alike.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::collections::HashMap;
-use std::io::{BufRead, BufReader, Write};
-use std::process::{Child, ChildStdin, Command, Stdio};
+use std::io::BufRead;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
-use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
 use rig_can::vbus::{
@@ -16,6 +14,7 @@ use rig_can::vbus::{
     cleanup_domain, domain_root, remove_domain_files,
 };
 use rig_can::{BusError, BusErrorKind, CanBus, CanFrame, SimClock};
+use rig_testkit::Kid;
 
 // ---------------------------------------------------------------- helpers
 
@@ -577,73 +576,11 @@ fn fault_time_window_on_the_sender_clock() {
 
 const ROLE_ENV: &str = "VBUS_TEST_ROLE";
 
-struct Kid {
-    child: Child,
-    stdin: ChildStdin,
-    lines: mpsc::Receiver<String>,
-}
-
-impl Kid {
-    fn spawn(role: &str, env: &[(&str, String)]) -> Kid {
-        let exe = std::env::current_exe().unwrap();
-        let mut cmd = Command::new(exe);
-        cmd.args(["--exact", "xproc_child", "--nocapture", "--test-threads=1"])
-            .env(ROLE_ENV, role)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
-        for (k, v) in env {
-            cmd.env(k, v);
-        }
-        let mut child = cmd.spawn().unwrap();
-        let stdin = child.stdin.take().unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                // libtest may print "test xproc_child ... " on the same line first.
-                if let Some(at) = line.find("VBUS ") {
-                    let _ = tx.send(line[at + 5..].to_owned());
-                }
-            }
-        });
-        Kid {
-            child,
-            stdin,
-            lines,
-        }
-    }
-
-    fn expect(&mut self, what: &str) -> String {
-        let line = self
-            .lines
-            .recv_timeout(Duration::from_secs(60))
-            .unwrap_or_else(|_| {
-                let _ = self.child.kill();
-                panic!("child did not say {what}")
-            });
-        assert!(line.starts_with(what), "expected {what}, got {line}");
-        line
-    }
-
-    fn result(&mut self) -> HashMap<String, u64> {
-        let line = self.expect("RESULT");
-        line.split_whitespace()
-            .skip(1)
-            .filter_map(|kv| kv.split_once('='))
-            .map(|(k, v)| (k.to_owned(), v.parse().unwrap()))
-            .collect()
-    }
-
-    fn say(&mut self, what: &str) {
-        let _ = writeln!(self.stdin, "{what}");
-        let _ = self.stdin.flush();
-    }
-
-    fn wait(mut self) {
-        let status = self.child.wait().unwrap();
-        assert!(status.success(), "child failed: {status}");
-    }
+/// A child in `role` (the test binary re-run as `xproc_child`).
+fn kid(role: &str, env: &[(&str, String)]) -> Kid {
+    let mut e = vec![(ROLE_ENV, role.to_string())];
+    e.extend_from_slice(env);
+    Kid::spawn("xproc_child", "VBUS ", &e)
 }
 
 fn env(k: &str) -> String {
@@ -820,15 +757,15 @@ fn xproc_fan_out_order_no_echo_isolation() {
     };
     let mut kids: Vec<Kid> = Vec::new();
     for _ in 0..2 {
-        kids.push(Kid::spawn("recv", &base(&d1, "bus0")));
+        kids.push(kid("recv", &base(&d1, "bus0")));
     }
     for k in 0..2 {
         let mut e = base(&d1, "bus0");
         e.push(("VBUS_SENDER", k.to_string()));
-        kids.push(Kid::spawn("send", &e));
+        kids.push(kid("send", &e));
     }
-    kids.push(Kid::spawn("isolate", &base(&d1, "bus1")));
-    kids.push(Kid::spawn("isolate", &base(&d2, "bus0")));
+    kids.push(kid("isolate", &base(&d1, "bus1")));
+    kids.push(kid("isolate", &base(&d2, "bus0")));
     for k in &mut kids {
         k.expect("READY");
     }
@@ -874,7 +811,7 @@ fn xproc_fan_out_order_no_echo_isolation() {
 #[test]
 fn xproc_slow_reader_loses_and_counts_exactly() {
     let d = Domain::new("xslow");
-    let mut kid = Kid::spawn(
+    let mut kid = kid(
         "slow",
         &[
             ("VBUS_DOMAIN", d.name().to_owned()),
@@ -905,7 +842,7 @@ fn xproc_slow_reader_loses_and_counts_exactly() {
 #[test]
 fn xproc_cleanup_after_a_crashed_endpoint() {
     let d = Domain::new("xcrash");
-    let mut kid = Kid::spawn(
+    let mut kid = kid(
         "crash",
         &[
             ("VBUS_DOMAIN", d.name().to_owned()),
@@ -914,7 +851,7 @@ fn xproc_cleanup_after_a_crashed_endpoint() {
         ],
     );
     kid.expect("READY");
-    let status = kid.child.wait().unwrap();
+    let status = kid.child_mut().wait().unwrap();
     assert!(!status.success());
     let r = cleanup_domain(d.name()).unwrap();
     eprintln!("{r:?}");

@@ -3,9 +3,7 @@
 //! (`--exact xproc_child`) with `IPC_TEST_ROLE` telling the child what to do.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::collections::HashMap;
-use std::io::{BufRead, BufReader, Write};
-use std::process::{Child, ChildStdin, Command, Stdio};
+use std::io::BufRead;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
@@ -16,6 +14,7 @@ use rig_contract::ipc::{
     Writer, wait_any,
 };
 use rig_contract::*;
+use rig_testkit::Kid;
 
 // ---------------------------------------------------------------- helpers
 
@@ -256,83 +255,14 @@ fn expected<T: Gen>(i: u64) -> T {
 const ROLE_ENV: &str = "IPC_TEST_ROLE";
 const DOMAIN_ENV: &str = "IPC_TEST_DOMAIN";
 
-struct Kid {
-    child: Child,
-    stdin: ChildStdin,
-    lines: mpsc::Receiver<String>,
-}
-
-impl Kid {
-    fn spawn(role: &str, domain: &str, env: &[(&str, String)]) -> Kid {
-        let exe = std::env::current_exe().unwrap();
-        let mut cmd = Command::new(exe);
-        cmd.args(["--exact", "xproc_child", "--nocapture", "--test-threads=1"])
-            .env(ROLE_ENV, role)
-            .env(DOMAIN_ENV, domain)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
-        for (k, v) in env {
-            cmd.env(k, v);
-        }
-        let mut child = cmd.spawn().unwrap();
-        let stdin = child.stdin.take().unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                // libtest may have printed "test xproc_child ... " on the same line.
-                if let Some(at) = line.find("IPC ") {
-                    let _ = tx.send(line[at + 4..].to_owned());
-                }
-            }
-        });
-        Kid {
-            child,
-            stdin,
-            lines,
-        }
-    }
-
-    fn expect(&mut self, what: &str) -> String {
-        let line = self
-            .lines
-            .recv_timeout(Duration::from_secs(120))
-            .unwrap_or_else(|_| {
-                let _ = self.child.kill();
-                panic!("child did not say {what}")
-            });
-        assert!(line.starts_with(what), "expected {what}, got {line}");
-        line
-    }
-
-    fn result(&mut self) -> HashMap<String, u64> {
-        let line = self.expect("RESULT");
-        line.split_whitespace()
-            .skip(1)
-            .filter_map(|kv| kv.split_once('='))
-            .map(|(k, v)| (k.to_owned(), v.parse().unwrap()))
-            .collect()
-    }
-
-    fn say(&mut self, what: &str) {
-        let _ = writeln!(self.stdin, "{what}");
-        let _ = self.stdin.flush();
-    }
-
-    fn wait(mut self) {
-        let status = self.child.wait().unwrap();
-        assert!(status.success(), "child failed: {status}");
-    }
-}
-
-impl Drop for Kid {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
+/// A child in `role` on `domain` (the test binary re-run as `xproc_child`).
+fn kid(role: &str, domain: &str, env: &[(&str, String)]) -> Kid {
+    let mut e = vec![
+        (ROLE_ENV, role.to_string()),
+        (DOMAIN_ENV, domain.to_string()),
+    ];
+    e.extend_from_slice(env);
+    Kid::spawn("xproc_child", "IPC ", &e)
 }
 
 /// Fewer than the smallest subscriber buffer (STEP_REQUEST: 16), so none is lost.
@@ -494,7 +424,7 @@ fn every_message_type_crosses_processes() {
         let mut r7 = d.reader(SERVICE_STATUS).unwrap();
         let mut r8 = d.reader(STEP_REQUEST).unwrap();
         let mut r9 = d.reader(STEP_DONE).unwrap();
-        let mut kid = Kid::spawn("write-all", td.name(), &[]);
+        let mut kid = kid("write-all", td.name(), &[]);
         kid.expect("READY");
         assert_eq!(r4.writers(), 1);
         kid.say("GO");
@@ -796,7 +726,7 @@ fn dead_writer_process_is_listed_dead_then_cleaned_up() {
         // Opened before the child dies, so its creation does not clean up the dead node.
         let d = td.open("observer");
         let mut r = d.reader(RIG_STATE).unwrap();
-        let mut kid = Kid::spawn("dead-writer", td.name(), &[]);
+        let mut kid = kid("dead-writer", td.name(), &[]);
         let pid: i32 = kid
             .expect("READY")
             .trim_start_matches("READY pid=")
@@ -810,8 +740,8 @@ fn dead_writer_process_is_listed_dead_then_cleaned_up() {
         assert_eq!(child.pid, Some(pid));
         assert!(nodes.iter().any(|n| n.name == "observer" && n.alive));
         // SIGKILL, and reap it (a zombie counts as alive).
-        kid.child.kill().unwrap();
-        kid.child.wait().unwrap();
+        kid.child_mut().kill().unwrap();
+        kid.child_mut().wait().unwrap();
         let nodes = d.list_nodes().unwrap();
         let child = nodes.iter().find(|n| n.name == "dead-writer").unwrap();
         assert!(!child.alive, "{nodes:?}");
@@ -842,8 +772,8 @@ fn lockstep_three_phases_across_processes() {
         ];
         let mut runner = LockstepRunner::new(&d, &participants).unwrap();
         assert_eq!(runner.phases(), vec![0, 1, 2]);
-        let mut p0 = Kid::spawn("ls-p0", td.name(), &[]);
-        let mut p1 = Kid::spawn("ls-p1", td.name(), &[]);
+        let mut p0 = kid("ls-p0", td.name(), &[]);
+        let mut p1 = kid("ls-p1", td.name(), &[]);
         // Phase 2 runs on a thread of this process, with a node of its own.
         let name = td.name().to_owned();
         let (ready_tx, ready_rx) = mpsc::channel();
