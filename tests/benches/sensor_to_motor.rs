@@ -27,7 +27,11 @@
 //!   (whatever it carries): the wait for the motor-driver's tick, uniform over one period.
 //! * reference, same run: one bus hop, MotorCommand bus timestamp → its receipt here.
 //!
-//! The services are stopped with SIGTERM and reaped; the domain's files are removed.
+//! The bench also plays the motor node (a MotorState per 1 ms echoing the last command),
+//! since the motor driver latches its safe state without one. A VM stall long enough for a
+//! safety timeout latches it anyway; the bench then asks for a reset on `rig/safety/command`
+//! (as `rig reset` does) and counts it. The services are stopped with SIGTERM and reaped;
+//! the domain's files are removed.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -37,8 +41,11 @@ use common::{Service, Stats, domain, machine, release_bins, remove_domain};
 use rig_can::{AnyBus, CanBus, CanFrame, Clock, MonotonicClock, monotonic_ns};
 use rig_config::{BusSection, Scenario};
 use rig_contract::ipc::{Domain, IpcError, Reader};
-use rig_contract::{RIG_STATE, RigState};
-use rig_protocol::{CounterGen, GripForce, Message, RawFrame, SteeringState, decode_any};
+use rig_contract::{RIG_STATE, RigState, SAFETY_COMMAND, SafetyCommand, SafetyCommandCode, Stamp};
+use rig_protocol::{
+    CounterGen, GripForce, Message, MotorFaults, MotorMode, MotorState, RawFrame, SteeringState,
+    decode_any,
+};
 use std::process::Command;
 use std::sync::Arc;
 use std::time::Duration;
@@ -52,6 +59,11 @@ const SETTLE_NS: u64 = 20_000_000;
 const SETTLE_JITTER_NS: u64 = 2_000_000;
 const GIVE_UP_NS: u64 = 100_000_000;
 const WARMUP_NS: u64 = 2_000_000_000;
+/// No sample for this long while measuring: give up (the rig is stuck, e.g. latched).
+const STUCK_NS: u64 = 60_000_000_000;
+/// A Disabled MotorCommand while measuring means the safe-state latch is set (a VM stall
+/// long enough for a safety timeout): ask for a reset at most this often.
+const RESET_EVERY_NS: u64 = 100_000_000;
 
 fn frame(raw: RawFrame) -> CanFrame {
     CanFrame::standard(raw.id.as_raw(), raw.payload()).expect("a rig frame is a valid CAN frame")
@@ -119,6 +131,7 @@ struct Samples {
     frame_gap_us: Vec<f64>,
     jumps: Vec<f64>,
     gave_up: usize,
+    resets: usize,
 }
 
 fn show(name: &str, v: &[f64]) {
@@ -171,6 +184,11 @@ fn main() {
         let mut bus = AnyBus::open(&d, &cfg.bus, "bench-node", clock).expect("open the bus");
         let ipc = Domain::open(&d, "bench").expect("iceoryx2 domain");
         let mut states = ipc.reader(RIG_STATE).expect("rig state reader");
+        let mut safety = ipc.writer(SAFETY_COMMAND).expect("safety command writer");
+        let mut last_reset = 0u64;
+        let mut motor_node = CounterGen::new();
+        let mut last_mode = MotorMode::Disabled;
+        let mut last_sample = monotonic_ns();
         let mut children: Vec<Service> = [
             ("sensors", &sensors),
             ("plant", &plant),
@@ -193,7 +211,7 @@ fn main() {
         .collect();
         let lines: Vec<_> = children.iter_mut().map(Service::lines).collect();
         println!(
-            "sensors, plant, motor-driver started on domain {d} (pids {}); this process plays the steering and grip nodes",
+            "sensors, plant, motor-driver started on domain {d} (pids {}); this process plays the steering, grip and motor nodes",
             children
                 .iter()
                 .map(|c| c.pid().to_string())
@@ -213,7 +231,6 @@ fn main() {
         let mut next_send = monotonic_ns();
         let mut next_grip = next_send;
         let mut phase = Phase::Settle { until_ns: u64::MAX };
-        let start = monotonic_ns();
         let mut measuring = false;
         let mut send_steering = |bus: &mut AnyBus, counts: i32| -> u64 {
             let raw = SteeringState {
@@ -229,9 +246,11 @@ fn main() {
         while s.reaction_us.len() < samples {
             let now = monotonic_ns();
             assert!(
-                now - start < 600_000_000_000,
-                "no end after 10 minutes: {} samples",
-                s.reaction_us.len()
+                !measuring || now - last_sample < STUCK_NS,
+                "no sample for {} s ({} so far, {} safe-state resets asked for): the rig is stuck",
+                STUCK_NS / 1_000_000_000,
+                s.reaction_us.len(),
+                s.resets
             );
             if children.iter_mut().any(|c| c.try_wait().is_some()) {
                 break;
@@ -264,6 +283,21 @@ fn main() {
             if now >= next_send {
                 let t = send_steering(&mut bus, counts);
                 pending_sends.push_back(t);
+                // The motor node: it applies what it was commanded (no physics here).
+                let applied = if last_mode == MotorMode::Duty {
+                    last_duty
+                } else {
+                    0.0
+                };
+                let raw = MotorState {
+                    mode: last_mode,
+                    applied_duty: applied,
+                    current_a: 0.0,
+                    bus_voltage_v: 24.0,
+                    faults: MotorFaults::default(),
+                }
+                .encode(motor_node.tick());
+                bus.send(&frame(raw)).expect("send MotorState");
                 next_send = (next_send + PERIOD_NS).max(t + PERIOD_NS / 2);
             }
             if now >= next_grip {
@@ -292,6 +326,19 @@ fn main() {
             };
             let ts = f.timestamp_ns;
             first_command.get_or_insert(ts);
+            last_mode = cmd.mode;
+            if measuring && cmd.mode != MotorMode::Duty && rx - last_reset > RESET_EVERY_NS {
+                last_reset = rx;
+                s.resets += 1;
+                safety
+                    .publish(SafetyCommand {
+                        stamp: Stamp { seq: 0, t_ns: rx },
+                        command: SafetyCommandCode::Reset as u8,
+                        reserved: [0; 7],
+                        requester_pid: u64::from(std::process::id()),
+                    })
+                    .expect("publish reset");
+            }
             if measuring {
                 s.hop_us.push(rx.saturating_sub(ts) as f64 * 1e-3);
                 if let Some(prev) = last_frame_ts {
@@ -320,6 +367,7 @@ fn main() {
                     s.reaction_us.push((ts - t_step_ns) as f64 * 1e-3);
                     s.reaction_rx_us.push((rx - t_step_ns) as f64 * 1e-3);
                     s.jumps.push(moved);
+                    last_sample = rx;
                     if let Some(p) = plant_tick_ns.filter(|&p| p <= ts) {
                         s.to_plant_us.push((p - t_step_ns) as f64 * 1e-3);
                         s.plant_to_frame_us.push((ts - p) as f64 * 1e-3);
@@ -341,6 +389,7 @@ fn main() {
             .map(|c| (c.name().to_string(), c.stop(Duration::from_secs(5))))
             .collect();
         drop(states);
+        drop(safety);
         drop(ipc);
         drop(bus);
         let mut out = Vec::new();
@@ -371,10 +420,11 @@ fn main() {
         s.states, s.stale_cycles
     );
     println!(
-        "step {step_rad:.4} rad, duty threshold {THRESHOLD}; mean duty jump seen {:.4}; {} steps without a reaction within {} ms",
+        "step {step_rad:.4} rad, duty threshold {THRESHOLD}; mean duty jump seen {:.4}; {} steps without a reaction within {} ms; {} safe-state resets asked for",
         s.jumps.iter().sum::<f64>() / s.jumps.len().max(1) as f64,
         s.gave_up,
-        GIVE_UP_NS / 1_000_000
+        GIVE_UP_NS / 1_000_000,
+        s.resets
     );
     show(
         "reaction: step sent -> MotorCommand with it (bus ts)",
