@@ -17,6 +17,7 @@
 //! The rig's CAN protocol is written once, as a DBC file, in `dbc/rig.dbc` ([`RIG_DBC`]).
 
 mod error;
+pub mod faults;
 pub mod host;
 mod nmpc;
 pub mod presets;

@@ -117,6 +117,9 @@ pub struct Scenario {
     pub driver: DriverPart,
     /// The automation.
     pub automation: AutomationPart,
+    /// Faults injected during the run (`[[faults]]`, see [`crate::faults`]); empty: none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<crate::faults::FaultInjection>,
 }
 
 const SHIPPED: &[(&str, &str)] = &[
@@ -257,5 +260,6 @@ impl Validate for Scenario {
             c.section("intent", |c| self.automation.intent.validate(c));
             ascending(c, "schemes", self.automation.schemes.iter().map(|s| s.at_s));
         });
+        crate::faults::check_faults(c, &self.faults);
     }
 }

@@ -1,0 +1,457 @@
+//! Fault injection in scenario files: a `[[faults]]` list, each entry named, validated and
+//! active in a time window `[from_s, until_s)` of the run (simulated time in lock-step, wall
+//! time since the rig started in real time). `rig up` applies them (the supervisor's
+//! `inject` module); `rig inject` applies one to a running rig. Random draws are seeded
+//! (`seed`, default: the scenario's seed plus the entry's index), so lock-step runs with
+//! faults are deterministic.
+//!
+//! ```toml
+//! [[faults]]
+//! name = "lose-steering"
+//! kind = "drop"            # drop | corrupt | delay | silence | babble | bus-off | kill | pause | stall | topic-value
+//! from_s = 2.0
+//! until_s = 2.5
+//! probability = 1.0        # drop, corrupt
+//! ids = [0x183]            # drop, corrupt, delay: raw CAN ids (empty: every id)
+//! # bits = 2               # corrupt: distinct payload bits flipped per frame
+//! # delay_s = 0.002        # delay
+//! # node = "motor"         # silence, babble, bus-off: steering | grip | motor
+//! # rate_hz = 5000.0       # babble: frames per second; topic-value: messages per second
+//! # frame_id = 0x702       # babble: the id babbled (default: the node's heartbeat id)
+//! # service = "plant"      # kill, pause, stall
+//! # topic = "sensor-sample"  # topic-value: sensor-sample | impedance
+//! # field = "column_angle_rad"
+//! # value = nan            # topic-value: any f64 (nan, inf, or an out-of-range number)
+//! ```
+//!
+//! Bus faults (drop, corrupt, delay, silence, bus-off) go through the virtual bus's bus-wide
+//! fault block, which holds one configuration at a time: their windows must not overlap.
+
+use crate::Checker;
+use serde::{Deserialize, Serialize};
+
+/// What a fault does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// Drop CAN frames (by id or all) with `probability`.
+    Drop,
+    /// Flip `bits` payload bits of CAN frames (by id or all) with `probability`.
+    Corrupt,
+    /// Hold CAN frames (by id or all) back by `delay_s` (order kept).
+    Delay,
+    /// A node sends nothing (every id it owns is dropped).
+    Silence,
+    /// A node floods the bus with `frame_id` at `rate_hz`.
+    Babble,
+    /// A node goes bus-off: on the virtual bus, it is silenced (a bus-off controller neither
+    /// sends nor acknowledges) — the same effect on the bus as `silence`, named for the log.
+    BusOff,
+    /// SIGKILL a service at `from_s` (`until_s` is ignored but must follow `from_s`).
+    Kill,
+    /// SIGSTOP a service at `from_s`, SIGCONT at `until_s`.
+    Pause,
+    /// Stall the 1 kHz loop: the plant is stopped (SIGSTOP) for the window, in real time
+    /// only (lock-step runs are immune to stalls by design and refuse it).
+    Stall,
+    /// A rogue publisher of `topic`: a copy of a valid message with `field` set to `value`,
+    /// `rate_hz` times per second.
+    TopicValue,
+}
+
+impl FaultKind {
+    /// A fault applied through the virtual bus's fault block.
+    pub fn is_bus_fault(self) -> bool {
+        matches!(
+            self,
+            Self::Drop | Self::Corrupt | Self::Delay | Self::Silence | Self::BusOff
+        )
+    }
+
+    /// The name in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Drop => "drop",
+            Self::Corrupt => "corrupt",
+            Self::Delay => "delay",
+            Self::Silence => "silence",
+            Self::Babble => "babble",
+            Self::BusOff => "bus-off",
+            Self::Kill => "kill",
+            Self::Pause => "pause",
+            Self::Stall => "stall",
+            Self::TopicValue => "topic-value",
+        }
+    }
+}
+
+/// A CAN node of the rig.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultNode {
+    /// The steering node (SteeringState 0x183, e-stop 0x003, heartbeat 0x703).
+    Steering,
+    /// The grip node (GripForce 0x184, e-stop 0x004, heartbeat 0x704).
+    Grip,
+    /// The motor node (MotorState 0x182, e-stop 0x002, heartbeat 0x702).
+    Motor,
+}
+
+impl FaultNode {
+    /// The CANopen node id (docs/can-protocol.md).
+    pub fn node_id(self) -> u16 {
+        match self {
+            Self::Motor => 2,
+            Self::Steering => 3,
+            Self::Grip => 4,
+        }
+    }
+
+    /// Every id the node sends: its e-stop, TPDO1 and heartbeat.
+    pub fn ids(self) -> [u32; 3] {
+        let n = u32::from(self.node_id());
+        [n, 0x180 + n, 0x700 + n]
+    }
+}
+
+/// A topic a rogue publisher may write to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultTopic {
+    /// `rig/sensors/sample` (fields `column_angle_rad`, `sensor_torque_nm`, `grip_force_n`).
+    SensorSample,
+    /// `rig/modulator/impedance` (fields `damping_nms_per_rad`, `stiffness_nm_per_rad`,
+    /// `intent_rad`).
+    Impedance,
+}
+
+impl FaultTopic {
+    /// The fields a `topic-value` fault may set.
+    pub fn fields(self) -> &'static [&'static str] {
+        match self {
+            Self::SensorSample => &["column_angle_rad", "sensor_torque_nm", "grip_force_n"],
+            Self::Impedance => &["damping_nms_per_rad", "stiffness_nm_per_rad", "intent_rad"],
+        }
+    }
+}
+
+/// The services a fault may kill, pause or stall.
+pub const FAULT_SERVICES: &[&str] = &[
+    "rig-emu",
+    "sensors",
+    "plant",
+    "motor-driver",
+    "modulator",
+    "recorder",
+];
+
+/// Longest window a fault may have, s.
+pub const MAX_FAULT_WINDOW_S: f64 = 86_400.0;
+/// Highest babble or rogue-publisher rate, per second.
+pub const MAX_FAULT_RATE_HZ: f64 = 100_000.0;
+
+/// One `[[faults]]` entry. Which optional keys are required, allowed or rejected depends on
+/// `kind` (see the module docs); [`FaultInjection::check`] says which is wrong.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultInjection {
+    /// Short name (`[a-z0-9_-]`, unique in the scenario): logs, `rig status`.
+    pub name: String,
+    /// What it does.
+    pub kind: FaultKind,
+    /// Start of the window, s since the start of the run.
+    pub from_s: f64,
+    /// End of the window (exclusive), s.
+    pub until_s: f64,
+    /// Seed of the random draws (default: the scenario's seed + the entry's index).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// drop, corrupt: probability in `[0, 1]` per targeted frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probability: Option<f64>,
+    /// drop, corrupt, delay: raw CAN ids targeted (at most 16; empty: every id).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ids: Vec<u32>,
+    /// corrupt: distinct payload bits flipped per corrupted frame (1..=64, default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bits: Option<u8>,
+    /// delay: how long frames are held back, s (0, 60].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_s: Option<f64>,
+    /// silence, babble, bus-off: the node.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub node: Option<FaultNode>,
+    /// babble: frames per second; topic-value: messages per second (default 1000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+    /// babble: the standard id babbled (default: the node's heartbeat id).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_id: Option<u32>,
+    /// kill, pause, stall (`plant` only): the service.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub service: Option<String>,
+    /// topic-value: the topic.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub topic: Option<FaultTopic>,
+    /// topic-value: the field set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+    /// topic-value: the value written (NaN and ±∞ allowed: that is the point).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value: Option<f64>,
+}
+
+impl FaultInjection {
+    /// A fault of `kind` named `name` in `[from_s, until_s)`, every optional key unset.
+    pub fn new(name: &str, kind: FaultKind, from_s: f64, until_s: f64) -> Self {
+        Self {
+            name: name.into(),
+            kind,
+            from_s,
+            until_s,
+            seed: None,
+            probability: None,
+            ids: Vec::new(),
+            bits: None,
+            delay_s: None,
+            node: None,
+            rate_hz: None,
+            frame_id: None,
+            service: None,
+            topic: None,
+            field: None,
+            value: None,
+        }
+    }
+
+    /// Whether the fault is active at `t_s`.
+    pub fn active_at(&self, t_s: f64) -> bool {
+        self.from_s <= t_s && t_s < self.until_s
+    }
+
+    /// Checks one entry (keys relative to the entry).
+    pub fn check(&self, c: &mut Checker) {
+        use FaultKind as K;
+        c.require(
+            crate::is_identifier(&self.name, 64),
+            "name",
+            &self.name,
+            "1-64 characters of [a-z0-9_-]",
+        );
+        c.range("from_s", self.from_s, 0.0, MAX_FAULT_WINDOW_S);
+        c.require(
+            self.until_s.is_finite() && self.until_s > self.from_s,
+            "until_s",
+            self.until_s,
+            "finite and after from_s",
+        );
+        let k = self.kind;
+        // Which optional keys this kind takes.
+        let takes = |key: &str| -> bool {
+            match key {
+                "probability" => matches!(k, K::Drop | K::Corrupt),
+                "ids" => matches!(k, K::Drop | K::Corrupt | K::Delay),
+                "bits" => k == K::Corrupt,
+                "delay_s" => k == K::Delay,
+                "node" => matches!(k, K::Silence | K::Babble | K::BusOff),
+                "rate_hz" => matches!(k, K::Babble | K::TopicValue),
+                "frame_id" => k == K::Babble,
+                "service" => matches!(k, K::Kill | K::Pause | K::Stall),
+                "topic" | "field" | "value" => k == K::TopicValue,
+                _ => false,
+            }
+        };
+        let set = [
+            ("probability", self.probability.is_some()),
+            ("ids", !self.ids.is_empty()),
+            ("bits", self.bits.is_some()),
+            ("delay_s", self.delay_s.is_some()),
+            ("node", self.node.is_some()),
+            ("rate_hz", self.rate_hz.is_some()),
+            ("frame_id", self.frame_id.is_some()),
+            ("service", self.service.is_some()),
+            ("topic", self.topic.is_some()),
+            ("field", self.field.is_some()),
+            ("value", self.value.is_some()),
+        ];
+        for (key, is_set) in set {
+            if is_set && !takes(key) {
+                c.fail(key, "set", format!("not a key of kind = \"{}\"", k.name()));
+            }
+        }
+        let need = |c: &mut Checker, key: &str, present: bool| {
+            if !present {
+                c.fail(
+                    key,
+                    "missing",
+                    format!("required by kind = \"{}\"", k.name()),
+                );
+            }
+        };
+        match k {
+            K::Drop | K::Corrupt => {
+                need(c, "probability", self.probability.is_some());
+                if let Some(p) = self.probability {
+                    c.range("probability", p, 0.0, 1.0);
+                }
+                if let Some(b) = self.bits {
+                    c.int_range("bits", u64::from(b), 1, 64);
+                }
+            }
+            K::Delay => {
+                need(c, "delay_s", self.delay_s.is_some());
+                if let Some(d) = self.delay_s {
+                    c.require(
+                        d.is_finite() && d > 0.0 && d <= 60.0,
+                        "delay_s",
+                        d,
+                        "in (0, 60]",
+                    );
+                }
+            }
+            K::Silence | K::BusOff => need(c, "node", self.node.is_some()),
+            K::Babble => {
+                need(c, "node", self.node.is_some());
+                need(c, "rate_hz", self.rate_hz.is_some());
+                if let Some(id) = self.frame_id {
+                    c.require(id <= 0x7FF, "frame_id", id, "a standard id <= 0x7FF");
+                }
+            }
+            K::Kill | K::Pause | K::Stall => {
+                need(c, "service", self.service.is_some());
+                if let Some(s) = &self.service {
+                    let ok = if k == K::Stall {
+                        s == "plant"
+                    } else {
+                        FAULT_SERVICES.contains(&s.as_str())
+                    };
+                    c.require(
+                        ok,
+                        "service",
+                        s,
+                        if k == K::Stall {
+                            "\"plant\" (the 1 kHz loop)"
+                        } else {
+                            "one of rig-emu, sensors, plant, motor-driver, modulator, recorder"
+                        },
+                    );
+                }
+            }
+            K::TopicValue => {
+                need(c, "topic", self.topic.is_some());
+                need(c, "field", self.field.is_some());
+                need(c, "value", self.value.is_some());
+                if let (Some(t), Some(f)) = (self.topic, &self.field) {
+                    c.require(
+                        t.fields().contains(&f.as_str()),
+                        "field",
+                        f,
+                        &format!("one of {}", t.fields().join(", ")),
+                    );
+                }
+            }
+        }
+        if let Some(r) = self.rate_hz {
+            c.require(
+                r.is_finite() && r > 0.0 && r <= MAX_FAULT_RATE_HZ,
+                "rate_hz",
+                r,
+                "in (0, 100000]",
+            );
+        }
+        c.require(
+            self.ids.len() <= 16,
+            "ids",
+            self.ids.len(),
+            "at most 16 ids",
+        );
+        if let Some(id) = self.ids.iter().find(|&&id| id > 0x1FFF_FFFF) {
+            c.fail("ids", id, "29-bit CAN ids");
+        }
+    }
+
+    /// The seed of the entry at `index` of a scenario seeded with `scenario_seed`.
+    pub fn seed_for(&self, scenario_seed: u64, index: usize) -> u64 {
+        self.seed
+            .unwrap_or_else(|| scenario_seed.wrapping_add(index as u64))
+    }
+}
+
+/// Checks a `[[faults]]` list: every entry, unique names, and no two bus faults whose
+/// windows overlap (the virtual bus holds one fault configuration at a time).
+pub fn check_faults(c: &mut Checker, faults: &[FaultInjection]) {
+    for (i, f) in faults.iter().enumerate() {
+        c.section(&format!("faults[{i}]"), |c| f.check(c));
+        if faults[..i].iter().any(|g| g.name == f.name) {
+            c.fail(
+                &format!("faults[{i}].name"),
+                &f.name,
+                "unique in the scenario",
+            );
+        }
+        if f.kind.is_bus_fault()
+            && let Some((j, _)) = faults[..i].iter().enumerate().find(|(_, g)| {
+                g.kind.is_bus_fault() && g.from_s < f.until_s && f.from_s < g.until_s
+            })
+        {
+            c.fail(
+                &format!("faults[{i}].from_s"),
+                f.from_s,
+                format!(
+                    "no overlap with the window of faults[{j}] (bus faults apply one at a time)"
+                ),
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    fn issues(f: &[FaultInjection]) -> Vec<String> {
+        let mut c = Checker::new();
+        check_faults(&mut c, f);
+        c.issues().iter().map(|i| i.to_string()).collect()
+    }
+
+    #[test]
+    fn valid_entries_pass_and_bad_ones_name_the_key() {
+        let mut drop = FaultInjection::new("d", FaultKind::Drop, 1.0, 2.0);
+        drop.probability = Some(0.5);
+        drop.ids = vec![0x183];
+        assert!(issues(std::slice::from_ref(&drop)).is_empty());
+
+        let mut bad = drop.clone();
+        bad.probability = Some(1.5);
+        bad.node = Some(FaultNode::Motor);
+        let i = issues(&[bad]).join("\n");
+        assert!(i.contains("faults[0].probability"), "{i}");
+        assert!(i.contains("faults[0].node"), "{i}");
+
+        let mut overlap = FaultInjection::new("s", FaultKind::Silence, 1.5, 3.0);
+        overlap.node = Some(FaultNode::Motor);
+        let i = issues(&[drop.clone(), overlap]).join("\n");
+        assert!(i.contains("no overlap with the window of faults[0]"), "{i}");
+
+        let missing = FaultInjection::new("t", FaultKind::TopicValue, 1.0, 0.5);
+        let i = issues(&[missing]).join("\n");
+        for k in ["until_s", "topic", "field", "value"] {
+            assert!(i.contains(&format!("faults[0].{k}")), "{k}: {i}");
+        }
+        let mut stall = FaultInjection::new("st", FaultKind::Stall, 1.0, 2.0);
+        stall.service = Some("sensors".into());
+        assert!(issues(&[stall]).join("").contains("faults[0].service"));
+        let dup = FaultInjection::new("d", FaultKind::Kill, 3.0, 4.0);
+        let mut dup = dup;
+        dup.service = Some("plant".into());
+        assert!(issues(&[drop, dup]).join("").contains("unique"));
+    }
+
+    #[test]
+    fn nodes_own_their_ids() {
+        assert_eq!(FaultNode::Motor.ids(), [0x002, 0x182, 0x702]);
+        assert_eq!(FaultNode::Steering.ids(), [0x003, 0x183, 0x703]);
+    }
+}
