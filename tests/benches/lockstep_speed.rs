@@ -19,7 +19,7 @@
 
 mod common;
 
-use common::{Service, Stats, domain, machine, median, release_bins, remove_domain};
+use common::{DomainFiles, Service, Stats, domain, machine, median, release_bins};
 use rig_config::Scenario;
 use rig_runner::InProcessRig;
 use std::process::Command;
@@ -67,6 +67,7 @@ fn in_process() -> (f64, f64) {
 /// (stepping ratio, end-to-end ratio, CPU s of all processes per simulated s).
 fn multi_process(rig: &std::path::Path, n: u32) -> (f64, f64, f64) {
     let d = domain("speed", n);
+    let files = DomainFiles(d.clone());
     let mut cmd = Command::new(rig);
     cmd.args([
         "up",
@@ -101,7 +102,7 @@ fn multi_process(rig: &std::path::Path, n: u32) -> (f64, f64, f64) {
     let end = t0.elapsed().as_secs_f64();
     let cpu = children_cpu_s() - c0;
     drop(p);
-    remove_domain(&d);
+    drop(files);
     assert!(
         status.success() && completed,
         "rig up failed ({status}):\n{out}"

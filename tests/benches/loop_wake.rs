@@ -25,7 +25,7 @@
 
 mod common;
 
-use common::{Service, domain, machine, release_bins, remove_domain};
+use common::{DomainFiles, Service, domain, machine, release_bins};
 use rig_contract::ipc::Domain;
 use rig_contract::{HISTOGRAM_BUCKETS, LOOP_TIMING, LoopTiming};
 use std::process::{Command, Stdio};
@@ -142,6 +142,7 @@ fn main() {
     println!("machine: {}", machine());
     let window_s = LOOPS as f64 / 1000.0;
     let d = domain("wake", 0);
+    let files = DomainFiles(d.clone());
     let mut cmd = Command::new(&rig);
     cmd.args([
         "up",
@@ -212,7 +213,7 @@ fn main() {
         out.push(l);
     }
     drop(up);
-    remove_domain(&d);
+    drop(files);
     assert!(
         status.is_some_and(|s| s.success()),
         "rig up failed ({status:?}):\n{}",

@@ -37,7 +37,7 @@
 
 mod common;
 
-use common::{Service, Stats, domain, machine, release_bins, remove_domain};
+use common::{DomainFiles, Service, Stats, domain, machine, release_bins};
 use rig_can::{AnyBus, CanBus, CanFrame, Clock, MonotonicClock, monotonic_ns};
 use rig_config::{BusSection, Scenario};
 use rig_contract::ipc::{Domain, IpcError, Reader};
@@ -164,6 +164,7 @@ fn main() {
     println!("machine: {}", machine());
 
     let d = domain("s2m", 0);
+    let files = DomainFiles(d.clone());
     let scenario = Scenario::shipped(SCENARIO).expect("shipped scenario");
     let mut cfg = scenario.rig_config(SCENARIO).expect("scenario config");
     cfg.rig.domain = d.clone();
@@ -400,7 +401,7 @@ fn main() {
         }
         (s, statuses, out, step_rad)
     };
-    remove_domain(&d);
+    drop(files);
     let (s, statuses, out, step_rad) = result;
     for l in &out {
         println!("  | {l}");

@@ -203,6 +203,16 @@ pub fn remove_domain(domain: &str) {
     }
 }
 
+/// Removes a domain's files when dropped: declare it before the bus, the readers and the
+/// children of a run, so that it drops after them, on a panic too.
+pub struct DomainFiles(pub String);
+
+impl Drop for DomainFiles {
+    fn drop(&mut self) {
+        remove_domain(&self.0);
+    }
+}
+
 /// A domain name of at most 16 chars of `[a-z0-9_-]`, unique per bench process and `n`.
 pub fn domain(tag: &str, n: u32) -> String {
     let mut s = format!("b{:x}-{n:x}-{tag}", std::process::id());
