@@ -8,10 +8,12 @@
 //! * [`streams`]: the recorded topics and their ids ([`StreamId`]).
 //! * [`RecordingWriter`], [`RecordingReader`], [`Summary`] (the proof that nothing was lost).
 //! * [`export`]: CSV per topic, candump `-L` of the CAN traffic.
+//! * [`mcap`](mod@mcap): MCAP with JSON schemas and JSON messages (Foxglove).
 //! * [`process`]: the `recorder` process that `rig up --record DIR` starts.
 
 pub mod export;
 pub mod format;
+pub mod mcap;
 pub mod process;
 pub mod reader;
 pub mod schema;

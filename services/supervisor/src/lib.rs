@@ -150,7 +150,7 @@ pub enum Command {
     Down(DomainArg),
     /// Run a scenario in one process (in lock-step) and write its streams as CSV.
     Sim(sim::SimArgs),
-    /// Check a recording (`rig up --record`) and export it: CSV per topic, candump -L.
+    /// Check a recording (`rig up --record`) and export it: CSV per topic, candump -L, MCAP.
     Export(recording::ExportArgs),
     /// Replay a lock-step recording's inputs through the plant and the modulator:
     /// `--verify` checks the outputs are bit-identical; `--modulator-config` writes a new

@@ -8,7 +8,8 @@
 //! stops the rig, a slow disk cannot stall the lock-step barrier's owner, and the same
 //! recorder runs next to a rig started by hand (`recorder --out DIR --domain ...`). After
 //! the run the supervisor checks the recording ([`rig_recorder::Summary`]) and exports it:
-//! `DIR/<stream>.csv` (`rig_state.csv` as `rig sim --out` writes it) and `DIR/can.log`.
+//! `DIR/<stream>.csv` (`rig_state.csv` as `rig sim --out` writes it) and `DIR/can.log`;
+//! `rig export RUN --mcap FILE` also writes MCAP ([`rig_recorder::mcap`]).
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -105,6 +106,10 @@ pub struct ExportArgs {
     /// Write the CAN traffic as a candump -L log to FILE.
     #[arg(long, value_name = "FILE")]
     pub candump: Option<PathBuf>,
+    /// Write an MCAP file (a channel per topic and one of the CAN frames, JSON schemas and
+    /// JSON messages: Foxglove plots it) to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
 }
 
 /// `rig export`: checks the recording, then writes what was asked for.
@@ -121,6 +126,21 @@ pub fn export(args: &ExportArgs) -> Result<ExitCode, SupervisorError> {
         let r = export_candump(&rec, file).map_err(export_err)?;
         for (p, rows) in &r.files {
             println!("rig export: {} ({rows} frames)", p.display());
+        }
+    }
+    if let Some(file) = &args.mcap {
+        let r = rig_recorder::mcap::export_mcap(&rec, file).map_err(export_err)?;
+        let total: u64 = r.channels.iter().map(|c| c.messages).sum();
+        println!(
+            "rig export: {} ({} channels, {total} messages)",
+            r.path.display(),
+            r.channels.len()
+        );
+        for c in &r.channels {
+            println!(
+                "rig export:   {} {} ({} messages)",
+                c.topic, c.schema, c.messages
+            );
         }
     }
     Ok(if s.truncation.is_some() {
