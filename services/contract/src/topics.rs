@@ -61,8 +61,13 @@ const fn data(name: &'static str, deadline_ms: u64) -> TopicSpec {
     }
 }
 
-/// `sensors` → `plant`: decoded sensor frames, 1 kHz.
-pub const SENSOR_SAMPLE: Topic<SensorSample> = Topic::new(data("rig/sensors/sample", 20));
+/// `sensors` → `plant`: decoded sensor frames, 1 kHz. Two publishers: the owner and a
+/// fault injector's rogue writer (`[[faults]] kind = "topic-value"`, `rig inject`); readers
+/// count losses per publisher.
+pub const SENSOR_SAMPLE: Topic<SensorSample> = Topic::new(TopicSpec {
+    max_publishers: 2,
+    ..data("rig/sensors/sample", 20)
+});
 /// `plant` → `motor-driver`: the loop's motor request, 1 kHz.
 pub const MOTOR_REQUEST: Topic<MotorCommandRequest> = Topic::new(data("rig/motor/request", 20));
 /// `motor-driver` → `plant`, supervisor: the motor node's state, 1 kHz.
@@ -72,7 +77,11 @@ pub const RIG_STATE: Topic<RigState> = Topic::new(data("rig/plant/state", 20));
 /// `plant` → supervisor: loop timing, 10 Hz.
 pub const LOOP_TIMING: Topic<LoopTiming> = Topic::new(data("rig/plant/timing", 1000));
 /// `modulator` → `plant`: impedance gains and intent, at the modulator's rate.
-pub const IMPEDANCE: Topic<ImpedanceCommand> = Topic::new(data("rig/modulator/impedance", 100));
+/// Two publishers, as [`SENSOR_SAMPLE`]: the owner and a fault injector.
+pub const IMPEDANCE: Topic<ImpedanceCommand> = Topic::new(TopicSpec {
+    max_publishers: 2,
+    ..data("rig/modulator/impedance", 100)
+});
 /// Every service → supervisor: heartbeats, 10 Hz; many publishers.
 pub const SERVICE_STATUS: Topic<ServiceStatus> = Topic::new(TopicSpec {
     name: "rig/service/status",

@@ -33,6 +33,7 @@
 
 pub mod children;
 pub mod down;
+pub mod inject;
 pub mod record;
 pub mod recording;
 pub mod replay;
@@ -161,6 +162,9 @@ pub enum Command {
     Estop(safety::SafetyArgs),
     /// Clear the safe-state latch, if every cause is gone (the motor driver checks).
     Reset(safety::SafetyArgs),
+    /// Inject one fault into a running rig (real time): CAN drop/corrupt/delay, silence,
+    /// babble, bus-off, kill/pause/stall a service, a rogue value on a topic.
+    Inject(inject::InjectArgs),
 }
 
 /// `--domain` of `rig status` and `rig down`.
@@ -217,6 +221,7 @@ pub fn main() -> ExitCode {
         Command::Replay(a) => replay::replay(&a),
         Command::Estop(a) => safety::estop(&a),
         Command::Reset(a) => safety::reset(&a),
+        Command::Inject(a) => inject::inject(&a),
     };
     match result {
         Ok(code) => code,

@@ -250,6 +250,8 @@ struct Rig {
     stop: Arc<AtomicBool>,
     status_every: Option<Duration>,
     last_status: Instant,
+    /// The scenario's `[[faults]]` (none: `None`).
+    injector: Option<crate::inject::Injector>,
 }
 
 impl Rig {
@@ -287,6 +289,21 @@ impl Rig {
 
     fn poll(&mut self) -> Result<(), SupervisorError> {
         self.monitor.poll(self.recorder.as_mut())
+    }
+
+    /// Applies the scenario's faults due at `t_ns` since the start of the run.
+    fn inject(&mut self, t_ns: u64) -> Result<(), SupervisorError> {
+        let Some(inj) = self.injector.as_mut() else {
+            return Ok(());
+        };
+        let pids = self
+            .children
+            .iter()
+            .filter(|c| c.exited.is_none())
+            .map(|c| (c.service, c.pid() as i32))
+            .collect();
+        inj.at(t_ns, &pids)?;
+        Ok(())
     }
 
     fn maybe_status(&mut self) {
@@ -358,6 +375,7 @@ impl Rig {
             if let Some(dead) = self.dead_child() {
                 return Ok(dead);
             }
+            self.inject(u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX))?;
             self.poll()?;
             if let Some(silent) = self.silent_child() {
                 return Ok(silent);
@@ -383,6 +401,7 @@ impl Rig {
             if self.stop.load(Ordering::Acquire) {
                 return Ok(EndReason::Signal);
             }
+            self.inject(step * step_ns)?;
             runner
                 .run_step(step, step * step_ns, false, phase_timeout)
                 .map_err(|e| self.explain(e))?;
@@ -412,6 +431,23 @@ impl Rig {
                 return SupervisorError::ServiceDied { service, status };
             }
             std::thread::sleep(Duration::from_millis(10));
+        }
+        // Alive but silent in its phase: hung (a stopped or stuck process).
+        if let rig_contract::ipc::IpcError::LockstepTimeout {
+            step,
+            timeout,
+            missing,
+            ..
+        } = &e
+            && let Some(service) = missing.first()
+        {
+            return SupervisorError::ServiceDied {
+                service,
+                status: format!(
+                    "heartbeat silent: no answer to lock-step step {step} within {:.1} s",
+                    timeout.as_secs_f64()
+                ),
+            };
         }
         e.into()
     }
@@ -584,6 +620,17 @@ fn run_on_domain(
         stop,
         status_every,
         last_status: Instant::now(),
+        injector: if resolved.scenario.faults.is_empty() {
+            None
+        } else {
+            Some(crate::inject::Injector::new(
+                &domain,
+                &resolved.config,
+                &resolved.scenario.faults,
+                resolved.scenario.seed,
+                lockstep,
+            )?)
+        },
     };
     println!(
         "rig: starting {} on domain {domain_name} ({}, {}, scenario {})",
@@ -604,6 +651,10 @@ fn run_on_domain(
             status: e.to_string(),
         },
     };
+    // Faults end with the run (stopped services continued, babblers stopped).
+    if let Some(inj) = rig.injector.as_mut() {
+        inj.stop();
+    }
     // Publish the fault (the motor driver latches, `rig status` shows it), then the safe
     // state.
     if let EndReason::ServiceDied { service, status } = &end {
