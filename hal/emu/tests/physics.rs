@@ -256,7 +256,11 @@ proptest! {
         params.column_damping_nms_per_rad = 0.5;
         let k_t = params.torque_sensor_stiffness_nm_per_rad;
         let mut p = plant(params);
-        run(&mut p, &hold_inputs(theta_h, k_h, 0.5), 15_000);
+        // Run until the slowest mode has decayed below the tolerance: its time constant is
+        // (B_H + B_S)/(K_H + k_S) (K_T is stiff), and e^(−18) · |θ_H| < 1e-7 rad.
+        let tau_s = (0.5 + 0.5) / (k_h + k_s);
+        let cycles = ((18.0 * tau_s / 1e-3).ceil() as usize).max(15_000);
+        run(&mut p, &hold_inputs(theta_h, k_h, 0.5), cycles);
         let (w, c) = equilibrium(theta_h, k_h, k_t, k_s);
         let s = p.state();
         prop_assert!((s.wheel_angle_rad - w).abs() < 1e-6);
