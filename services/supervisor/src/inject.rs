@@ -364,7 +364,7 @@ impl Injector {
                 self.entries[i].phase = Phase::Active;
                 self.start(i, pids)?;
             }
-            if self.entries[i].phase == Phase::Active {
+            if self.entries[i].phase == Phase::Active && !ends {
                 self.during(i, dt_s, starts)?;
             }
             if ends {

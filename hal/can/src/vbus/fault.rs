@@ -65,8 +65,8 @@ impl SplitMix64 {
 /// (empty target lists target everything), it is dropped with `drop_probability`, else its
 /// payload gets `corrupt_bits` distinct bits flipped with `corrupt_probability`, and it is
 /// held back by `delay` (frames are released in order). Random draws come from a
-/// [`SplitMix64`] seeded with `seed` (for a bus-wide configuration, mixed with the sending
-/// endpoint's id so senders are independent but reproducible).
+/// [`SplitMix64`] seeded with `seed` (for a bus-wide configuration, mixed with a hash of the sending
+/// endpoint's node name so senders are independent and reproducible across runs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FaultConfig {
     /// Seed of the random draws.

@@ -324,6 +324,9 @@ struct Inner {
     local_faults: FaultState,
     bus_faults: FaultState,
     bus_fault_version: u64,
+    /// FNV-1a of the node name: mixed into the bus-wide faults' seed (stable across runs,
+    /// unlike the endpoint id, which depends on the order processes open the bus).
+    name_hash: u64,
     delayed: VecDeque<(u64, CanFrame)>,
     fault_stats: FaultStats,
 }
@@ -410,6 +413,12 @@ impl VirtualBus {
             local_faults: FaultState::new(FaultConfig::none(), 0),
             bus_faults: FaultState::new(FaultConfig::none(), 0),
             bus_fault_version: u64::MAX,
+            name_hash: options
+                .node_name
+                .bytes()
+                .fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+                    (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+                }),
             delayed: VecDeque::new(),
             fault_stats: FaultStats::default(),
         })))
@@ -511,8 +520,9 @@ impl Inner {
         }
         if let Some((v, words)) = self.ring.read_faults() {
             let cfg = FaultConfig::from_words(&words).unwrap_or_default();
-            // Independent, reproducible draws per sender.
-            let seed = cfg.seed ^ SplitMix64::new(self.ring.id()).next_u64();
+            // Independent, reproducible draws per sender (by node name: the same in every
+            // run of the same processes).
+            let seed = cfg.seed ^ SplitMix64::new(self.name_hash).next_u64();
             self.bus_faults = FaultState::new(cfg, seed);
             self.bus_fault_version = v;
         }
