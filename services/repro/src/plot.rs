@@ -43,23 +43,32 @@ pub fn find_font() -> Option<FontVec> {
         })
 }
 
-#[derive(Clone, Copy)]
-enum Anchor {
+/// Where a text's x position is (also used by `rig report`).
+#[derive(Debug, Clone, Copy)]
+pub enum Anchor {
+    /// Its left end.
     Left,
+    /// Its centre.
     Center,
+    /// Its right end.
     Right,
 }
 
-struct Canvas<'a> {
-    buf: &'a mut [u8],
-    w: u32,
-    h: u32,
-    font: Option<&'a FontVec>,
+/// An RGB buffer (as plotters' bitmap backend draws it) to draw text into with ab_glyph.
+pub struct Canvas<'a> {
+    /// The pixels, RGB, row by row.
+    pub buf: &'a mut [u8],
+    /// Width.
+    pub w: u32,
+    /// Height.
+    pub h: u32,
+    /// The font; without one no text is drawn.
+    pub font: Option<&'a FontVec>,
 }
 
 impl Canvas<'_> {
     /// Text with its vertical centre at `y`.
-    fn text(&mut self, s: &str, x: f32, y: f32, px: f32, anchor: Anchor, rgb: [u8; 3]) {
+    pub fn text(&mut self, s: &str, x: f32, y: f32, px: f32, anchor: Anchor, rgb: [u8; 3]) {
         let Some(font) = self.font else { return };
         let f = font.as_scaled(PxScale::from(px));
         let width: f32 = s.chars().map(|c| f.h_advance(f.glyph_id(c))).sum();
@@ -97,7 +106,7 @@ impl Canvas<'_> {
 }
 
 /// About `n` round tick values covering `[lo, hi]`.
-fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+pub fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     let span = (hi - lo).abs().max(1e-12);
     let raw = span / n.max(1) as f64;
     let mag = 10f64.powf(raw.log10().floor());
@@ -115,7 +124,8 @@ fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     v
 }
 
-fn fmt_tick(v: f64) -> String {
+/// A tick value as short text.
+pub fn fmt_tick(v: f64) -> String {
     if v == v.round() {
         format!("{v:.0}")
     } else if (v * 10.0) == (v * 10.0).round() {

@@ -37,6 +37,7 @@ pub mod inject;
 pub mod record;
 pub mod recording;
 pub mod replay;
+pub mod report;
 pub mod safety;
 pub mod sim;
 pub mod status;
@@ -157,6 +158,9 @@ pub enum Command {
     /// `--verify` checks the outputs are bit-identical; `--modulator-config` writes a new
     /// recording with another modulator.
     Replay(replay::ReplayArgs),
+    /// Write a run's report: report.md with the run, the loss check, timing and faults, and
+    /// PNG figures of intents, torques, impedances and duty.
+    Report(report::ReportArgs),
     /// Emergency stop: EStop_Host frames on the rig's bus and the motor driver's safe-state
     /// latch (zero output until `rig reset`).
     Estop(safety::SafetyArgs),
@@ -219,6 +223,7 @@ pub fn main() -> ExitCode {
         Command::Sim(a) => sim::sim(&a),
         Command::Export(a) => recording::export(&a),
         Command::Replay(a) => replay::replay(&a),
+        Command::Report(a) => report::report(&a),
         Command::Estop(a) => safety::estop(&a),
         Command::Reset(a) => safety::reset(&a),
         Command::Inject(a) => inject::inject(&a),
