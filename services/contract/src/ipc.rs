@@ -152,6 +152,27 @@ pub enum IpcError {
         /// What is missing.
         reason: String,
     },
+    /// A lock-step phase beyond the topics there are.
+    #[error("lock-step phase {phase} of {service}: phases are 0..{max}")]
+    InvalidPhase {
+        /// The phase asked for.
+        phase: u8,
+        /// Who asked.
+        service: &'static str,
+        /// The number of phases there are.
+        max: usize,
+    },
+}
+
+fn phase_topic(phase: u8, service: ServiceId) -> Result<Topic<StepRequest>, IpcError> {
+    STEP_REQUEST_BY_PHASE
+        .get(usize::from(phase))
+        .copied()
+        .ok_or(IpcError::InvalidPhase {
+            phase,
+            service: service.name(),
+            max: STEP_REQUEST_BY_PHASE.len(),
+        })
 }
 
 fn dbg(e: &dyn Debug) -> String {
@@ -465,17 +486,23 @@ impl<T: Stamped> Writer<T> {
     pub fn publish(&mut self, mut msg: T) -> Result<u64, IpcError> {
         let seq = self.next_seq;
         msg.stamp_mut().seq = seq;
-        self.send(msg)?;
+        self.send(msg, true)?;
         self.next_seq += 1;
         Ok(seq)
     }
 
     /// Sends `msg` with the stamp as given (the lock-step runner's requests carry the step).
     pub(crate) fn publish_as_is(&mut self, msg: T) -> Result<(), IpcError> {
-        self.send(msg)
+        self.send(msg, true)
     }
 
-    fn send(&mut self, msg: T) -> Result<(), IpcError> {
+    /// [`Self::publish_as_is`] without waking the readers: they see it when they next look
+    /// (the lock-step runner's log of every request, read by the recorder in its phase).
+    pub(crate) fn publish_quietly(&mut self, msg: T) -> Result<(), IpcError> {
+        self.send(msg, false)
+    }
+
+    fn send(&mut self, msg: T, wake: bool) -> Result<(), IpcError> {
         let err = |stage, e: &dyn Debug| IpcError::Publish {
             domain: self.domain.clone(),
             topic: self.spec.name,
@@ -487,6 +514,9 @@ impl<T: Stamped> Writer<T> {
             .write_payload(msg)
             .send()
             .map_err(|e| err("send", &e))?;
+        if !wake {
+            return Ok(());
+        }
         if let Err(e) = self.notifier.notify() {
             // The sample is out; readers that poll still see it. Warn once.
             if self.notify_failures == 0 {
@@ -860,14 +890,18 @@ fn poll_fds(fds: &mut [libc::pollfd], timeout: Duration) -> Result<Option<u64>, 
 pub type Participant = (ServiceId, u8);
 
 /// The runner side of the lock-step protocol (the supervisor, or a test): for each step and
-/// phase it publishes a [`StepRequest`] on [`STEP_REQUEST`] and waits, event-woken, until
-/// every participant of that phase answered with a [`StepDone`] on [`STEP_DONE`].
+/// phase it publishes a [`StepRequest`] on the phase's topic of [`STEP_REQUEST_BY_PHASE`]
+/// (which wakes only that phase's services) and, unwoken, on the log topic
+/// [`STEP_REQUEST`], and waits, event-woken, until every participant of that phase answered
+/// with a [`StepDone`] on [`STEP_DONE`].
 ///
 /// Requests carry the step index in `stamp.seq` (all phases of a step share it) and the
 /// simulated time in `stamp.t_ns`. A request not answered within the resend interval
 /// (default 200 ms) is sent again; clients run each (step, phase) once and answer repeats.
 pub struct LockstepRunner {
     requests: Writer<StepRequest>,
+    /// Per phase (index = phase), for the phases that have participants.
+    phase_requests: Vec<Option<Writer<StepRequest>>>,
     done: Reader<StepDone>,
     participants: Vec<Participant>,
     resend_after: Duration,
@@ -884,12 +918,25 @@ impl Debug for LockstepRunner {
 }
 
 impl LockstepRunner {
-    /// Opens the runner's writer of [`STEP_REQUEST`] and reader of [`STEP_DONE`].
+    /// Opens the runner's writers of [`STEP_REQUEST`] and of each participating phase's
+    /// request topic, and its reader of [`STEP_DONE`].
     pub fn new(domain: &Domain, participants: &[Participant]) -> Result<Self, IpcError> {
         let done = domain.reader(STEP_DONE)?;
         let requests = domain.writer(STEP_REQUEST)?;
+        let mut phase_requests: Vec<Option<Writer<StepRequest>>> = Vec::new();
+        for &(service, phase) in participants {
+            let topic = phase_topic(phase, service)?;
+            let i = usize::from(phase);
+            if phase_requests.len() <= i {
+                phase_requests.resize_with(i + 1, || None);
+            }
+            if phase_requests[i].is_none() {
+                phase_requests[i] = Some(domain.writer(topic)?);
+            }
+        }
         Ok(Self {
             requests,
+            phase_requests,
             done,
             participants: participants.to_vec(),
             resend_after: Duration::from_millis(200),
@@ -915,14 +962,27 @@ impl LockstepRunner {
         p
     }
 
-    /// Waits (polling every ms: start-up only) until at least as many readers of
-    /// [`STEP_REQUEST`] and writers of [`STEP_DONE`] as participants are connected, so no
-    /// first request is missed.
+    /// Waits (polling every ms: start-up only) until every phase's request topic has at
+    /// least as many readers as the phase has participants, and [`STEP_DONE`] as many
+    /// writers as there are participants, so no first request is missed.
     pub fn wait_connected(&self, timeout: Duration) -> Result<(), IpcError> {
         let n = self.participants.len();
         let start = Instant::now();
         loop {
-            let (readers, writers) = (self.requests.readers(), self.done.writers());
+            let readers: usize = self
+                .phase_requests
+                .iter()
+                .enumerate()
+                .map(|(phase, w)| {
+                    let want = self
+                        .participants
+                        .iter()
+                        .filter(|&&(_, p)| usize::from(p) == phase)
+                        .count();
+                    w.as_ref().map_or(0, |w| w.readers().min(want))
+                })
+                .sum();
+            let writers = self.done.writers();
             if readers >= n && writers >= n {
                 return Ok(());
             }
@@ -1001,7 +1061,8 @@ impl LockstepRunner {
         };
         let start = Instant::now();
         let mut sent_at = start;
-        self.requests.publish_as_is(req)?;
+        self.requests.publish_quietly(req)?;
+        self.publish_to_phase(req)?;
         loop {
             while let Some(d) = self.done.try_take()? {
                 if d.step != step || d.phase != phase {
@@ -1035,12 +1096,25 @@ impl LockstepRunner {
             }
             let since_send = now - sent_at;
             if since_send >= self.resend_after {
-                self.requests.publish_as_is(req)?;
+                self.publish_to_phase(req)?;
                 sent_at = now;
                 continue;
             }
             let left = (timeout - elapsed).min(self.resend_after - since_send);
             self.done.wait(left)?;
+        }
+    }
+
+    /// Publishes `req` on its phase's topic (waking the phase's services); a phase without
+    /// participants has no topic open and is skipped.
+    fn publish_to_phase(&mut self, req: StepRequest) -> Result<(), IpcError> {
+        match self
+            .phase_requests
+            .get_mut(usize::from(req.phase))
+            .and_then(Option::as_mut)
+        {
+            Some(w) => w.publish_as_is(req),
+            None => Ok(()),
         }
     }
 
@@ -1071,10 +1145,10 @@ impl Debug for LockstepClient {
 }
 
 impl LockstepClient {
-    /// Opens the client's reader of [`STEP_REQUEST`] and writer of [`STEP_DONE`] for
-    /// `service`, which runs in `phase`.
+    /// Opens the client's reader of its phase's request topic ([`STEP_REQUEST_BY_PHASE`])
+    /// and writer of [`STEP_DONE`] for `service`, which runs in `phase`.
     pub fn new(domain: &Domain, service: ServiceId, phase: u8) -> Result<Self, IpcError> {
-        let requests = domain.reader(STEP_REQUEST)?;
+        let requests = domain.reader(phase_topic(phase, service)?)?;
         let done = domain.writer(STEP_DONE)?;
         Ok(Self {
             requests,

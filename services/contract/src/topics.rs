@@ -91,7 +91,8 @@ pub const SERVICE_STATUS: Topic<ServiceStatus> = Topic::new(TopicSpec {
     max_subscribers: 8,
     deadline_ns: 0,
 });
-/// Lock-step runner → every service: run one phase of one step.
+/// Lock-step runner → recorder: every step request of every phase, as a log (published
+/// without waking anyone; the services wait on their phase's [`STEP_REQUEST_BY_PHASE`]).
 pub const STEP_REQUEST: Topic<StepRequest> = Topic::new(TopicSpec {
     name: "rig/lockstep/request",
     history: 0,
@@ -100,6 +101,34 @@ pub const STEP_REQUEST: Topic<StepRequest> = Topic::new(TopicSpec {
     max_subscribers: 16,
     deadline_ns: 0,
 });
+/// The most lock-step phases a run can have.
+pub const MAX_LOCKSTEP_PHASES: usize = 8;
+
+const fn phase_request(name: &'static str) -> Topic<StepRequest> {
+    Topic::new(TopicSpec {
+        name,
+        history: 0,
+        subscriber_buffer: 16,
+        max_publishers: 1,
+        max_subscribers: 4,
+        deadline_ns: 0,
+    })
+}
+
+/// Lock-step runner → the services of one phase: run this phase of one step. One topic per
+/// phase, so a request wakes only the services that run it (one topic for all woke all five
+/// services for every phase: 25 wake-ups a step instead of 5).
+pub const STEP_REQUEST_BY_PHASE: [Topic<StepRequest>; MAX_LOCKSTEP_PHASES] = [
+    phase_request("rig/lockstep/request/0"),
+    phase_request("rig/lockstep/request/1"),
+    phase_request("rig/lockstep/request/2"),
+    phase_request("rig/lockstep/request/3"),
+    phase_request("rig/lockstep/request/4"),
+    phase_request("rig/lockstep/request/5"),
+    phase_request("rig/lockstep/request/6"),
+    phase_request("rig/lockstep/request/7"),
+];
+
 /// Every service → lock-step runner: the phase is done; many publishers.
 pub const STEP_DONE: Topic<StepDone> = Topic::new(TopicSpec {
     name: "rig/lockstep/done",
@@ -151,7 +180,11 @@ mod tests {
 
     #[test]
     fn topic_names_are_unique_and_under_rig() {
-        let mut names: Vec<_> = ALL_TOPICS.iter().map(|t| t.name).collect();
+        let mut names: Vec<_> = ALL_TOPICS
+            .iter()
+            .chain(STEP_REQUEST_BY_PHASE.iter().map(|t| &t.spec))
+            .map(|t| t.name)
+            .collect();
         assert!(names.iter().all(|n| n.starts_with("rig/")));
         names.sort();
         let n = names.len();
