@@ -4,6 +4,7 @@
 //!
 //! * The run: scenario, preset, clock, bus, domain, versions, duration, when it was recorded.
 //! * The loss check ([`rig_recorder::Summary`]) and the messages per stream.
+//! * Times are seconds from the recording's first message's stamp.
 //! * The time series a researcher looks at first, from `rig/plant/state`: intents θ_H (the
 //!   scenario's simulated driver, evaluated at each sample's time; the rig measures no θ_H),
 //!   θ_A and θ_S; τ_T and τ_A; both agents' damping and stiffness (B̂_H, K̂_H as the plant
@@ -365,6 +366,14 @@ fn read_data(
         n += 1;
         if n.is_multiple_of(4096) {
             progress.at(r.record_offset());
+        }
+        if let Record::Message { values, .. } = &record
+            && d.t0_ns.is_none()
+            && let Some(rig_recorder::Value::U64(t)) = values.get(1)
+        {
+            // Every contract message's second field is its stamp's t_ns: the run's time
+            // axis starts at the first message's.
+            d.t0_ns = Some(*t);
         }
         match record {
             Record::Message { stream, values, .. } => match StreamId::from_id(stream) {
