@@ -11,6 +11,7 @@
 //! * [`mcap`](mod@mcap): MCAP with JSON schemas and JSON messages (Foxglove).
 //! * [`process`]: the `recorder` process that `rig up --record DIR` starts.
 
+pub mod candump;
 pub mod export;
 pub mod format;
 pub mod mcap;

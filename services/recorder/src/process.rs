@@ -29,7 +29,7 @@ use rig_contract::{
 };
 use rig_service::{CommonArgs, LockstepEvent, ServiceError, Shell, secs};
 
-use crate::format::{CanRecord, Counters, Header, RECORDING_FILE, StreamCount};
+use crate::format::{Counters, Header, RECORDING_FILE, StreamCount};
 use crate::streams::Recorded;
 use crate::writer::{RecordingWriter, WriteError};
 
@@ -199,13 +199,8 @@ impl Inputs {
         rx_ns: u64,
     ) -> Result<(), ServiceError> {
         for f in &self.frames {
-            let rec = CanRecord {
-                t_ns: f.timestamp_ns,
-                id: f.raw_id(),
-                extended: f.is_extended(),
-                error: f.is_error(),
-                data: f.data().to_vec(),
-            };
+            // Error frames keep their error class in `id`.
+            let rec = crate::candump::record_of(f);
             w.can(&rec, rx_ns).map_err(|e| write_error(shell, &e))?;
             self.can_received += 1;
         }
