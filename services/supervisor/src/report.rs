@@ -214,9 +214,9 @@ impl Sig {
             Sig::ThetaS => "θ_S",
             Sig::TauT => "τ_T",
             Sig::TauA => "τ_A",
-            Sig::BH => "B̂_H",
+            Sig::BH => "B_H est.",
             Sig::BA => "B_A",
-            Sig::KH => "K̂_H",
+            Sig::KH => "K_H est.",
             Sig::KA => "K_A",
             Sig::Duty => "duty",
             Sig::Lateral => "y",
@@ -264,12 +264,12 @@ const FIGURES: [Figure; 6] = [
     },
     Figure {
         file: "damping.png",
-        title: "Damping B̂_H (red, estimated driver) and B_A (blue, automation) [N·m·s/rad]",
+        title: "Damping B_H (red, the plant's estimate of the driver's) and B_A (blue, automation) [N·m·s/rad]",
         lines: &[(Sig::BH, RED), (Sig::BA, BLUE)],
     },
     Figure {
         file: "stiffness.png",
-        title: "Stiffness K̂_H (red, estimated driver) and K_A (blue, automation) [N·m/rad]",
+        title: "Stiffness K_H (red, the plant's estimate of the driver's) and K_A (blue, automation) [N·m/rad]",
         lines: &[(Sig::KH, RED), (Sig::KA, BLUE)],
     },
     Figure {
@@ -513,14 +513,8 @@ fn draw_figure(
         let (mut xr, yr) = at(t_end, hi);
         for (sig, c, _) in lines.iter().rev() {
             let label = sig.short();
-            texts.push((
-                label.into(),
-                xr - 8.0,
-                yr + 12.0,
-                Anchor::Right,
-                [c.0, c.1, c.2],
-            ));
-            xr -= 12.0 * label.chars().count() as f32 + 16.0;
+            texts.push((label.into(), xr, yr - 20.0, Anchor::Right, [c.0, c.1, c.2]));
+            xr -= 9.0 * label.chars().count() as f32 + 18.0;
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
