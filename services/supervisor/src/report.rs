@@ -920,3 +920,43 @@ pub fn report(args: &ReportArgs) -> Result<ExitCode, SupervisorError> {
         ExitCode::SUCCESS
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_formats_unix_time() {
+        assert_eq!(utc(0), "1970-01-01 00:00:00 UTC");
+        assert_eq!(
+            utc(1_700_000_000 * 1_000_000_000),
+            "2023-11-14 22:13:20 UTC"
+        );
+        assert_eq!(utc(951_782_400 * 1_000_000_000), "2000-02-29 00:00:00 UTC");
+    }
+
+    #[test]
+    fn series_keeps_at_most_one_min_max_bucket_per_n_samples_and_whole_run_stats() {
+        let mut s = Series::new(10);
+        for k in 0..10_005u64 {
+            let v = if k == 4321 { 7.0 } else { (k % 10) as f64 };
+            s.push(k as f64, if k == 99 { f64::NAN } else { v });
+        }
+        s.close();
+        assert_eq!(
+            s.pts.len(),
+            1001,
+            "1000 full buckets and the partial last one"
+        );
+        assert_eq!(s.n, 10_005);
+        assert_eq!(s.finite, 10_004);
+        assert_eq!((s.min, s.max), (0.0, 9.0));
+        assert_eq!(s.last, 4.0);
+        assert_eq!(s.pts[0], (0.0, 0.0, 9.0));
+        assert_eq!(s.pts[432], (4320.0, 0.0, 9.0));
+        assert_eq!(s.line().count(), 2 * 1001);
+        let mut z = Series::new(1);
+        z.push(0.0, 0.0);
+        assert!(z.all_zero());
+    }
+}
