@@ -24,6 +24,17 @@ pub struct SupervisorService {
     /// Lock-step: how long one phase may take before the run is declared stuck (and the
     /// supervisor looks for the service that died).
     pub lockstep_phase_timeout_s: f64,
+    /// Lock-step: run the supervisor and every service on the one CPU the supervisor starts
+    /// on. In lock-step exactly one process computes at any time, so this costs no
+    /// parallelism, and it saves the cross-CPU wake-up of every phase hand-over (on this
+    /// project's VM 37 µs against 4 µs on one CPU: `cargo bench -p rig-contract --bench
+    /// ipc_hop`), which dominates a step. Real-time runs are never pinned.
+    #[serde(default = "default_true")]
+    pub lockstep_one_cpu: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 impl Validate for SupervisorService {

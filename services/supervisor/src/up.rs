@@ -117,6 +117,26 @@ fn duration_arg(name: &'static str, v: f64) -> Result<Duration, SupervisorError>
     })
 }
 
+/// Pins this process (and so every child it starts afterwards) to the CPU it runs on now;
+/// returns that CPU. `host.supervisor.lockstep_one_cpu` says why.
+fn pin_to_current_cpu() -> Result<usize, String> {
+    // SAFETY: sched_getcpu has no preconditions.
+    let cpu = unsafe { libc::sched_getcpu() };
+    let cpu = usize::try_from(cpu).map_err(|_| std::io::Error::last_os_error().to_string())?;
+    // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET writes inside it for
+    // cpu < CPU_SETSIZE, which sched_getcpu's result is; sched_setaffinity reads
+    // size_of::<cpu_set_t>() bytes of it.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        return Err(std::io::Error::last_os_error().to_string());
+    }
+    Ok(cpu)
+}
+
 /// The services of a run, in phase order, with their lock-step phase.
 pub fn services_of(hardware: bool) -> Vec<Participant> {
     rig_runner::PHASES
@@ -521,6 +541,12 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
             what: "--hardware with --clock lock-step".into(),
             reason: "lock-step runs need the emulated hardware on the virtual bus".into(),
         });
+    }
+    if lockstep && resolved.config.host.supervisor.lockstep_one_cpu {
+        match pin_to_current_cpu() {
+            Ok(cpu) => tracing::info!("rig: lock-step run pinned to CPU {cpu}"),
+            Err(e) => tracing::warn!("rig: could not pin the lock-step run to one CPU: {e}"),
+        }
     }
     let plan = if lockstep {
         if duration.is_none() {
