@@ -39,6 +39,13 @@ pub struct SafetyService {
     pub bus_voltage_min_v: f64,
     /// Bus voltage above this: safety fault.
     pub bus_voltage_max_v: f64,
+    /// Sliding window of the babbling-node detector (frames per CAN id).
+    pub babble_window_s: f64,
+    /// Frames of one id within `babble_window_s` above this many times its nominal count
+    /// (window / the id's cycle in the protocol table, rounded up): a babbling node
+    /// (`babble-loop-id`, SAFETY, for the ids the loop depends on; `babble-other-id`,
+    /// warning, for the rest).
+    pub babble_rate_factor: f64,
 }
 
 impl Validate for SafetyService {
@@ -76,6 +83,8 @@ impl Validate for SafetyService {
         c.range("current_limit_a", self.current_limit_a, 1e-3, 1e4);
         c.range("bus_voltage_min_v", self.bus_voltage_min_v, 0.0, 1e3);
         c.range("bus_voltage_max_v", self.bus_voltage_max_v, 0.0, 1e3);
+        c.range("babble_window_s", self.babble_window_s, 1e-3, 10.0);
+        c.range("babble_rate_factor", self.babble_rate_factor, 1.5, 1e3);
         c.require(
             self.bus_voltage_min_v < self.bus_voltage_max_v,
             "bus_voltage_min_v",

@@ -114,6 +114,13 @@ fault_codes! {
     Reset = 20, "reset", Info;
     /// `motor-driver`: `rig reset` refused (detail: the code of a cause still active).
     ResetRefused = 21, "reset-refused", Info;
+    /// `sensors`: frames of one CAN id the 1 kHz loop depends on (SteeringState, MotorState,
+    /// MotorCommand, the e-stops) above `host.safety.babble_rate_factor` × its nominal rate
+    /// within `host.safety.babble_window_s` (detail: the id; value: frames in the window).
+    BabbleLoopId = 22, "babble-loop-id", Safety;
+    /// `sensors`: as [`FaultCode::BabbleLoopId`] for any other id (GripForce, heartbeats,
+    /// and ids not in the protocol table, counted together at the fastest stream's rate).
+    BabbleOtherId = 23, "babble-other-id", Warning;
 }
 
 /// A detected fault, or the end of one (`active = false`). Published on `rig/safety/fault`
@@ -334,6 +341,62 @@ impl RateWindow {
     }
 }
 
+/// Events (e.g. frames of one CAN id) within the last `cycles` whole cycles of simulated or
+/// monotonic time: a sliding window of per-cycle buckets, advanced by the events' own
+/// timestamps (an event stamped before the newest bucket counts in the newest bucket).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EventWindow {
+    buckets: Vec<u64>,
+    period_ns: u64,
+    head: Option<u64>,
+    sum: u64,
+}
+
+impl EventWindow {
+    /// A window of `cycles` cycles (at least 1) of `period_ns` (at least 1 ns).
+    pub fn new(cycles: usize, period_ns: u64) -> Self {
+        Self {
+            buckets: vec![0; cycles.max(1)],
+            period_ns: period_ns.max(1),
+            head: None,
+            sum: 0,
+        }
+    }
+
+    fn advance(&mut self, t_ns: u64) -> usize {
+        let len = self.buckets.len() as u64;
+        let cycle = t_ns / self.period_ns;
+        let head = match self.head {
+            None => cycle,
+            Some(h) if cycle <= h => h,
+            Some(h) => {
+                for c in (h + 1)..=(h + (cycle - h).min(len)) {
+                    let i = (c % len) as usize;
+                    self.sum -= self.buckets[i];
+                    self.buckets[i] = 0;
+                }
+                cycle
+            }
+        };
+        self.head = Some(head);
+        (head % len) as usize
+    }
+
+    /// One event at `t_ns`; returns the events in the window ending at its cycle.
+    pub fn record(&mut self, t_ns: u64) -> u64 {
+        let i = self.advance(t_ns);
+        self.buckets[i] = self.buckets[i].saturating_add(1);
+        self.sum = self.sum.saturating_add(1);
+        self.sum
+    }
+
+    /// The events in the window ending at the cycle of `t_ns`.
+    pub fn count_at(&mut self, t_ns: u64) -> u64 {
+        self.advance(t_ns);
+        self.sum
+    }
+}
+
 /// How many cycles in a row a condition has held.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Persistence(u64);
@@ -398,6 +461,19 @@ mod tests {
         assert_eq!(w.push_total(13), 3);
         assert_eq!(w.push_total(13), 1); // the +2 left the window
         assert_eq!(w.push_total(13), 0);
+    }
+
+    #[test]
+    fn event_window_slides_with_the_timestamps() {
+        let mut w = EventWindow::new(3, 10);
+        assert_eq!(w.record(0), 1);
+        assert_eq!(w.record(5), 2); // same cycle
+        assert_eq!(w.record(12), 3);
+        assert_eq!(w.count_at(29), 3); // cycles 0..=2
+        assert_eq!(w.count_at(30), 1); // cycle 0 left
+        assert_eq!(w.record(3), 2); // late: counts in the newest cycle
+        assert_eq!(w.count_at(1_000), 0); // a long gap clears everything
+        assert_eq!(w.record(u64::MAX), 1);
     }
 
     #[test]

@@ -244,6 +244,7 @@ impl InProcessRig {
         // Phase 1: sensors.
         for f in &self.frames {
             self.sensors.on_frame(f);
+            self.sensors_safety.on_frame(f);
         }
         let mut sample = self.sensors.sample(t);
         sample.stamp.seq = next(&mut self.seqs.sample);

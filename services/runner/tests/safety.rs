@@ -350,3 +350,80 @@ fn the_modulator_fallback_is_a_warning_not_a_latch() {
     assert_eq!(f.severity, Severity::Warning as u8);
     assert!(r.motor_driver().latched().is_none());
 }
+
+const MOTOR_COMMAND: u16 = 0x202;
+const HEARTBEAT_STEERING: u16 = 0x703;
+
+/// Adds `per_step` frames of `id` (zero payload of `dlc` bytes) to every step's frames
+/// from step `from` on: another node babbling, as the host's services see it.
+fn babble(r: &mut InProcessRig, id: u16, dlc: usize, per_step: usize, from: u64) {
+    r.set_frame_tap(Box::new(move |step, frames| {
+        if step >= from {
+            let t = frames.first().map_or(0, |f| f.timestamp_ns);
+            for _ in 0..per_step {
+                frames.push(
+                    CanFrame::standard(id, &[0; 8][..dlc])
+                        .unwrap()
+                        .with_timestamp(t),
+                );
+            }
+        }
+    }));
+}
+
+#[test]
+fn a_node_babbling_a_loop_id_latches_when_the_window_exceeds_three_times_its_rate() {
+    let mut r = rig("uncooperative-assistive", |_| {});
+    const FROM: u64 = 2_000;
+    const PER_STEP: u64 = 5; // 5 kHz of MotorCommand frames from another node
+    babble(&mut r, MOTOR_COMMAND, 4, PER_STEP as usize, FROM);
+    // The bound: 3 × (100 ms / 1 ms) = 300 MotorCommand frames per 100-cycle window. In
+    // lock-step the sensors see no MotorCommand of the host's own (it goes to the node), so
+    // the window holds 5 per babbled cycle: 300 / 5 = 60 cycles reach the bound, the 61st
+    // crosses it.
+    let s = &r.config().host.safety;
+    assert_eq!((s.babble_window_s, s.babble_rate_factor), (0.1, 3.0));
+    let bound = 300;
+    let cycles = bound / PER_STEP + 1;
+    run(&mut r, FROM);
+    let latched = run_until_latched(&mut r, 200);
+    let (at, f) = first(&r, FaultCode::BabbleLoopId).unwrap();
+    assert_eq!(f.source, ServiceId::Sensors as u8);
+    assert_eq!(f.severity, Severity::Safety as u8);
+    assert_eq!(f.detail, u64::from(MOTOR_COMMAND));
+    assert_eq!((f.value, f.limit), (bound as f64 + 1.0, bound as f64));
+    assert_eq!(at, FROM + cycles - 1, "detected in babbled cycle {cycles}");
+    assert_eq!(latched, at, "latched in the detecting step");
+    assert_output_zero_after_latch(&mut r, 20);
+    // Nothing else was wrong: no other SAFETY fault.
+    let others: Vec<_> = r
+        .faults()
+        .iter()
+        .filter(|(_, f)| f.is_safety_onset() && f.code != FaultCode::BabbleLoopId as u8)
+        .collect();
+    assert!(others.is_empty(), "{others:?}");
+    // While it babbles, a reset is refused.
+    r.safety_command(command(SafetyCommandCode::Reset));
+    r.step();
+    assert!(r.motor_driver().latched().is_some());
+}
+
+#[test]
+fn a_node_babbling_a_heartbeat_id_is_a_warning_in_the_cycle() {
+    let mut r = rig("uncooperative-assistive", |_| {});
+    const FROM: u64 = 2_000;
+    // Heartbeats are 10 Hz: 3 × 1 = 3 per 100 ms window; 4 in one cycle cross it (plus
+    // the node's own heartbeat, if it fell in the window).
+    babble(&mut r, HEARTBEAT_STEERING, 7, 4, FROM);
+    run(&mut r, FROM + 1);
+    let (at, f) = first(&r, FaultCode::BabbleOtherId).unwrap();
+    assert_eq!(at, FROM, "detected in the first babbled cycle");
+    assert_eq!(f.severity, Severity::Warning as u8);
+    assert_eq!(f.detail, u64::from(HEARTBEAT_STEERING));
+    assert_eq!(f.limit, 3.0);
+    run(&mut r, 100);
+    assert!(
+        r.motor_driver().latched().is_none(),
+        "a warning does not latch"
+    );
+}

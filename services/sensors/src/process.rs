@@ -53,7 +53,10 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
     if shell.lockstep() {
         shell.run_lockstep(PHASE, |ev| match ev {
             LockstepEvent::Step { t_ns, .. } => {
-                drain_bus(&shell, &mut bus, |f| sensors.on_frame(f))?;
+                drain_bus(&shell, &mut bus, |f| {
+                    sensors.on_frame(f);
+                    safety.on_frame(f);
+                })?;
                 let sample = sensors.sample(t_ns);
                 writer.publish(sample).map_err(|e| shell.ipc_error(e))?;
                 shell.stats().published(1);
@@ -79,6 +82,7 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
             let publish = match &frame {
                 Some(f) => {
                     sensors.on_frame(f);
+                    safety.on_frame(f);
                     !f.is_extended() && f.raw_id() == steering_id
                 }
                 None => true,

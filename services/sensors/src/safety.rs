@@ -5,10 +5,73 @@
 //! `e2e_window_s` (SteeringState: safety fault; GripForce: warning). A stream that never
 //! delivered is measured from the first sample. Faults are edge-triggered and collected
 //! until the shell publishes them ([`SensorsSafety::drain`]).
+//!
+//! Every frame the sensors read also goes through [`SensorsSafety::on_frame`] (the sensors
+//! see every frame on the bus, no filter): the babbling-node detector counts the data and
+//! remote frames of each id of the protocol table within `host.safety.babble_window_s`
+//! (ids not in the table together, at the fastest stream's rate) and raises
+//! `babble-loop-id` (SAFETY: SteeringState, MotorState, MotorCommand, the e-stops) or
+//! `babble-other-id` (warning) in the frame's cycle when the count exceeds
+//! `babble_rate_factor` × the id's nominal count; it ends when every id is back under its
+//! bound.
 
+use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
-use rig_contract::safety::{FaultTracker, RateWindow, cycles_of};
+use rig_contract::safety::{EventWindow, FaultTracker, RateWindow, cycles_of};
 use rig_contract::{Fault, FaultCode, SensorSample, ServiceId, StreamCounters};
+use rig_protocol::spec::{self, MessageKind};
+
+/// One id (or the pool of unknown ids) of the babbling-node detector.
+#[derive(Debug, Clone)]
+struct BabbleSlot {
+    /// The id (0xFFFF_FFFF for the pool of ids not in the protocol table).
+    id: u32,
+    code: FaultCode,
+    bound: u64,
+    window: EventWindow,
+    over: bool,
+}
+
+/// The pool slot's id in [`Fault::detail`] when no single id is known.
+const UNKNOWN_ID: u32 = u32::MAX;
+
+fn babble_slots(cfg: &RigConfig) -> Vec<BabbleSlot> {
+    let s = &cfg.host.safety;
+    let period_ns = ns(cfg.host.plant.period_s).max(1);
+    let cycles = cycles_of(s.babble_window_s, cfg.host.plant.period_s);
+    let window_us = cycles as f64 * period_ns as f64 * 1e-3;
+    let bound =
+        |cycle_us: u32| (s.babble_rate_factor * window_us / f64::from(cycle_us)).ceil() as u64;
+    let mut slots: Vec<BabbleSlot> = spec::MESSAGES
+        .iter()
+        .map(|m| BabbleSlot {
+            id: u32::from(m.id),
+            code: match m.kind {
+                MessageKind::SteeringState
+                | MessageKind::MotorState
+                | MessageKind::MotorCommand
+                | MessageKind::EStop(_) => FaultCode::BabbleLoopId,
+                MessageKind::GripForce | MessageKind::Heartbeat(_) => FaultCode::BabbleOtherId,
+            },
+            bound: bound(m.cycle_us),
+            window: EventWindow::new(cycles as usize, period_ns),
+            over: false,
+        })
+        .collect();
+    let fastest = spec::MESSAGES
+        .iter()
+        .map(|m| m.cycle_us)
+        .min()
+        .unwrap_or(spec::FAST_CYCLE_US);
+    slots.push(BabbleSlot {
+        id: UNKNOWN_ID,
+        code: FaultCode::BabbleOtherId,
+        bound: bound(fastest),
+        window: EventWindow::new(cycles as usize, period_ns),
+        over: false,
+    });
+    slots
+}
 
 /// The sensors' detectors.
 #[derive(Debug, Clone)]
@@ -20,6 +83,7 @@ pub struct SensorsSafety {
     steering_e2e: RateWindow,
     grip_e2e: RateWindow,
     first_ns: Option<u64>,
+    babble: Vec<BabbleSlot>,
     out: Vec<Fault>,
 }
 
@@ -52,6 +116,7 @@ impl SensorsSafety {
             steering_e2e: RateWindow::new(window),
             grip_e2e: RateWindow::new(window),
             first_ns: None,
+            babble: babble_slots(cfg),
             out: Vec::with_capacity(16),
         }
     }
@@ -62,9 +127,73 @@ impl SensorsSafety {
         }
     }
 
+    /// The babbling-node bound of an id (frames per window), for tests and the docs.
+    pub fn babble_bound(&self, id: u32) -> u64 {
+        let slot = self
+            .babble
+            .iter()
+            .position(|b| b.id == id)
+            .unwrap_or(self.babble.len() - 1);
+        self.babble[slot].bound
+    }
+
+    /// One frame read from the bus (any kind, any id), stamped with its receive time.
+    pub fn on_frame(&mut self, f: &CanFrame) {
+        if matches!(f.kind(), FrameKind::Data | FrameKind::Remote) {
+            self.count_frame(f);
+        }
+    }
+
+    fn count_frame(&mut self, f: &CanFrame) {
+        let id = f.raw_id();
+        let last = self.babble.len() - 1;
+        let i = if f.is_extended() {
+            last
+        } else {
+            self.babble[..last]
+                .iter()
+                .position(|b| b.id == id)
+                .unwrap_or(last)
+        };
+        let slot = &mut self.babble[i];
+        let n = slot.window.record(f.timestamp_ns);
+        if n > slot.bound && !slot.over {
+            slot.over = true;
+            let (code, bound) = (slot.code, slot.bound);
+            let fault = self.tracker.update(
+                code,
+                true,
+                f.timestamp_ns,
+                u64::from(id),
+                n as f64,
+                bound as f64,
+            );
+            self.push(fault);
+        }
+    }
+
+    /// Ends the babble faults of which no id is over its bound any more at `now`.
+    fn check_babble(&mut self, now: u64) {
+        let mut over = [false; 2];
+        for slot in &mut self.babble {
+            slot.over = slot.window.count_at(now) > slot.bound;
+            over[usize::from(slot.code == FaultCode::BabbleOtherId)] |= slot.over;
+        }
+        for (k, code) in [FaultCode::BabbleLoopId, FaultCode::BabbleOtherId]
+            .into_iter()
+            .enumerate()
+        {
+            if !over[k] && self.tracker.is_active(code) {
+                let f = self.tracker.update(code, false, now, 0, 0.0, 0.0);
+                self.push(f);
+            }
+        }
+    }
+
     /// Checks one sample (the one just published).
     pub fn check(&mut self, s: &SensorSample) {
         let now = s.stamp.t_ns;
+        self.check_babble(now);
         let first = *self.first_ns.get_or_insert(now);
         for (code, rx, timeout) in [
             (
