@@ -3,6 +3,36 @@
 
 use embedded_can::{ExtendedId, Id, StandardId};
 
+/// SocketCAN error classes and controller details (linux/can/error.h), as carried in
+/// [`FrameKind::Error`] and the error frame's payload.
+pub mod error_class {
+    /// `CAN_ERR_CRTL`: controller problems, details in data\[1\].
+    pub const CRTL: u32 = 0x0000_0004;
+    /// `CAN_ERR_BUSOFF`: the controller went bus-off.
+    pub const BUSOFF: u32 = 0x0000_0040;
+    /// `CAN_ERR_RESTARTED`: the controller restarted after bus-off.
+    pub const RESTARTED: u32 = 0x0000_0100;
+    /// `CAN_ERR_CRTL_RX_PASSIVE` (data\[1\]): the receive error counter reached error-passive.
+    pub const CRTL_RX_PASSIVE: u8 = 0x10;
+    /// `CAN_ERR_CRTL_TX_PASSIVE` (data\[1\]): the transmit error counter reached error-passive.
+    pub const CRTL_TX_PASSIVE: u8 = 0x20;
+    /// `CAN_ERR_CRTL_ACTIVE` (data\[1\]): the controller is back to error-active.
+    pub const CRTL_ACTIVE: u8 = 0x40;
+}
+
+/// What an error frame says about the controller's state (ISO 11898-1 fault confinement).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControllerState {
+    /// `CAN_ERR_BUSOFF`: the controller is bus-off (it neither sends nor acknowledges).
+    pub bus_off: bool,
+    /// `CAN_ERR_CRTL` with RX or TX passive: the controller is error-passive.
+    pub error_passive: bool,
+    /// `CAN_ERR_CRTL` with `CAN_ERR_CRTL_ACTIVE`: back to error-active.
+    pub error_active: bool,
+    /// `CAN_ERR_RESTARTED`: restarted after bus-off (error-active again).
+    pub restarted: bool,
+}
+
 /// What kind of frame this is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum FrameKind {
@@ -95,6 +125,25 @@ impl CanFrame {
     /// `true` for an error frame.
     pub fn is_error(&self) -> bool {
         matches!(self.kind, FrameKind::Error(_))
+    }
+
+    /// The controller state an error frame reports; `None` for data and remote frames.
+    pub fn controller_state(&self) -> Option<ControllerState> {
+        let FrameKind::Error(class) = self.kind else {
+            return None;
+        };
+        let crtl = if class & error_class::CRTL != 0 {
+            self.data[1]
+        } else {
+            0
+        };
+        Some(ControllerState {
+            bus_off: class & error_class::BUSOFF != 0,
+            error_passive: crtl & (error_class::CRTL_RX_PASSIVE | error_class::CRTL_TX_PASSIVE)
+                != 0,
+            error_active: crtl & error_class::CRTL_ACTIVE != 0,
+            restarted: class & error_class::RESTARTED != 0,
+        })
     }
 
     /// Data length code, 0..=8.
@@ -224,6 +273,38 @@ mod tests {
         assert_eq!(f.dlc(), 3);
         assert_eq!(f.data(), &[1, 2, 3]);
         assert_eq!(f.to_string(), "123#010203");
+    }
+
+    #[test]
+    fn error_frames_decode_the_controller_state() {
+        use error_class::*;
+        assert_eq!(
+            CanFrame::standard(0x40, &[0, 0x30])
+                .unwrap()
+                .controller_state(),
+            None
+        );
+        let s = CanFrame::error_frame(BUSOFF, [0; 8])
+            .controller_state()
+            .unwrap();
+        assert!(s.bus_off && !s.error_passive && !s.restarted);
+        let s = CanFrame::error_frame(CRTL, [0, CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0])
+            .controller_state()
+            .unwrap();
+        assert!(s.error_passive && !s.bus_off);
+        let s = CanFrame::error_frame(CRTL, [0, CRTL_RX_PASSIVE, 0, 0, 0, 0, 0, 0])
+            .controller_state()
+            .unwrap();
+        assert!(s.error_passive);
+        // data[1] means nothing without the CRTL class.
+        let s = CanFrame::error_frame(RESTARTED, [0, 0x30, 0, 0, 0, 0, 0, 0])
+            .controller_state()
+            .unwrap();
+        assert!(s.restarted && !s.error_passive);
+        let s = CanFrame::error_frame(CRTL, [0, CRTL_ACTIVE, 0, 0, 0, 0, 0, 0])
+            .controller_state()
+            .unwrap();
+        assert!(s.error_active && !s.error_passive);
     }
 
     #[test]

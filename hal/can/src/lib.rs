@@ -17,4 +17,4 @@ pub mod vbus;
 pub use any::{AnyBus, AnyBusError};
 pub use bus::{BusError, BusErrorKind, BusStats, CanBus};
 pub use clock::{Clock, MonotonicClock, SimClock, Tick, Ticker, monotonic_ns, sleep_until_ns};
-pub use frame::{CanFrame, FrameKind};
+pub use frame::{CanFrame, ControllerState, FrameKind, error_class};

@@ -22,9 +22,9 @@ use std::time::{Duration, Instant};
 pub use socketcan::CanFilter;
 
 /// `CAN_ERR_BUSOFF` (linux/can/error.h): the controller went bus-off.
-pub const CAN_ERR_BUSOFF: u32 = 0x0000_0040;
+pub const CAN_ERR_BUSOFF: u32 = crate::error_class::BUSOFF;
 /// `CAN_ERR_RESTARTED` (linux/can/error.h): the controller restarted after bus-off.
-pub const CAN_ERR_RESTARTED: u32 = 0x0000_0100;
+pub const CAN_ERR_RESTARTED: u32 = crate::error_class::RESTARTED;
 /// Every error class (`CAN_ERR_MASK`).
 pub const CAN_ERR_MASK: u32 = 0x1FFF_FFFF;
 

@@ -121,6 +121,12 @@ fault_codes! {
     /// `sensors`: as [`FaultCode::BabbleLoopId`] for any other id (GripForce, heartbeats,
     /// and ids not in the protocol table, counted together at the fastest stream's rate).
     BabbleOtherId = 23, "babble-other-id", Warning;
+    /// `sensors`: a SocketCAN error frame says the controller is bus-off (`CAN_ERR_BUSOFF`;
+    /// detail: the class bits); ends with `CAN_ERR_RESTARTED`.
+    BusOff = 24, "bus-off", Safety;
+    /// `sensors`: the controller is error-passive (`CAN_ERR_CRTL`, RX or TX passive;
+    /// detail: class bits << 8 | data\[1\]); ends back at error-active or with a restart.
+    ErrorPassive = 25, "error-passive", Warning;
 }
 
 /// A detected fault, or the end of one (`active = false`). Published on `rig/safety/fault`

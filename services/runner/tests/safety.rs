@@ -427,3 +427,73 @@ fn a_node_babbling_a_heartbeat_id_is_a_warning_in_the_cycle() {
         "a warning does not latch"
     );
 }
+
+fn error_frame(r: &InProcessRig, class: u32, crtl: u8) -> CanFrame {
+    CanFrame::error_frame(class, [0, crtl, 0, 0, 0, 0, 0, 0]).with_timestamp(r.time_ns())
+}
+
+#[test]
+fn a_bus_off_error_frame_latches_in_the_cycle_and_reset_waits_for_the_restart() {
+    use rig_can::error_class::{BUSOFF, RESTARTED};
+    let mut r = rig("uncooperative-assistive", |_| {});
+    run(&mut r, 2_000);
+    r.inject_frame(error_frame(&r, BUSOFF, 0));
+    let latched = run_until_latched(&mut r, 1);
+    assert_eq!(latched, 2_000);
+    let (at, f) = first(&r, FaultCode::BusOff).unwrap();
+    assert_eq!((at, f.source), (2_000, ServiceId::Sensors as u8));
+    assert_eq!(f.severity, Severity::Safety as u8);
+    assert_eq!(f.detail, u64::from(BUSOFF));
+    assert_output_zero_after_latch(&mut r, 20);
+    // Still bus-off: the reset is refused.
+    r.safety_command(command(SafetyCommandCode::Reset));
+    r.step();
+    assert!(r.motor_driver().latched().is_some());
+    assert!(first(&r, FaultCode::ResetRefused).is_some());
+    // The controller restarts: the fault ends, and a reset is accepted.
+    r.inject_frame(error_frame(&r, RESTARTED, 0));
+    r.step();
+    assert!(
+        r.faults()
+            .iter()
+            .any(|(_, f)| f.code == FaultCode::BusOff as u8 && !f.active),
+        "bus-off ended"
+    );
+    r.safety_command(command(SafetyCommandCode::Reset));
+    r.step();
+    assert!(r.motor_driver().latched().is_none(), "{:?}", r.faults());
+}
+
+#[test]
+fn an_error_passive_controller_is_a_warning_until_error_active() {
+    use rig_can::error_class::{CRTL, CRTL_ACTIVE, CRTL_RX_PASSIVE, CRTL_TX_PASSIVE};
+    let mut r = rig("uncooperative-assistive", |_| {});
+    run(&mut r, 1_000);
+    r.inject_frame(error_frame(&r, CRTL, CRTL_TX_PASSIVE));
+    r.step();
+    let (at, f) = first(&r, FaultCode::ErrorPassive).unwrap();
+    assert_eq!((at, f.source), (1_000, ServiceId::Sensors as u8));
+    assert_eq!(f.severity, Severity::Warning as u8);
+    assert_eq!(
+        f.detail,
+        (u64::from(CRTL) << 8) | u64::from(CRTL_TX_PASSIVE)
+    );
+    // RX passive as well: still one active fault, no new onset.
+    r.inject_frame(error_frame(&r, CRTL, CRTL_RX_PASSIVE));
+    run(&mut r, 100);
+    let onsets = |r: &InProcessRig, active: bool| {
+        r.faults()
+            .iter()
+            .filter(|(_, f)| f.code == FaultCode::ErrorPassive as u8 && f.active == active)
+            .count()
+    };
+    assert_eq!(onsets(&r, true), 1);
+    assert!(
+        r.motor_driver().latched().is_none(),
+        "a warning does not latch"
+    );
+    r.inject_frame(error_frame(&r, CRTL, CRTL_ACTIVE));
+    r.step();
+    assert_eq!(onsets(&r, false), 1, "ended at error-active");
+    assert!(r.motor_driver().latched().is_none());
+}

@@ -13,7 +13,9 @@
 //! `babble-loop-id` (SAFETY: SteeringState, MotorState, MotorCommand, the e-stops) or
 //! `babble-other-id` (warning) in the frame's cycle when the count exceeds
 //! `babble_rate_factor` × the id's nominal count; it ends when every id is back under its
-//! bound.
+//! bound. Error frames (SocketCAN's, or injected on the virtual bus) are decoded
+//! ([`CanFrame::controller_state`]): bus-off raises `bus-off` (SAFETY) until a restart,
+//! error-passive raises `error-passive` (warning) until error-active or a restart.
 
 use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
@@ -139,8 +141,43 @@ impl SensorsSafety {
 
     /// One frame read from the bus (any kind, any id), stamped with its receive time.
     pub fn on_frame(&mut self, f: &CanFrame) {
-        if matches!(f.kind(), FrameKind::Data | FrameKind::Remote) {
-            self.count_frame(f);
+        match f.kind() {
+            FrameKind::Data | FrameKind::Remote => self.count_frame(f),
+            FrameKind::Error(class) => self.on_error_frame(f, class),
+        }
+    }
+
+    fn on_error_frame(&mut self, f: &CanFrame, class: u32) {
+        let Some(s) = f.controller_state() else {
+            return;
+        };
+        let t = f.timestamp_ns;
+        let detail_passive = (u64::from(class) << 8) | u64::from(f.raw_data()[1]);
+        // A restart (or back to error-active) ends the state; a frame saying both ends it
+        // first, then starts it again.
+        if s.restarted {
+            let e = self
+                .tracker
+                .update(FaultCode::BusOff, false, t, u64::from(class), 0.0, 0.0);
+            self.push(e);
+        }
+        if s.restarted || s.error_active {
+            let e =
+                self.tracker
+                    .update(FaultCode::ErrorPassive, false, t, detail_passive, 0.0, 0.0);
+            self.push(e);
+        }
+        if s.bus_off {
+            let e = self
+                .tracker
+                .update(FaultCode::BusOff, true, t, u64::from(class), 0.0, 0.0);
+            self.push(e);
+        }
+        if s.error_passive {
+            let e = self
+                .tracker
+                .update(FaultCode::ErrorPassive, true, t, detail_passive, 0.0, 0.0);
+            self.push(e);
         }
     }
 
