@@ -191,6 +191,8 @@ const STEERING_E2E: u8 = 3;
 const MOTOR_STATE_TIMEOUT: u8 = 6;
 const ESTOP: u8 = 15;
 const LATCHED: u8 = 19;
+const BABBLE_LOOP_ID: u8 = 22;
+const BABBLE_OTHER_ID: u8 = 23;
 const SENSORS: u8 = 1;
 const MOTOR_DRIVER: u8 = 2;
 
@@ -268,6 +270,38 @@ fn a_node_babbling_an_estop_id_latches_in_the_cycle() {
     );
     assert_eq!(r.onset(LATCHED).unwrap().0, t);
     assert_motor_off_from(&r, t);
+    assert_complete_and_equal_until(&r, 500 * MS);
+}
+
+#[test]
+fn a_node_babbling_a_heartbeat_id_is_a_babble_warning_within_two_cycles() {
+    let r = run(
+        "babble-hb",
+        "",
+        "[[faults]]\nname = \"steering-babbles-heartbeats\"\nkind = \"babble\"\nnode = \"steering\"\nframe_id = 0x703\nrate_hz = 5000.0\nfrom_s = 0.5\nuntil_s = 0.6\n",
+    );
+    assert!(r.out.status.success());
+    // A bound of 3 per 100 ms window. The babble's first step carries 1 frame (the injector
+    // accumulates rate × step from from_s), then 5 per step: the node's own heartbeat of
+    // 0.403 s, the babbled frame of 0.500 s and the first two of 0.501 s make 4 > 3, so
+    // it is detected in the second babbled step (the fault's stamp is the frame's); a
+    // warning, no latch.
+    let (t, src) = r.onset(BABBLE_OTHER_ID).expect("babble-other-id");
+    assert_eq!(src, SENSORS);
+    assert_eq!(t, 501 * MS);
+    assert!(r.onset(LATCHED).is_none(), "{:?}", r.faults());
+    assert!(r.onset(BABBLE_LOOP_ID).is_none());
+    // It ends once the window (100 ms) no longer holds more than 3 frames of the id.
+    let ended = r
+        .faults()
+        .into_iter()
+        .find(|f| f.2 == BABBLE_OTHER_ID && !f.3)
+        .expect("babble-other-id ended");
+    assert!(
+        ended.0 > 600 * MS && ended.0 <= 701 * MS,
+        "ended at {} ns",
+        ended.0
+    );
     assert_complete_and_equal_until(&r, 500 * MS);
 }
 
