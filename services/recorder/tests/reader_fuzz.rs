@@ -53,6 +53,7 @@ fn valid_head() -> &'static [u8] {
         let end = w.bytes() as usize;
         w.finish(&Counters::default()).unwrap();
         let bytes = std::fs::read(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
         bytes[..end].to_vec()
     })
 }
