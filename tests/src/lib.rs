@@ -59,6 +59,43 @@ pub fn shm_files(domain: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// Runs the `rig` command with `args` to its end, printing its stdout and stderr.
+pub fn run_rig(args: &[&str]) -> std::process::Output {
+    let out = Command::new(bin_path("rig"))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run rig {}: {e}", args.join(" ")));
+    println!(
+        "rig {}:\n{}{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// `rig up` of the default scenario in lock-step for `seconds` on `domain`, recorded into
+/// `dir` (`--record`); panics if it fails. Returns its output.
+pub fn record_lockstep_run(domain: &TestDomain, seconds: &str, dir: &Path) -> std::process::Output {
+    let dir = dir.to_string_lossy();
+    let out = run_rig(&[
+        "up",
+        "--domain",
+        domain.name(),
+        "--clock",
+        "lock-step",
+        "--duration",
+        seconds,
+        "--record",
+        &dir,
+        "--no-socketcand",
+        "--status-every",
+        "0",
+    ]);
+    assert!(out.status.success(), "rig up --record {dir} failed");
+    out
+}
+
 /// Path of a binary of this workspace, built by `cargo test --workspace`.
 pub fn bin_path(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap_or_default();

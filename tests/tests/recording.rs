@@ -6,23 +6,13 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use rig_tests::{TestDomain, bin_path, python, workspace_root};
+use rig_tests::{TestDomain, python, workspace_root};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::{Command, Output};
 
 fn rig(args: &[&str]) -> Output {
-    let out = Command::new(bin_path("rig"))
-        .args(args)
-        .output()
-        .expect("run rig");
-    println!(
-        "rig {}:\n{}{}",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
+    rig_tests::run_rig(args)
 }
 
 fn stdout(o: &Output) -> String {
@@ -67,21 +57,7 @@ fn a_lock_step_recording_is_lossless_exports_replays_and_decodes_with_cantools()
     let _ = std::fs::remove_dir_all(&root);
     let run = root.join("run");
     let sim = root.join("sim");
-    let up = rig(&[
-        "up",
-        "--domain",
-        domain.name(),
-        "--clock",
-        "lock-step",
-        "--duration",
-        "1",
-        "--record",
-        run.to_str().unwrap(),
-        "--no-socketcand",
-        "--status-every",
-        "0",
-    ]);
-    assert!(up.status.success());
+    let up = rig_tests::record_lockstep_run(&domain, "1", &run);
     let text = stdout(&up);
     assert!(
         text.contains("complete: no sample or frame lost"),

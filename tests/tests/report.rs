@@ -7,21 +7,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rig_recorder::{Record, RecordingReader, StreamId, Summary};
-use rig_tests::{TestDomain, bin_path};
-use std::process::{Command, Output};
+use rig_tests::TestDomain;
+use std::process::Output;
 
 fn rig(args: &[&str]) -> Output {
-    let out = Command::new(bin_path("rig"))
-        .args(args)
-        .output()
-        .expect("run rig");
-    println!(
-        "rig {}:\n{}{}",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
+    rig_tests::run_rig(args)
 }
 
 fn messages(s: &Summary, id: StreamId) -> u64 {
@@ -38,21 +28,7 @@ fn rig_report_writes_markdown_and_figures_with_the_recording_s_numbers_and_mcap_
     let root = std::env::temp_dir().join(format!("rig-report-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let run = root.join("run");
-    let up = rig(&[
-        "up",
-        "--domain",
-        domain.name(),
-        "--clock",
-        "lock-step",
-        "--duration",
-        "1",
-        "--record",
-        run.to_str().unwrap(),
-        "--no-socketcand",
-        "--status-every",
-        "0",
-    ]);
-    assert!(up.status.success());
+    rig_tests::record_lockstep_run(&domain, "1", &run);
 
     let rec = run.join("run.rigrec");
     let (header, summary) = Summary::of_file(&rec).unwrap();
