@@ -77,17 +77,9 @@ impl Io {
             .publish(out.status)
             .map_err(|e| shell.ipc_error(e))?;
         shell.stats().published(1);
-        let mut result = Ok(());
-        let faults = &mut self.faults_out;
-        driver.drain_faults(|f| {
-            if result.is_ok() {
-                result = faults
-                    .publish(f)
-                    .map(|_| ())
-                    .map_err(|e| shell.ipc_error(e));
-            }
-        });
-        result
+        rig_service::publish_drained(shell, &mut self.faults_out, |sink| {
+            driver.drain_faults(sink)
+        })
     }
 
     /// Commands the bridge off: a Disabled request, then a frame.

@@ -99,17 +99,7 @@ impl Io {
 
     /// Publishes the faults the loop raised or ended this cycle.
     fn publish_faults(&mut self, shell: &Shell, plant: &mut PlantLoop) -> Result<(), ServiceError> {
-        let mut result = Ok(());
-        let faults = &mut self.faults;
-        plant.drain_faults(|f| {
-            if result.is_ok() {
-                result = faults
-                    .publish(f)
-                    .map(|_| ())
-                    .map_err(|e| shell.ipc_error(e));
-            }
-        });
-        result
+        rig_service::publish_drained(shell, &mut self.faults, |sink| plant.drain_faults(sink))
     }
 
     fn publish_timing(&mut self, shell: &Shell, plant: &PlantLoop) -> Result<(), ServiceError> {

@@ -30,16 +30,7 @@ fn publish_faults(
     sample: &rig_contract::SensorSample,
 ) -> Result<(), ServiceError> {
     safety.check(sample);
-    let mut result = Ok(());
-    safety.drain(|f| {
-        if result.is_ok() {
-            result = faults
-                .publish(f)
-                .map(|_| ())
-                .map_err(|e| shell.ipc_error(e));
-        }
-    });
-    result
+    rig_service::publish_drained(shell, faults, |sink| safety.drain(sink))
 }
 
 /// Runs the service until SIGINT/SIGTERM (real time) or the end of the lock-step run.

@@ -832,6 +832,25 @@ pub fn send_frame(
     }
 }
 
+/// Publishes on `writer` every message `drain` hands out (a step function's drained faults);
+/// after the first failure the rest are dropped and the failure is returned.
+pub fn publish_drained<T: Stamped>(
+    shell: &Shell,
+    writer: &mut Writer<T>,
+    drain: impl FnOnce(&mut dyn FnMut(T)),
+) -> Result<(), ServiceError> {
+    let mut result = Ok(());
+    drain(&mut |msg| {
+        if result.is_ok() {
+            result = writer
+                .publish(msg)
+                .map(|_| ())
+                .map_err(|e| shell.ipc_error(e));
+        }
+    });
+    result
+}
+
 /// Receives every frame waiting on the bus, handing each to `f`; returns how many.
 pub fn drain_bus(
     shell: &Shell,
