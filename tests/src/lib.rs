@@ -5,46 +5,9 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-static NEXT: AtomicU32 = AtomicU32::new(0);
-
-/// A fresh domain name for one test: `t<pid hex>-<n hex>-<tag>`, cut to
-/// [`rig_config::MAX_DOMAIN_LEN`] chars of `[a-z0-9_-]` (pid and counter keep it unique).
-/// Dropping it removes the domain's files from /dev/shm.
-#[derive(Debug)]
-pub struct TestDomain {
-    name: String,
-}
-
-impl TestDomain {
-    /// A domain no other test (in this or another process) uses.
-    pub fn new(tag: &str) -> Self {
-        let n = NEXT.fetch_add(1, Ordering::Relaxed);
-        let tag: String = tag
-            .chars()
-            .map(|c| c.to_ascii_lowercase())
-            .filter(|c| c.is_ascii_alphanumeric() || *c == '-')
-            .collect();
-        let mut name = format!("t{:x}-{n:x}-{tag}", std::process::id());
-        name.truncate(rig_config::MAX_DOMAIN_LEN);
-        Self { name }
-    }
-
-    /// The domain's name.
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-}
-
-impl Drop for TestDomain {
-    fn drop(&mut self) {
-        if let Err(e) = rig_can::vbus::remove_domain_files(&self.name) {
-            eprintln!("cleaning domain {}: {e}", self.name);
-        }
-    }
-}
+pub use rig_testkit::TestDomain;
 
 /// The /dev/shm entries of a domain (iceoryx2 names them `rig.<domain>.…`).
 pub fn shm_files(domain: &str) -> Vec<String> {

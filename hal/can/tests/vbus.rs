@@ -6,47 +6,19 @@
 
 use std::io::BufRead;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use rig_can::vbus::{
     BabbleConfig, Babbler, BusFaults, FaultConfig, VbusError, VbusOptions, VirtualBus,
-    cleanup_domain, domain_root, remove_domain_files,
+    cleanup_domain,
 };
 use rig_can::{BusError, BusErrorKind, CanBus, CanFrame, SimClock};
-use rig_testkit::Kid;
+use rig_testkit::{Kid, TestDomain};
 
 // ---------------------------------------------------------------- helpers
 
-static COUNTER: AtomicU32 = AtomicU32::new(0);
-
-/// A unique domain for one test; `finish` checks that nothing is left in /dev/shm.
-struct Domain(String);
-
-impl Domain {
-    fn new(tag: &str) -> Self {
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let mut s = format!("t{:x}-{n:x}-{tag}", std::process::id());
-        s.truncate(rig_config::MAX_DOMAIN_LEN);
-        Domain(s)
-    }
-    fn name(&self) -> &str {
-        &self.0
-    }
-    /// All endpoints of the domain must be dropped before.
-    fn finish(self) {
-        let r = remove_domain_files(&self.0).unwrap();
-        assert_eq!(r.alive_nodes, 0, "{r:?}");
-        assert!(r.remaining_shm_files.is_empty(), "left in /dev/shm: {r:?}");
-        assert!(!domain_root(&self.0).exists(), "root dir left");
-    }
-}
-
-impl Drop for Domain {
-    fn drop(&mut self) {
-        let _ = remove_domain_files(&self.0);
-    }
-}
+type Domain = TestDomain;
 
 fn open(d: &Domain, bus: &str) -> VirtualBus {
     VirtualBus::open(d.name(), bus, VbusOptions::default()).unwrap()

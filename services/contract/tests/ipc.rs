@@ -4,51 +4,22 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::BufRead;
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
-use rig_can::vbus::{domain_root, remove_domain_files};
 use rig_contract::ipc::{
     Domain, FdWaitable, IpcError, LockstepClient, LockstepRunner, Reader, Stamped, Waitable,
     Writer, wait_any,
 };
 use rig_contract::*;
-use rig_testkit::Kid;
+use rig_testkit::{Kid, TestDomain};
 
 // ---------------------------------------------------------------- helpers
 
-static COUNTER: AtomicU32 = AtomicU32::new(0);
-
-/// A unique domain for one test; `finish` checks that nothing is left behind.
-struct TestDomain(String);
-
-impl TestDomain {
-    fn new(tag: &str) -> Self {
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let mut s = format!("t{:x}-{n:x}-{tag}", std::process::id());
-        s.truncate(rig_config::MAX_DOMAIN_LEN);
-        TestDomain(s)
-    }
-    fn name(&self) -> &str {
-        &self.0
-    }
-    fn open(&self, node: &str) -> Domain {
-        Domain::open(&self.0, node).unwrap()
-    }
-    /// Every node of the domain must be dropped before.
-    fn finish(self) {
-        let r = remove_domain_files(&self.0).unwrap();
-        assert_eq!(r.alive_nodes, 0, "{r:?}");
-        assert!(r.remaining_shm_files.is_empty(), "left in /dev/shm: {r:?}");
-        assert!(!domain_root(&self.0).exists(), "root dir left");
-    }
-}
-
-impl Drop for TestDomain {
-    fn drop(&mut self) {
-        let _ = remove_domain_files(&self.0);
-    }
+/// Opens a node of `td`.
+fn node(td: &TestDomain, name: &str) -> Domain {
+    Domain::open(td.name(), name).unwrap()
 }
 
 /// Deterministic, distinct content per type and index (every field that matters set,
@@ -414,7 +385,7 @@ fn check_received<T: Gen>(r: &mut Reader<T>, got: &mut u64) -> bool {
 fn every_message_type_crosses_processes() {
     let td = TestDomain::new("alltypes");
     {
-        let d = td.open("parent");
+        let d = node(&td, "parent");
         let mut r1 = d.reader(SENSOR_SAMPLE).unwrap();
         let mut r2 = d.reader(MOTOR_REQUEST).unwrap();
         let mut r3 = d.reader(MOTOR_STATUS).unwrap();
@@ -464,7 +435,7 @@ fn every_message_type_crosses_processes() {
 fn writer_sets_sequence_numbers() {
     let td = TestDomain::new("seq");
     {
-        let d = td.open("seq");
+        let d = node(&td, "seq");
         let mut r = d.reader(MOTOR_REQUEST).unwrap();
         let mut w = d.writer(MOTOR_REQUEST).unwrap();
         for i in 0..5u64 {
@@ -495,7 +466,7 @@ fn writer_sets_sequence_numbers() {
 fn exact_loss_when_reader_falls_behind() {
     let td = TestDomain::new("loss");
     {
-        let d = td.open("loss");
+        let d = node(&td, "loss");
         let mut r = d.reader(RIG_STATE).unwrap();
         let mut w = d.writer(RIG_STATE).unwrap();
         let buffer = RIG_STATE.spec.subscriber_buffer as u64;
@@ -529,7 +500,7 @@ fn exact_loss_when_reader_falls_behind() {
 fn several_writers_on_one_topic_count_no_false_loss() {
     let td = TestDomain::new("multi");
     {
-        let d = td.open("multi");
+        let d = node(&td, "multi");
         let mut r = d.reader(SERVICE_STATUS).unwrap();
         let mut a = d.writer(SERVICE_STATUS).unwrap();
         let mut b = d.writer(SERVICE_STATUS).unwrap();
@@ -553,7 +524,7 @@ fn several_writers_on_one_topic_count_no_false_loss() {
 fn second_writer_of_a_single_writer_topic_is_refused() {
     let td = TestDomain::new("maxpub");
     {
-        let d = td.open("maxpub");
+        let d = node(&td, "maxpub");
         let _w = d.writer(RIG_STATE).unwrap();
         let e = d.writer(RIG_STATE).unwrap_err();
         assert!(matches!(e, IpcError::Open { topic, .. } if topic == RIG_STATE.spec.name));
@@ -580,7 +551,7 @@ fn thread_cpu() -> Duration {
 fn wait_wakes_on_publish_and_times_out_without_spinning() {
     let td = TestDomain::new("wait");
     {
-        let d = td.open("wait");
+        let d = node(&td, "wait");
         let mut r = d.reader(RIG_STATE).unwrap();
         let w = d.writer(RIG_STATE).unwrap();
         // Timeouts: only lower bounds (the VM stalls).
@@ -624,7 +595,7 @@ fn wait_wakes_on_publish_and_times_out_without_spinning() {
 fn wait_any_over_readers_and_a_plain_fd() {
     let td = TestDomain::new("waitany");
     {
-        let d = td.open("waitany");
+        let d = node(&td, "waitany");
         let ra = d.reader(SENSOR_SAMPLE).unwrap();
         let rb = d.reader(IMPEDANCE).unwrap();
         let mut wb = d.writer(IMPEDANCE).unwrap();
@@ -662,7 +633,7 @@ fn wait_any_over_readers_and_a_plain_fd() {
 fn two_domains_with_the_same_topic_never_see_each_other() {
     let (ta, tb) = (TestDomain::new("isoa"), TestDomain::new("isob"));
     {
-        let (da, db) = (ta.open("a"), tb.open("b"));
+        let (da, db) = (node(&ta, "a"), node(&tb, "b"));
         // One writer per topic and domain: both exist, so the services are distinct.
         let mut ra = da.reader(RIG_STATE).unwrap();
         let mut rb = db.reader(RIG_STATE).unwrap();
@@ -696,7 +667,7 @@ fn two_domains_with_the_same_topic_never_see_each_other() {
 fn silent_writer_is_reported_after_the_deadline() {
     let td = TestDomain::new("deadline");
     {
-        let d = td.open("deadline");
+        let d = node(&td, "deadline");
         let mut r = d.reader(RIG_STATE).unwrap();
         let mut w = d.writer(RIG_STATE).unwrap();
         let deadline = RIG_STATE.spec.deadline_ns;
@@ -724,7 +695,7 @@ fn dead_writer_process_is_listed_dead_then_cleaned_up() {
     let td = TestDomain::new("dead");
     {
         // Opened before the child dies, so its creation does not clean up the dead node.
-        let d = td.open("observer");
+        let d = node(&td, "observer");
         let mut r = d.reader(RIG_STATE).unwrap();
         let mut kid = kid("dead-writer", td.name(), &[]);
         let pid: i32 = kid
@@ -764,7 +735,7 @@ fn lockstep_three_phases_across_processes() {
     let td = TestDomain::new("lockstep");
     const STEPS: u64 = 1000;
     {
-        let d = td.open("runner");
+        let d = node(&td, "runner");
         let participants = [
             (ServiceId::Sensors, 0),
             (ServiceId::Plant, 1),
@@ -837,7 +808,7 @@ fn lockstep_three_phases_across_processes() {
 fn lockstep_timeout_names_the_missing_participant() {
     let td = TestDomain::new("lstimeout");
     {
-        let d = td.open("runner");
+        let d = node(&td, "runner");
         let mut runner =
             LockstepRunner::new(&d, &[(ServiceId::Sensors, 0), (ServiceId::Supervisor, 0)])
                 .unwrap();

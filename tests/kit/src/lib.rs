@@ -1,6 +1,10 @@
-//! Test support for the crates' own cross-process tests: [`Kid`], a child process that is the
-//! running test binary itself, re-run with only one test (the "child" test, which reads its
-//! role from the environment), talking line by line over its stdin and stdout.
+//! Test support shared by the workspace's tests:
+//! * [`TestDomain`]: a rig domain no other test (in this or another process) uses, whose
+//!   files are removed from /dev/shm when it is dropped, and [`TestDomain::finish`], which
+//!   checks that nothing was left behind;
+//! * [`Kid`]: a child process that is the running test binary itself, re-run with only one
+//!   test (the "child" test, which reads its role from the environment), talking line by
+//!   line over its stdin and stdout.
 //!
 //! Test code: a broken child is a failed test, so this panics where a test would.
 
@@ -9,8 +13,60 @@
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::mpsc;
 use std::time::Duration;
+
+static NEXT_DOMAIN: AtomicU32 = AtomicU32::new(0);
+
+/// A fresh domain for one test: `t<pid hex>-<n hex>-<tag>`, cut to
+/// [`rig_config::MAX_DOMAIN_LEN`] characters of `[a-z0-9_-]` (pid and counter keep it
+/// unique). Dropping it removes the domain's files.
+#[derive(Debug)]
+pub struct TestDomain {
+    name: String,
+}
+
+impl TestDomain {
+    /// A domain no other test uses; `tag` (lower-cased, `[a-z0-9-]` kept) names it.
+    pub fn new(tag: &str) -> Self {
+        let n = NEXT_DOMAIN.fetch_add(1, Ordering::Relaxed);
+        let tag: String = tag
+            .chars()
+            .map(|c| c.to_ascii_lowercase())
+            .filter(|c| c.is_ascii_alphanumeric() || *c == '-')
+            .collect();
+        let mut name = format!("t{:x}-{n:x}-{tag}", std::process::id());
+        name.truncate(rig_config::MAX_DOMAIN_LEN);
+        Self { name }
+    }
+
+    /// The domain's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Removes the domain's files and checks that nothing of it was alive or left: no node,
+    /// no /dev/shm file, no root directory. Every endpoint must have been dropped before.
+    pub fn finish(self) {
+        let r = rig_can::vbus::remove_domain_files(&self.name).unwrap();
+        assert_eq!(r.alive_nodes, 0, "{r:?}");
+        assert!(r.remaining_shm_files.is_empty(), "left in /dev/shm: {r:?}");
+        assert!(
+            !rig_can::vbus::domain_root(&self.name).exists(),
+            "root dir of {} left",
+            self.name
+        );
+    }
+}
+
+impl Drop for TestDomain {
+    fn drop(&mut self) {
+        if let Err(e) = rig_can::vbus::remove_domain_files(&self.name) {
+            eprintln!("cleaning domain {}: {e}", self.name);
+        }
+    }
+}
 
 /// How long [`Kid::expect`] waits for a line: it bounds a hang, it is not a timing assertion.
 pub const LINE_TIMEOUT: Duration = Duration::from_secs(120);
