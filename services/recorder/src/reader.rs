@@ -165,7 +165,10 @@ impl<R: Read> RecordingReader<R> {
             });
         }
         if n < PREAMBLE_LEN {
-            if pre[..n] != MAGIC[..n.min(8)] {
+            // Cut inside the preamble: what is there must be the start of the magic (a cut
+            // inside the version field has the whole magic and part of the version).
+            let m = n.min(MAGIC.len());
+            if pre[..m] != MAGIC[..m] {
                 let mut found = [0u8; 8];
                 found[..n.min(8)].copy_from_slice(&pre[..n.min(8)]);
                 return Err(ReadError::BadMagic {

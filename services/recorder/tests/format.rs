@@ -6,7 +6,6 @@
 
 use std::path::{Path, PathBuf};
 
-use proptest::prelude::*;
 use rig_contract::{ImpedanceCommand, MotorStatus, RigState, SensorSample, Stamp};
 use rig_recorder::export::{candump_line, export_candump, export_csv};
 use rig_recorder::format::RecordRef;
@@ -335,43 +334,50 @@ fn the_borrowed_record_encodes_as_the_owned_one() {
     }
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
-
-    /// Cut at any byte: every record that ends at or before the cut reads back, nothing
-    /// after it, and the cut is reported exactly when it is inside a record.
-    #[test]
-    fn a_file_cut_at_any_byte_reads_every_complete_record(cut_frac in 0.0f64..=1.0) {
-        use std::sync::OnceLock;
-        static FILE: OnceLock<(PathBuf, Vec<u8>, Vec<u64>)> = OnceLock::new();
-        let (path, bytes, ends) = FILE.get_or_init(|| {
-            let dir = temp_dir("cut");
-            let path = dir.join("run.rigrec");
-            let ends = write_run(&path, 12);
-            let bytes = std::fs::read(&path).unwrap();
-            (path, bytes, ends)
-        });
-        let cut = ((bytes.len() as f64) * cut_frac).round() as usize;
-        let cut = cut.min(bytes.len());
+/// Cut at every byte: every record that ends at or before the cut reads back, nothing after
+/// it, and the cut is reported exactly when it is inside a record (or inside the preamble:
+/// an empty file is a cut preamble too). Every cut position of the file is checked.
+#[test]
+fn a_file_cut_at_any_byte_reads_every_complete_record() {
+    let dir = temp_dir("cut");
+    let path = dir.join("run.rigrec");
+    let ends = write_run(&path, 12);
+    let bytes = std::fs::read(&path).unwrap();
+    let mut failures = Vec::new();
+    for cut in 0..=bytes.len() {
         let data = &bytes[..cut];
         // ends[0] is the end of the preamble + header, ends[k] of record k.
         let complete = ends.iter().filter(|&&e| e as usize <= cut).count();
-        let at_boundary = cut == 10 || ends.iter().any(|&e| e as usize == cut) || cut == 0;
-        let mut r = RecordingReader::new(data, path).unwrap();
+        let at_boundary = cut == 10 || ends.iter().any(|&e| e as usize == cut);
+        let mut r = RecordingReader::new(data, &path).unwrap();
         let mut n = 0usize;
         while let Some(_rec) = r.next_record().unwrap() {
             n += 1;
         }
-        prop_assert_eq!(n, complete);
-        match r.truncation() {
-            None => prop_assert!(at_boundary, "cut at {} not reported", cut),
-            Some(t) => {
-                prop_assert!(!at_boundary);
-                prop_assert_eq!((t.offset + t.present) as usize, cut);
-                let start = if complete == 0 { if cut < 10 { 0 } else { 10 } } else { ends[complete - 1] as usize };
-                prop_assert_eq!(t.offset as usize, start);
-                prop_assert!(t.present < t.needed);
-            }
+        let ok = n == complete
+            && match r.truncation() {
+                None => at_boundary,
+                Some(t) => {
+                    let start = if complete == 0 {
+                        if cut < 10 { 0 } else { 10 }
+                    } else {
+                        ends[complete - 1] as usize
+                    };
+                    !at_boundary
+                        && (t.offset + t.present) as usize == cut
+                        && t.offset as usize == start
+                        && t.present < t.needed
+                }
+            };
+        if !ok {
+            failures.push((cut, n, complete, at_boundary, r.truncation()));
         }
     }
+    assert!(
+        failures.is_empty(),
+        "{} of {} cuts wrong, first: {:?}",
+        failures.len(),
+        bytes.len() + 1,
+        &failures[..failures.len().min(5)]
+    );
 }
