@@ -117,6 +117,9 @@ pub struct InProcessRig {
     fault_log: Vec<(u64, Fault)>,
     pending_commands: Vec<SafetyCommand>,
     tap: Option<FrameTap>,
+    /// The hook on the host's own frames (phase 3's MotorCommand), see
+    /// [`InProcessRig::set_command_tap`].
+    command_tap: Option<FrameTap>,
     /// Frames injected since the last step: the sensors and the motor driver read them
     /// with the step's frames.
     injected: Vec<CanFrame>,
@@ -169,6 +172,7 @@ impl InProcessRig {
             fault_log: Vec::new(),
             pending_commands: Vec::new(),
             tap: None,
+            command_tap: None,
             injected: Vec::new(),
         })
     }
@@ -196,6 +200,13 @@ impl InProcessRig {
     /// Installs a hook on the emulated hardware's frames (fault injection, see [`FrameTap`]).
     pub fn set_frame_tap(&mut self, tap: FrameTap) {
         self.tap = Some(tap);
+    }
+
+    /// Installs a hook on the frames the host sends (phase 3's MotorCommand), before the
+    /// emulated hardware reads them in the next step's phase 0: drop, change or add frames
+    /// (fault injection), or record what goes to the motor node (see [`FrameTap`]).
+    pub fn set_command_tap(&mut self, tap: FrameTap) {
+        self.command_tap = Some(tap);
     }
 
     /// Puts a frame on the bus as if another node sent it just before the next step: the
@@ -281,7 +292,15 @@ impl InProcessRig {
         let md = self.motor_driver.step(t);
         self.motor_driver.drain_faults(|f| faults.push(f));
         let before_modulator = faults.len();
-        self.to_emulator.push(md.frame.with_timestamp(t));
+        let sent = md.frame.with_timestamp(t);
+        match self.command_tap.as_mut() {
+            Some(tap) => {
+                let mut sent = vec![sent];
+                tap(self.step, &mut sent);
+                self.to_emulator.append(&mut sent);
+            }
+            None => self.to_emulator.push(sent),
+        }
         let mut motor = md.status;
         motor.stamp.seq = next(&mut self.seqs.motor);
         self.pending_motor = Some(motor);

@@ -4,10 +4,14 @@
 //! and the bound on detection + reaction in 1 kHz cycles: the motor node's bridge is off
 //! (the emulator's truth) within the stated number of steps.
 
-use rig_can::CanFrame;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
+
+use rig_can::vbus::{BusFaults, FaultConfig, FaultStats, VbusOptions, VirtualBus};
+use rig_can::{CanBus, CanFrame, SimClock};
 use rig_config::{RigConfig, Scenario};
 use rig_contract::{
-    Fault, FaultCode, SafetyCommand, SafetyCommandCode, ServiceId, Severity, Stamp,
+    Fault, FaultCode, MotorModeCode, SafetyCommand, SafetyCommandCode, ServiceId, Severity, Stamp,
 };
 use rig_runner::InProcessRig;
 
@@ -496,4 +500,492 @@ fn an_error_passive_controller_is_a_warning_until_error_active() {
     r.step();
     assert_eq!(onsets(&r, false), 1, "ended at error-active");
     assert!(r.motor_driver().latched().is_none());
+}
+
+// ---------------------------------------------------------------------------------------------
+// Faults on the virtual bus (hal/can's `VirtualBus` and its bus-wide `BusFaults`).
+
+/// A rig domain of this test's own (`t<pid>-<n>-<tag>`); its files are removed when dropped.
+struct Domain(String);
+
+impl Domain {
+    fn new(tag: &str) -> Self {
+        static NEXT: AtomicU32 = AtomicU32::new(0);
+        let n = NEXT.fetch_add(1, Ordering::Relaxed);
+        let mut name = format!("t{:x}-{n:x}-{tag}", std::process::id());
+        name.truncate(rig_config::MAX_DOMAIN_LEN);
+        Self(name)
+    }
+}
+
+impl Drop for Domain {
+    fn drop(&mut self) {
+        if let Err(e) = rig_can::vbus::remove_domain_files(&self.0) {
+            eprintln!("cleaning domain {}: {e}", self.0);
+        }
+    }
+}
+
+/// What one tap call put on the bus and what came off it, in one step.
+#[derive(Debug, Clone)]
+struct Hop {
+    step: u64,
+    sent: Vec<CanFrame>,
+    delivered: Vec<CanFrame>,
+}
+
+struct Endpoints {
+    clock: SimClock,
+    cycle_ns: u64,
+    /// Sends the emulated hardware's frames, receives the host's (as `rig-emu` does).
+    emu: VirtualBus,
+    /// Sends the host's MotorCommand, receives the hardware's (as `motor-driver` does).
+    host: VirtualBus,
+    /// Emulator → host, per step.
+    up: Vec<Hop>,
+    /// Host → emulator (MotorCommand), per step.
+    down: Vec<Hop>,
+    /// Last: removed once the endpoints are closed, by whoever lets go of them last (the
+    /// test's [`Bus`] or the rig's taps).
+    _domain: Domain,
+}
+
+impl Endpoints {
+    /// Sends `frames` at the step's simulated time, from the emulator's endpoint (`up`) or
+    /// the host's, and replaces them with what the other endpoint receives (after the bus's
+    /// faults).
+    fn carry(&mut self, step: u64, frames: &mut Vec<CanFrame>, up: bool) {
+        self.clock.set_ns(step * self.cycle_ns);
+        let (tx, rx) = if up {
+            (&mut self.emu, &mut self.host)
+        } else {
+            (&mut self.host, &mut self.emu)
+        };
+        for f in frames.iter() {
+            tx.send(f).unwrap();
+        }
+        let sent = std::mem::take(frames);
+        while let Some(f) = rx.try_recv().unwrap() {
+            frames.push(f);
+        }
+        let hop = Hop {
+            step,
+            sent,
+            delivered: frames.clone(),
+        };
+        if up { &mut self.up } else { &mut self.down }.push(hop);
+    }
+}
+
+/// The in-process rig's frames, both ways, through a real virtual bus of the configured
+/// name and depth: the emulator's frames from an endpoint named like the emulator process,
+/// the host's MotorCommand from one named like the motor-driver process, on the step's
+/// simulated clock. So the bus-wide `BusFaults` act on them as in a multi-process lock-step
+/// run: windows on simulated time, draws seeded by the fault's seed and the sender's name.
+struct Bus {
+    /// First: closed before the endpoints and their domain.
+    faults: BusFaults,
+    endpoints: Arc<Mutex<Endpoints>>,
+}
+
+impl Bus {
+    fn install(r: &mut InProcessRig, tag: &str) -> Self {
+        let domain = Domain::new(tag);
+        let cfg = r.config();
+        let rig_config::BusSection::Virtual {
+            name,
+            reader_queue_frames,
+        } = &cfg.bus
+        else {
+            panic!("not a virtual bus: {:?}", cfg.bus);
+        };
+        let faults = BusFaults::open(&domain.0, name, *reader_queue_frames).unwrap();
+        let clock = SimClock::new(0);
+        let open = |service: ServiceId| {
+            let options = VbusOptions::default()
+                .node_name(service.name())
+                .clock(Arc::new(clock.clone()));
+            VirtualBus::open_section(&domain.0, &cfg.bus, options).unwrap()
+        };
+        let endpoints = Arc::new(Mutex::new(Endpoints {
+            emu: open(ServiceId::Emulator),
+            host: open(ServiceId::MotorDriver),
+            clock: clock.clone(),
+            cycle_ns: r.hardware().cycle_ns(),
+            up: Vec::new(),
+            down: Vec::new(),
+            _domain: domain,
+        }));
+        let e = Arc::clone(&endpoints);
+        r.set_frame_tap(Box::new(move |step, frames| {
+            e.lock().unwrap().carry(step, frames, true);
+        }));
+        let e = Arc::clone(&endpoints);
+        r.set_command_tap(Box::new(move |step, frames| {
+            e.lock().unwrap().carry(step, frames, false);
+        }));
+        Self { faults, endpoints }
+    }
+
+    fn set(&self, c: &FaultConfig) {
+        self.faults.set(c).unwrap();
+    }
+
+    /// Emulator → host frames of `id`, per step: (step, sent, delivered).
+    fn up(&self, id: u32) -> Vec<(u64, Option<CanFrame>, Option<CanFrame>)> {
+        let e = self.endpoints.lock().unwrap();
+        let one = |fs: &[CanFrame]| {
+            let mut it = fs.iter().filter(|f| f.raw_id() == id);
+            let f = it.next().copied();
+            assert!(it.next().is_none(), "one frame of {id:#x} per step");
+            f
+        };
+        e.up.iter()
+            .map(|h| (h.step, one(&h.sent), one(&h.delivered)))
+            .collect()
+    }
+
+    /// The host's MotorCommand frames that reached the motor node, per step they were sent in.
+    fn commands_delivered(&self) -> Vec<(u64, Option<CanFrame>)> {
+        let e = self.endpoints.lock().unwrap();
+        e.down
+            .iter()
+            .map(|h| {
+                assert_eq!(h.sent.len(), 1, "one MotorCommand per step");
+                assert!(h.delivered.len() <= 1);
+                (h.step, h.delivered.first().copied())
+            })
+            .collect()
+    }
+
+    fn stats(&self) -> (FaultStats, FaultStats) {
+        let e = self.endpoints.lock().unwrap();
+        (e.emu.fault_stats(), e.host.fault_stats())
+    }
+}
+
+/// MotorCommand (docs/can-protocol.md): `Mode` bits 12..15, `Duty` bits 16..31 (i16, 1e-4).
+fn motor_command(f: &CanFrame) -> (u8, f64) {
+    assert_eq!(f.raw_id(), u32::from(MOTOR_COMMAND));
+    let d = f.data();
+    (
+        d[1] >> 4,
+        f64::from(i16::from_le_bytes([d[2], d[3]])) * 1e-4,
+    )
+}
+
+/// MotorState's fault byte (bits 56..63; `WatchdogTripped`, bit 56, is its bit 0).
+fn motor_state_fault_bits(f: &CanFrame) -> u8 {
+    assert_eq!(f.raw_id(), MOTOR_STATE);
+    f.data()[7]
+}
+
+/// One run of the MotorState E2E burst: from cycle `FROM` on, the bus corrupts MotorState
+/// (0x182) frames with probability 0.2, 2 bits each, draws seeded with `seed`. Returns the
+/// onset cycle and the corrupted cycles.
+fn motor_state_e2e_burst(seed: u64) -> (u64, Vec<u64>) {
+    const FROM: u64 = 2_000;
+    let mut r = rig("uncooperative-assistive", |_| {});
+    let bus = Bus::install(&mut r, "e2e");
+    let cycle_ns = r.hardware().cycle_ns();
+    bus.set(
+        &FaultConfig {
+            target_ids: vec![MOTOR_STATE],
+            ..FaultConfig::corrupt(0.2, 2, seed)
+        }
+        .with_window(FROM * cycle_ns, u64::MAX),
+    );
+    run(&mut r, FROM);
+    let latched = run_until_latched(&mut r, 1_000);
+    let counts = r.motor_driver().motor_state_counts();
+
+    // The bound, from what the bus did. The driver's checker accepts counter jumps up to
+    // max_delta = motor_state_stale_after_s / fast_cycle_s (5): a run of n < max_delta
+    // corrupted frames is n errors (`corrupt`, one per frame, in its cycle) and n more at
+    // the next good frame (`OkLost(n)`, in that frame's cycle), so each corrupted frame
+    // counts twice (as for SteeringState). The fault comes in the first cycle k whose
+    // window (the last e2e_window_s / period_s = 100 cycles, k included) holds more than
+    // e2e_max_errors_per_window (10) errors: the cycle of the 11th counted error while
+    // they come faster than the window forgets them. The latch is set in that cycle; its
+    // Disabled frame reaches the node in the next: the bridge is off at k + 1.
+    let cfg = r.config();
+    let s = &cfg.host.safety;
+    let window = rig_contract::safety::cycles_of(s.e2e_window_s, cfg.host.plant.period_s);
+    let max_delta =
+        (cfg.host.motor_driver.motor_state_stale_after_s / cfg.nodes.fast_cycle_s).round() as u64;
+    let mut errors = Vec::new();
+    let mut corrupted = Vec::new();
+    let mut run_len = 0u64;
+    for (k, (step, sent, delivered)) in bus.up(MOTOR_STATE).into_iter().enumerate() {
+        assert_eq!(step, k as u64);
+        let (sent, delivered) = (sent.unwrap(), delivered.unwrap());
+        assert_eq!(
+            delivered.timestamp_ns,
+            step * cycle_ns,
+            "stamped on simulated time"
+        );
+        if sent.data() != delivered.data() {
+            assert!(step >= FROM, "corrupted before the window: cycle {step}");
+            corrupted.push(step);
+            run_len += 1;
+            assert!(
+                run_len < max_delta,
+                "a run of {run_len} corruptions at {step}: the checker resynchronises, \
+                 the model above does not hold (pick another seed)"
+            );
+            errors.push(1);
+        } else {
+            errors.push(std::mem::take(&mut run_len));
+        }
+    }
+    let in_window = |k: usize| -> u64 {
+        errors[(k + 1).saturating_sub(window as usize)..=k]
+            .iter()
+            .sum()
+    };
+    let onset = (0..errors.len())
+        .find(|&k| in_window(k) > s.e2e_max_errors_per_window)
+        .expect("the window never held more than the bound") as u64;
+    let before: Vec<u64> = corrupted.iter().copied().filter(|&c| c <= onset).collect();
+    eprintln!(
+        "seed {seed}: onset cycle {onset} ({} after the first corruptible frame), \
+         {} corruptions up to it, {} errors in the window",
+        onset - FROM + 1,
+        before.len(),
+        in_window(onset as usize)
+    );
+
+    // The driver counted exactly what the bus did.
+    assert_eq!(bus.stats().0.corrupted, corrupted.len() as u64);
+    assert_eq!(counts.corrupt, before.len() as u64, "{counts:?}");
+    let lost: u64 = errors[..=onset as usize].iter().sum::<u64>() - before.len() as u64;
+    assert_eq!(counts.lost, lost, "{counts:?}");
+    assert_eq!(
+        counts.repeated + counts.wrong_sequence + counts.undecodable,
+        0
+    );
+
+    let (at, f) = first(&r, FaultCode::MotorStateE2eBurst).unwrap();
+    assert_eq!(f.source, ServiceId::MotorDriver as u8);
+    assert_eq!(f.severity, Severity::Safety as u8);
+    assert_eq!(
+        f.detail,
+        in_window(onset as usize),
+        "errors in the window when it fired"
+    );
+    assert_eq!(
+        (f.value, f.limit),
+        (f.detail as f64, s.e2e_max_errors_per_window as f64)
+    );
+    assert_eq!(
+        at, onset,
+        "detected in the cycle the window crossed the bound"
+    );
+    assert_eq!(latched, at, "latched in the detecting cycle");
+    let cause = r.motor_driver().latched().unwrap();
+    assert_eq!(cause.code, FaultCode::MotorStateE2eBurst as u8);
+    let others: Vec<_> = r
+        .faults()
+        .iter()
+        .filter(|(_, f)| f.is_safety_onset() && f.code != FaultCode::MotorStateE2eBurst as u8)
+        .collect();
+    assert!(others.is_empty(), "{others:?}");
+
+    assert_output_zero_after_latch(&mut r, 50);
+    // The bus's MotorCommand frames: Duty until the latch, Disabled with duty 0 from the
+    // latching cycle's frame on (which the node reads in the next cycle).
+    let commands = bus.commands_delivered();
+    for (step, frame) in &commands {
+        let (mode, duty) = motor_command(&frame.expect("no MotorCommand dropped"));
+        if *step >= at {
+            assert_eq!(
+                (mode, duty),
+                (MotorModeCode::Disabled as u8, 0.0),
+                "frame of cycle {step}"
+            );
+        } else if *step + 1 == at {
+            assert_eq!(mode, MotorModeCode::Duty as u8, "the loop drove the motor");
+        }
+    }
+    assert_eq!(commands.last().unwrap().0, at + 50);
+    (onset, corrupted)
+}
+
+#[test]
+fn a_motor_state_e2e_burst_on_the_bus_latches_the_safe_state_deterministically() {
+    let a = motor_state_e2e_burst(42);
+    let b = motor_state_e2e_burst(42);
+    assert_eq!(
+        a, b,
+        "same seed: the same frames corrupted, the same onset cycle"
+    );
+    // Another seed corrupts other frames; the bound above holds for it too.
+    let c = motor_state_e2e_burst(7);
+    assert_ne!(a.1, c.1);
+}
+
+/// MotorState's `AppliedDuty` (bits 16..31, i16, 1e-4) and `Mode` (bits 12..15).
+fn motor_state_duty_mode(f: &CanFrame) -> (f64, u8) {
+    let d = f.data();
+    (
+        f64::from(i16::from_le_bytes([d[2], d[3]])) * 1e-4,
+        d[1] >> 4,
+    )
+}
+
+#[test]
+fn dropped_motor_commands_trip_the_node_watchdog_and_latch_motor_node_fault() {
+    const FROM: u64 = 2_000;
+    const UNTIL: u64 = 2_050;
+    const AFTER: u64 = 300;
+    let mut r = rig("uncooperative-assistive", |_| {});
+    let bus = Bus::install(&mut r, "wdog");
+    let cycle_ns = r.hardware().cycle_ns();
+    // Every MotorCommand (0x202) the host sends in cycles FROM..UNTIL is dropped on the bus.
+    bus.set(
+        &FaultConfig {
+            target_ids: vec![u32::from(MOTOR_COMMAND)],
+            ..FaultConfig::drop(1.0, 1)
+        }
+        .with_window(FROM * cycle_ns, UNTIL * cycle_ns),
+    );
+    let w = r.config().nodes.motor_watchdog_cycles;
+    assert!(UNTIL - FROM > w, "the drop outlasts the watchdog");
+    // The bound: the node reads the frame of cycle FROM - 1 in cycle FROM; from FROM + 1 on
+    // it reads none, and its watchdog (armed: the last command was Duty) trips in the
+    // w-th cycle without one, FROM + w: the bridge is off in that cycle (w cycles after
+    // the first dropped frame, the hazard's first cycle), and that cycle's MotorState
+    // carries WatchdogTripped. The motor driver reads it in the same cycle and latches
+    // motor-node-fault then (0 + 0: the node is at zero already).
+    let trip = FROM + w;
+    let mut records = Vec::new();
+    for _ in 0..UNTIL + AFTER {
+        records.push(r.step());
+    }
+    let up = bus.up(MOTOR_STATE);
+    let commands = bus.commands_delivered();
+    // Before: the loop drove the motor, the node ran on the host's commands.
+    let (mode, duty) = motor_command(&commands[FROM as usize - 1].1.unwrap());
+    assert_eq!(mode, MotorModeCode::Duty as u8);
+    assert!(duty != 0.0);
+    for k in FROM..trip {
+        let rec = &records[k as usize];
+        assert!(
+            rec.truth.bridge.duty() != 0.0,
+            "cycle {k}: the node still drives its last command before the watchdog trips"
+        );
+        assert_eq!(
+            motor_state_fault_bits(&up[k as usize].2.unwrap()),
+            0,
+            "cycle {k}"
+        );
+        assert_eq!(rec.motor.node_fault_bits, 0, "cycle {k}");
+    }
+    assert!(
+        r.faults()
+            .iter()
+            .all(|(s, f)| *s >= trip || !f.is_safety_onset()),
+        "nothing detected before the trip: {:?}",
+        r.faults()
+    );
+    // The trip: the bridge off, WatchdogTripped on the bus (the only fault bit), Disabled
+    // with duty 0 in the node's own MotorState.
+    let bits = 1u8; // WatchdogTripped, bit 56 (rig_motor_driver::motor_fault_bits: bit 0)
+    for k in trip..UNTIL + AFTER {
+        let rec = &records[k as usize];
+        assert_eq!(rec.truth.bridge.duty(), 0.0, "cycle {k}: the bridge is off");
+        let state = up[k as usize].2.unwrap();
+        assert_eq!(motor_state_fault_bits(&state) & bits, bits, "cycle {k}");
+        assert_eq!(
+            motor_state_duty_mode(&state),
+            (0.0, MotorModeCode::Disabled as u8),
+            "cycle {k}"
+        );
+    }
+    assert_eq!(motor_state_fault_bits(&up[trip as usize].2.unwrap()), bits);
+    // The first frame after the gap moves the alive counter (0..14, modulo 15) by
+    // (UNTIL - FROM + 1) mod 15: 0 or beyond the node's max_delta (= w), the node rejects it
+    // and says so in its next MotorState (SequenceErrorSeen, bit 61).
+    let jump = (UNTIL - FROM + 1) % 15;
+    let sequence_error_seen = if jump == 0 || jump > w.clamp(1, 14) {
+        1u8 << 5
+    } else {
+        0
+    };
+    assert_eq!(motor_state_fault_bits(&up[UNTIL as usize].2.unwrap()), bits);
+    assert_eq!(
+        motor_state_fault_bits(&up[UNTIL as usize + 1].2.unwrap()),
+        bits | sequence_error_seen
+    );
+    assert_eq!(records[trip as usize].motor.node_fault_bits, bits);
+    let (at, f) = first(&r, FaultCode::MotorNodeFault).unwrap();
+    assert_eq!(at, trip, "motor-node-fault in the cycle of the trip");
+    assert_eq!(f.source, ServiceId::MotorDriver as u8);
+    assert_eq!(f.severity, Severity::Safety as u8);
+    assert_eq!(f.detail, u64::from(bits), "the node's fault bits");
+    let latches: Vec<_> = r
+        .faults()
+        .iter()
+        .filter(|(_, f)| f.code == FaultCode::Latched as u8)
+        .collect();
+    assert_eq!(latches.len(), 1, "{latches:?}");
+    assert_eq!(latches[0].0, trip, "latched in the cycle of the trip");
+    assert_eq!(
+        r.motor_driver().latched().unwrap().code,
+        FaultCode::MotorNodeFault as u8
+    );
+    // On the bus: nothing reached the node from FROM to UNTIL; from UNTIL on the host's
+    // frames do, and they say Disabled with duty 0 (the latch holds).
+    assert_eq!(bus.stats().1.dropped, UNTIL - FROM);
+    for (step, frame) in &commands {
+        match frame {
+            None => assert!(
+                (FROM..UNTIL).contains(step),
+                "frame of cycle {step} dropped"
+            ),
+            Some(f) => {
+                assert!(
+                    !(FROM..UNTIL).contains(step),
+                    "frame of cycle {step} delivered"
+                );
+                if *step >= trip {
+                    assert_eq!(
+                        motor_command(f),
+                        (MotorModeCode::Disabled as u8, 0.0),
+                        "frame of cycle {step}"
+                    );
+                }
+            }
+        }
+    }
+    // After the drop: the node reads commands again, but the host's latch and the node's
+    // watchdog latch stay set (only `rig reset` clears them) and the output stays zero.
+    let accepted = r.hardware().motor_counters().accepted;
+    assert!(r.motor_driver().latched().is_some());
+    assert!(r.hardware().motor_node().watchdog_tripped());
+    run(&mut r, 10);
+    assert_eq!(r.hardware().motor_counters().accepted, accepted + 10);
+    assert!(r.motor_driver().latched().is_some());
+    assert!(r.hardware().motor_node().watchdog_tripped());
+    // `rig reset`: nothing else is active, so it is accepted; its ClearFaults clears the
+    // node's latch, and the duty slews up again.
+    r.safety_command(command(SafetyCommandCode::Reset));
+    r.step();
+    assert!(r.motor_driver().latched().is_none(), "{:?}", r.faults());
+    r.step();
+    assert!(!r.hardware().motor_node().watchdog_tripped());
+    let mut back = false;
+    for _ in 0..200 {
+        back |= r.step().truth.bridge.duty() != 0.0;
+    }
+    assert!(back, "torque never came back after the reset");
+    assert!(r.motor_driver().latched().is_none(), "{:?}", r.faults());
+    assert_eq!(
+        r.faults()
+            .iter()
+            .filter(|(_, f)| f.code == FaultCode::MotorNodeFault as u8 && f.active)
+            .count(),
+        1,
+        "no second onset after the reset"
+    );
 }
