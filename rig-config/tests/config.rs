@@ -220,3 +220,38 @@ fn show_error_messages() {
         );
     }
 }
+
+#[test]
+fn the_topic_deadline_must_lie_between_the_modulator_period_and_the_hang_bound() {
+    let with = |extra: &str| {
+        RigConfig::from_toml_str(
+            &format!("preset = \"seed-ch2-assistive\"\n{extra}"),
+            "deadline.toml",
+        )
+    };
+    // Not below the hang bound: a silent topic is a fault before its service is hung.
+    let err = with("[host.supervisor]\ntopic_deadline_s = 2.0\n").unwrap_err();
+    let msg = err.to_string();
+    assert_eq!(err.issues().len(), 1, "{msg}");
+    assert_eq!(
+        err.issues()[0].key,
+        "host.supervisor.topic_deadline_s",
+        "{msg}"
+    );
+    assert!(msg.contains("heartbeat_silent_after_s = 2"), "{msg}");
+    // Not above two modulator periods: its topic is published once a period.
+    let err =
+        with("[host.supervisor]\ntopic_deadline_s = 0.1\n[host.modulator]\nperiod_s = 0.05\n")
+            .unwrap_err();
+    let msg = err.to_string();
+    assert_eq!(err.issues().len(), 1, "{msg}");
+    assert_eq!(
+        err.issues()[0].key,
+        "host.supervisor.topic_deadline_s",
+        "{msg}"
+    );
+    assert!(msg.contains("host.modulator.period_s"), "{msg}");
+    // In between: accepted.
+    let cfg = with("[host.supervisor]\ntopic_deadline_s = 0.1\n").unwrap();
+    assert_eq!(cfg.host.supervisor.topic_deadline_s, 0.1);
+}

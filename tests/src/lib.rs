@@ -99,6 +99,38 @@ pub fn workspace_root() -> PathBuf {
         .unwrap_or_default()
 }
 
+/// Starts `rig up` on `domain` in real time without a duration (and without socketcand or
+/// a status block), plus `extra` options, and waits until it runs (bounded by 240 s, a hang
+/// bound only); returns the process and the pids of the services from its "running:" line.
+pub fn start_real_time_rig(domain: &TestDomain, extra: &[&str]) -> (Proc, Vec<(String, i32)>) {
+    let mut cmd = Command::new(bin_path("rig"));
+    cmd.args([
+        "up",
+        "--domain",
+        domain.name(),
+        "--no-socketcand",
+        "--clock",
+        "real-time",
+        "--duration",
+        "0",
+        "--status-every",
+        "0",
+    ])
+    .args(extra);
+    let mut p = Proc::spawn("rig", cmd);
+    let line = p.wait_for_line("rig: running:", Duration::from_secs(240));
+    let pids = line
+        .trim()
+        .trim_start_matches("rig: running: ")
+        .split(", ")
+        .filter_map(|s| {
+            let (name, rest) = s.split_once(" (pid ")?;
+            Some((name.to_string(), rest.trim_end_matches(')').parse().ok()?))
+        })
+        .collect();
+    (p, pids)
+}
+
 /// A child process that is killed and reaped when dropped.
 #[derive(Debug)]
 pub struct Proc {

@@ -7,7 +7,7 @@
 
 use rig_config::Scenario;
 use rig_runner::InProcessRig;
-use rig_tests::{Proc, TestDomain, bin_path, shm_files};
+use rig_tests::{Proc, TestDomain, bin_path, shm_files, start_real_time_rig};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
@@ -194,37 +194,8 @@ fn real_time_run_works_and_prints_its_timing() {
     assert_no_shm(&domain);
 }
 
-/// Starts `rig up` in real time without a duration and waits until it runs; returns the
-/// process and the pids of the services from its "running:" line.
 fn start_rig(domain: &TestDomain) -> (Proc, Vec<(String, i32)>) {
-    let mut cmd = rig();
-    cmd.args([
-        "up",
-        "--domain",
-        domain.name(),
-        "--no-socketcand",
-        "--clock",
-        "real-time",
-        "--duration",
-        "0",
-        "--status-every",
-        "0",
-    ]);
-    let mut p = Proc::spawn("rig", cmd);
-    let line = p.wait_for_line("rig: running:", HANG);
-    let pids = line
-        .trim()
-        .trim_start_matches("rig: running: ")
-        .split(", ")
-        .map(|s| {
-            let (name, rest) = s.split_once(" (pid ").unwrap();
-            (
-                name.to_string(),
-                rest.trim_end_matches(')').parse().unwrap(),
-            )
-        })
-        .collect();
-    (p, pids)
+    start_real_time_rig(domain, &[])
 }
 
 fn signal_stops_the_rig_in_the_safe_state(sig: i32, tag: &str) {

@@ -47,7 +47,20 @@ impl Validate for Host {
         c.section("motor_driver", |c| self.motor_driver.validate(c));
         c.section("plant", |c| self.plant.validate(c));
         c.section("modulator", |c| self.modulator.validate(c));
-        c.section("supervisor", |c| self.supervisor.validate(c));
+        c.section("supervisor", |c| {
+            self.supervisor.validate(c);
+            // The slowest topic the supervisor watches is the modulator's.
+            if self.supervisor.topic_deadline_s <= 2.0 * self.modulator.period_s {
+                c.fail(
+                    "topic_deadline_s",
+                    self.supervisor.topic_deadline_s,
+                    format!(
+                        "above 2 × host.modulator.period_s = {} s (the impedance command is published once a period)",
+                        2.0 * self.modulator.period_s
+                    ),
+                );
+            }
+        });
         c.section("safety", |c| self.safety.validate(c));
         c.section("recorder", |c| self.recorder.validate(c));
     }

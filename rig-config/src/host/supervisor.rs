@@ -9,9 +9,17 @@ pub struct SupervisorService {
     pub start_timeout_s: f64,
     /// How often the supervisor checks its children and reads the rig's topics (real time).
     pub poll_period_s: f64,
-    /// A service whose heartbeat (10 Hz) is silent this long (wall time) is taken as hung:
-    /// the supervisor drives the safe state and stops the rig.
+    /// A service whose heartbeat (10 Hz) is silent this long (wall time), or whose
+    /// heartbeats show no main-loop iteration for this long (a main thread that hangs while
+    /// the heartbeat thread lives), is taken as hung: the supervisor drives the safe state
+    /// and stops the rig. Real time only (in lock-step a hung service misses its phase).
     pub heartbeat_silent_after_s: f64,
+    /// Real time: a topic a service must publish (sensors: the sensor sample, plant: the rig
+    /// state, motor-driver: the motor status, modulator: the impedance command) that the
+    /// supervisor has not received for this long raises `topic-deadline` (a safety fault:
+    /// the motor driver latches), until it flows again. Above the modulator's period and the
+    /// host's stalls (on this project's VMs up to 130 ms), below `heartbeat_silent_after_s`.
+    pub topic_deadline_s: f64,
     /// How often `rig up` prints the status block (0 = never).
     pub status_period_s: f64,
     /// Repeat period of the supervisor's `EStop_Host` frame while it drives the safe state.
@@ -47,6 +55,17 @@ impl Validate for SupervisorService {
             0.3,
             60.0,
         );
+        c.range("topic_deadline_s", self.topic_deadline_s, 0.005, 10.0);
+        if self.topic_deadline_s >= self.heartbeat_silent_after_s {
+            c.fail(
+                "topic_deadline_s",
+                self.topic_deadline_s,
+                format!(
+                    "below heartbeat_silent_after_s = {} (a silent topic is a fault before its service is declared hung)",
+                    self.heartbeat_silent_after_s
+                ),
+            );
+        }
         c.range("status_period_s", self.status_period_s, 0.0, 3600.0);
         c.range("estop_repeat_s", self.estop_repeat_s, 1e-3, 0.1);
         c.range(

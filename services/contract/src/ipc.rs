@@ -33,6 +33,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -526,6 +527,21 @@ impl<T: Stamped> Writer<T> {
             self.notify_failures += 1;
         }
         Ok(())
+    }
+
+    /// Connects readers that joined since the last publish and hands them the topic's
+    /// history (iceoryx2 does this only in a publish otherwise): a writer that publishes
+    /// rarely, like the fault topic's edge-triggered writers, calls this every cycle so
+    /// that a late reader (`rig status`) sees its last messages at once.
+    pub fn update_connections(&self) -> Result<(), IpcError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| IpcError::Publish {
+                domain: self.domain.clone(),
+                topic: self.spec.name,
+                stage: "update connections",
+                reason: dbg(&e),
+            })
     }
 
     /// The sequence number the next [`Self::publish`] uses (= messages published).

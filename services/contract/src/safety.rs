@@ -127,6 +127,13 @@ fault_codes! {
     /// `sensors`: the controller is error-passive (`CAN_ERR_CRTL`, RX or TX passive;
     /// detail: class bits << 8 | data\[1\]); ends back at error-active or with a restart.
     ErrorPassive = 25, "error-passive", Warning;
+    /// supervisor, real time: a topic a service must publish (sensors: the sensor sample,
+    /// plant: the rig state, motor-driver: the motor status, modulator: the impedance
+    /// command) was silent for longer than `host.supervisor.topic_deadline_s` (detail: the
+    /// silent services, bit `1 << ServiceId`; value: the longest silence, s; limit: the
+    /// deadline, s). One fault for all of them: a new message whenever the set changes, the
+    /// end when every watched topic flows again.
+    TopicDeadline = 26, "topic-deadline", Safety;
 }
 
 /// A detected fault, or the end of one (`active = false`). Published on `rig/safety/fault`
@@ -349,7 +356,10 @@ impl RateWindow {
 
 /// Events (e.g. frames of one CAN id) within the last `cycles` whole cycles of simulated or
 /// monotonic time: a sliding window of per-cycle buckets, advanced by the events' own
-/// timestamps (an event stamped before the newest bucket counts in the newest bucket).
+/// timestamps. An event stamped before the newest bucket counts in its own cycle's bucket
+/// while that cycle is still in the window, and not at all once the window has passed it:
+/// a reader that catches up on a backlog after a stall (its window already advanced to
+/// "now" by [`EventWindow::count_at`]) must not pile the backlog into one bucket.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct EventWindow {
     buckets: Vec<u64>,
@@ -369,12 +379,16 @@ impl EventWindow {
         }
     }
 
-    fn advance(&mut self, t_ns: u64) -> usize {
+    /// Advances the window to the cycle of `t_ns` if that is newer; returns the bucket of
+    /// `t_ns`'s cycle, or `None` if it is older than the window.
+    fn advance(&mut self, t_ns: u64) -> Option<usize> {
         let len = self.buckets.len() as u64;
         let cycle = t_ns / self.period_ns;
         let head = match self.head {
             None => cycle,
-            Some(h) if cycle <= h => h,
+            Some(h) if cycle <= h => {
+                return (h - cycle < len).then_some((cycle % len) as usize);
+            }
             Some(h) => {
                 for c in (h + 1)..=(h + (cycle - h).min(len)) {
                     let i = (c % len) as usize;
@@ -385,14 +399,16 @@ impl EventWindow {
             }
         };
         self.head = Some(head);
-        (head % len) as usize
+        Some((head % len) as usize)
     }
 
-    /// One event at `t_ns`; returns the events in the window ending at its cycle.
+    /// One event at `t_ns`; returns the events in the window (ending at the newest cycle
+    /// seen, which is `t_ns`'s unless it came late).
     pub fn record(&mut self, t_ns: u64) -> u64 {
-        let i = self.advance(t_ns);
-        self.buckets[i] = self.buckets[i].saturating_add(1);
-        self.sum = self.sum.saturating_add(1);
+        if let Some(i) = self.advance(t_ns) {
+            self.buckets[i] = self.buckets[i].saturating_add(1);
+            self.sum = self.sum.saturating_add(1);
+        }
         self.sum
     }
 
@@ -477,9 +493,26 @@ mod tests {
         assert_eq!(w.record(12), 3);
         assert_eq!(w.count_at(29), 3); // cycles 0..=2
         assert_eq!(w.count_at(30), 1); // cycle 0 left
-        assert_eq!(w.record(3), 2); // late: counts in the newest cycle
+        assert_eq!(w.record(25), 2); // late (cycle 2 < head 3) but in the window
+        assert_eq!(w.count_at(39), 2); // cycles 1..=3: the late one still counts
+        assert_eq!(w.count_at(40), 1); // cycles 2..=4: cycle 1 left, the late one stays
+        assert_eq!(w.count_at(50), 0); // cycles 3..=5: it left with its own cycle
+        assert_eq!(w.record(3), 0); // older than the window: not counted
         assert_eq!(w.count_at(1_000), 0); // a long gap clears everything
         assert_eq!(w.record(u64::MAX), 1);
+    }
+
+    #[test]
+    fn a_backlog_read_after_the_window_moved_on_is_not_a_burst() {
+        // A reader stalled 1.2 s, advanced its window to "now", then reads the 1200 frames
+        // of a 1 kHz id that queued meanwhile (stamped 1 ms apart): at most the window's
+        // 100 cycles of them count, never the backlog piled up in the newest bucket.
+        let ms = 1_000_000;
+        let mut w = EventWindow::new(100, ms);
+        assert_eq!(w.count_at(1_200 * ms), 0);
+        let max = (0..1_200).map(|k| w.record(k * ms)).max().unwrap();
+        assert!(max <= 100, "{max}");
+        assert_eq!(w.count_at(1_200 * ms), 99); // cycles 1101..=1199 of 1101..=1200
     }
 
     #[test]

@@ -64,6 +64,10 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
             if let Some(s) = states.latest().map_err(|e| shell.ipc_error(e))? {
                 modulator.on_rig_state(&s, now);
             }
+            // Late readers (`rig status`) get the fault topic's history at once.
+            if let Err(e) = faults.update_connections() {
+                tracing::debug!("modulator: {e}");
+            }
             // The step measures the policy's solve time itself (`solve_ns`).
             if let Some(c) = modulator.step(now) {
                 if let Some(f) = crate::fallback_fault(&mut tracker, &c, now) {

@@ -833,12 +833,17 @@ pub fn send_frame(
 }
 
 /// Publishes on `writer` every message `drain` hands out (a step function's drained faults);
-/// after the first failure the rest are dropped and the failure is returned.
+/// after the first failure the rest are dropped and the failure is returned. Called every
+/// cycle, it also hands the topic's history to readers that joined since the last cycle
+/// ([`Writer::update_connections`]: `rig status` sees the faults at once).
 pub fn publish_drained<T: Stamped>(
     shell: &Shell,
     writer: &mut Writer<T>,
     drain: impl FnOnce(&mut dyn FnMut(T)),
 ) -> Result<(), ServiceError> {
+    if let Err(e) = writer.update_connections() {
+        tracing::debug!("{}: {e}", shell.name());
+    }
     let mut result = Ok(());
     drain(&mut |msg| {
         if result.is_ok() {

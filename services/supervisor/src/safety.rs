@@ -28,7 +28,7 @@ use crate::{DomainArg, SupervisorError};
 pub const RECENT_FAULTS: usize = 5;
 
 /// The faults a supervisor has seen.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct FaultBoard {
     /// Active faults by (source, code).
     pub active: BTreeMap<(u8, u8), Fault>,
@@ -39,9 +39,28 @@ pub struct FaultBoard {
     pub recent: Vec<Fault>,
     /// Fault messages seen.
     pub seen: u64,
+    /// How many events `recent` keeps.
+    keep: usize,
+}
+
+impl Default for FaultBoard {
+    fn default() -> Self {
+        Self::keeping(RECENT_FAULTS)
+    }
 }
 
 impl FaultBoard {
+    /// A board that keeps the last `keep` events (at least 1).
+    pub fn keeping(keep: usize) -> Self {
+        Self {
+            active: BTreeMap::new(),
+            latched: None,
+            recent: Vec::new(),
+            seen: 0,
+            keep: keep.max(1),
+        }
+    }
+
     /// Books one fault message.
     pub fn on_fault(&mut self, f: &Fault) {
         self.seen += 1;
@@ -64,7 +83,7 @@ impl FaultBoard {
                 self.active.remove(&(f.source, f.code));
             }
         }
-        if self.recent.len() == RECENT_FAULTS {
+        if self.recent.len() >= self.keep {
             self.recent.remove(0);
         }
         self.recent.push(*f);
@@ -92,10 +111,106 @@ impl FaultBoard {
         for f in self.active.values() {
             out.push_str(&format!("    active: {}\n", f.describe()));
         }
-        for f in &self.recent {
+        // In time order (a late reader gets each publisher's history one after the other).
+        let mut recent: Vec<&Fault> = self.recent.iter().collect();
+        recent.sort_by_key(|f| f.stamp.t_ns);
+        for f in recent {
             out.push_str(&format!("    event:  {}\n", f.describe()));
         }
         out
+    }
+}
+
+/// `true` for the status of a service that hangs (heartbeat silent, or a main loop that
+/// makes no progress), `false` for one that exited.
+pub fn is_hang(status: &str) -> bool {
+    status.starts_with("heartbeat silent") || status.starts_with(LOOP_STUCK)
+}
+
+/// How the status of a service whose main loop stopped while its heartbeat lives begins.
+pub const LOOP_STUCK: &str = "main loop stuck";
+
+/// The supervisor's deadlines on the topics the services must publish, in real time: one
+/// `topic-deadline` fault (SAFETY) while any of them is silent for longer than the
+/// deadline (detail: the silent services as bits `1 << ServiceId`), a new message when
+/// that set changes, its end when all flow again.
+#[derive(Debug)]
+pub struct TopicDeadlines {
+    deadline_ns: u64,
+    since_ns: u64,
+    silent: u64,
+    seq: u64,
+}
+
+impl TopicDeadlines {
+    /// Deadlines of `deadline` from `since_ns` (CLOCK_MONOTONIC) on: a topic that has not
+    /// been received since is silent from then.
+    pub fn new(deadline: Duration, since_ns: u64) -> Self {
+        Self {
+            deadline_ns: u64::try_from(deadline.as_nanos()).unwrap_or(u64::MAX),
+            since_ns,
+            silent: 0,
+            seq: 0,
+        }
+    }
+
+    /// The silent services now, as bits `1 << ServiceId`.
+    pub fn silent(&self) -> u64 {
+        self.silent
+    }
+
+    /// Checks the receipt times (CLOCK_MONOTONIC of the last message taken) of the watched
+    /// services' topics at `now_ns`; returns the fault message to publish when the set of
+    /// silent services changed.
+    pub fn check(&mut self, now_ns: u64, last_rx: &[(ServiceId, u64)]) -> Option<Fault> {
+        let mut silent = 0u64;
+        let mut longest = 0u64;
+        for &(service, rx) in last_rx {
+            let silence = now_ns.saturating_sub(rx.max(self.since_ns));
+            if silence > self.deadline_ns {
+                silent |= 1 << (service as u8);
+                longest = longest.max(silence);
+            }
+        }
+        if silent == self.silent {
+            return None;
+        }
+        let was = self.silent;
+        self.silent = silent;
+        let f = Fault {
+            stamp: Stamp {
+                seq: self.seq,
+                t_ns: now_ns,
+            },
+            source: ServiceId::Supervisor as u8,
+            code: FaultCode::TopicDeadline as u8,
+            severity: FaultCode::TopicDeadline.severity() as u8,
+            active: silent != 0,
+            detail: if silent != 0 { silent } else { was },
+            value: longest as f64 * 1e-9,
+            limit: self.deadline_ns as f64 * 1e-9,
+            ..Fault::default()
+        };
+        self.seq += 1;
+        let names = |bits: u64| {
+            ServiceId::ALL
+                .iter()
+                .filter(|s| bits & (1 << (**s as u8)) != 0)
+                .map(|s| s.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        if silent != 0 {
+            tracing::error!(
+                fault = %f.describe(),
+                "rig: topic deadline: no message from {} for more than {:.3} s",
+                names(silent),
+                f.limit
+            );
+        } else {
+            tracing::info!("rig: topic deadline: {} publish again", names(was));
+        }
+        Some(f)
     }
 }
 
@@ -103,7 +218,7 @@ impl FaultBoard {
 /// (`ServiceHung`: its `status` says its heartbeat was silent); logs a failure to publish.
 pub fn publish_service_fault(domain: &Domain, service: &str, status: &str) {
     let id = ServiceId::ALL.iter().find(|s| s.name() == service).copied();
-    let code = if status.starts_with("heartbeat silent") {
+    let code = if is_hang(status) {
         FaultCode::ServiceHung
     } else {
         FaultCode::ServiceDead
@@ -306,7 +421,74 @@ pub fn reset(a: &SafetyArgs) -> Result<ExitCode, SupervisorError> {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
-    use rig_contract::safety::FaultTracker;
+    use rig_contract::safety::{FaultTracker, Severity};
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn topic_deadlines_raise_one_fault_for_the_silent_set_and_end_when_all_flow() {
+        let mut d = TopicDeadlines::new(Duration::from_millis(500), 1000 * MS);
+        let rx = |s, p, m, o| {
+            [
+                (ServiceId::Sensors, s),
+                (ServiceId::Plant, p),
+                (ServiceId::MotorDriver, m),
+                (ServiceId::Modulator, o),
+            ]
+        };
+        // Nothing received yet: silent from `since` on, not before the deadline.
+        assert_eq!(d.check(1500 * MS, &rx(0, 0, 0, 0)), None);
+        // All flowing.
+        assert_eq!(
+            d.check(1600 * MS, &rx(1590 * MS, 1599 * MS, 1600 * MS, 1595 * MS)),
+            None
+        );
+        // The plant's state 501 ms old: the onset, naming the plant.
+        let on = d
+            .check(2101 * MS, &rx(2100 * MS, 1600 * MS, 2100 * MS, 2095 * MS))
+            .unwrap();
+        assert!(on.active);
+        assert_eq!(on.fault_code(), Some(FaultCode::TopicDeadline));
+        assert_eq!(on.source_service(), Some(ServiceId::Supervisor));
+        assert_eq!(on.severity, Severity::Safety as u8);
+        assert_eq!(on.detail, 1 << (ServiceId::Plant as u8));
+        assert!((on.value - 0.501).abs() < 1e-9, "{}", on.value);
+        assert!((on.limit - 0.5).abs() < 1e-12);
+        // Unchanged set: no new message.
+        assert_eq!(
+            d.check(2200 * MS, &rx(2200 * MS, 1600 * MS, 2200 * MS, 2195 * MS)),
+            None
+        );
+        // The modulator goes silent too: a new active message with both.
+        let both = d
+            .check(2800 * MS, &rx(2800 * MS, 1600 * MS, 2800 * MS, 2200 * MS))
+            .unwrap();
+        assert!(both.active);
+        assert_eq!(
+            both.detail,
+            (1 << (ServiceId::Plant as u8)) | (1 << (ServiceId::Modulator as u8))
+        );
+        assert_eq!(both.stamp.seq, on.stamp.seq + 1);
+        // Exactly at the deadline is not silent; all flow: the end, naming who was silent.
+        let end = d
+            .check(3000 * MS, &rx(2500 * MS, 2999 * MS, 3000 * MS, 2990 * MS))
+            .unwrap();
+        assert!(!end.active);
+        assert_eq!(end.detail, both.detail);
+        assert_eq!(d.silent(), 0);
+        assert_eq!(
+            d.check(3001 * MS, &rx(3001 * MS, 3001 * MS, 3001 * MS, 3001 * MS)),
+            None
+        );
+    }
+
+    #[test]
+    fn hangs_and_deaths_are_told_apart_by_their_status() {
+        assert!(is_hang("heartbeat silent for 2.1 s"));
+        assert!(is_hang(&format!("{LOOP_STUCK}: no iteration for 2.1 s")));
+        assert!(!is_hang("killed by signal 9 (SIGKILL)"));
+        assert!(!is_hang("exit code 1"));
+    }
 
     #[test]
     fn the_board_keeps_active_faults_and_the_latch() {

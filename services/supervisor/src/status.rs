@@ -29,6 +29,9 @@ pub struct Beat {
     pub count: u64,
     /// Main-loop iterations per second (over the last ≥ 0.5 s).
     pub rate_hz: f64,
+    /// CLOCK_MONOTONIC of the receipt of the first heartbeat that showed the current
+    /// `iterations` count (the last sign of the main loop's progress).
+    pub progress_ns: u64,
     window: (u64, u64),
 }
 
@@ -47,7 +50,20 @@ impl Beat {
     pub fn alive(&self, now_ns: u64) -> bool {
         now_ns.saturating_sub(self.rx_ns) <= HEARTBEAT_SILENT_AFTER.as_nanos() as u64
     }
+
+    /// How long the heartbeats have shown the same `iterations` count while the service
+    /// says `Running`: a main loop that hangs while its heartbeat thread lives (`None`: it
+    /// progressed at the last heartbeat, or it is not running).
+    pub fn stuck_for(&self, now_ns: u64) -> Option<Duration> {
+        (self.last.state == ServiceStateCode::Running as u8)
+            .then(|| Duration::from_nanos(now_ns.saturating_sub(self.progress_ns)))
+            .filter(|d| *d > crate::status::HEARTBEAT_PERIOD_SLACK)
+    }
 }
+
+/// Heartbeats come every 100 ms; a count unchanged for less than this is not yet a sign of
+/// anything.
+pub const HEARTBEAT_PERIOD_SLACK: Duration = Duration::from_millis(250);
 
 /// The supervisor's readers of a rig and the newest of everything they read.
 pub struct Monitor {
@@ -134,8 +150,14 @@ impl Monitor {
                 rx_ns: now,
                 count: 0,
                 rate_hz: 0.0,
+                progress_ns: now,
                 window: (s.iterations, now),
             });
+            // Progress is a new iteration count, or a new state (a service that starts
+            // running begins its loop now).
+            if s.iterations != b.last.iterations || s.state != b.last.state {
+                b.progress_ns = now;
+            }
             b.last = s;
             b.rx_ns = now;
             b.count += 1;
@@ -208,6 +230,19 @@ impl Monitor {
         }
     }
 
+    /// When the topic each watched service must publish was last received (CLOCK_MONOTONIC;
+    /// the reader's creation before the first message): sensors → `rig/sensors/sample`,
+    /// plant → `rig/plant/state`, motor-driver → `rig/motor/status`, modulator →
+    /// `rig/modulator/impedance` ([`crate::safety::TopicDeadlines`]).
+    pub fn topic_receipts(&self) -> [(ServiceId, u64); 4] {
+        [
+            (ServiceId::Sensors, self.samples.last_receive_ns()),
+            (ServiceId::Plant, self.states.last_receive_ns()),
+            (ServiceId::MotorDriver, self.motor.last_receive_ns()),
+            (ServiceId::Modulator, self.impedance.last_receive_ns()),
+        ]
+    }
+
     /// Readers' own loss counts (the topics' buffers overflowed): rig state, motor status.
     pub fn reader_losses(&self) -> (u64, u64) {
         (self.states.lost(), self.motor.lost())
@@ -221,14 +256,22 @@ impl Monitor {
         for &s in services {
             let line = match self.beats.get(&s) {
                 Some(b) => format!(
-                    "  {:<12} {:<5} {:<8} pid {:<7} {:>7.1} it/s  published {:<8} rejected {}",
+                    "  {:<12} {:<5} {:<8} pid {:<7} {:>7.1} it/s  published {:<8} rejected {}{}",
                     s.name(),
                     if b.alive(now) { "alive" } else { "SILENT" },
                     b.state(),
                     b.last.pid,
                     b.rate_hz,
                     b.last.published,
-                    b.last.rejected
+                    b.last.rejected,
+                    match b.stuck_for(now) {
+                        Some(d) if b.alive(now) => format!(
+                            "  LOOP STUCK for {:.1} s at {} iterations",
+                            d.as_secs_f64(),
+                            b.last.iterations
+                        ),
+                        _ => String::new(),
+                    }
                 ),
                 None => format!("  {:<12} no heartbeat", s.name()),
             };
@@ -325,10 +368,18 @@ pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
     }
     let domain = Domain::open(&domain_name, "rig-status")?;
     let mut monitor = Monitor::open(&domain)?;
-    // Heartbeats come at 10 Hz and have no history: listen for a moment.
+    // Every event the fault topic's history holds (up to 8 per publisher), not only the
+    // last few the status block of `rig up` shows.
+    monitor.fault_board = crate::safety::FaultBoard::keeping(
+        rig_contract::FAULT.spec.history * rig_contract::FAULT.spec.max_publishers,
+    );
+    // Heartbeats come at 10 Hz and have no history: listen for a moment (long enough for
+    // the iteration rates, which need 0.5 s; the fault topic's history arrives within a
+    // cycle of each service, the supervisor's within its poll period).
+    let listen = Duration::from_millis(650);
     let start = Instant::now();
-    while start.elapsed() < Duration::from_millis(350) {
-        monitor.wait_heartbeat(Duration::from_millis(350).saturating_sub(start.elapsed()))?;
+    while start.elapsed() < listen {
+        monitor.wait_heartbeat(listen.saturating_sub(start.elapsed()))?;
         monitor.poll(None)?;
     }
     monitor.poll(None)?;

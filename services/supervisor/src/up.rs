@@ -272,6 +272,8 @@ struct Rig {
     last_status: Instant,
     /// The scenario's `[[faults]]` (none: `None`).
     injector: Option<crate::inject::Injector>,
+    /// Real time: the writer of the supervisor's own faults (topic deadlines).
+    faults: Option<rig_contract::ipc::Writer<rig_contract::Fault>>,
 }
 
 impl Rig {
@@ -293,18 +295,55 @@ impl Rig {
         })
     }
 
-    /// The first child whose heartbeat is older than `host.supervisor.heartbeat_silent_after_s`.
+    /// The first child whose heartbeat is older than `host.supervisor.heartbeat_silent_after_s`,
+    /// or whose heartbeats have shown no main-loop iteration for that long.
     fn silent_child(&self) -> Option<EndReason> {
         let now = rig_can::monotonic_ns();
         let limit = secs(self.sup().heartbeat_silent_after_s);
         self.children.iter().find_map(|c| {
             let b = self.monitor.beats.get(&c.service)?;
             let silent = Duration::from_nanos(now.saturating_sub(b.rx_ns));
-            (silent > limit).then(|| EndReason::ServiceDied {
+            if silent > limit {
+                return Some(EndReason::ServiceDied {
+                    service: c.service.name(),
+                    status: format!("heartbeat silent for {:.1} s", silent.as_secs_f64()),
+                });
+            }
+            let stuck = b.stuck_for(now).filter(|d| *d > limit)?;
+            Some(EndReason::ServiceDied {
                 service: c.service.name(),
-                status: format!("heartbeat silent for {:.1} s", silent.as_secs_f64()),
+                status: format!(
+                    "{}: no iteration for {:.1} s (at {} iterations) while its heartbeat lives",
+                    crate::safety::LOOP_STUCK,
+                    stuck.as_secs_f64(),
+                    b.last.iterations
+                ),
             })
         })
+    }
+
+    /// Real time: the topic deadlines' fault, published when the set of silent services
+    /// changes.
+    fn check_deadlines(&mut self, deadlines: &mut crate::safety::TopicDeadlines) {
+        let running = self.services();
+        let receipts: Vec<_> = self
+            .monitor
+            .topic_receipts()
+            .into_iter()
+            .filter(|(s, _)| running.contains(s))
+            .collect();
+        let Some(w) = self.faults.as_mut() else {
+            return;
+        };
+        if let Some(f) = deadlines.check(rig_can::monotonic_ns(), &receipts)
+            && let Err(e) = w.publish(f)
+        {
+            tracing::warn!("rig: publishing the topic-deadline fault: {e}");
+        }
+        // Late readers (`rig status`) get the supervisor's faults at once.
+        if let Err(e) = w.update_connections() {
+            tracing::debug!("rig: {e}");
+        }
     }
 
     fn poll(&mut self) -> Result<(), SupervisorError> {
@@ -383,6 +422,10 @@ impl Rig {
     fn run_real_time(&mut self, duration: Option<Duration>) -> Result<EndReason, SupervisorError> {
         let poll = secs(self.sup().poll_period_s);
         let start = Instant::now();
+        let mut deadlines = crate::safety::TopicDeadlines::new(
+            secs(self.sup().topic_deadline_s),
+            rig_can::monotonic_ns(),
+        );
         loop {
             if self.stop.load(Ordering::Acquire) {
                 return Ok(EndReason::Signal);
@@ -400,6 +443,7 @@ impl Rig {
             if let Some(silent) = self.silent_child() {
                 return Ok(silent);
             }
+            self.check_deadlines(&mut deadlines);
             self.maybe_status();
             std::thread::sleep(poll);
         }
@@ -656,6 +700,11 @@ fn run_on_domain(
                 resolved.scenario.seed,
                 lockstep,
             )?)
+        },
+        faults: if lockstep {
+            None
+        } else {
+            Some(domain.writer(rig_contract::FAULT)?)
         },
     };
     println!(
