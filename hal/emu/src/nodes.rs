@@ -8,7 +8,8 @@ use crate::sensors::{Encoder, GripAdc, TorqueSensor};
 use rig_config::RigConfig;
 use rig_protocol::{
     Checker, CounterGen, EStop, GripForce, GripStatus, Heartbeat, MotorCommand, MotorFaults,
-    MotorMode, MotorState, NmtState, Node, RawFrame, SteeringState, SteeringStatus, Verdict, spec,
+    MotorMode, MotorState, NmtState, Node, RawFrame, SteeringState, SteeringStatus, Verdict,
+    VerdictCounts, spec,
 };
 
 /// Nanoseconds per microsecond.
@@ -176,14 +177,33 @@ pub struct MotorNodeCounters {
     pub watchdog_trips: u64,
     /// E-stop frames seen.
     pub estop_frames: u64,
+    /// Command checker restarts: a MotorCommand arrived after more than the node's staleness
+    /// bound without a CRC-good one (see [`MotorNode`]), so the checker was reset first.
+    pub checker_restarts: u64,
 }
 
 /// Motor node: accepts E2E-protected MotorCommand frames, enforces its own duty and slew
 /// limits and its command watchdog, latches e-stops, drives the H-bridge and reports
 /// MotorState every fast cycle.
+///
+/// Command E2E: one [`Checker`] with `max_delta` = `nodes.motor_watchdog_cycles` clamped to
+/// 1..=14. Its staleness bound is the same number of fast cycles: a MotorCommand that
+/// arrives after more than `max_delta` cycles without a CRC-good one (a gap of at least
+/// `max_delta` lost frames, so one that trips an armed watchdog when `motor_watchdog_cycles`
+/// ≤ 14) first resets the checker, and is judged as a restart ([`Verdict::Initial`]),
+/// never by its counter's jump modulo 15. Repeated frames are CRC-good and keep the stream
+/// fresh, so a sender stuck on one frame is never restarted into acceptance.
+///
+/// Fault bits: the latched ones stay until ClearFaults; the event bits (CrcErrorSeen,
+/// SequenceErrorSeen) are set by a rejected command and cleared once a MotorState has
+/// reported them.
 #[derive(Debug, Clone)]
 pub struct MotorNode {
     checker: Checker,
+    /// Cycles without a CRC-good command after which the checker is reset (= its max_delta).
+    command_stale_cycles: u64,
+    /// Ticks since the last CRC-good command; `None` before the first one or after a reset.
+    cycles_since_heard: Option<u64>,
     counter: CounterGen,
     heartbeat: HeartbeatTimer,
     // Limits (the node's own, independent of the host's).
@@ -217,6 +237,8 @@ impl MotorNode {
         let max_delta = n.motor_watchdog_cycles.clamp(1, 14) as u8;
         Self {
             checker: Checker::new(MotorCommand::SPEC.id, max_delta),
+            command_stale_cycles: u64::from(max_delta),
+            cycles_since_heard: None,
             counter: CounterGen::new(),
             heartbeat: HeartbeatTimer::new(Node::Motor, secs_to_ns(n.heartbeat_cycle_s)),
             duty_limit: n.motor_duty_limit,
@@ -254,11 +276,23 @@ impl MotorNode {
         if id != MotorCommand::SPEC.id {
             return;
         }
+        if self
+            .cycles_since_heard
+            .is_some_and(|c| c > self.command_stale_cycles)
+        {
+            // Silent for longer than the counter can tell: the next good frame is a restart.
+            self.checker.reset();
+            self.cycles_since_heard = None;
+            self.counters.checker_restarts += 1;
+        }
         let verdict = self.checker.check(data);
         match verdict {
             Verdict::CrcError | Verdict::WrongId { .. } => self.crc_error_seen = true,
             Verdict::WrongSequence | Verdict::Repeated => self.sequence_error_seen = true,
             _ => {}
+        }
+        if !matches!(verdict, Verdict::CrcError | Verdict::WrongId { .. }) {
+            self.cycles_since_heard = Some(0);
         }
         if !verdict.is_usable() {
             self.counters.rejected += 1;
@@ -276,10 +310,9 @@ impl MotorNode {
                     t_ns.saturating_sub(t) >= u64::from(spec::ESTOP_QUIET_US) * NS_PER_US
                 });
                 if quiet {
+                    // The latched bits only: an event bit is cleared by being reported.
                     self.estop_latched = false;
                     self.watchdog_tripped = false;
-                    self.crc_error_seen = false;
-                    self.sequence_error_seen = false;
                 }
                 self.mode = MotorMode::Disabled;
                 self.target_duty = 0.0;
@@ -322,6 +355,9 @@ impl MotorNode {
             }
         }
         self.command_this_cycle = false;
+        if let Some(c) = self.cycles_since_heard.as_mut() {
+            *c = c.saturating_add(1);
+        }
 
         let inhibited = self.watchdog_tripped || self.estop_latched || self.powered_down;
         let previous = self.applied.duty();
@@ -363,6 +399,9 @@ impl MotorNode {
             },
         };
         out(state.encode(self.counter.tick()));
+        // Reported: the event bits start again for the next MotorState.
+        self.crc_error_seen = false;
+        self.sequence_error_seen = false;
         let errors = (self.counters.rejected.min(u64::from(u16::MAX))) as u16;
         let nmt = if inhibited {
             NmtState::Stopped
@@ -400,6 +439,11 @@ impl MotorNode {
     /// The node's counters.
     pub fn counters(&self) -> MotorNodeCounters {
         self.counters
+    }
+
+    /// How often its command checker gave each E2E verdict (every MotorCommand frame).
+    pub fn command_verdicts(&self) -> VerdictCounts {
+        *self.checker.counts()
     }
 
     /// An e-stop frame as this node would send it (for host-side tests and tools).

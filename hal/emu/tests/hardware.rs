@@ -330,3 +330,191 @@ fn a_scenarios_impedance_schedule_moves_the_drivers_arm_impedance() {
         "high segment: {z:?}"
     );
 }
+
+/// The event bits (CrcErrorSeen, SequenceErrorSeen) of a MotorState.
+fn events(s: &MotorState) -> (bool, bool) {
+    (s.faults.crc_error_seen, s.faults.sequence_error_seen)
+}
+
+/// The MotorState of each cycle.
+fn motor_states(frames: &[CanFrame]) -> Vec<MotorState> {
+    frames
+        .iter()
+        .filter_map(|f| MotorState::decode(f.id(), f.data()).ok().map(|(s, _)| s))
+        .collect()
+}
+
+#[test]
+fn event_bits_are_reported_once_in_the_next_motor_state_and_latched_bits_stay() {
+    let c = cfg();
+    let w = c.nodes.motor_watchdog_cycles;
+    let mut hw = Hardware::new(&c, &hold(0.0)).unwrap();
+    let mut tx = CounterGen::new();
+    let mut cmd = |mode, duty| to_can(MotorCommand { mode, duty }.encode(tx.tick()));
+    run(&mut hw, 20, |_| vec![cmd(MotorMode::Duty, 0.1)]);
+    let corrupt = |mut f: CanFrame| {
+        f.data_mut()[0] ^= 0x01;
+        f
+    };
+    // Cycle 0: a good frame and its repeat; cycle 1: a good frame and a corrupted copy;
+    // then 10 cycles of good frames only.
+    let mut script = Vec::new();
+    let a = cmd(MotorMode::Duty, 0.1);
+    script.push(vec![a, a]);
+    let b = cmd(MotorMode::Duty, 0.1);
+    script.push(vec![b, corrupt(b)]);
+    for _ in 0..10 {
+        script.push(vec![cmd(MotorMode::Duty, 0.1)]);
+    }
+    let states = motor_states(&run(&mut hw, script.len() as u64, |k| {
+        script[k as usize].clone()
+    }));
+    assert_eq!(states.len(), script.len());
+    assert_eq!(
+        events(&states[0]),
+        (false, true),
+        "the repeat, in its cycle"
+    );
+    assert_eq!(
+        events(&states[1]),
+        (true, false),
+        "the CRC error, in its cycle"
+    );
+    for (k, s) in states.iter().enumerate().skip(2) {
+        assert_eq!(
+            events(s),
+            (false, false),
+            "cycle {k}: reported once, then clear"
+        );
+        assert_eq!(s.faults, Default::default(), "cycle {k}");
+    }
+    assert!(hw.truth().bridge.duty() > 0.0);
+
+    // A burst of lost commands trips the watchdog; its bit is latched, the events are not.
+    run(&mut hw, w + 5, |_| {
+        let _lost = cmd(MotorMode::Duty, 0.1);
+        vec![]
+    });
+    assert!(hw.motor_node().watchdog_tripped());
+    let again = cmd(MotorMode::Duty, 0.1);
+    let mut script = vec![vec![again], vec![again]];
+    for _ in 0..200 {
+        script.push(vec![cmd(MotorMode::Duty, 0.1)]);
+    }
+    let states = motor_states(&run(&mut hw, script.len() as u64, |k| {
+        script[k as usize].clone()
+    }));
+    assert_eq!(
+        events(&states[1]),
+        (false, true),
+        "the repeat after the gap"
+    );
+    for (k, s) in states.iter().enumerate() {
+        assert!(
+            s.faults.watchdog_tripped,
+            "cycle {k}: latched until ClearFaults"
+        );
+        if k != 1 {
+            assert_eq!(events(s), (false, false), "cycle {k}");
+        }
+    }
+    // An event in the cycle of a ClearFaults is still reported (ClearFaults clears the
+    // latched bits, an event bit is cleared by being reported); the next frame is clean.
+    let clear = cmd(MotorMode::ClearFaults, 0.0);
+    let script = [
+        vec![corrupt(clear), clear],
+        vec![cmd(MotorMode::Disabled, 0.0)],
+    ];
+    let states = motor_states(&run(&mut hw, 2, |k| script[k as usize].clone()));
+    assert!(!states[0].faults.watchdog_tripped, "cleared");
+    assert_eq!(events(&states[0]), (true, false));
+    assert_eq!(states[1].faults, Default::default());
+}
+
+#[test]
+fn a_gap_that_can_trip_the_watchdog_restarts_the_command_checker_and_is_never_ok_lost() {
+    // For each watchdog bound (the presets' 5, 8, and 20 beyond the 4-bit counter's reach)
+    // and each gap of g lost frames: g < bound (and the jump within the counter's range)
+    // is OkLost(g) without a trip; a longer gap restarts the checker, so the first frame
+    // after it is Initial (accepted, not a sequence error), whatever g mod 15.
+    for w in [5u64, 8, 20] {
+        let mut c = cfg();
+        c.nodes.motor_watchdog_cycles = w;
+        let max_delta = w.clamp(1, 14);
+        for g in 1..=60u64 {
+            let mut hw = Hardware::new(&c, &hold(0.0)).unwrap();
+            let mut tx = CounterGen::new();
+            let mut cmd = || {
+                to_can(
+                    MotorCommand {
+                        mode: MotorMode::Duty,
+                        duty: 0.1,
+                    }
+                    .encode(tx.tick()),
+                )
+            };
+            run(&mut hw, 30, |_| vec![cmd()]);
+            run(&mut hw, g, |_| {
+                let _lost = cmd();
+                vec![]
+            });
+            assert_eq!(hw.motor_node().watchdog_tripped(), g >= w, "w {w}, gap {g}");
+            let before = (hw.motor_node().command_verdicts(), hw.motor_counters());
+            let frames = run(&mut hw, 1, |_| vec![cmd()]);
+            let after = (hw.motor_node().command_verdicts(), hw.motor_counters());
+            let ctx = format!("w {w}, gap {g}: {:?} -> {:?}", before.0, after.0);
+            assert_eq!(after.0.total(), before.0.total() + 1, "{ctx}");
+            assert_eq!(after.1.accepted, before.1.accepted + 1, "{ctx}: accepted");
+            assert_eq!(after.1.rejected, before.1.rejected, "{ctx}");
+            if g < max_delta {
+                assert_eq!(after.0.ok_lost, before.0.ok_lost + 1, "{ctx}");
+                assert_eq!(
+                    after.0.frames_lost,
+                    before.0.frames_lost + g as u32,
+                    "{ctx}"
+                );
+                assert_eq!(after.1.checker_restarts, before.1.checker_restarts, "{ctx}");
+            } else {
+                assert_eq!(after.0.initial, before.0.initial + 1, "{ctx}: a restart");
+                assert_eq!(
+                    after.1.checker_restarts,
+                    before.1.checker_restarts + 1,
+                    "{ctx}"
+                );
+            }
+            assert_eq!(
+                events(&last_motor_state(&frames)),
+                (false, false),
+                "{ctx}: no event"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_sender_stuck_on_one_frame_is_never_restarted_into_acceptance() {
+    // A repeated frame is CRC-good: it keeps the stream "heard", so the checker is never
+    // reset and the stale frame never becomes Initial; the watchdog trips.
+    let c = cfg();
+    let mut hw = Hardware::new(&c, &hold(0.0)).unwrap();
+    let mut tx = CounterGen::new();
+    let mut cmd = || {
+        to_can(
+            MotorCommand {
+                mode: MotorMode::Duty,
+                duty: 0.1,
+            }
+            .encode(tx.tick()),
+        )
+    };
+    run(&mut hw, 20, |_| vec![cmd()]);
+    let stuck = cmd();
+    run(&mut hw, 1, |_| vec![stuck]);
+    let accepted = hw.motor_counters().accepted;
+    let states = motor_states(&run(&mut hw, 100, |_| vec![stuck]));
+    assert_eq!(hw.motor_counters().accepted, accepted);
+    assert_eq!(hw.motor_counters().rejected, 100);
+    assert_eq!(hw.motor_counters().checker_restarts, 0);
+    assert!(hw.motor_node().watchdog_tripped());
+    assert!(states.iter().all(|s| s.faults.sequence_error_seen));
+}
