@@ -903,20 +903,13 @@ fn dropped_motor_commands_trip_the_node_watchdog_and_latch_motor_node_fault() {
         );
     }
     assert_eq!(motor_state_fault_bits(&up[trip as usize].2.unwrap()), bits);
-    // The first frame after the gap moves the alive counter (0..14, modulo 15) by
-    // (UNTIL - FROM + 1) mod 15: 0 or beyond the node's max_delta (= w), the node rejects it
-    // and says so in its next MotorState (SequenceErrorSeen, bit 61).
-    let jump = (UNTIL - FROM + 1) % 15;
-    let sequence_error_seen = if jump == 0 || jump > w.clamp(1, 14) {
-        1u8 << 5
-    } else {
-        0
-    };
+    // The first frame after the gap is longer than the node's staleness bound (its checker's
+    // max_delta = w): the node restarts its checker and accepts it as `Initial` (no event
+    // bit, nothing rejected); the gap shows as the latched WatchdogTripped alone.
     assert_eq!(motor_state_fault_bits(&up[UNTIL as usize].2.unwrap()), bits);
-    assert_eq!(
-        motor_state_fault_bits(&up[UNTIL as usize + 1].2.unwrap()),
-        bits | sequence_error_seen
-    );
+    assert_eq!(motor_state_fault_bits(&up[UNTIL as usize + 1].2.unwrap()), bits);
+    assert_eq!(r.hardware().motor_counters().checker_restarts, 1);
+    assert_eq!(r.hardware().motor_counters().rejected, 0);
     assert_eq!(records[trip as usize].motor.node_fault_bits, bits);
     let (at, f) = first(&r, FaultCode::MotorNodeFault).unwrap();
     assert_eq!(at, trip, "motor-node-fault in the cycle of the trip");
