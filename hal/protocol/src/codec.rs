@@ -599,7 +599,9 @@ impl MotorCommand {
 pub struct MotorFaults {
     /// Latched: `nodes.motor_watchdog_cycles` cycles without a valid command.
     pub watchdog_tripped: bool,
-    /// Latched: current above the node's limit.
+    /// Live: the node's current chopper limited the current during the cycle
+    /// (`motor.current_limit_a`): its protection acting, not a fault; the output is not
+    /// inhibited.
     pub overcurrent: bool,
     /// Live: bus voltage below the node's threshold.
     pub undervoltage: bool,
@@ -607,7 +609,8 @@ pub struct MotorFaults {
     pub estop_latched: bool,
     /// Event: a command with a CRC or data-id error arrived.
     pub crc_error_seen: bool,
-    /// Event: a command was repeated, lost or out of sequence.
+    /// Event: a command was rejected as repeated or out of sequence (a counter jump beyond
+    /// the node's max_delta); frames merely lost before an accepted one do not set it.
     pub sequence_error_seen: bool,
     /// Latched: over temperature.
     pub overtemperature: bool,
@@ -616,10 +619,10 @@ pub struct MotorFaults {
 }
 
 impl MotorFaults {
-    /// `true` if any bit that zeroes the output is set (all but the two event bits).
+    /// `true` if any bit that zeroes the output is set (all but the two event bits and the
+    /// live current-limit bit).
     pub const fn output_inhibited(&self) -> bool {
         self.watchdog_tripped
-            || self.overcurrent
             || self.undervoltage
             || self.estop_latched
             || self.overtemperature
