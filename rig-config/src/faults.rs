@@ -8,7 +8,7 @@
 //! ```toml
 //! [[faults]]
 //! name = "lose-steering"
-//! kind = "drop"            # drop | corrupt | delay | silence | babble | bus-off | kill | pause | stall | topic-value
+//! kind = "drop"            # drop | corrupt | delay | silence | babble | bus-off | error-frame | kill | pause | hang | stall | topic-value
 //! from_s = 2.0
 //! until_s = 2.5
 //! probability = 1.0        # drop, corrupt
@@ -18,7 +18,8 @@
 //! # node = "motor"         # silence, babble, bus-off: steering | grip | motor
 //! # rate_hz = 5000.0       # babble: frames per second; topic-value: messages per second
 //! # frame_id = 0x702       # babble: the id babbled (default: the node's heartbeat id)
-//! # service = "plant"      # kill, pause, stall
+//! # error = "bus-off"      # error-frame: bus-off | error-passive
+//! # service = "plant"      # kill, pause, hang, stall
 //! # topic = "sensor-sample"  # topic-value: sensor-sample | impedance
 //! # field = "column_angle_rad"
 //! # value = nan            # topic-value: any f64 (nan, inf, or an out-of-range number)
@@ -26,6 +27,15 @@
 //!
 //! Bus faults (drop, corrupt, delay, silence, bus-off) go through the virtual bus's bus-wide
 //! fault block, which holds one configuration at a time: their windows must not overlap.
+//!
+//! `error-frame` is not a bus-fault configuration: it is two frames (the onset at `from_s`,
+//! the end at `until_s`) that the injector sends, so it is free of the bus faults' no-overlap
+//! rule, with two rules of its own: error-frame windows do not overlap each other (the host
+//! controller is in one state at a time), and they do not overlap a drop, corrupt or delay
+//! that targets every id or id 0 (error frames carry id 0, and the bus fault would drop,
+//! corrupt or hold back the error frame as any other frame). A `hang` does not overlap a
+//! `pause`, `stall` or another `hang` of the same service (a traced, stopped thread and
+//! SIGSTOP/SIGCONT of its process, or two tracers, do not mix).
 
 use crate::Checker;
 use serde::{Deserialize, Serialize};
@@ -51,6 +61,14 @@ pub enum FaultKind {
     Kill,
     /// SIGSTOP a service at `from_s`, SIGCONT at `until_s`.
     Pause,
+    /// The host CAN controller's state changes as SocketCAN reports it: an error frame of
+    /// class `error` at `from_s` (bus-off or error-passive), the matching end frame at
+    /// `until_s` (restarted, or back to error-active). Virtual bus only: on SocketCAN error
+    /// frames come from the kernel.
+    ErrorFrame,
+    /// The service's main thread stops (ptrace-stopped) for the window while its other
+    /// threads (the heartbeat) run on: a deadlocked or spinning main loop.
+    Hang,
     /// Stall the 1 kHz loop: the plant is stopped (SIGSTOP) for the window, in real time
     /// only (lock-step runs are immune to stalls by design and refuse it).
     Stall,
@@ -79,6 +97,8 @@ impl FaultKind {
             Self::BusOff => "bus-off",
             Self::Kill => "kill",
             Self::Pause => "pause",
+            Self::ErrorFrame => "error-frame",
+            Self::Hang => "hang",
             Self::Stall => "stall",
             Self::TopicValue => "topic-value",
         }
@@ -114,6 +134,30 @@ impl FaultNode {
     }
 }
 
+/// The controller state an `error-frame` fault reports (`error = "..."`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultErrorClass {
+    /// `CAN_ERR_BUSOFF` at `from_s`, `CAN_ERR_RESTARTED` at `until_s`.
+    BusOff,
+    /// `CAN_ERR_CRTL` with RX and TX passive at `from_s`, `CAN_ERR_CRTL` with
+    /// `CAN_ERR_CRTL_ACTIVE` at `until_s`.
+    ErrorPassive,
+}
+
+impl FaultErrorClass {
+    /// Every class.
+    pub const ALL: [Self; 2] = [Self::BusOff, Self::ErrorPassive];
+
+    /// The name in scenario files and on `rig inject --error`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::BusOff => "bus-off",
+            Self::ErrorPassive => "error-passive",
+        }
+    }
+}
+
 /// A topic a rogue publisher may write to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -135,7 +179,7 @@ impl FaultTopic {
     }
 }
 
-/// The services a fault may kill, pause or stall.
+/// The services a fault may kill, pause, hang or stall.
 pub const FAULT_SERVICES: &[&str] = &[
     "rig-emu",
     "sensors",
@@ -187,7 +231,10 @@ pub struct FaultInjection {
     /// babble: the standard id babbled (default: the node's heartbeat id).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub frame_id: Option<u32>,
-    /// kill, pause, stall (`plant` only): the service.
+    /// error-frame: the controller state reported.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<FaultErrorClass>,
+    /// kill, pause, hang, stall (`plant` only): the service.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub service: Option<String>,
     /// topic-value: the topic.
@@ -217,6 +264,7 @@ impl FaultInjection {
             node: None,
             rate_hz: None,
             frame_id: None,
+            error: None,
             service: None,
             topic: None,
             field: None,
@@ -256,7 +304,8 @@ impl FaultInjection {
                 "node" => matches!(k, K::Silence | K::Babble | K::BusOff),
                 "rate_hz" => matches!(k, K::Babble | K::TopicValue),
                 "frame_id" => k == K::Babble,
-                "service" => matches!(k, K::Kill | K::Pause | K::Stall),
+                "error" => k == K::ErrorFrame,
+                "service" => matches!(k, K::Kill | K::Pause | K::Hang | K::Stall),
                 "topic" | "field" | "value" => k == K::TopicValue,
                 _ => false,
             }
@@ -269,6 +318,7 @@ impl FaultInjection {
             ("node", self.node.is_some()),
             ("rate_hz", self.rate_hz.is_some()),
             ("frame_id", self.frame_id.is_some()),
+            ("error", self.error.is_some()),
             ("service", self.service.is_some()),
             ("topic", self.topic.is_some()),
             ("field", self.field.is_some()),
@@ -317,7 +367,8 @@ impl FaultInjection {
                     c.require(id <= 0x7FF, "frame_id", id, "a standard id <= 0x7FF");
                 }
             }
-            K::Kill | K::Pause | K::Stall => {
+            K::ErrorFrame => need(c, "error", self.error.is_some()),
+            K::Kill | K::Pause | K::Hang | K::Stall => {
                 need(c, "service", self.service.is_some());
                 if let Some(s) = &self.service {
                     let ok = if k == K::Stall {
@@ -402,6 +453,61 @@ pub fn check_faults(c: &mut Checker, faults: &[FaultInjection]) {
                 ),
             );
         }
+        for (j, g) in faults[..i].iter().enumerate() {
+            if let Some(why) = conflict(f, g) {
+                c.fail(
+                    &format!("faults[{i}].from_s"),
+                    f.from_s,
+                    format!("no overlap with the window of faults[{j}] ({why})"),
+                );
+            }
+        }
+    }
+}
+
+/// Whether a bus fault would act on error frames (id 0): a drop, corrupt or delay of every
+/// id, or of id 0.
+fn acts_on_error_frames(f: &FaultInjection) -> bool {
+    matches!(
+        f.kind,
+        FaultKind::Drop | FaultKind::Corrupt | FaultKind::Delay
+    ) && (f.ids.is_empty() || f.ids.contains(&0))
+}
+
+/// Why two faults may not overlap, beyond the bus faults' rule (`None`: they may).
+fn conflict(f: &FaultInjection, g: &FaultInjection) -> Option<String> {
+    use FaultKind as K;
+    let open = f.from_s < g.until_s && g.from_s < f.until_s;
+    // The end frame of an error-frame fault is sent at until_s: a bus fault starting there
+    // would still act on it.
+    let closed =
+        |e: &FaultInjection, b: &FaultInjection| e.from_s < b.until_s && b.from_s <= e.until_s;
+    match (f.kind, g.kind) {
+        (K::ErrorFrame, K::ErrorFrame) if open => Some(
+            "the host controller is in one state at a time: error-frame windows may not overlap"
+                .into(),
+        ),
+        (K::ErrorFrame, _) if acts_on_error_frames(g) && closed(f, g) => Some(format!(
+            "kind = \"{}\" of every id or id 0 would act on the error frames (id 0) too",
+            g.kind.name()
+        )),
+        (_, K::ErrorFrame) if acts_on_error_frames(f) && closed(g, f) => Some(format!(
+            "kind = \"{}\" of every id or id 0 would act on that fault's error frames (id 0) too",
+            f.kind.name()
+        )),
+        (K::Hang, K::Hang | K::Pause | K::Stall) | (K::Pause | K::Stall, K::Hang)
+            if open && f.service.is_some() && f.service == g.service =>
+        {
+            Some(format!(
+                "a hang and a {} of the same service do not mix: one tracer per thread, and SIGSTOP/SIGCONT of a traced process",
+                if f.kind == K::Hang {
+                    g.kind.name()
+                } else {
+                    f.kind.name()
+                }
+            ))
+        }
+        _ => None,
     }
 }
 
@@ -447,6 +553,133 @@ mod tests {
         let mut dup = dup;
         dup.service = Some("plant".into());
         assert!(issues(&[drop, dup]).join("").contains("unique"));
+    }
+
+    fn error_frame(
+        name: &str,
+        class: FaultErrorClass,
+        from_s: f64,
+        until_s: f64,
+    ) -> FaultInjection {
+        let mut f = FaultInjection::new(name, FaultKind::ErrorFrame, from_s, until_s);
+        f.error = Some(class);
+        f
+    }
+
+    #[test]
+    fn an_error_frame_fault_needs_its_class_and_no_other_kind_takes_one() {
+        assert!(issues(&[error_frame("b", FaultErrorClass::BusOff, 0.5, 0.7)]).is_empty());
+        assert!(issues(&[error_frame("p", FaultErrorClass::ErrorPassive, 0.5, 0.7)]).is_empty());
+
+        let missing = FaultInjection::new("e", FaultKind::ErrorFrame, 0.5, 0.7);
+        let i = issues(&[missing]).join("\n");
+        assert!(
+            i.contains("faults[0].error") && i.contains("required by kind = \"error-frame\""),
+            "{i}"
+        );
+
+        let mut pause = FaultInjection::new("p", FaultKind::Pause, 0.5, 0.7);
+        pause.service = Some("sensors".into());
+        pause.error = Some(FaultErrorClass::BusOff);
+        let i = issues(&[pause]).join("\n");
+        assert!(
+            i.contains("faults[0].error") && i.contains("not a key of kind = \"pause\""),
+            "{i}"
+        );
+
+        let mut node = error_frame("n", FaultErrorClass::BusOff, 0.5, 0.7);
+        node.node = Some(FaultNode::Motor);
+        let i = issues(&[node]).join("\n");
+        assert!(i.contains("faults[0].node"), "{i}");
+    }
+
+    #[test]
+    fn an_unknown_error_class_is_named_with_the_known_ones() {
+        let base = include_str!("../scenarios/uncooperative-assistive.toml");
+        let text = format!(
+            "{base}\n[[faults]]\nname = \"e\"\nkind = \"error-frame\"\nerror = \"bus-of\"\nfrom_s = 0.5\nuntil_s = 0.7\n"
+        );
+        let e = crate::Scenario::from_toml_str(&text, "test")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bus-of"), "{e}");
+        assert!(e.contains("error"), "{e}");
+        for known in FaultErrorClass::ALL {
+            assert!(e.contains(known.name()), "{known:?}: {e}");
+        }
+        // The valid spelling loads.
+        let ok = text.replace("\"bus-of\"", "\"error-passive\"");
+        let s = crate::Scenario::from_toml_str(&ok, "test").unwrap();
+        assert_eq!(s.faults[0].error, Some(FaultErrorClass::ErrorPassive));
+    }
+
+    #[test]
+    fn a_hang_takes_a_known_service() {
+        let mut hang = FaultInjection::new("h", FaultKind::Hang, 0.5, 0.7);
+        let i = issues(std::slice::from_ref(&hang)).join("\n");
+        assert!(
+            i.contains("faults[0].service") && i.contains("required by kind = \"hang\""),
+            "{i}"
+        );
+        hang.service = Some("nobody".into());
+        let i = issues(std::slice::from_ref(&hang)).join("\n");
+        assert!(
+            i.contains("faults[0].service") && i.contains("nobody"),
+            "{i}"
+        );
+        hang.service = Some("plant".into());
+        assert!(issues(&[hang]).is_empty());
+    }
+
+    #[test]
+    fn error_frames_and_hangs_have_their_own_overlap_rules() {
+        let bus_off = error_frame("b", FaultErrorClass::BusOff, 0.5, 0.7);
+        // Not a bus-fault configuration: a silence in the same window is fine.
+        let mut silence = FaultInjection::new("s", FaultKind::Silence, 0.4, 0.8);
+        silence.node = Some(FaultNode::Grip);
+        assert!(issues(&[silence, bus_off.clone()]).is_empty());
+        // A drop of one id is fine, a drop of every id would drop the error frames.
+        let mut drop = FaultInjection::new("d", FaultKind::Drop, 0.6, 0.9);
+        drop.probability = Some(1.0);
+        drop.ids = vec![0x183];
+        assert!(issues(&[bus_off.clone(), drop.clone()]).is_empty());
+        drop.ids.clear();
+        let i = issues(&[bus_off.clone(), drop.clone()]).join("\n");
+        assert!(
+            i.contains("faults[1].from_s") && i.contains("would act on that fault's error frames"),
+            "{i}"
+        );
+        // Also when the drop starts at until_s (the end frame is sent there).
+        drop.from_s = 0.7;
+        let i = issues(&[drop.clone(), bus_off.clone()]).join("\n");
+        assert!(i.contains("would act on the error frames (id 0)"), "{i}");
+        drop.from_s = 0.71;
+        assert!(issues(&[drop, bus_off.clone()]).is_empty());
+        // One controller state at a time; back-to-back windows are fine.
+        let passive = error_frame("p", FaultErrorClass::ErrorPassive, 0.6, 0.9);
+        let i = issues(&[bus_off.clone(), passive]).join("\n");
+        assert!(i.contains("one state at a time"), "{i}");
+        let passive = error_frame("p", FaultErrorClass::ErrorPassive, 0.7, 0.9);
+        assert!(issues(&[bus_off, passive]).is_empty());
+
+        let mut hang = FaultInjection::new("h", FaultKind::Hang, 0.5, 0.7);
+        hang.service = Some("sensors".into());
+        let mut pause = FaultInjection::new("p", FaultKind::Pause, 0.6, 0.8);
+        pause.service = Some("sensors".into());
+        let i = issues(&[hang.clone(), pause.clone()]).join("\n");
+        assert!(
+            i.contains("faults[1].from_s") && i.contains("do not mix"),
+            "{i}"
+        );
+        let mut other = hang.clone();
+        other.name = "h2".into();
+        assert!(
+            issues(&[hang.clone(), other])
+                .join("")
+                .contains("do not mix")
+        );
+        pause.service = Some("plant".into());
+        assert!(issues(&[hang, pause]).is_empty());
     }
 
     #[test]

@@ -41,6 +41,53 @@ impl Run {
             .collect()
     }
 
+    /// (t_ns, source, severity, active, detail) of every fault message of `code`.
+    fn events(&self, code: u8) -> Vec<(u64, u8, u8, bool, u64)> {
+        let text = std::fs::read_to_string(self.dir.join("fault.csv")).unwrap();
+        text.lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|c| c[3].parse::<u8>().unwrap() == code)
+            .map(|c| {
+                (
+                    c[1].parse().unwrap(),
+                    c[2].parse().unwrap(),
+                    c[4].parse().unwrap(),
+                    c[5] == "1",
+                    c[6].parse().unwrap(),
+                )
+            })
+            .collect()
+    }
+
+    /// (t_ns, candump id, data) of every error frame in can.log (candump writes an error
+    /// frame's id as CAN_ERR_FLAG 0x20000000 | its class).
+    fn error_frames(&self) -> Vec<(u64, String, String)> {
+        let text = std::fs::read_to_string(self.dir.join("can.log")).unwrap();
+        text.lines()
+            .filter_map(|line| {
+                let mut w = line.split_whitespace();
+                let t: f64 = w.next()?.trim_matches(['(', ')']).parse().ok()?;
+                let (id, data) = w.nth(1)?.split_once('#')?;
+                let raw = u32::from_str_radix(id, 16).ok()?;
+                (id.len() == 8 && raw & 0x2000_0000 != 0)
+                    .then(|| ((t * 1e9).round() as u64, id.to_string(), data.to_string()))
+            })
+            .collect()
+    }
+
+    /// (state code, iterations) of every heartbeat of `service` (its ServiceId code), in
+    /// the order received.
+    fn heartbeats(&self, service: u8) -> Vec<(u8, u64)> {
+        let text = std::fs::read_to_string(self.dir.join("service_status.csv")).unwrap();
+        text.lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|c| c[2].parse::<u8>().unwrap() == service)
+            .map(|c| (c[3].parse().unwrap(), c[4].parse().unwrap()))
+            .collect()
+    }
+
     /// The first onset of `code`: (t_ns, source).
     fn onset(&self, code: u8) -> Option<(u64, u8)> {
         self.faults()
@@ -193,8 +240,13 @@ const ESTOP: u8 = 15;
 const LATCHED: u8 = 19;
 const BABBLE_LOOP_ID: u8 = 22;
 const BABBLE_OTHER_ID: u8 = 23;
+const BUS_OFF: u8 = 24;
+const ERROR_PASSIVE: u8 = 25;
 const SENSORS: u8 = 1;
 const MOTOR_DRIVER: u8 = 2;
+const WARNING: u8 = 1;
+const SAFETY: u8 = 2;
+const RUNNING: u8 = 1;
 
 #[test]
 fn dropped_steering_frames_latch_within_11_cycles_and_nothing_recorded_is_lost() {
@@ -372,4 +424,125 @@ fn nan_values_on_the_topics_are_rejected_and_change_nothing() {
         recorded == states_before(&baseline(), 1_000 * MS),
         "the rig's state stream is the fault-free run's"
     );
+}
+
+#[test]
+fn a_bus_off_error_frame_latches_in_the_cycle_it_is_read_and_ends_at_the_restart() {
+    let r = run(
+        "error-bus-off",
+        "",
+        "[[faults]]\nname = \"host-bus-off\"\nkind = \"error-frame\"\nerror = \"bus-off\"\nfrom_s = 0.5\nuntil_s = 0.7\n",
+    );
+    assert!(r.out.status.success());
+    // The injector's two frames, stamped with their steps' times, recorded as candump
+    // error frames (CAN_ERR_FLAG | CAN_ERR_BUSOFF 0x40, then | CAN_ERR_RESTARTED 0x100).
+    let frames = r.error_frames();
+    let ids: Vec<(u64, &str)> = frames.iter().map(|f| (f.0, f.1.as_str())).collect();
+    assert_eq!(ids, [(500 * MS, "20000040"), (700 * MS, "20000100")]);
+    // bus-off (SAFETY, from the sensors, detail = the class) in the cycle the frame is read,
+    // the latch in the same cycle; it ends at the restart frame.
+    let ev = r.events(BUS_OFF);
+    assert_eq!(
+        ev,
+        [
+            (500 * MS, SENSORS, SAFETY, true, 0x40),
+            (700 * MS, SENSORS, SAFETY, false, 0x100)
+        ],
+        "{:?}",
+        r.faults()
+    );
+    let (latched, src) = r.onset(LATCHED).expect("latched");
+    assert_eq!((latched, src), (500 * MS, MOTOR_DRIVER));
+    // Latched until `rig reset`: every command after the onset is Disabled, also after the
+    // restart.
+    assert_motor_off_from(&r, latched);
+    assert_complete_and_equal_until(&r, 500 * MS);
+}
+
+#[test]
+fn an_error_passive_error_frame_is_a_warning_until_error_active_and_changes_no_state() {
+    let r = run(
+        "error-passive",
+        "",
+        "[[faults]]\nname = \"host-error-passive\"\nkind = \"error-frame\"\nerror = \"error-passive\"\nfrom_s = 0.5\nuntil_s = 0.7\n",
+    );
+    assert!(r.out.status.success());
+    // CAN_ERR_CRTL with RX and TX passive (data[1] = 0x30), then CAN_ERR_CRTL_ACTIVE (0x40).
+    let frames = r.error_frames();
+    assert_eq!(
+        frames,
+        [
+            (
+                500 * MS,
+                "20000004".to_string(),
+                "0030000000000000".to_string()
+            ),
+            (
+                700 * MS,
+                "20000004".to_string(),
+                "0040000000000000".to_string()
+            )
+        ]
+    );
+    // A warning from the sensors (detail = class << 8 | data[1]), ended at until_s.
+    let ev = r.events(ERROR_PASSIVE);
+    assert_eq!(
+        ev,
+        [
+            (500 * MS, SENSORS, WARNING, true, 0x0430),
+            (700 * MS, SENSORS, WARNING, false, 0x0440)
+        ],
+        "{:?}",
+        r.faults()
+    );
+    assert!(r.onset(LATCHED).is_none(), "no latch: {:?}", r.faults());
+    assert!(r.onset(BUS_OFF).is_none());
+    assert_complete_and_equal_until(&r, 500 * MS);
+    // A warning changes nothing in the loop: the whole state stream is the fault-free run's.
+    assert!(
+        r.states_before(1_000 * MS) == states_before(&baseline(), 1_000 * MS),
+        "the rig's state stream is the fault-free run's"
+    );
+}
+
+#[test]
+fn a_hung_main_thread_keeps_its_heartbeat_is_named_hung_and_stops_after_the_detach() {
+    let r = run(
+        "hang",
+        "host.supervisor.lockstep_phase_timeout_s = 1.0",
+        "[[faults]]\nname = \"hang-sensors\"\nkind = \"hang\"\nservice = \"sensors\"\nfrom_s = 0.5\nuntil_s = 0.9\n",
+    );
+    assert!(!r.out.status.success(), "a hung service fails the run");
+    let text = r.stdout() + &String::from_utf8_lossy(&r.out.stderr);
+    // The supervisor (the sensors' parent and now their tracer) consumed the ptrace-stop:
+    // its reaping did not take it for an exit, and the phase timed out.
+    assert!(
+        text.contains("PTRACE_EVENT_STOP (128), consumed by waitpid(__WALL)"),
+        "{text}"
+    );
+    assert!(
+        text.contains("service sensors died (heartbeat silent: no answer to lock-step step 500"),
+        "{text}"
+    );
+    assert!(!text.contains("stopped (not terminated)"), "{text}");
+    assert!(text.contains("SAFETY service-hung from rig detail 1"));
+    assert!(!text.contains("service-dead"));
+    assert!(
+        text.contains("(PTRACE_DETACH)"),
+        "detached at the end of the run"
+    );
+    // Hung, not paused: the heartbeat thread beat on while the loop's iterations stood
+    // still at the 500 steps done before the hang.
+    let beats = r.heartbeats(SENSORS);
+    let hung = beats.iter().filter(|b| *b == &(RUNNING, 500)).count();
+    assert!(hung >= 2, "heartbeats during the hang: {beats:?}");
+    assert!(beats.iter().all(|b| b.1 <= 501), "{beats:?}");
+    // After the detach the main thread ran again: it stopped on the supervisor's SIGTERM
+    // (the summary its main thread prints on the way out) and exited by itself (not
+    // killed, exit 0). (Its last heartbeat, "stopping", may come after the recorder
+    // stopped.)
+    assert!(text.contains("sensors: stopped;"), "{text}");
+    assert!(!text.contains("were killed"), "{text}");
+    assert!(!text.contains("rig: sensors ended with"), "{text}");
+    assert_complete_and_equal_until(&r, 500 * MS);
 }

@@ -6,19 +6,54 @@
 //! | drop, corrupt, delay, silence, bus-off | the virtual bus's bus-wide fault block ([`BusFaults`]) with the fault's window on the senders' clocks | exact: windows on simulated time, draws seeded | windows on CLOCK_MONOTONIC from the rig's start |
 //! | babble | frames from the injector's own bus endpoint | `rate_hz × step` frames (accumulated) between two steps, stamped with the step's time | a [`Babbler`] thread for the window |
 //! | kill / pause | SIGKILL / SIGSTOP … SIGCONT to the service's pid | at the first step at or after `from_s`; a paused service does not answer its phase: the supervisor names it hung | at the first poll at or after `from_s` |
+//! | hang | ptrace of the service's main thread only ([`Traced`]): `PTRACE_SEIZE`, `PTRACE_INTERRUPT`, the ptrace-stop consumed at once with `waitpid(__WALL)`, `PTRACE_DETACH` at `until_s` (and in [`Injector::stop`] and on drop); its other threads (heartbeat, signal handling) run on | as pause: the service does not answer its phase, the supervisor names it hung (its heartbeat still beats) | at the first poll at or after `from_s` |
+//! | error-frame | one SocketCAN error frame from the injector's own bus endpoint at `from_s` (`CAN_ERR_BUSOFF`, or `CAN_ERR_CRTL` with RX and TX passive), the matching end frame at `until_s` (`CAN_ERR_RESTARTED`, or `CAN_ERR_CRTL` with `CAN_ERR_CRTL_ACTIVE`) | sent before the step at or after the edge, stamped with the step's time | stamped on CLOCK_MONOTONIC when sent |
 //! | stall | SIGSTOP of the plant for the window: the loop wakes up late, skips, and reports it | refused (lock-step runs are immune by design) | as pause |
 //! | topic-value | a rogue writer on the topic: the newest valid message with `field = value` | `rate_hz × step` messages between two steps | per poll, `rate_hz × elapsed` messages |
 //!
 //! Every action is logged (tracing `warn`) with the fault's name.
+//!
+//! # Error frames
+//! On SocketCAN (and a socketcand server's SocketCAN) error frames come from the kernel's CAN
+//! driver, which reports its controller's state to every socket; a user cannot send one, so
+//! an `error-frame` fault on such a bus is refused, naming the bus. On the virtual bus the
+//! injector's endpoint sends them like any frame: every endpoint (the sensors' detector, the
+//! recorder) receives them in the bus's one order, so a lock-step run with them is exact.
+//! They are not a [`BusFaults`] configuration, so they do not take part in the bus faults'
+//! one-at-a-time rule: an error-frame window may overlap any bus fault, except a drop,
+//! corrupt or delay of every id or of id 0, which would act on the error frames (id 0) as on
+//! any frame on the bus (the loader refuses that overlap, and error-frame windows that
+//! overlap each other: the controller is in one state at a time). A fault that is still
+//! active when the run or `rig inject` stops gets its end frame then.
+//!
+//! # Hang
+//! Only the thread whose tid is the pid (the main thread, which runs the service's loop) is
+//! traced; the heartbeat thread and ctrlc's signal thread run on, so the service looks alive
+//! from outside while its loop makes no progress. The tracer is a thread: every ptrace call
+//! of one hang comes from the thread that calls [`Injector::at`] (the supervisor's loop, or
+//! `rig inject`'s). While traced, a process-directed signal (SIGTERM from a shutdown) goes to
+//! a thread that is not stopped, which sets the service's stop flag; after the detach the
+//! main loop sees it and the service stops as usual; a signal the stop took from the main
+//! thread itself is given back at the detach. In `rig up` the supervisor is the tracer and
+//! the services' parent: `std::process::Child::try_wait` (a `waitpid` on the pid) would take
+//! an unconsumed ptrace-stop for an exit, so the stop is consumed right after the interrupt
+//! (an exit found instead is left for the parent's reaping); `rig inject` traces a process
+//! that is not its child, which needs CAP_SYS_PTRACE or a Yama `ptrace_scope` that allows it
+//! (an EPERM names the service, the pid and the cause), and it must stay alive for the window
+//! (on Ctrl-C it detaches and ends the fault). If the tracer dies, the kernel detaches and
+//! the thread runs again.
 
 use std::collections::BTreeMap;
 use std::process::ExitCode;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use rig_can::vbus::{BabbleConfig, Babbler, BusFaults, FaultConfig, VbusOptions, VirtualBus};
-use rig_can::{CanBus, CanFrame, SimClock};
-use rig_config::faults::{FaultInjection, FaultKind, FaultNode, FaultTopic, check_faults};
+use rig_can::{CanBus, CanFrame, FrameKind, SimClock};
+use rig_config::faults::{
+    FaultErrorClass, FaultInjection, FaultKind, FaultNode, FaultTopic, check_faults,
+};
 use rig_config::{BusSection, Checker, DEFAULT_SCENARIO, RigConfig, Scenario};
 use rig_contract::ipc::{Domain, Reader, Writer};
 use rig_contract::{IMPEDANCE, ImpedanceCommand, SENSOR_SAMPLE, SensorSample, ServiceId};
@@ -56,6 +91,18 @@ pub enum InjectError {
         fault: String,
         /// The service.
         service: String,
+    },
+    /// ptrace refused or failed (the `hang` fault).
+    #[error("fault {fault:?}: cannot hang service {service} (pid {pid}): {reason}")]
+    Trace {
+        /// The fault's name.
+        fault: String,
+        /// The service.
+        service: String,
+        /// Its pid.
+        pid: i32,
+        /// The call that failed and why.
+        reason: String,
     },
     /// Publishing on a topic failed.
     #[error("fault {fault:?}: topic {topic}: {reason}")]
@@ -95,6 +142,10 @@ struct Entry {
     babbler: Option<Babbler>,
     /// The pid signalled by pause/stall (to SIGCONT it).
     stopped: Option<i32>,
+    /// The main thread stopped by a hang (to detach it).
+    traced: Option<Traced>,
+    /// error-frame: the onset frame was sent, the end frame is owed.
+    error_owed: bool,
 }
 
 /// Applies a list of faults to a rig, driven by the run's time ([`Injector::at`]).
@@ -110,7 +161,10 @@ pub struct Injector {
     bus_faults: Option<BusFaults>,
     /// The bus fault configured now (index into `entries`).
     bus_current: Option<usize>,
-    endpoint: Option<(VirtualBus, SimClock)>,
+    /// The injector's own bus endpoint (babble in lock-step, error frames).
+    endpoint: Option<VirtualBus>,
+    /// Its clock in lock-step (set to each step's time); real time: CLOCK_MONOTONIC.
+    sim_clock: Option<SimClock>,
     samples: Option<(Reader<SensorSample>, Writer<SensorSample>, SensorSample)>,
     impedance: Option<(
         Reader<ImpedanceCommand>,
@@ -178,6 +232,251 @@ fn babble_frame(f: &FaultInjection) -> Option<CanFrame> {
     CanFrame::standard(u16::try_from(id).ok()?, &[0xFF; 8])
 }
 
+/// The onset and end frames of an `error-frame` fault, as SocketCAN reports the state.
+pub fn error_frames(class: FaultErrorClass) -> (CanFrame, CanFrame) {
+    use rig_can::error_class as e;
+    let crtl = |d1: u8| CanFrame::error_frame(e::CRTL, [0, d1, 0, 0, 0, 0, 0, 0]);
+    match class {
+        FaultErrorClass::BusOff => (
+            CanFrame::error_frame(e::BUSOFF, [0; 8]),
+            CanFrame::error_frame(e::RESTARTED, [0; 8]),
+        ),
+        FaultErrorClass::ErrorPassive => (
+            crtl(e::CRTL_RX_PASSIVE | e::CRTL_TX_PASSIVE),
+            crtl(e::CRTL_ACTIVE),
+        ),
+    }
+}
+
+fn error_class_of(f: &CanFrame) -> u32 {
+    match f.kind() {
+        FrameKind::Error(class) => class,
+        _ => 0,
+    }
+}
+
+/// A service's main thread held in a ptrace-stop by this thread (the `hang` fault). Only the
+/// thread whose tid is the pid is traced; the process's other threads run on. Detached by
+/// [`Traced::detach`] or on drop (and by the kernel if the tracer dies).
+#[derive(Debug)]
+pub struct Traced {
+    /// The pid (= the main thread's tid).
+    pub pid: i32,
+    /// A signal the stop took from the thread (a signal-delivery-stop), given back at the
+    /// detach; 0: none.
+    signal: i32,
+    /// The `waitpid` status of the stop that was consumed.
+    status: i32,
+    /// This process is also the tracee's parent (`rig up`): an exit is left to the parent's
+    /// own reaping instead of being consumed here.
+    parent: bool,
+    detached: bool,
+}
+
+/// A numeric field of /proc/<pid>/status (`PPid`, `TracerPid`).
+fn proc_status_field(pid: i32, field: &str) -> Option<i32> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    text.lines()
+        .find_map(|l| l.strip_prefix(field)?.strip_prefix(':'))
+        .and_then(|v| v.trim().parse().ok())
+}
+
+/// Whether `pid` is a live process (not gone, not a zombie waiting for its parent).
+fn alive(pid: i32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    let state = stat
+        .rfind(')')
+        .and_then(|i| stat[i + 1..].trim_start().chars().next());
+    !matches!(state, None | Some('Z' | 'X'))
+}
+
+/// What allows tracing here (for an EPERM).
+fn ptrace_policy() -> String {
+    match std::fs::read_to_string("/proc/sys/kernel/yama/ptrace_scope") {
+        Ok(v) => format!(
+            "kernel.yama.ptrace_scope = {} (0: any process of the same user, 1: only descendants, 2: only with CAP_SYS_PTRACE, 3: none)",
+            v.trim()
+        ),
+        Err(_) => "no Yama LSM: a process of the same user, or CAP_SYS_PTRACE".into(),
+    }
+}
+
+fn ptrace_error(call: &str, pid: i32, e: &std::io::Error) -> String {
+    match e.raw_os_error() {
+        Some(libc::EPERM) => match proc_status_field(pid, "TracerPid") {
+            Some(tracer) if tracer != 0 => {
+                format!("{call}: {e}: it is already traced by pid {tracer}")
+            }
+            _ => format!(
+                "{call}: {e}: this process may not trace it: tracing needs CAP_SYS_PTRACE (root) or a ptrace policy that allows it ({}); `rig up` traces its own children, `rig inject` traces a process that is not its child",
+                ptrace_policy()
+            ),
+        },
+        Some(libc::ESRCH) => {
+            format!("{call}: {e}: no such process (or not stopped for this tracer)")
+        }
+        _ => format!("{call}: {e}"),
+    }
+}
+
+impl Traced {
+    /// Stops the main thread of `pid`: `PTRACE_SEIZE` (no options: a tracer that dies
+    /// detaches, it does not kill), `PTRACE_INTERRUPT`, and at once the `waitpid(__WALL)`
+    /// that consumes the resulting ptrace-stop, so that the parent's own reaping
+    /// (`Child::try_wait`) never sees it. Err: the call that failed and why.
+    pub fn stop_main_thread(pid: i32) -> Result<Self, String> {
+        let parent = proc_status_field(pid, "PPid") == i32::try_from(std::process::id()).ok();
+        let null = std::ptr::null_mut::<libc::c_void>();
+        // SAFETY: ptrace(2) PTRACE_SEIZE takes no pointers here (addr unused, data = 0: no
+        // options); it only attaches this thread as the tracer of the thread `pid`.
+        if unsafe { libc::ptrace(libc::PTRACE_SEIZE, pid, null, null) } == -1 {
+            return Err(ptrace_error(
+                "PTRACE_SEIZE",
+                pid,
+                &std::io::Error::last_os_error(),
+            ));
+        }
+        let mut t = Self {
+            pid,
+            signal: 0,
+            status: 0,
+            parent,
+            detached: false,
+        };
+        // SAFETY: PTRACE_INTERRUPT of the thread just seized; addr and data unused.
+        if unsafe { libc::ptrace(libc::PTRACE_INTERRUPT, pid, null, null) } == -1 {
+            let e = std::io::Error::last_os_error();
+            // Not stopped: PTRACE_DETACH cannot release it; the kernel does when the tracee
+            // or this process ends.
+            t.detached = true;
+            return Err(ptrace_error("PTRACE_INTERRUPT", pid, &e));
+        }
+        if let Err(e) = t.wait_stop() {
+            t.detached = true;
+            return Err(e);
+        }
+        Ok(t)
+    }
+
+    /// Waits for the stop the interrupt causes and consumes it.
+    fn wait_stop(&mut self) -> Result<(), String> {
+        let pid_t = libc::id_t::try_from(self.pid).map_err(|_| format!("pid {}", self.pid))?;
+        loop {
+            // Look first without consuming (WNOWAIT): an exit must stay for the parent's
+            // reaping when the parent is this process.
+            // SAFETY: siginfo_t is plain data; all zeroes is a valid value.
+            let mut info: libc::siginfo_t = unsafe { std::mem::zeroed() };
+            // SAFETY: waitid(2) writes one siginfo_t into `info`, which outlives the call.
+            let r = unsafe {
+                libc::waitid(
+                    libc::P_PID,
+                    pid_t,
+                    &mut info,
+                    libc::WEXITED | libc::WSTOPPED | libc::WNOWAIT | libc::__WALL,
+                )
+            };
+            if r == -1 {
+                let e = std::io::Error::last_os_error();
+                if e.kind() == std::io::ErrorKind::Interrupted {
+                    continue;
+                }
+                return Err(format!(
+                    "waitid(WNOWAIT | __WALL) after PTRACE_INTERRUPT: {e}"
+                ));
+            }
+            if matches!(
+                info.si_code,
+                libc::CLD_EXITED | libc::CLD_KILLED | libc::CLD_DUMPED
+            ) {
+                if !self.parent {
+                    // Not our child: taking the tracer's report hands the exit to its parent.
+                    let mut status = 0;
+                    // SAFETY: waitpid(2) writes one int into `status`.
+                    unsafe { libc::waitpid(self.pid, &mut status, libc::WNOHANG | libc::__WALL) };
+                }
+                return Err("it exited before its main thread stopped".into());
+            }
+            let mut status = 0;
+            // SAFETY: waitpid(2) writes one int into `status`, which outlives the call.
+            let r = unsafe { libc::waitpid(self.pid, &mut status, libc::__WALL) };
+            if r == -1 {
+                let e = std::io::Error::last_os_error();
+                if e.kind() == std::io::ErrorKind::Interrupted {
+                    continue;
+                }
+                return Err(format!("waitpid(__WALL) after PTRACE_INTERRUPT: {e}"));
+            }
+            if !libc::WIFSTOPPED(status) {
+                return Err(format!(
+                    "it exited before its main thread stopped (wait status {status:#x})"
+                ));
+            }
+            self.status = status;
+            if (status >> 16) != libc::PTRACE_EVENT_STOP {
+                // A signal-delivery-stop: the thread is stopped as well; the signal it was
+                // about to take is given back at the detach.
+                self.signal = libc::WSTOPSIG(status);
+            }
+            return Ok(());
+        }
+    }
+
+    /// How the thread stopped (for the log).
+    pub fn describe_stop(&self) -> String {
+        let event = self.status >> 16;
+        if event == libc::PTRACE_EVENT_STOP {
+            format!("PTRACE_EVENT_STOP ({event}), consumed by waitpid(__WALL)")
+        } else {
+            format!(
+                "signal-delivery-stop (signal {}, given back at the detach), consumed by waitpid(__WALL)",
+                libc::WSTOPSIG(self.status)
+            )
+        }
+    }
+
+    /// `PTRACE_DETACH`: the thread runs again (with the signal its stop took, if any).
+    /// `Ok(false)`: there was nothing to detach, the process had died (a SIGKILL ends the
+    /// stop; its exit is left to its parent). Err: it could not be detached.
+    pub fn detach(mut self) -> Result<bool, String> {
+        self.release()
+    }
+
+    fn release(&mut self) -> Result<bool, String> {
+        if std::mem::replace(&mut self.detached, true) {
+            return Ok(true);
+        }
+        let null = std::ptr::null_mut::<libc::c_void>();
+        let sig = self.signal as usize as *mut libc::c_void;
+        // SAFETY: PTRACE_DETACH of this thread's tracee; data is a signal number (0: none)
+        // passed in the pointer-sized argument, addr is unused.
+        if unsafe { libc::ptrace(libc::PTRACE_DETACH, self.pid, null, sig) } == -1 {
+            let e = std::io::Error::last_os_error();
+            if !self.parent {
+                // A killed tracee reports its death to the tracer first: take the report so
+                // that its parent gets its own.
+                let mut status = 0;
+                // SAFETY: waitpid(2) writes one int into `status`.
+                unsafe { libc::waitpid(self.pid, &mut status, libc::WNOHANG | libc::__WALL) };
+            }
+            if e.raw_os_error() == Some(libc::ESRCH) && !alive(self.pid) {
+                return Ok(false);
+            }
+            return Err(ptrace_error("PTRACE_DETACH", self.pid, &e));
+        }
+        Ok(true)
+    }
+}
+
+impl Drop for Traced {
+    fn drop(&mut self) {
+        if let Err(e) = self.release() {
+            tracing::warn!("rig: detaching pid {}: {e}", self.pid);
+        }
+    }
+}
+
 fn set_field_sample(s: &mut SensorSample, field: &str, v: f64) {
     match field {
         "column_angle_rad" => s.column_angle_rad = v,
@@ -192,6 +491,41 @@ fn set_field_impedance(c: &mut ImpedanceCommand, field: &str, v: f64) {
         "stiffness_nm_per_rad" => c.stiffness_nm_per_rad = v,
         _ => c.intent_rad = v,
     }
+}
+
+/// The first fault of `faults` that cannot be applied to the rig of `cfg` on `domain`
+/// (stall in lock-step; bus faults, babble and error frames off the virtual bus).
+pub fn refuse_unsupported(
+    domain: &str,
+    cfg: &RigConfig,
+    faults: &[FaultInjection],
+    lockstep: bool,
+) -> Result<(), InjectError> {
+    let is_virtual = matches!(cfg.bus, BusSection::Virtual { .. });
+    for f in faults {
+        let unsupported = |reason: String| InjectError::Unsupported {
+            fault: f.name.clone(),
+            kind: f.kind.name(),
+            reason,
+        };
+        if lockstep && f.kind == FaultKind::Stall {
+            return Err(unsupported(
+                "lock-step runs are immune to stalls by design (the plant never checks its timing on simulated time); run with --clock real-time".into(),
+            ));
+        }
+        if !is_virtual && f.kind == FaultKind::ErrorFrame {
+            return Err(unsupported(format!(
+                "error frames on {} come from the kernel, not from a user: the CAN driver reports its own controller's state (bus-off, error-passive) to every socket, and nothing a user writes changes that report; inject error frames on the virtual bus (`[bus] backend = \"virtual\"`)",
+                rig_service::describe_bus(domain, &cfg.bus)
+            )));
+        }
+        if !is_virtual && (f.kind.is_bus_fault() || f.kind == FaultKind::Babble) {
+            return Err(unsupported(
+                "bus faults need the virtual bus (`[bus] backend = \"virtual\"`)".into(),
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl Injector {
@@ -219,25 +553,7 @@ impl Injector {
             } => (Some(name.clone()), *reader_queue_frames),
             _ => (None, 0),
         };
-        for f in faults {
-            let unsupported = |reason: &str| InjectError::Unsupported {
-                fault: f.name.clone(),
-                kind: f.kind.name(),
-                reason: reason.into(),
-            };
-            if lockstep && f.kind == FaultKind::Stall {
-                return Err(unsupported(
-                    "lock-step runs are immune to stalls by design (the plant never checks its timing on simulated time); run with --clock real-time",
-                )
-                .into());
-            }
-            if bus_name.is_none() && (f.kind.is_bus_fault() || f.kind == FaultKind::Babble) {
-                return Err(unsupported(
-                    "bus faults need the virtual bus (`[bus] backend = \"virtual\"`)",
-                )
-                .into());
-            }
-        }
+        refuse_unsupported(domain.name(), cfg, faults, lockstep)?;
         let entries = faults
             .iter()
             .enumerate()
@@ -248,6 +564,8 @@ impl Injector {
                 owed: 0.0,
                 babbler: None,
                 stopped: None,
+                traced: None,
+                error_owed: false,
             })
             .collect::<Vec<_>>();
         let origin_ns = if lockstep { 0 } else { rig_can::monotonic_ns() };
@@ -261,6 +579,7 @@ impl Injector {
             bus_faults: None,
             bus_current: None,
             endpoint: None,
+            sim_clock: None,
             samples: None,
             impedance: None,
             last_t_ns: None,
@@ -281,15 +600,20 @@ impl Injector {
                         .map_err(|e| inj.bus_error(f, &e))?,
                 );
             }
-            if f.kind == FaultKind::Babble && lockstep && inj.endpoint.is_none() {
-                let clock = SimClock::new(0);
-                let opts = VbusOptions::default()
+            let sends =
+                (f.kind == FaultKind::Babble && lockstep) || f.kind == FaultKind::ErrorFrame;
+            if sends && inj.endpoint.is_none() {
+                let mut opts = VbusOptions::default()
                     .node_name("rig-inject")
-                    .queue_frames(inj.queue_frames)
-                    .clock(Arc::new(clock.clone()));
+                    .queue_frames(inj.queue_frames);
+                if lockstep {
+                    let clock = SimClock::new(0);
+                    opts = opts.clock(Arc::new(clock.clone()));
+                    inj.sim_clock = Some(clock);
+                }
                 let ep = VirtualBus::open(&inj.domain, &inj.bus_name, opts)
                     .map_err(|e| inj.bus_error(f, &e))?;
-                inj.endpoint = Some((ep, clock));
+                inj.endpoint = Some(ep);
             }
             if f.kind == FaultKind::TopicValue {
                 match f.topic {
@@ -352,7 +676,22 @@ impl Injector {
         }
         self.last_t_ns = Some(t_ns);
         let t_s = t_ns as f64 * 1e-9;
+        if let Some(clock) = &self.sim_clock {
+            clock.set_ns(t_ns);
+        }
+        if let Some(ep) = self.endpoint.as_mut() {
+            // The injector reads nothing: keep its cursor from lagging.
+            while let Ok(Some(_)) = ep.try_recv() {}
+        }
         self.configure_bus(t_s)?;
+        // Ends first, then starts: of two back-to-back windows the first ends before the
+        // second starts (an error frame's end before the next one's onset).
+        for i in 0..self.entries.len() {
+            if self.entries[i].phase == Phase::Active && t_s >= self.entries[i].fault.until_s {
+                self.end(i)?;
+                self.entries[i].phase = Phase::Done;
+            }
+        }
         for i in 0..self.entries.len() {
             let (from, until, phase) = {
                 let e = &self.entries[i];
@@ -445,6 +784,40 @@ impl Injector {
                 self.entries[i].stopped = Some(pid);
                 self.note(&f.name, format!("SIGSTOP to {} (pid {pid})", s.name()));
             }
+            FaultKind::Hang => {
+                let (s, pid) = self.pid_of(i, pids)?;
+                let traced =
+                    Traced::stop_main_thread(pid).map_err(|reason| InjectError::Trace {
+                        fault: f.name.clone(),
+                        service: s.name().to_string(),
+                        pid,
+                        reason,
+                    })?;
+                let how = traced.describe_stop();
+                self.entries[i].traced = Some(traced);
+                self.note(
+                    &f.name,
+                    format!(
+                        "main thread of {} (pid {pid}) stopped (PTRACE_SEIZE, PTRACE_INTERRUPT: {how})",
+                        s.name()
+                    ),
+                );
+            }
+            FaultKind::ErrorFrame => {
+                let class = f.error.unwrap_or(FaultErrorClass::BusOff);
+                let (onset, _) = error_frames(class);
+                self.send(&f, &onset)?;
+                self.entries[i].error_owed = true;
+                self.note(
+                    &f.name,
+                    format!(
+                        "error frame {} (class {:#x}) sent at t = {:.6} s",
+                        class.name(),
+                        error_class_of(&onset),
+                        self.last_t_ns.unwrap_or(0) as f64 * 1e-9
+                    ),
+                );
+            }
             FaultKind::Babble if !self.lockstep => {
                 let frame = babble_frame(&f).ok_or_else(|| InjectError::Unsupported {
                     fault: f.name.clone(),
@@ -488,19 +861,10 @@ impl Injector {
         match f.kind {
             FaultKind::Babble if self.lockstep => {
                 let n = owed(&mut self.entries[i]);
-                let frame = babble_frame(&f);
-                let t_ns = self.last_t_ns.unwrap_or(0);
-                if let (Some((ep, clock)), Some(frame)) = (self.endpoint.as_mut(), frame) {
-                    clock.set_ns(t_ns);
+                if let Some(frame) = babble_frame(&f) {
                     for _ in 0..n {
-                        ep.send(&frame).map_err(|e| InjectError::Bus {
-                            fault: f.name.clone(),
-                            bus: self.bus_name.clone(),
-                            reason: e.to_string(),
-                        })?;
+                        self.send(&f, &frame)?;
                     }
-                    // The injector reads nothing: keep its cursor from lagging.
-                    while let Ok(Some(_)) = ep.try_recv() {}
                 }
             }
             FaultKind::TopicValue => {
@@ -557,8 +921,58 @@ impl Injector {
         Ok(())
     }
 
+    /// Sends one frame from the injector's endpoint (stamped by its clock: the step's time
+    /// in lock-step).
+    fn send(&mut self, f: &FaultInjection, frame: &CanFrame) -> Result<(), InjectError> {
+        let bus = format!("{}/{}", self.domain, self.bus_name);
+        let ep = self.endpoint.as_mut().ok_or_else(|| InjectError::Bus {
+            fault: f.name.clone(),
+            bus: bus.clone(),
+            reason: "the injector has no endpoint on the bus".into(),
+        })?;
+        ep.send(frame).map_err(|e| InjectError::Bus {
+            fault: f.name.clone(),
+            bus,
+            reason: e.to_string(),
+        })
+    }
+
     fn end(&mut self, i: usize) -> Result<(), InjectError> {
         let name = self.entries[i].fault.name.clone();
+        if let Some(traced) = self.entries[i].traced.take() {
+            let pid = traced.pid;
+            let service = self.entries[i].fault.service.clone().unwrap_or_default();
+            let detached = traced.detach().map_err(|reason| InjectError::Trace {
+                fault: name.clone(),
+                service: service.clone(),
+                pid,
+                reason,
+            })?;
+            self.note(
+                &name,
+                if detached {
+                    format!("main thread of {service} (pid {pid}) detached (PTRACE_DETACH)")
+                } else {
+                    format!("{service} (pid {pid}) died while hung: nothing to detach")
+                },
+            );
+        }
+        if std::mem::take(&mut self.entries[i].error_owed) {
+            let f = self.entries[i].fault.clone();
+            let class = f.error.unwrap_or(FaultErrorClass::BusOff);
+            let (_, end) = error_frames(class);
+            self.send(&f, &end)?;
+            self.note(
+                &name,
+                format!(
+                    "error frame {} ended (class {:#x}, data[1] {:#04x}) at t = {:.6} s",
+                    class.name(),
+                    error_class_of(&end),
+                    end.data()[1],
+                    self.last_t_ns.unwrap_or(0) as f64 * 1e-9
+                ),
+            );
+        }
         if let Some(pid) = self.entries[i].stopped.take() {
             // SAFETY: SIGCONT to the process this injector stopped.
             unsafe { libc::kill(pid, libc::SIGCONT) };
@@ -575,8 +989,8 @@ impl Injector {
         Ok(())
     }
 
-    /// Ends every fault now: SIGCONT to stopped services, babblers stopped, bus faults
-    /// cleared.
+    /// Ends every fault now: hung main threads detached, SIGCONT to stopped services,
+    /// babblers stopped, owed error-frame ends sent, bus faults cleared.
     pub fn stop(&mut self) {
         for i in 0..self.entries.len() {
             if self.entries[i].phase != Phase::Done {
@@ -639,7 +1053,10 @@ pub struct InjectArgs {
     /// babble: the id babbled.
     #[arg(long, value_parser = parse_id)]
     pub frame_id: Option<u32>,
-    /// kill, pause, stall: the service.
+    /// error-frame: bus-off | error-passive.
+    #[arg(long, value_parser = parse_error_class)]
+    pub error: Option<FaultErrorClass>,
+    /// kill, pause, hang, stall: the service.
     #[arg(long)]
     pub service: Option<String>,
     /// topic-value: sensor-sample | impedance.
@@ -665,8 +1082,10 @@ fn parse_kind(s: &str) -> Result<FaultKind, String> {
         K::Silence,
         K::Babble,
         K::BusOff,
+        K::ErrorFrame,
         K::Kill,
         K::Pause,
+        K::Hang,
         K::Stall,
         K::TopicValue,
     ]
@@ -674,9 +1093,16 @@ fn parse_kind(s: &str) -> Result<FaultKind, String> {
     .find(|k| k.name() == s)
     .ok_or_else(|| {
         format!(
-            "{s:?} is not a fault kind (drop, corrupt, delay, silence, babble, bus-off, kill, pause, stall, topic-value)"
+            "{s:?} is not a fault kind (drop, corrupt, delay, silence, babble, bus-off, error-frame, kill, pause, hang, stall, topic-value)"
         )
     })
+}
+
+fn parse_error_class(s: &str) -> Result<FaultErrorClass, String> {
+    FaultErrorClass::ALL
+        .into_iter()
+        .find(|c| c.name() == s)
+        .ok_or_else(|| format!("{s:?} is not an error-frame class (bus-off, error-passive)"))
 }
 
 fn parse_node(s: &str) -> Result<FaultNode, String> {
@@ -721,6 +1147,7 @@ impl InjectArgs {
         f.node = self.node;
         f.rate_hz = self.rate;
         f.frame_id = self.frame_id;
+        f.error = self.error;
         f.service = self.service.clone();
         f.topic = self.topic;
         f.field = self.field.clone();
@@ -730,7 +1157,9 @@ impl InjectArgs {
 }
 
 /// `rig inject`: applies one fault to the rig running on the domain, in real time, and
-/// returns when its window has passed.
+/// returns when its window has passed, or on Ctrl-C/SIGTERM, which ends the fault first (a
+/// hung main thread detached, a paused service continued, an error frame's end sent). The
+/// process stays alive for the window: it is the tracer of a `hang`.
 pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
     let domain_name = a.domain.resolve()?;
     let nodes = Domain::list_nodes_in(&domain_name)?;
@@ -756,17 +1185,40 @@ pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
     let domain = Domain::open(&domain_name, "rig-inject")?;
     let fault = a.fault();
     let mut inj = Injector::new(&domain, &cfg, std::slice::from_ref(&fault), a.seed, false)?;
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let flag = interrupted.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Release)).map_err(|e| {
+        SupervisorError::Setup {
+            what: "installing the SIGINT/SIGTERM handler of rig inject".into(),
+            reason: e.to_string(),
+        }
+    })?;
     let start = Instant::now();
     let tick = Duration::from_millis(1);
-    while !inj.finished() {
+    // The tracer of a hang is this thread: every `at` and the `stop` below run here.
+    let mut result = Ok(());
+    let mut printed = 0;
+    let mut print_new = |inj: &Injector| {
+        for (name, action) in &inj.log[printed..] {
+            println!("rig inject: {name}: {action}");
+        }
+        printed = inj.log.len();
+    };
+    while !inj.finished() && !interrupted.load(Ordering::Acquire) {
         let t = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        inj.at(t, &pids)?;
+        if let Err(e) = inj.at(t, &pids) {
+            result = Err(e);
+            break;
+        }
+        print_new(&inj);
         std::thread::sleep(tick);
     }
     inj.stop();
-    for (name, action) in &inj.log {
-        println!("rig inject: {name}: {action}");
+    if interrupted.load(Ordering::Acquire) {
+        println!("rig inject: interrupted: the fault was ended early");
     }
+    print_new(&inj);
+    result?;
     println!(
         "rig inject: {} ({}) on domain {domain_name} ended after {:.3} s",
         fault.name,
@@ -780,6 +1232,7 @@ pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+    use std::sync::atomic::AtomicU64;
 
     #[test]
     fn bus_faults_map_to_a_windowed_configuration() {
@@ -800,6 +1253,309 @@ mod tests {
     }
 
     #[test]
+    fn error_frames_report_the_controller_state_the_detector_reads() {
+        let (on, off) = error_frames(FaultErrorClass::BusOff);
+        let s = on.controller_state().unwrap();
+        assert!(s.bus_off && !s.error_passive && !s.restarted);
+        assert_eq!(on.kind(), FrameKind::Error(rig_can::error_class::BUSOFF));
+        let s = off.controller_state().unwrap();
+        assert!(s.restarted && !s.bus_off);
+        let (on, off) = error_frames(FaultErrorClass::ErrorPassive);
+        let s = on.controller_state().unwrap();
+        assert!(s.error_passive && !s.bus_off && !s.error_active);
+        let s = off.controller_state().unwrap();
+        assert!(s.error_active && !s.error_passive && !s.restarted);
+    }
+
+    #[test]
+    fn error_frames_are_refused_on_socketcan_and_socketcand_naming_the_bus() {
+        let s = Scenario::shipped(DEFAULT_SCENARIO).unwrap();
+        let mut cfg = s.rig_config(&s.name).unwrap();
+        let mut f = FaultInjection::new("boff", FaultKind::ErrorFrame, 0.5, 0.7);
+        f.error = Some(FaultErrorClass::BusOff);
+        let faults = std::slice::from_ref(&f);
+        refuse_unsupported("d", &cfg, faults, true).unwrap();
+        cfg.bus = BusSection::Socketcan {
+            interface: "can0".into(),
+        };
+        let e = refuse_unsupported("d", &cfg, faults, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("\"boff\"") && e.contains("error-frame"), "{e}");
+        assert!(
+            e.contains("socketcan:can0") && e.contains("come from the kernel"),
+            "{e}"
+        );
+        cfg.bus = BusSection::Socketcand {
+            host: "rig-pi".into(),
+            port: 29536,
+            bus: "can0".into(),
+        };
+        let e = refuse_unsupported("d", &cfg, faults, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("socketcand:rig-pi:29536/can0"), "{e}");
+        // A hang needs no bus.
+        let mut h = FaultInjection::new("h", FaultKind::Hang, 0.5, 0.7);
+        h.service = Some("plant".into());
+        refuse_unsupported("d", &cfg, &[h], true).unwrap();
+    }
+
+    #[test]
+    fn a_refused_trace_names_the_cause() {
+        let eperm = std::io::Error::from_raw_os_error(libc::EPERM);
+        // A pid that is not traced (this process): the capability and the policy.
+        let me = std::process::id() as i32;
+        let m = ptrace_error("PTRACE_SEIZE", me, &eperm);
+        assert!(
+            m.contains("PTRACE_SEIZE") && m.contains("CAP_SYS_PTRACE"),
+            "{m}"
+        );
+        assert!(m.contains("ptrace_scope") || m.contains("no Yama"), "{m}");
+        let e = InjectError::Trace {
+            fault: "h".into(),
+            service: "plant".into(),
+            pid: 4242,
+            reason: m,
+        };
+        let text = e.to_string();
+        assert!(text.contains("service plant (pid 4242)"), "{text}");
+        // No such process.
+        let err = Traced::stop_main_thread(i32::MAX).unwrap_err();
+        assert!(
+            err.contains("PTRACE_SEIZE") && err.contains("no such process"),
+            "{err}"
+        );
+    }
+
+    /// The child's counters, in memory shared with the test: [main thread, other thread].
+    struct Counters(*mut AtomicU64);
+
+    impl Counters {
+        fn new() -> Self {
+            // SAFETY: a fresh anonymous shared mapping of two u64 (zeroed by the kernel,
+            // suitably aligned), shared with the forked child; never unmapped (test).
+            let p = unsafe {
+                libc::mmap(
+                    std::ptr::null_mut(),
+                    16,
+                    libc::PROT_READ | libc::PROT_WRITE,
+                    libc::MAP_SHARED | libc::MAP_ANONYMOUS,
+                    -1,
+                    0,
+                )
+            };
+            assert_ne!(p, libc::MAP_FAILED);
+            Self(p.cast())
+        }
+        fn get(&self, i: usize) -> &AtomicU64 {
+            // SAFETY: two AtomicU64 in the live mapping above.
+            unsafe { &*self.0.add(i) }
+        }
+    }
+
+    static CHILD_STOP: AtomicBool = AtomicBool::new(false);
+
+    extern "C" fn child_on_sigterm(_: libc::c_int) {
+        CHILD_STOP.store(true, Ordering::SeqCst);
+    }
+
+    extern "C" fn child_other_thread(arg: *mut libc::c_void) -> *mut libc::c_void {
+        // SAFETY: `arg` is the second counter of the shared mapping.
+        let c = unsafe { &*arg.cast::<AtomicU64>() };
+        let ms = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 1_000_000,
+        };
+        loop {
+            c.fetch_add(1, Ordering::SeqCst);
+            // SAFETY: nanosleep(2) reads `ms`; the remainder pointer may be null.
+            unsafe { libc::nanosleep(&ms, std::ptr::null_mut()) };
+        }
+    }
+
+    /// The forked child: its main thread (tid = pid) and one other thread count every ms;
+    /// SIGTERM sets a flag (in whichever thread the kernel picks) that the main thread
+    /// checks: it exits with code 0 then.
+    fn child_main(c: &Counters) -> ! {
+        let ms = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 1_000_000,
+        };
+        // SAFETY: only async-signal-safe calls or raw system calls after fork(2) in a
+        // multi-threaded process (sigaction, pthread_create — glibc resets its stack cache
+        // in the child —, nanosleep, _exit); the handler only stores to an atomic.
+        unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = child_on_sigterm as extern "C" fn(libc::c_int) as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(libc::SIGTERM, &sa, std::ptr::null_mut());
+            let mut t: libc::pthread_t = std::mem::zeroed();
+            if libc::pthread_create(
+                &mut t,
+                std::ptr::null(),
+                child_other_thread,
+                c.0.add(1).cast(),
+            ) != 0
+            {
+                libc::_exit(3);
+            }
+            loop {
+                if CHILD_STOP.load(Ordering::SeqCst) {
+                    libc::_exit(0);
+                }
+                c.get(0).fetch_add(1, Ordering::SeqCst);
+                libc::nanosleep(&ms, std::ptr::null_mut());
+            }
+        }
+    }
+
+    /// Forks a child that runs [`child_main`] on `c`.
+    fn fork_child(c: &Counters) -> i32 {
+        // SAFETY: fork(2); the child runs only `child_main` (see there) and never returns.
+        let pid = unsafe { libc::fork() };
+        assert!(pid >= 0, "fork: {}", std::io::Error::last_os_error());
+        if pid == 0 {
+            child_main(c);
+        }
+        pid
+    }
+
+    /// Waits until `cond` holds; the bound only keeps a broken test from hanging (it is not
+    /// a timing assertion).
+    fn wait_until(what: &str, mut cond: impl FnMut() -> bool) {
+        let start = Instant::now();
+        while !cond() {
+            assert!(start.elapsed() < Duration::from_secs(120), "never: {what}");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Kills and reaps the forked child when the test ends (also on a failed assertion).
+    struct KillOnDrop(i32);
+
+    impl Drop for KillOnDrop {
+        fn drop(&mut self) {
+            let mut status = 0;
+            // SAFETY: kill(2) and waitpid(2) on our own forked child; if it was reaped
+            // already, both fail harmlessly (no other process of ours has its pid yet:
+            // the pid is not reused before the reap).
+            unsafe {
+                if libc::waitpid(self.0, &mut status, libc::WNOHANG | libc::__WALL) == 0 {
+                    libc::kill(self.0, libc::SIGKILL);
+                    libc::waitpid(self.0, &mut status, libc::__WALL);
+                }
+            }
+        }
+    }
+
+    /// What `std::process::Child::try_wait` sees: `waitpid(pid, WNOHANG)`.
+    fn try_wait(pid: i32) -> Option<i32> {
+        let mut status = 0;
+        // SAFETY: waitpid(2) writes one int into `status`.
+        let r = unsafe { libc::waitpid(pid, &mut status, libc::WNOHANG) };
+        assert!(r >= 0, "waitpid: {}", std::io::Error::last_os_error());
+        (r == pid).then_some(status)
+    }
+
+    /// The state letter of the child's thread `tid` in /proc (`t`: tracing stop).
+    fn thread_state(pid: i32, tid: i32) -> char {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/task/{tid}/stat")).unwrap();
+        let after = &stat[stat.rfind(')').unwrap() + 2..];
+        after.chars().next().unwrap()
+    }
+
+    #[test]
+    fn a_hang_stops_the_main_thread_only_and_the_child_still_exits_on_sigterm_after_the_detach() {
+        let c = Counters::new();
+        let pid = fork_child(&c);
+        let _reap = KillOnDrop(pid);
+        let (main, other) = (c.get(0), c.get(1));
+        let n = |a: &AtomicU64| a.load(Ordering::SeqCst);
+        wait_until("both threads count", || n(main) > 10 && n(other) > 10);
+
+        // 1. Hang: the main thread stops, the other runs on; the parent's reaping sees
+        // nothing (the ptrace-stop was consumed).
+        let t = Traced::stop_main_thread(pid).unwrap();
+        assert_eq!(try_wait(pid), None, "a hung child is not an exited one");
+        assert!(
+            t.describe_stop().contains("PTRACE_EVENT_STOP"),
+            "{}",
+            t.describe_stop()
+        );
+        assert_eq!(thread_state(pid, pid), 't', "main thread in a tracing stop");
+        let m0 = n(main);
+        let o0 = n(other);
+        wait_until("the other thread counts on", || n(other) > o0 + 200);
+        assert_eq!(n(main), m0, "the main thread did not run");
+        assert_eq!(try_wait(pid), None, "a hung child is not an exited one");
+        // A second tracer is refused, naming the first.
+        let again = Traced::stop_main_thread(pid).unwrap_err();
+        assert!(again.contains("already traced by pid"), "{again}");
+        assert!(t.detach().unwrap(), "detached");
+        wait_until("the main thread runs again", || n(main) > m0 + 10);
+
+        // 2. Dropping the hang detaches too.
+        let t = Traced::stop_main_thread(pid).unwrap();
+        let m1 = n(main);
+        let o1 = n(other);
+        wait_until("the other thread counts on", || n(other) > o1 + 100);
+        assert_eq!(n(main), m1);
+        drop(t);
+        wait_until("the main thread runs again after the drop", || {
+            n(main) > m1 + 10
+        });
+
+        // 3. SIGTERM during a hang: the child does not exit while hung, and does after the
+        // detach (its main thread saw the flag the handler set).
+        let t = Traced::stop_main_thread(pid).unwrap();
+        let m2 = n(main);
+        // SAFETY: kill(2) on our own child, not yet reaped.
+        unsafe { libc::kill(pid, libc::SIGTERM) };
+        let o2 = n(other);
+        wait_until("the other thread counts on", || n(other) > o2 + 200);
+        assert_eq!(n(main), m2, "hung: the main thread did not run");
+        assert_eq!(try_wait(pid), None, "still alive while hung");
+        assert!(t.detach().unwrap(), "detached");
+        let mut status = None;
+        wait_until("the child exits after the detach", || {
+            status = try_wait(pid);
+            status.is_some()
+        });
+        let status = status.unwrap();
+        assert!(
+            libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
+            "exited by its main thread on the SIGTERM flag, status {status:#x}"
+        );
+    }
+
+    #[test]
+    fn a_hung_child_that_is_killed_has_nothing_to_detach_and_its_exit_stays_its_parents() {
+        let c = Counters::new();
+        let pid = fork_child(&c);
+        let _reap = KillOnDrop(pid);
+        wait_until("the main thread counts", || {
+            c.get(0).load(Ordering::SeqCst) > 10
+        });
+        let t = Traced::stop_main_thread(pid).unwrap();
+        // SAFETY: kill(2) on our own child, not yet reaped.
+        unsafe { libc::kill(pid, libc::SIGKILL) };
+        wait_until("the child is a zombie", || !alive(pid));
+        assert!(!t.detach().unwrap(), "nothing to detach");
+        // The exit is still ours to reap (once every thread of it has gone).
+        let mut status = None;
+        wait_until("the parent reaps the killed child", || {
+            status = try_wait(pid);
+            status.is_some()
+        });
+        let status = status.unwrap();
+        assert!(
+            libc::WIFSIGNALED(status) && libc::WTERMSIG(status) == libc::SIGKILL,
+            "{status:#x}"
+        );
+    }
+
+    #[test]
     fn cli_values_parse() {
         assert_eq!(parse_id("0x183"), Ok(0x183));
         assert_eq!(parse_id("387"), Ok(387));
@@ -807,5 +1563,14 @@ mod tests {
         assert_eq!(parse_kind("topic-value"), Ok(FaultKind::TopicValue));
         assert!(parse_kind("explode").unwrap_err().contains("explode"));
         assert_eq!(parse_node("motor"), Ok(FaultNode::Motor));
+        assert_eq!(parse_kind("error-frame"), Ok(FaultKind::ErrorFrame));
+        assert_eq!(parse_kind("hang"), Ok(FaultKind::Hang));
+        assert_eq!(parse_error_class("bus-off"), Ok(FaultErrorClass::BusOff));
+        assert_eq!(
+            parse_error_class("error-passive"),
+            Ok(FaultErrorClass::ErrorPassive)
+        );
+        let e = parse_error_class("warning").unwrap_err();
+        assert!(e.contains("warning") && e.contains("bus-off"), "{e}");
     }
 }

@@ -18,6 +18,11 @@
 //!   `RIG_STATE`, `MOTOR_STATUS`, `IMPEDANCE`.
 //! * *Liveness*: `waitpid` on the children (every 100 ms in real time, on every phase
 //!   timeout in lock-step), and the domain's iceoryx2 node list (a `Dead` node of a service).
+//!   In real time also: a heartbeat silent for `host.supervisor.heartbeat_silent_after_s`, or
+//!   heartbeats whose `iterations` stand still that long (a main loop that hangs while its
+//!   heartbeat thread lives) — the service is hung and the rig stops; and the deadline
+//!   `host.supervisor.topic_deadline_s` on the topic each service must publish
+//!   ([`safety::TopicDeadlines`]: a `topic-deadline` safety fault while one is silent).
 //! * *`rig down`*: the supervisor's iceoryx2 node (named `rig`) carries its pid: `rig down`
 //!   finds it in the domain's node list and sends it SIGTERM, which stops the rig as Ctrl-C
 //!   does; it waits until the domain's nodes are gone. Without a supervisor (it was killed)
@@ -167,7 +172,8 @@ pub enum Command {
     /// Clear the safe-state latch, if every cause is gone (the motor driver checks).
     Reset(safety::SafetyArgs),
     /// Inject one fault into a running rig (real time): CAN drop/corrupt/delay, silence,
-    /// babble, bus-off, kill/pause/stall a service, a rogue value on a topic.
+    /// babble, bus-off, a controller error frame (bus-off, error-passive), kill/pause/stall a
+    /// service or hang its main thread, a rogue value on a topic.
     Inject(inject::InjectArgs),
 }
 
