@@ -22,6 +22,9 @@ fn value() -> impl Strategy<Value = String> {
         "[a-z-]{0,12}".prop_map(|s| format!("{s:?}")),
         proptest::collection::vec(0u32..0x4000_0000, 0..20).prop_map(|v| format!("{v:?}")),
         Just("true".to_string()),
+        Just("\"bus-off\"".to_string()),
+        Just("\"error-passive\"".to_string()),
+        Just("\"plant\"".to_string()),
     ]
 }
 
@@ -39,6 +42,7 @@ fn key() -> impl Strategy<Value = &'static str> {
         "field",
         "value",
         "seed",
+        "error",
         "bogus",
     ])
 }
@@ -55,6 +59,8 @@ fn kind() -> impl Strategy<Value = &'static str> {
         "pause",
         "stall",
         "topic-value",
+        "error-frame",
+        "hang",
         "explode",
     ])
 }
@@ -89,6 +95,10 @@ proptest! {
                 }
                 if matches!(f.kind, FaultKind::Drop | FaultKind::Corrupt) {
                     prop_assert!(f.probability.is_some());
+                }
+                prop_assert_eq!(f.error.is_some(), f.kind == FaultKind::ErrorFrame);
+                if f.kind == FaultKind::Hang {
+                    prop_assert!(f.service.is_some());
                 }
                 prop_assert!(f.ids.len() <= 16 && f.ids.iter().all(|&id| id <= 0x1FFF_FFFF));
             }

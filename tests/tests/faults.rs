@@ -367,7 +367,7 @@ fn a_paused_service_is_named_hung_and_the_rig_stops_in_the_safe_state() {
     assert!(!r.out.status.success(), "a hung service fails the run");
     let text = r.stdout() + &String::from_utf8_lossy(&r.out.stderr);
     assert!(
-        text.contains("service sensors died (heartbeat silent: no answer to lock-step step 500"),
+        text.contains("service sensors died (hung: no answer to lock-step step 500"),
         "{text}"
     );
     // The supervisor's fault (published after the recorder stopped: in its log).
@@ -521,7 +521,7 @@ fn a_hung_main_thread_keeps_its_heartbeat_is_named_hung_and_stops_after_the_deta
         "{text}"
     );
     assert!(
-        text.contains("service sensors died (heartbeat silent: no answer to lock-step step 500"),
+        text.contains("service sensors died (hung: no answer to lock-step step 500"),
         "{text}"
     );
     assert!(!text.contains("stopped (not terminated)"), "{text}");

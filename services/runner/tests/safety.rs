@@ -907,7 +907,10 @@ fn dropped_motor_commands_trip_the_node_watchdog_and_latch_motor_node_fault() {
     // max_delta = w): the node restarts its checker and accepts it as `Initial` (no event
     // bit, nothing rejected); the gap shows as the latched WatchdogTripped alone.
     assert_eq!(motor_state_fault_bits(&up[UNTIL as usize].2.unwrap()), bits);
-    assert_eq!(motor_state_fault_bits(&up[UNTIL as usize + 1].2.unwrap()), bits);
+    assert_eq!(
+        motor_state_fault_bits(&up[UNTIL as usize + 1].2.unwrap()),
+        bits
+    );
     assert_eq!(r.hardware().motor_counters().checker_restarts, 1);
     assert_eq!(r.hardware().motor_counters().rejected, 0);
     assert_eq!(records[trip as usize].motor.node_fault_bits, bits);

@@ -121,11 +121,17 @@ impl FaultBoard {
     }
 }
 
-/// `true` for the status of a service that hangs (heartbeat silent, or a main loop that
-/// makes no progress), `false` for one that exited.
+/// `true` for the status of a service that hangs (heartbeat silent, a main loop that makes
+/// no progress, no answer to its lock-step phase), `false` for one that exited.
 pub fn is_hang(status: &str) -> bool {
-    status.starts_with("heartbeat silent") || status.starts_with(LOOP_STUCK)
+    status.starts_with("heartbeat silent")
+        || status.starts_with(LOOP_STUCK)
+        || status.starts_with(LOCKSTEP_NO_ANSWER)
 }
+
+/// How the status of a service that did not answer its lock-step phase begins (stopped,
+/// stuck in its loop, or its main thread hung: lock-step cannot tell them apart).
+pub const LOCKSTEP_NO_ANSWER: &str = "hung: no answer to lock-step step";
 
 /// How the status of a service whose main loop stopped while its heartbeat lives begins.
 pub const LOOP_STUCK: &str = "main loop stuck";
@@ -486,6 +492,7 @@ mod tests {
     fn hangs_and_deaths_are_told_apart_by_their_status() {
         assert!(is_hang("heartbeat silent for 2.1 s"));
         assert!(is_hang(&format!("{LOOP_STUCK}: no iteration for 2.1 s")));
+        assert!(is_hang(&format!("{LOCKSTEP_NO_ANSWER} 500 within 2.0 s")));
         assert!(!is_hang("killed by signal 9 (SIGKILL)"));
         assert!(!is_hang("exit code 1"));
     }

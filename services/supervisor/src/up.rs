@@ -89,7 +89,7 @@ pub enum EndReason {
     ServiceDied {
         /// The service.
         service: &'static str,
-        /// Its exit status, or "heartbeat silent for N s".
+        /// Its exit status, or why it is taken as hung ([`crate::safety::is_hang`]).
         status: String,
     },
 }
@@ -508,7 +508,8 @@ impl Rig {
             return SupervisorError::ServiceDied {
                 service,
                 status: format!(
-                    "heartbeat silent: no answer to lock-step step {step} within {:.1} s",
+                    "{} {step} within {:.1} s",
+                    crate::safety::LOCKSTEP_NO_ANSWER,
                     timeout.as_secs_f64()
                 ),
             };

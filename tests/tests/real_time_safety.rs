@@ -1,0 +1,176 @@
+//! The supervisor's real-time watch over a running rig, driven by `rig inject` from a second
+//! process, as an operator would: topic deadlines (a service that stops publishing), and the
+//! answers `rig status` gives meanwhile. Each test runs its own rig on its own domain and
+//! virtual bus. Timeouts bound a hang only; nothing asserts how fast anything ran: the
+//! faults' windows are many times the supervisor's poll period and deadline, so a stalling
+//! host delays the detection but cannot hide it.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use rig_contract::{FaultCode, ServiceId};
+use rig_tests::{TestDomain, run_rig, shm_files, start_real_time_rig};
+use std::time::Duration;
+
+const HANG: Duration = Duration::from_secs(240);
+
+/// The `topic-deadline` events (`active: ...` or `event: ...` lines) of a `rig status` text.
+fn deadline_events(text: &str) -> Vec<&str> {
+    let needle = format!("{} from rig", FaultCode::TopicDeadline.name());
+    text.lines().filter(|l| l.contains(&needle)).collect()
+}
+
+#[test]
+fn a_paused_service_raises_the_topic_deadline_and_it_ends_when_the_service_publishes_again() {
+    let domain = TestDomain::new("rt-deadline");
+    let (mut rig, pids) = start_real_time_rig(&domain, &[]);
+    assert_eq!(pids.len(), 5, "{pids:?}");
+    // The sensors stop for 1.2 s: more than the deadline (0.5 s in the shipped presets),
+    // less than the hang bound (heartbeat silent 2 s), so the rig keeps running.
+    let out = run_rig(&[
+        "inject",
+        "--domain",
+        domain.name(),
+        "--kind",
+        "pause",
+        "--service",
+        "sensors",
+        "--for",
+        "1.2",
+    ]);
+    assert!(out.status.success(), "rig inject failed");
+    // Give the supervisor a few polls after the sensors publish again.
+    std::thread::sleep(Duration::from_millis(600));
+    let st = run_rig(&["status", "--domain", domain.name()]);
+    assert!(st.status.success(), "rig status failed on a running rig");
+    let text = String::from_utf8_lossy(&st.stdout).to_string();
+    let events = deadline_events(&text);
+    let sensors_bit = 1u64 << (ServiceId::Sensors as u8);
+    let onset = events
+        .iter()
+        .find(|l| l.contains("SAFETY") && !l.contains("(ended)"))
+        .unwrap_or_else(|| panic!("no topic-deadline onset in rig status:\n{text}"));
+    assert!(
+        onset.contains(&format!("detail {sensors_bit} ")),
+        "the onset must name the sensors alone (bit {sensors_bit}): {onset}"
+    );
+    assert!(
+        events.iter().any(|l| l.contains("(ended)")),
+        "the fault must end once the sensors publish again:\n{text}"
+    );
+    assert!(
+        !events.iter().any(|l| l.trim_start().starts_with("active:")),
+        "topic-deadline still active:\n{text}"
+    );
+    // The deadline is a safety fault: the motor driver latched.
+    assert!(text.contains("SAFE STATE LATCHED"), "{text}");
+    // Every service is still there: a silent topic is not a hang.
+    for s in ["rig-emu", "sensors", "plant", "motor-driver", "modulator"] {
+        assert!(
+            text.lines()
+                .any(|l| l.trim_start().starts_with(s) && l.contains(" alive ")),
+            "{s} not alive in status:\n{text}"
+        );
+    }
+    let down = run_rig(&["down", "--domain", domain.name()]);
+    assert!(down.status.success());
+    let status = rig.wait(HANG).expect("rig exits after rig down");
+    let rest = rig.rest_of_stdout();
+    print!("{rest}");
+    assert!(status.success(), "{status}");
+    assert!(rest.contains("safe state: motor output zero"), "{rest}");
+    assert!(
+        shm_files(domain.name()).is_empty(),
+        "{:?}",
+        shm_files(domain.name())
+    );
+    domain.finish();
+}
+
+/// (t_ns, source, code, active, detail) of every fault message in a `rig up --record DIR`'s
+/// DIR/fault.csv.
+fn recorded_faults(dir: &std::path::Path) -> Vec<(u64, u8, u8, bool, u64)> {
+    let text = std::fs::read_to_string(dir.join("fault.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (
+                c[1].parse().unwrap(),
+                c[2].parse().unwrap(),
+                c[3].parse().unwrap(),
+                c[5] == "1",
+                c[6].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_main_loop_that_hangs_while_its_heartbeat_lives_is_named_and_the_rig_stops_in_the_safe_state() {
+    let domain = TestDomain::new("rt-hang");
+    let dir = std::env::temp_dir().join(format!("rig-rt-hang-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (mut rig, pids) = start_real_time_rig(&domain, &["--record", dir.to_str().unwrap()]);
+    let plant_pid = pids.iter().find(|(n, _)| n == "plant").unwrap().1;
+    // The plant's main thread stops for 4 s; its heartbeat thread goes on. Longer than the
+    // hang bound (heartbeat_silent_after_s = 2 s), so the supervisor must stop the rig.
+    let mut inject = std::process::Command::new(rig_tests::bin_path("rig"))
+        .args([
+            "inject",
+            "--domain",
+            domain.name(),
+            "--kind",
+            "hang",
+            "--service",
+            "plant",
+            "--for",
+            "4",
+        ])
+        .spawn()
+        .unwrap();
+    let status = rig
+        .wait(HANG)
+        .expect("rig exits after the hang is detected");
+    let rest = rig.rest_of_stdout();
+    print!("{rest}");
+    assert!(inject.wait().unwrap().success(), "rig inject failed");
+    assert!(!status.success(), "a hung service must fail the run");
+    assert!(
+        rest.contains("service plant died (main loop stuck: no iteration for"),
+        "{rest}"
+    );
+    assert!(rest.contains("while its heartbeat lives"), "{rest}");
+    assert!(rest.contains("safe state: motor output zero"), "{rest}");
+    // The plant exited after the hang (it was not SIGKILLed as a straggler).
+    assert!(!rest.contains("were killed"), "{rest}");
+    // SAFETY: signal 0 only checks whether the pid exists.
+    assert!(
+        unsafe { libc::kill(plant_pid, 0) } != 0,
+        "the plant still runs"
+    );
+    // On the fault topic, recorded: first the plant's topic deadline, then the hang.
+    let faults = recorded_faults(&dir);
+    let rig_src = ServiceId::Supervisor as u8;
+    let deadline = faults
+        .iter()
+        .find(|f| f.1 == rig_src && f.2 == FaultCode::TopicDeadline as u8 && f.3)
+        .unwrap_or_else(|| panic!("no topic-deadline onset: {faults:?}"));
+    assert_ne!(
+        deadline.4 & (1 << (ServiceId::Plant as u8)),
+        0,
+        "the deadline names the plant: {deadline:?}"
+    );
+    let hung = faults
+        .iter()
+        .find(|f| f.1 == rig_src && f.2 == FaultCode::ServiceHung as u8 && f.3)
+        .unwrap_or_else(|| panic!("no service-hung: {faults:?}"));
+    assert_eq!(hung.4, ServiceId::Plant as u64, "{hung:?}");
+    assert!(deadline.0 < hung.0, "{deadline:?} {hung:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        shm_files(domain.name()).is_empty(),
+        "{:?}",
+        shm_files(domain.name())
+    );
+    domain.finish();
+}
