@@ -39,6 +39,52 @@ pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
     }
 }
 
+/// `y ← y + α x`, then `dot(y, z)` with the summation of [`dot`], in one sweep (all three of
+/// length `y.len()`, else the shortest).
+#[inline]
+fn axpy_dot(alpha: f64, x: &[f64], y: &mut [f64], z: &[f64]) -> f64 {
+    let n = y.len().min(x.len()).min(z.len());
+    let (x, y, z) = (&x[..n], &mut y[..n], &z[..n]);
+    let (xc, xr) = x.as_chunks::<4>();
+    let (yc, yr) = y.as_chunks_mut::<4>();
+    let (zc, zr) = z.as_chunks::<4>();
+    let mut s = [0.0f64; 4];
+    for ((xv, yv), zv) in xc.iter().zip(yc.iter_mut()).zip(zc.iter()) {
+        for l in 0..4 {
+            yv[l] += alpha * xv[l];
+            s[l] += yv[l] * zv[l];
+        }
+    }
+    let mut tail = 0.0;
+    for ((xi, yi), zi) in xr.iter().zip(yr.iter_mut()).zip(zr.iter()) {
+        *yi += alpha * xi;
+        tail += *yi * zi;
+    }
+    (s[0] + s[2]) + (s[1] + s[3]) + tail
+}
+
+/// `y ← y + α x`, then `dot(y, y)` with the summation of [`dot`], in one sweep.
+#[inline]
+fn axpy_dot_self(alpha: f64, x: &[f64], y: &mut [f64]) -> f64 {
+    let n = y.len().min(x.len());
+    let (x, y) = (&x[..n], &mut y[..n]);
+    let (xc, xr) = x.as_chunks::<4>();
+    let (yc, yr) = y.as_chunks_mut::<4>();
+    let mut s = [0.0f64; 4];
+    for (xv, yv) in xc.iter().zip(yc.iter_mut()) {
+        for l in 0..4 {
+            yv[l] += alpha * xv[l];
+            s[l] += yv[l] * yv[l];
+        }
+    }
+    let mut tail = 0.0;
+    for (xi, yi) in xr.iter().zip(yr.iter_mut()) {
+        *yi += alpha * xi;
+        tail += *yi * *yi;
+    }
+    (s[0] + s[2]) + (s[1] + s[3]) + tail
+}
+
 /// Outcome of one GMRES solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GmresReport {
@@ -193,15 +239,23 @@ impl GmresWorkspace {
             let (head, tail) = self.v.split_at_mut((k + 1) * n);
             let w = &mut tail[..n];
             matvec(&head[k * n..(k + 1) * n], w);
-            // Modified Gram-Schmidt against v_0 … v_k.
+            // Modified Gram-Schmidt against v_0 … v_k: h_i = ⟨w, v_i⟩, w ← w − h_i v_i in
+            // turn. Each sweep subtracts h_i v_i and sums the next product (⟨w, v_{i+1}⟩, at
+            // the end ⟨w, w⟩) on the fly: the same operations as `dot`/`axpy`/`norm` in the
+            // same order, one pass over w fewer per basis vector.
             let hcol = &mut self.h[k * ld..(k + 1) * ld];
+            let mut hij = dot(w, &head[..n]);
+            let mut w_sq = 0.0;
             for (i, hi) in hcol.iter_mut().enumerate().take(k + 1) {
                 let vi = &head[i * n..(i + 1) * n];
-                let hij = dot(w, vi);
-                axpy(-hij, vi, w);
                 *hi = hij;
+                if i < k {
+                    hij = axpy_dot(-hij, vi, w, &head[(i + 1) * n..(i + 2) * n]);
+                } else {
+                    w_sq = axpy_dot_self(-hij, vi, w);
+                }
             }
-            let hnext = norm(w);
+            let hnext = w_sq.sqrt();
             if !hnext.is_finite() {
                 report.finite = false;
                 report.iterations = k + 1;
@@ -215,14 +269,18 @@ impl GmresWorkspace {
                     *wi *= inv;
                 }
             }
-            // Apply the previous rotations to the new column, then a new one.
+            // Apply the previous rotations to the new column, then a new one. Rotation i
+            // turns (h_i, h_{i+1}) into (c h_i + s h_{i+1}, −s h_i + c h_{i+1}); the second
+            // entry is carried in `a` to the next rotation instead of going through memory
+            // (a store-to-load round trip per rotation otherwise).
+            let mut a = hcol[0];
             for i in 0..k {
                 let (c, s) = (self.cs[i], self.sn[i]);
-                let (a, b) = (hcol[i], hcol[i + 1]);
+                let b = hcol[i + 1];
                 hcol[i] = c * a + s * b;
-                hcol[i + 1] = -s * a + c * b;
+                a = -s * a + c * b;
             }
-            let (a, b) = (hcol[k], hcol[k + 1]);
+            let b = hcol[k + 1];
             let r = (a * a + b * b).sqrt();
             let (c, s) = if r == 0.0 { (1.0, 0.0) } else { (a / r, b / r) };
             self.cs[k] = c;

@@ -84,6 +84,71 @@ pub trait OcpProblem<const NX: usize, const NU: usize> {
         self.hx(t, x, u, lambda, hx);
         self.hu(t, x, u, lambda, hu);
     }
+
+    /// Announces the prediction grid of the KKT evaluations that follow:
+    /// `τ_k = t + k·Δτ` for `k = 0 … n_stages`, computed exactly so. The solver calls it
+    /// before every series of evaluations on one grid (per update: once for `t`, once for
+    /// `t + h`, which all `k_max` GMRES products share) and then calls the `stage_*`
+    /// methods with the stage index `k` of `τ_k`.
+    ///
+    /// Override it to precompute what depends only on `τ_k` (exogenous tables, references),
+    /// once per grid instead of once per evaluation. Must not allocate. Default: nothing.
+    ///
+    /// Contract: a `stage_*` method returns exactly what the plain method returns at the same
+    /// `t`. The solver always passes `t = τ_k` of the last grid, but an implementation should
+    /// not rely on it blindly: the problem may have been changed (or called by someone else)
+    /// since; check `t` (e.g. bit-equality with the cached `τ_k`) and fall back.
+    fn prepare_grid(&mut self, t: f64, dtau: f64, n_stages: usize) {
+        let _ = (t, dtau, n_stages);
+    }
+
+    /// [`Self::dynamics`] at stage `k` of the last [`Self::prepare_grid`] (`t = τ_k`).
+    #[inline]
+    fn stage_dynamics(&self, k: usize, t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
+        let _ = k;
+        self.dynamics(t, x, u, dx);
+    }
+
+    /// [`Self::hx_hu`] at stage `k ≥ 1` of the last [`Self::prepare_grid`] (`t = τ_k`).
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn stage_hx_hu(
+        &self,
+        k: usize,
+        t: f64,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        lambda: &[f64; NX],
+        hx: &mut [f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        let _ = k;
+        self.hx_hu(t, x, u, lambda, hx, hu);
+    }
+
+    /// [`Self::hu`] at stage `k` (the solver calls it for `k = 0`) of the last
+    /// [`Self::prepare_grid`] (`t = τ_k`).
+    #[inline]
+    fn stage_hu(
+        &self,
+        k: usize,
+        t: f64,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        lambda: &[f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        let _ = k;
+        self.hu(t, x, u, lambda, hu);
+    }
+
+    /// [`Self::terminal_gradient`] at stage `k = N` of the last [`Self::prepare_grid`]
+    /// (`t = τ_N`).
+    #[inline]
+    fn stage_terminal_gradient(&self, k: usize, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
+        let _ = k;
+        self.terminal_gradient(t, x, phix);
+    }
 }
 
 /// Optional cost values of an [`OcpProblem`], for verification (finite-difference gradient

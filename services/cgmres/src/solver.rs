@@ -213,6 +213,9 @@ pub struct Cgmres<P, const NX: usize, const NU: usize> {
 
 /// Evaluates the KKT vector `F(U, x_0, t)` (seed Eq. 6.8 / 2.17a) by a forward state rollout
 /// (Eq. 6.2-6.3) and a backward costate rollout (Eq. 6.4-6.5, with `λ_{k+1}` in `H`).
+///
+/// Calls the `stage_*` methods; for the problem's caches to apply, `(t, dtau)` should be the
+/// grid of the last [`OcpProblem::prepare_grid`] (every caller below prepares it).
 #[inline]
 fn eval_kkt<P, const NX: usize, const NU: usize>(
     problem: &P,
@@ -231,23 +234,23 @@ fn eval_kkt<P, const NX: usize, const NU: usize>(
     let mut x = *x0;
     for k in 0..n_st {
         xs[k] = x;
-        problem.dynamics(t + k as f64 * dtau, &x, &u[k], &mut dx);
+        problem.stage_dynamics(k, t + k as f64 * dtau, &x, &u[k], &mut dx);
         for i in 0..NX {
             x[i] += dtau * dx[i];
         }
     }
     xs[n_st] = x;
     let mut lmd = [0.0; NX];
-    problem.terminal_gradient(t + n_st as f64 * dtau, &x, &mut lmd);
+    problem.stage_terminal_gradient(n_st, t + n_st as f64 * dtau, &x, &mut lmd);
     let mut hx = [0.0; NX];
     for k in (1..n_st).rev() {
         let tk = t + k as f64 * dtau;
-        problem.hx_hu(tk, &xs[k], &u[k], &lmd, &mut hx, &mut outs[k]);
+        problem.stage_hx_hu(k, tk, &xs[k], &u[k], &lmd, &mut hx, &mut outs[k]);
         for i in 0..NX {
             lmd[i] += dtau * hx[i];
         }
     }
-    problem.hu(t, &xs[0], &u[0], &lmd, &mut outs[0]);
+    problem.stage_hu(0, t, &xs[0], &u[0], &lmd, &mut outs[0]);
 }
 
 #[inline]
@@ -371,6 +374,7 @@ where
             return Err(CgmresError::NonFiniteInput("x0"));
         }
         let dtau = self.horizon_length(t) / self.cfg.n_stages as f64;
+        self.problem.prepare_grid(t, dtau, self.cfg.n_stages);
         eval_kkt(
             &self.problem,
             t,
@@ -402,6 +406,7 @@ where
         let h = self.cfg.fd_step;
         let k_init = self.cfg.init_k_max.unwrap_or(n);
         let dtau = self.cfg.horizon.length(0.0) / self.cfg.n_stages as f64;
+        self.problem.prepare_grid(t0, dtau, self.cfg.n_stages);
         let Self {
             problem,
             cfg,
@@ -526,7 +531,8 @@ where
         let zeta = self.cfg.zeta;
         let k_max = self.cfg.k_max;
         let tol = self.cfg.gmres_tol;
-        let n_st = self.cfg.n_stages as f64;
+        let n_stages = self.cfg.n_stages;
+        let n_st = n_stages as f64;
         let horizon = self.horizon_length(t);
         let dtau0 = horizon / n_st;
         let dtau1 = self.horizon_length(t + h) / n_st;
@@ -551,11 +557,14 @@ where
         } = self;
 
         // F(U, x0, t), F(U, x0 + hẋ, t + h), F(U + hU̇, x0 + hẋ, t + h): seed Alg. 1, line 1.
+        // The last two and every GMRES product share the grid at t + h.
+        problem.prepare_grid(t, dtau0, n_stages);
         eval_kkt(problem, t, dtau0, x0, u, xs, f0);
         let fnorm = norm(f0);
         if !fnorm.is_finite() {
             return Err(CgmresError::NonFinite("KKT residual"));
         }
+        problem.prepare_grid(th, dtau1, n_stages);
         eval_kkt(problem, th, dtau1, &x1, u, xs, f1);
         perturb(u, h, du, u_tmp);
         eval_kkt(problem, th, dtau1, &x1, u_tmp, xs, f2);

@@ -4,7 +4,8 @@
 //! microcontroller figures (µs) and the 2 ms loop requirement.
 //!
 //! `cargo bench -p rig-nmpc --bench table_2_2` (≈ 10-20 s). Optional argument: `pc3` adds
-//! the order-3 PC rows.
+//! the order-3 PC rows. `NMPC_BENCH_ONE=N,k` times one active-safety cell only (nominal;
+//! `N,k,order` for PC), printing `(median, p99, fallbacks)`.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -129,14 +130,13 @@ fn main() {
     );
     println!("|---|---|---|{}---|---|", "---|".repeat(variants.len()));
     if let Ok(one) = std::env::var("NMPC_BENCH_ONE") {
+        // `N,k` (nominal) or `N,k,order` (PC of that order), active safety.
         let v: Vec<u64> = one.split(',').filter_map(|x| x.parse().ok()).collect();
-        let r = time_cell(
-            "seed-ch2-active-safety",
-            NmpcVariant::Nominal,
-            2,
-            v[0],
-            v[1],
-        );
+        let (variant, order) = match v.get(2) {
+            Some(&o) => (NmpcVariant::Pc, o),
+            None => (NmpcVariant::Nominal, 2),
+        };
+        let r = time_cell("seed-ch2-active-safety", variant, order, v[0], v[1]);
         println!("{r:?}");
         return;
     }

@@ -53,6 +53,7 @@ pub struct ReducedModel {
     // Derived.
     j: f64,
     inv_j: f64,
+    inv_dt: f64,
     za_decay: [f64; 2],
     za_gain: [f64; 2],
 }
@@ -140,6 +141,7 @@ impl ReducedModel {
             dt,
             j,
             inv_j: 1.0 / j,
+            inv_dt: 1.0 / dt,
             za_decay,
             za_gain,
         })
@@ -189,6 +191,12 @@ impl ReducedModel {
     /// `J = J_w + J_c`.
     pub fn inertia(&self) -> f64 {
         self.j
+    }
+
+    /// `1/Δτ`.
+    #[inline]
+    pub fn inv_step(&self) -> f64 {
+        self.inv_dt
     }
 
     /// Zero-order-hold map of Eq. 2.3b over one step: `Z⁺ = e^{αΔτ} Z + ((e^{αΔτ}−1)/α) β Γ`,
@@ -259,6 +267,17 @@ impl ReducedModel {
         (b, k)
     }
 
+    /// The coefficients of the trapezoidal step shared by [`Self::step_mech`] and
+    /// [`Self::adjoint_mech`].
+    #[inline]
+    fn mech_coefficients(&self, z_a: [f64; 2], e: &Exo) -> MechCoefficients {
+        let h = self.dt;
+        let c = 0.5 * h;
+        let (b, k) = self.bk(z_a, e);
+        let inv_d = 1.0 / (1.0 + c * b + c * c * k);
+        MechCoefficients { c, b, k, inv_d }
+    }
+
     /// One trapezoidal step of the mechanics over `Δτ` with the exogenous signals `e` of
     /// the mid-step and `Z_A` of the start of the step:
     ///
@@ -268,19 +287,29 @@ impl ReducedModel {
     /// ```
     #[inline]
     pub fn step_mech(&self, theta: f64, omega: f64, z_a: [f64; 2], e: &Exo) -> (f64, f64) {
+        let m = self.mech_coefficients(z_a, e);
+        self.step_mech_with(&m, theta, omega, z_a, e)
+    }
+
+    #[inline]
+    fn step_mech_with(
+        &self,
+        m: &MechCoefficients,
+        theta: f64,
+        omega: f64,
+        z_a: [f64; 2],
+        e: &Exo,
+    ) -> (f64, f64) {
         let h = self.dt;
-        let c = 0.5 * h;
+        let MechCoefficients { c, b, k, inv_d } = *m;
         let n = self.ratio;
-        let (b, k) = self.bk(z_a, e);
         let g = e.b_h * e.theta_h_rate
             + e.k_h * e.theta_h
             + n * z_a[0] * e.theta_a_rate
             + n * z_a[1] * e.theta_a
             + e.tau_v;
-        let d = 1.0 + c * b + c * c * k;
         let r1 = theta + c * omega;
         let r2 = omega - c * (k * theta + b * omega) + h * g * self.inv_j;
-        let inv_d = 1.0 / d;
         (
             ((1.0 + c * b) * r1 + c * r2) * inv_d,
             (r2 - c * k * r1) * inv_d,
@@ -306,11 +335,25 @@ impl ReducedModel {
         e: &Exo,
         lambda: [f64; 2],
     ) -> [f64; 4] {
+        let m = self.mech_coefficients(z_a, e);
+        self.adjoint_mech_with(&m, theta, omega, theta_next, omega_next, e, lambda)
+    }
+
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn adjoint_mech_with(
+        &self,
+        m: &MechCoefficients,
+        theta: f64,
+        omega: f64,
+        theta_next: f64,
+        omega_next: f64,
+        e: &Exo,
+        lambda: [f64; 2],
+    ) -> [f64; 4] {
         let h = self.dt;
-        let c = 0.5 * h;
+        let MechCoefficients { c, b, k, inv_d } = *m;
         let n = self.ratio;
-        let (b, k) = self.bk(z_a, e);
-        let inv_d = 1.0 / (1.0 + c * b + c * c * k);
         let nu1 = ((1.0 + c * b) * lambda[0] - c * k * lambda[1]) * inv_d;
         let nu2 = (c * lambda[0] + lambda[1]) * inv_d;
         let s = nu2 * h * self.inv_j;
@@ -323,4 +366,30 @@ impl ReducedModel {
             s * n * (e.theta_a - n * t_mean),
         ]
     }
+
+    /// [`Self::step_mech`] and [`Self::adjoint_mech`] at the same point (what the costate
+    /// recursion needs), sharing their coefficients: the same operations as the two calls.
+    #[inline]
+    pub fn step_and_adjoint_mech(
+        &self,
+        theta: f64,
+        omega: f64,
+        z_a: [f64; 2],
+        e: &Exo,
+        lambda: [f64; 2],
+    ) -> ((f64, f64), [f64; 4]) {
+        let m = self.mech_coefficients(z_a, e);
+        let (th, om) = self.step_mech_with(&m, theta, omega, z_a, e);
+        let a = self.adjoint_mech_with(&m, theta, omega, th, om, e, lambda);
+        ((th, om), a)
+    }
+}
+
+/// `½Δτ`, the normalised total damping and stiffness `b`, `k` and `1/det M` of one step.
+#[derive(Debug, Clone, Copy)]
+struct MechCoefficients {
+    c: f64,
+    b: f64,
+    k: f64,
+    inv_d: f64,
 }

@@ -104,34 +104,69 @@ impl<const C: usize> Table<C> {
     }
 
     /// Values and rates at `t` (cubic Hermite, C¹ in `t`).
-    #[inline]
+    ///
+    /// `inline(always)` here and below: with plain `#[inline]` the compiler left these as
+    /// calls returning arrays through memory; forcing them took the N = 10 / k = 15 update
+    /// from 10.4 to 9.6 µs (docs/nmpc.md §7).
+    #[inline(always)]
     pub fn at(&self, t: f64) -> ([f64; C], [f64; C]) {
+        let (j, f) = self.segment(t);
+        let (f2, f3) = (f * f, f * f * f);
+        let v = self.combine(j, hermite_basis(f, f2, f3));
+        let r = self.combine(
+            j,
+            [
+                6.0 * f2 - 6.0 * f,
+                3.0 * f2 - 4.0 * f + 1.0,
+                6.0 * f - 6.0 * f2,
+                3.0 * f2 - 2.0 * f,
+            ],
+        );
+        let mut rate = [0.0; C];
+        for c in 0..C {
+            rate[c] = r[c] * self.inv_dt;
+        }
+        (v, rate)
+    }
+
+    /// The values of [`Self::at`] alone (the same numbers, without the rates' work).
+    #[inline(always)]
+    pub fn values_at(&self, t: f64) -> [f64; C] {
+        let (j, f) = self.segment(t);
+        let (f2, f3) = (f * f, f * f * f);
+        self.combine(j, hermite_basis(f, f2, f3))
+    }
+
+    /// Segment `j` (rows `j`, `j + 1`) and the fraction `f ∈ [0, 1]` of `t` in it.
+    #[inline(always)]
+    fn segment(&self, t: f64) -> (usize, f64) {
         let last = (self.len - 1) as f64;
         let s = ((t - self.t0) * self.inv_dt).clamp(0.0, last);
         // `s` is finite and in [0, len-1]; the cast truncates towards zero.
         let j = (s as usize).min(self.len - 2);
-        let f = s - j as f64;
-        let (f2, f3) = (f * f, f * f * f);
-        let (h00, h10, h01, h11) = (
-            2.0 * f3 - 3.0 * f2 + 1.0,
-            f3 - 2.0 * f2 + f,
-            3.0 * f2 - 2.0 * f3,
-            f3 - f2,
-        );
-        let (d00, d10, d01, d11) = (
-            6.0 * f2 - 6.0 * f,
-            3.0 * f2 - 4.0 * f + 1.0,
-            6.0 * f - 6.0 * f2,
-            3.0 * f2 - 2.0 * f,
-        );
+        (j, s - j as f64)
+    }
+
+    /// `w_0 a + w_1 m_a + w_2 b + w_3 m_b` per channel on segment `j`.
+    #[inline(always)]
+    fn combine(&self, j: usize, w: [f64; 4]) -> [f64; C] {
         let (a, b) = (&self.rows[j], &self.rows[j + 1]);
         let (ma, mb) = (&self.tangents[j], &self.tangents[j + 1]);
-        let mut v = [0.0; C];
-        let mut r = [0.0; C];
+        let mut out = [0.0; C];
         for c in 0..C {
-            v[c] = h00 * a[c] + h10 * ma[c] + h01 * b[c] + h11 * mb[c];
-            r[c] = (d00 * a[c] + d10 * ma[c] + d01 * b[c] + d11 * mb[c]) * self.inv_dt;
+            out[c] = w[0] * a[c] + w[1] * ma[c] + w[2] * b[c] + w[3] * mb[c];
         }
-        (v, r)
+        out
     }
+}
+
+/// The cubic Hermite basis `(h00, h10, h01, h11)` at `f` (with `f2 = f²`, `f3 = f³`).
+#[inline(always)]
+fn hermite_basis(f: f64, f2: f64, f3: f64) -> [f64; 4] {
+    [
+        2.0 * f3 - 3.0 * f2 + 1.0,
+        f3 - 2.0 * f2 + f,
+        3.0 * f2 - 2.0 * f3,
+        f3 - f2,
+    ]
 }

@@ -139,6 +139,56 @@ pub struct ImpedanceProblem<const Q: usize, const NX: usize> {
     intents: Table<3>,
     /// `[B̄_H, K̄_H, σ_B, σ_K]` over the horizon.
     driver: Table<4>,
+    /// The tables' values on the solver's current prediction grid.
+    grid: GridCache,
+}
+
+/// Table values at one instant: intents `[θ_H, θ_A, τ_V]`, their rates, and the driver's
+/// `[B̄_H, K̄_H, σ_B, σ_K]`.
+type ExoParts = ([f64; 3], [f64; 3], [f64; 4]);
+
+/// [`ExoParts`] at the stage times `τ_k` and the mid-steps `τ_k + Δτ/2` of the grid last
+/// announced by [`OcpProblem::prepare_grid`]. The tables are interpolated `4(N + 1)` times
+/// per grid instead of `6N − 2` times per KKT evaluation (`k_max + 2` evaluations share the
+/// grid at `t + h`). A stage call whose `t` is not bit-equal to the cached `τ_k` (or whose
+/// `k` is out of range) interpolates directly, so results never depend on the cache.
+#[derive(Debug, Clone, Default)]
+struct GridCache {
+    /// `τ_k` as the solver computes them, `t + k·Δτ`.
+    times: Vec<f64>,
+    stage: Vec<ExoParts>,
+    mid: Vec<ExoParts>,
+    /// Valid entries (0 after a parameter change).
+    len: usize,
+}
+
+impl GridCache {
+    fn with_capacity(stages: usize) -> Self {
+        let n = stages + 1;
+        Self {
+            times: vec![0.0; n],
+            stage: vec![([0.0; 3], [0.0; 3], [0.0; 4]); n],
+            mid: vec![([0.0; 3], [0.0; 3], [0.0; 4]); n],
+            len: 0,
+        }
+    }
+
+    /// The cached `(τ_k, τ_k + Δτ/2)` values when `t` is the cached `τ_k`.
+    #[inline]
+    fn get(&self, k: usize, t: f64) -> Option<(&ExoParts, &ExoParts)> {
+        if k < self.len && self.times[k].to_bits() == t.to_bits() {
+            Some((&self.stage[k], &self.mid[k]))
+        } else {
+            None
+        }
+    }
+}
+
+/// Derived data: two problems with the same parameters are equal whatever their caches hold.
+impl PartialEq for GridCache {
+    fn eq(&self, _other: &Self) -> bool {
+        true
+    }
 }
 
 impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
@@ -176,6 +226,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             backoff: 0.0,
             intents: Table::new(cap, model.dt, [0.0; 3]),
             driver: Table::new(cap, model.dt, [0.0; 4]),
+            grid: GridCache::with_capacity(s.horizon_steps),
         };
         p.backoff = p.chance_backoff();
         Ok(p)
@@ -250,6 +301,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         tau_v: f64,
     ) -> Result<(), NmpcError> {
         let tv = [tau_v];
+        self.grid.len = 0;
         if self.intents.fill_from(t0, [theta_h, theta_a, &tv]) {
             Ok(())
         } else {
@@ -263,6 +315,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         t0: f64,
         f: impl FnMut(f64) -> [f64; 3],
     ) -> Result<(), NmpcError> {
+        self.grid.len = 0;
         if self.intents.fill_with(t0, f) {
             Ok(())
         } else {
@@ -292,6 +345,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             None => mean,
             Some(g) => [-b[0] * g[0] / a[0], -b[1] * g[1] / a[1]],
         };
+        self.grid.len = 0;
         let ok = self.driver.fill_with(t0, |t| {
             let dt = t - t0;
             let (e0, e1) = ((a[0] * dt).exp(), (a[1] * dt).exp());
@@ -312,7 +366,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
     /// The driver's predicted mean `[B̄_H, K̄_H]` and σ `[σ_B, σ_K]` at time `t` (as
     /// interpolated from the table set by [`Self::set_driver_impedance`]).
     pub fn driver_impedance_at(&self, t: f64) -> ([f64; 2], [f64; 2]) {
-        let (dv, _) = self.driver.at(t);
+        let dv = self.driver.values_at(t);
         ([dv[0], dv[1]], [dv[2], dv[3]])
     }
 
@@ -320,7 +374,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
     #[inline]
     pub fn node_exo(&self, t: f64, q: usize) -> Exo {
         let (iv, ir) = self.intents.at(t);
-        let (dv, _) = self.driver.at(t);
+        let dv = self.driver.values_at(t);
         let xi = self.rule.nodes[q.min(Q - 1)];
         Exo {
             theta_h: iv[0],
@@ -334,10 +388,9 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
     }
 
     #[inline]
-    fn exo_parts(&self, t: f64) -> ([f64; 3], [f64; 3], [f64; 4]) {
+    fn exo_parts(&self, t: f64) -> ExoParts {
         let (iv, ir) = self.intents.at(t);
-        let (dv, _) = self.driver.at(t);
-        (iv, ir, dv)
+        (iv, ir, self.driver.values_at(t))
     }
 
     #[inline]
@@ -458,13 +511,19 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
     /// State part of the stage cost `ℓ(x, t)` and its gradient.
     #[inline]
     fn state_cost(&self, t: f64, x: &[f64; NX], grad: &mut [f64; NX]) -> f64 {
-        let (iv, ir, dv) = self.exo_parts(t);
+        self.state_cost_with(&self.exo_parts(t), x, grad)
+    }
+
+    /// [`Self::state_cost`] with the table values at `t` given.
+    #[inline(always)]
+    fn state_cost_with(&self, at: &ExoParts, x: &[f64; NX], grad: &mut [f64; NX]) -> f64 {
+        let (iv, ir, dv) = at;
         let [w1, w2, w3] = self.w;
         let z_a = [x[2 * Q], x[2 * Q + 1]];
         let mut tau = [0.0; Q];
         let mut dtau = [[0.0; 4]; Q];
         for q in 0..Q {
-            let e = self.exo_of(&iv, &ir, &dv, q);
+            let e = self.exo_of(iv, ir, dv, q);
             let (v, d) = self.model.sensor_torque(x[q], x[Q + q], z_a, &e);
             tau[q] = v;
             dtau[q] = d;
@@ -499,17 +558,15 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             + w2 * th_a * th_a
             + w3 * val_tau)
     }
-}
 
-impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q, NX> {
-    #[inline]
-    fn dynamics(&self, t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
-        let h = self.model.dt;
-        let ih = 1.0 / h;
-        let (iv, ir, dv) = self.exo_parts(t + 0.5 * h);
+    /// [`OcpProblem::dynamics`] with the table values of the mid-step given.
+    #[inline(always)]
+    fn dynamics_with(&self, mid: &ExoParts, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
+        let ih = self.model.inv_step();
+        let (iv, ir, dv) = mid;
         let z_a = [x[2 * Q], x[2 * Q + 1]];
         for q in 0..Q {
-            let e = self.exo_of(&iv, &ir, &dv, q);
+            let e = self.exo_of(iv, ir, dv, q);
             let (th, om) = self.model.step_mech(x[q], x[Q + q], z_a, &e);
             dx[q] = (th - x[q]) * ih;
             dx[Q + q] = (om - x[Q + q]) * ih;
@@ -519,47 +576,30 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
         dx[2 * Q + 1] = (z[1] - z_a[1]) * ih;
     }
 
-    fn hx(&self, t: f64, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hx: &mut [f64; NX]) {
-        let mut hu = [0.0; NU];
-        self.hx_hu(t, x, u, lambda, hx, &mut hu);
-    }
-
-    fn hu(&self, _t: f64, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hu: &mut [f64; NU]) {
-        let ih = 1.0 / self.model.dt;
-        let (_, gain) = self.model.impedance_map();
-        let g = self.constraint_values(x, u);
-        hu[0] = self.r * u[0] + (lambda[2 * Q] * ih + u[4]) * gain[0];
-        hu[1] = self.r * u[1] + (lambda[2 * Q + 1] * ih + u[5]) * gain[1];
-        hu[2] = -self.r_s - 2.0 * u[4] * u[2];
-        hu[3] = -self.r_s - 2.0 * u[5] * u[3];
-        hu[4] = g[0] - u[2] * u[2];
-        hu[5] = g[1] - u[3] * u[3];
-    }
-
-    #[inline]
-    fn hx_hu(
+    /// [`OcpProblem::hx_hu`] with the table values at `t` (`at`) and at the mid-step
+    /// (`mid`) given.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn hx_hu_with(
         &self,
-        t: f64,
+        at: &ExoParts,
+        mid: &ExoParts,
         x: &[f64; NX],
         u: &[f64; NU],
         lambda: &[f64; NX],
         hx: &mut [f64; NX],
         hu: &mut [f64; NU],
     ) {
-        let h = self.model.dt;
-        let ih = 1.0 / h;
-        self.state_cost(t, x, hx);
-        let (iv, ir, dv) = self.exo_parts(t + 0.5 * h);
+        let ih = self.model.inv_step();
+        self.state_cost_with(at, x, hx);
+        let (iv, ir, dv) = mid;
         let z_a = [x[2 * Q], x[2 * Q + 1]];
         let (mut s_ba, mut s_ka) = (0.0, 0.0);
         for q in 0..Q {
-            let e = self.exo_of(&iv, &ir, &dv, q);
-            let (th, om) = self.model.step_mech(x[q], x[Q + q], z_a, &e);
-            let a = self.model.adjoint_mech(
+            let e = self.exo_of(iv, ir, dv, q);
+            let (_, a) = self.model.step_and_adjoint_mech(
                 x[q],
                 x[Q + q],
-                th,
-                om,
                 z_a,
                 &e,
                 [lambda[q], lambda[Q + q]],
@@ -573,14 +613,113 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
         let (lb, lk) = (lambda[2 * Q], lambda[2 * Q + 1]);
         hx[2 * Q] += (lb * decay[0] + s_ba - lb) * ih + u[4] * decay[0];
         hx[2 * Q + 1] += (lk * decay[1] + s_ka - lk) * ih + u[5] * decay[1];
-        self.hu(t, x, u, lambda, hu);
+        self.hu_at(x, u, lambda, hu);
     }
 
-    fn terminal_gradient(&self, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
-        self.state_cost(t, x, phix);
+    /// [`OcpProblem::hu`], which does not depend on `t`.
+    #[inline(always)]
+    fn hu_at(&self, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hu: &mut [f64; NU]) {
+        let ih = self.model.inv_step();
+        let (_, gain) = self.model.impedance_map();
+        let g = self.constraint_values(x, u);
+        hu[0] = self.r * u[0] + (lambda[2 * Q] * ih + u[4]) * gain[0];
+        hu[1] = self.r * u[1] + (lambda[2 * Q + 1] * ih + u[5]) * gain[1];
+        hu[2] = -self.r_s - 2.0 * u[4] * u[2];
+        hu[3] = -self.r_s - 2.0 * u[5] * u[3];
+        hu[4] = g[0] - u[2] * u[2];
+        hu[5] = g[1] - u[3] * u[3];
+    }
+
+    /// [`OcpProblem::terminal_gradient`] with the table values at `t` given.
+    #[inline(always)]
+    fn terminal_gradient_with(&self, at: &ExoParts, x: &[f64; NX], phix: &mut [f64; NX]) {
+        self.state_cost_with(at, x, phix);
         let h = self.model.dt;
         for v in phix.iter_mut() {
             *v *= h;
+        }
+    }
+}
+
+impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q, NX> {
+    #[inline]
+    fn dynamics(&self, t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
+        self.dynamics_with(&self.exo_parts(t + 0.5 * self.model.dt), x, u, dx);
+    }
+
+    fn hx(&self, t: f64, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hx: &mut [f64; NX]) {
+        let mut hu = [0.0; NU];
+        self.hx_hu(t, x, u, lambda, hx, &mut hu);
+    }
+
+    fn hu(&self, _t: f64, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hu: &mut [f64; NU]) {
+        self.hu_at(x, u, lambda, hu);
+    }
+
+    #[inline]
+    fn hx_hu(
+        &self,
+        t: f64,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        lambda: &[f64; NX],
+        hx: &mut [f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        let at = self.exo_parts(t);
+        let mid = self.exo_parts(t + 0.5 * self.model.dt);
+        self.hx_hu_with(&at, &mid, x, u, lambda, hx, hu);
+    }
+
+    fn terminal_gradient(&self, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
+        self.terminal_gradient_with(&self.exo_parts(t), x, phix);
+    }
+
+    /// Fills the [`GridCache`]: the tables at `τ_k` and `τ_k + Δτ/2`, `k = 0 … N` (as many
+    /// as the capacity sized by `horizon_steps` holds).
+    fn prepare_grid(&mut self, t: f64, dtau: f64, n_stages: usize) {
+        let n = n_stages.saturating_add(1).min(self.grid.times.len());
+        let half = 0.5 * self.model.dt;
+        for k in 0..n {
+            let tk = t + k as f64 * dtau;
+            let (at, mid) = (self.exo_parts(tk), self.exo_parts(tk + half));
+            self.grid.times[k] = tk;
+            self.grid.stage[k] = at;
+            self.grid.mid[k] = mid;
+        }
+        self.grid.len = n;
+    }
+
+    #[inline]
+    fn stage_dynamics(&self, k: usize, t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
+        match self.grid.get(k, t) {
+            Some((_, mid)) => self.dynamics_with(mid, x, u, dx),
+            None => self.dynamics(t, x, u, dx),
+        }
+    }
+
+    #[inline]
+    fn stage_hx_hu(
+        &self,
+        k: usize,
+        t: f64,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        lambda: &[f64; NX],
+        hx: &mut [f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        match self.grid.get(k, t) {
+            Some((at, mid)) => self.hx_hu_with(at, mid, x, u, lambda, hx, hu),
+            None => self.hx_hu(t, x, u, lambda, hx, hu),
+        }
+    }
+
+    #[inline]
+    fn stage_terminal_gradient(&self, k: usize, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
+        match self.grid.get(k, t) {
+            Some((at, _)) => self.terminal_gradient_with(at, x, phix),
+            None => self.terminal_gradient(t, x, phix),
         }
     }
 }
