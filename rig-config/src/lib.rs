@@ -159,7 +159,48 @@ impl Validate for RigConfig {
         c.section("vehicle", |c| self.vehicle.validate(c));
         c.section("grip", |c| self.grip.validate(c));
         c.section("nmpc", |c| self.nmpc.validate(c));
-        c.section("host", |c| self.host.validate(c));
+        c.section("host", |c| {
+            self.host.validate(c);
+            c.section("safety", |c| self.check_safety_bounds(c));
+        });
+    }
+}
+
+impl RigConfig {
+    /// Safety thresholds that no run could ever cross are refused: a detector that cannot
+    /// fire is a hazard nobody sees.
+    fn check_safety_bounds(&self, c: &mut Checker) {
+        let s = &self.host.safety;
+        if s.sensor_torque_limit_nm >= self.sensors.torque_range_nm {
+            c.fail(
+                "sensor_torque_limit_nm",
+                s.sensor_torque_limit_nm,
+                format!(
+                    "below sensors.torque_range_nm = {} (the sensor saturates there, so the torque range could never be seen crossed)",
+                    self.sensors.torque_range_nm
+                ),
+            );
+        }
+        if s.current_limit_a >= self.motor.current_limit_a {
+            c.fail(
+                "current_limit_a",
+                s.current_limit_a,
+                format!(
+                    "below motor.current_limit_a = {} (the motor node's chopper holds the current there, so the current range could never be seen crossed)",
+                    self.motor.current_limit_a
+                ),
+            );
+        }
+        let window = (s.e2e_window_s / self.host.plant.period_s).round();
+        if s.e2e_max_errors_per_window as f64 >= window {
+            c.fail(
+                "e2e_max_errors_per_window",
+                s.e2e_max_errors_per_window,
+                format!(
+                    "below the {window} frames in e2e_window_s / host.plant.period_s (a burst would need more errors than the window has frames)"
+                ),
+            );
+        }
     }
 }
 

@@ -255,3 +255,26 @@ fn the_topic_deadline_must_lie_between_the_modulator_period_and_the_hang_bound()
     let cfg = with("[host.supervisor]\ntopic_deadline_s = 0.1\n").unwrap();
     assert_eq!(cfg.host.supervisor.topic_deadline_s, 0.1);
 }
+
+#[test]
+fn safety_thresholds_no_run_could_cross_are_refused_naming_the_bound() {
+    let text = "preset = \"seed-ch2-assistive\"\n[host.safety]\nsensor_torque_limit_nm = 500.0\ncurrent_limit_a = 100.0\ne2e_max_errors_per_window = 1000000\n";
+    let err = RigConfig::from_toml_str(text, "blind.toml").unwrap_err();
+    let msg = err.to_string();
+    let keys: Vec<_> = err.issues().iter().map(|i| i.key.as_str()).collect();
+    assert_eq!(
+        keys,
+        [
+            "host.safety.sensor_torque_limit_nm",
+            "host.safety.current_limit_a",
+            "host.safety.e2e_max_errors_per_window"
+        ],
+        "{msg}"
+    );
+    assert!(msg.contains("sensors.torque_range_nm = 50"), "{msg}");
+    assert!(msg.contains("motor.current_limit_a = 100"), "{msg}");
+    assert!(msg.contains("100 frames"), "{msg}");
+    // Just below each bound: accepted.
+    let ok = "preset = \"seed-ch2-assistive\"\n[host.safety]\nsensor_torque_limit_nm = 49.9\ncurrent_limit_a = 99.9\ne2e_max_errors_per_window = 99\n";
+    RigConfig::from_toml_str(ok, "ok.toml").unwrap();
+}

@@ -136,7 +136,7 @@ fn a_main_loop_that_hangs_while_its_heartbeat_lives_is_named_and_the_rig_stops_i
     assert!(inject.wait().unwrap().success(), "rig inject failed");
     assert!(!status.success(), "a hung service must fail the run");
     assert!(
-        rest.contains("service plant died (main loop stuck: no iteration for"),
+        rest.contains("service plant hung (main loop stuck: no iteration for"),
         "{rest}"
     );
     assert!(rest.contains("while its heartbeat lives"), "{rest}");

@@ -143,6 +143,19 @@ pub enum IpcError {
         /// Names ([`ServiceId::name`]) of the services that did not answer.
         missing: Vec<&'static str>,
     },
+    /// The lock-step runner's watch (see [`LockstepRunner::run_step_watched`]) ended a
+    /// phase before its answers came: e.g. a participant's process died.
+    #[error("ipc {domain}: lock-step step {step} phase {phase} abandoned: {reason}")]
+    LockstepAborted {
+        /// Domain.
+        domain: String,
+        /// Step index.
+        step: u64,
+        /// Phase.
+        phase: u8,
+        /// What the watch said.
+        reason: String,
+    },
     /// The lock-step runner did not see its participants connect in time.
     #[error("ipc {domain}: lock-step participants not connected within {timeout:?}: {reason}")]
     LockstepNotConnected {
@@ -902,6 +915,10 @@ fn poll_fds(fds: &mut [libc::pollfd], timeout: Duration) -> Result<Option<u64>, 
 
 // ---------------------------------------------------------------- lock-step
 
+/// What [`LockstepRunner::run_step_watched`] asks while a phase waits: `Err(reason)` ends
+/// the step.
+pub type LockstepWatch<'a> = dyn FnMut() -> Result<(), String> + 'a;
+
 /// A lock-step participant: a service and the phase it runs in.
 pub type Participant = (ServiceId, u8);
 
@@ -1054,6 +1071,25 @@ impl LockstepRunner {
         Ok(())
     }
 
+    /// [`Self::run_step`], and while a phase waits longer than `every` for its answers,
+    /// `watch` runs every `every`: an `Err(reason)` abandons the step
+    /// ([`IpcError::LockstepAborted`]). The supervisor's watch looks for a participant that
+    /// died, so a dead service ends the run within `every`, not after the phase timeout.
+    pub fn run_step_watched(
+        &mut self,
+        step: u64,
+        t_ns: u64,
+        last: bool,
+        timeout: Duration,
+        every: Duration,
+        watch: &mut LockstepWatch<'_>,
+    ) -> Result<(), IpcError> {
+        for phase in self.phases() {
+            self.run_watched(step, t_ns, phase, last, timeout, Some((every, &mut *watch)))?;
+        }
+        Ok(())
+    }
+
     fn run(
         &mut self,
         step: u64,
@@ -1061,6 +1097,18 @@ impl LockstepRunner {
         phase: u8,
         last: bool,
         timeout: Duration,
+    ) -> Result<(), IpcError> {
+        self.run_watched(step, t_ns, phase, last, timeout, None)
+    }
+
+    fn run_watched(
+        &mut self,
+        step: u64,
+        t_ns: u64,
+        phase: u8,
+        last: bool,
+        timeout: Duration,
+        mut watch: Option<(Duration, &mut LockstepWatch<'_>)>,
     ) -> Result<(), IpcError> {
         let expected: Vec<ServiceId> = self
             .participants
@@ -1077,6 +1125,7 @@ impl LockstepRunner {
         };
         let start = Instant::now();
         let mut sent_at = start;
+        let mut watched_at = start;
         self.requests.publish_quietly(req)?;
         self.publish_to_phase(req)?;
         loop {
@@ -1110,13 +1159,30 @@ impl LockstepRunner {
                         .collect(),
                 });
             }
+            let mut left = timeout - elapsed;
+            if let Some((every, watch)) = watch.as_mut() {
+                let since_watch = now - watched_at;
+                if since_watch >= *every {
+                    watched_at = now;
+                    if let Err(reason) = watch() {
+                        return Err(IpcError::LockstepAborted {
+                            domain: self.domain.clone(),
+                            step,
+                            phase,
+                            reason,
+                        });
+                    }
+                    continue;
+                }
+                left = left.min(*every - since_watch);
+            }
             let since_send = now - sent_at;
             if since_send >= self.resend_after {
                 self.publish_to_phase(req)?;
                 sent_at = now;
                 continue;
             }
-            let left = (timeout - elapsed).min(self.resend_after - since_send);
+            let left = left.min(self.resend_after - since_send);
             self.done.wait(left)?;
         }
     }

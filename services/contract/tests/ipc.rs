@@ -860,3 +860,83 @@ fn lockstep_timeout_names_the_missing_participant() {
     }
     td.finish();
 }
+
+#[test]
+fn a_lockstep_watch_abandons_a_step_early_and_lets_answered_steps_through() {
+    let td = TestDomain::new("lswatch");
+    {
+        let d = node(&td, "runner");
+        // The supervisor (ServiceId::Supervisor) never answers: only the watch can end it
+        // before the (long) phase timeout.
+        let mut runner = LockstepRunner::new(&d, &[(ServiceId::Supervisor, 0)]).unwrap();
+        let mut calls = 0;
+        let mut watch = || {
+            calls += 1;
+            if calls == 3 {
+                Err("plant exited (killed by signal 9 (SIGKILL))".to_string())
+            } else {
+                Ok(())
+            }
+        };
+        let e = runner
+            .run_step_watched(
+                7,
+                7_000_000,
+                false,
+                Duration::from_secs(600),
+                Duration::from_millis(20),
+                &mut watch,
+            )
+            .unwrap_err();
+        match &e {
+            IpcError::LockstepAborted {
+                step,
+                phase,
+                reason,
+                ..
+            } => {
+                assert_eq!((*step, *phase), (7, 0));
+                assert!(reason.contains("plant exited"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(calls, 3, "the watch ran until it said stop, then no more");
+        assert!(e.to_string().contains(td.name()), "{e}");
+    }
+    {
+        // A participant that answers: the watch never ends the step.
+        let d = node(&td, "runner2");
+        let name = td.name().to_owned();
+        let (ready_tx, ready_rx) = mpsc::channel();
+        let client = std::thread::spawn(move || {
+            let d = Domain::open(&name, "sensors").unwrap();
+            let mut c = LockstepClient::new(&d, ServiceId::Sensors, 0).unwrap();
+            ready_tx.send(()).unwrap();
+            while let Some(req) = c.next_request(Duration::from_secs(30)).unwrap() {
+                c.done(&req).unwrap();
+                if req.last {
+                    break;
+                }
+            }
+        });
+        ready_rx.recv().unwrap();
+        let mut runner = LockstepRunner::new(&d, &[(ServiceId::Sensors, 0)]).unwrap();
+        runner.wait_connected(Duration::from_secs(30)).unwrap();
+        let mut watch = || Err::<(), String>("must not be asked to stop".into());
+        for step in 0..20 {
+            // A watch that would abort is only asked after `every` without an answer.
+            runner
+                .run_step_watched(
+                    step,
+                    step * 1_000_000,
+                    step == 19,
+                    Duration::from_secs(600),
+                    Duration::from_secs(60),
+                    &mut watch,
+                )
+                .unwrap();
+        }
+        client.join().unwrap();
+    }
+    td.finish();
+}

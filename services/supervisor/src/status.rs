@@ -95,6 +95,12 @@ pub struct Monitor {
     /// The first rig state's sequence number.
     pub first_state_seq: Option<u64>,
     next_state_seq: Option<u64>,
+    /// Services known to have died or hung: "DIED  killed by signal 9 (SIGKILL)", "HUNG  …"
+    /// (the status block says so instead of what their last heartbeat said).
+    pub died: BTreeMap<ServiceId, String>,
+    /// `false` in a lock-step run: iterations then stand still whenever the runner waits,
+    /// so a still count means nothing and the status block does not flag it.
+    pub real_time: bool,
 }
 
 impl std::fmt::Debug for Monitor {
@@ -128,6 +134,8 @@ impl Monitor {
             state_gaps: 0,
             first_state_seq: None,
             next_state_seq: None,
+            died: BTreeMap::new(),
+            real_time: true,
         })
     }
 
@@ -171,9 +179,17 @@ impl Monitor {
         Ok(())
     }
 
-    /// Takes everything that arrived; rig states and motor statuses go to `recorder`.
+    /// Takes everything that arrived; rig states and motor statuses go to `recorder`. Every
+    /// reader is drained even if one fails (a topic whose writer died may report an error):
+    /// the first error is returned afterwards, so the fault topic is never skipped.
     pub fn poll(&mut self, mut recorder: Option<&mut Recorder>) -> Result<(), SupervisorError> {
-        self.poll_heartbeats()?;
+        let mut first_err: Option<SupervisorError> = None;
+        let mut keep = |r: Result<(), SupervisorError>| {
+            if let Err(e) = r {
+                first_err.get_or_insert(e);
+            }
+        };
+        keep(self.poll_heartbeats());
         let mut record_err = None;
         let (seen, gaps, first, next) = (
             &mut self.states_seen,
@@ -182,50 +198,74 @@ impl Monitor {
             &mut self.next_state_seq,
         );
         let mut last = None;
-        self.states.drain(|s| {
-            *seen += 1;
-            first.get_or_insert(s.stamp.seq);
-            if let Some(n) = *next
-                && s.stamp.seq > n
-            {
-                *gaps += s.stamp.seq - n;
-            }
-            *next = Some(s.stamp.seq + 1);
-            if let Some(r) = recorder.as_deref_mut()
-                && let Err(e) = r.state(&s)
-            {
-                record_err.get_or_insert(e);
-            }
-            last = Some(s);
-        })?;
+        keep(
+            self.states
+                .drain(|s| {
+                    *seen += 1;
+                    first.get_or_insert(s.stamp.seq);
+                    if let Some(n) = *next
+                        && s.stamp.seq > n
+                    {
+                        *gaps += s.stamp.seq - n;
+                    }
+                    *next = Some(s.stamp.seq + 1);
+                    if let Some(r) = recorder.as_deref_mut()
+                        && let Err(e) = r.state(&s)
+                    {
+                        record_err.get_or_insert(e);
+                    }
+                    last = Some(s);
+                })
+                .map(|_| ())
+                .map_err(SupervisorError::from),
+        );
         if last.is_some() {
             self.state = last;
         }
         let mut last = None;
-        self.motor.drain(|m| {
-            if let Some(r) = recorder.as_deref_mut()
-                && let Err(e) = r.motor(&m)
-            {
-                record_err.get_or_insert(e);
-            }
-            last = Some(m);
-        })?;
+        keep(
+            self.motor
+                .drain(|m| {
+                    if let Some(r) = recorder.as_deref_mut()
+                        && let Err(e) = r.motor(&m)
+                    {
+                        record_err.get_or_insert(e);
+                    }
+                    last = Some(m);
+                })
+                .map(|_| ())
+                .map_err(SupervisorError::from),
+        );
         if last.is_some() {
             self.motor_status = last;
         }
-        if let Some(t) = self.timing.latest()? {
-            self.loop_timing = Some(t);
+        match self.timing.latest() {
+            Ok(Some(t)) => self.loop_timing = Some(t),
+            Ok(None) => {}
+            Err(e) => keep(Err(e.into())),
         }
-        if let Some(s) = self.samples.latest()? {
-            self.sample = Some(s);
+        match self.samples.latest() {
+            Ok(Some(x)) => self.sample = Some(x),
+            Ok(None) => {}
+            Err(e) => keep(Err(e.into())),
         }
-        if let Some(c) = self.impedance.latest()? {
-            self.command = Some(c);
+        match self.impedance.latest() {
+            Ok(Some(c)) => self.command = Some(c),
+            Ok(None) => {}
+            Err(e) => keep(Err(e.into())),
         }
         let board = &mut self.fault_board;
-        self.faults.drain(|f| board.on_fault(&f))?;
-        match record_err {
-            Some(e) => Err(e.into()),
+        keep(
+            self.faults
+                .drain(|f| board.on_fault(&f))
+                .map(|_| ())
+                .map_err(SupervisorError::from),
+        );
+        if let Some(e) = record_err {
+            keep(Err(e.into()));
+        }
+        match first_err {
+            Some(e) => Err(e),
             None => Ok(()),
         }
     }
@@ -254,18 +294,27 @@ impl Monitor {
         let now = rig_can::monotonic_ns();
         let mut out = String::new();
         for &s in services {
+            if let Some(how) = self.died.get(&s) {
+                out.push_str(&format!("  {:<12} {how}\n", s.name()));
+                continue;
+            }
             let line = match self.beats.get(&s) {
                 Some(b) => format!(
                     "  {:<12} {:<5} {:<8} pid {:<7} {:>7.1} it/s  published {:<8} rejected {}{}",
                     s.name(),
                     if b.alive(now) { "alive" } else { "SILENT" },
-                    b.state(),
+                    if b.alive(now) {
+                        b.state().to_string()
+                    } else {
+                        // What it said last, not what it is now.
+                        format!("(was {})", b.state())
+                    },
                     b.last.pid,
                     b.rate_hz,
                     b.last.published,
                     b.last.rejected,
                     match b.stuck_for(now) {
-                        Some(d) if b.alive(now) => format!(
+                        Some(d) if b.alive(now) && self.real_time => format!(
                             "  LOOP STUCK for {:.1} s at {} iterations",
                             d.as_secs_f64(),
                             b.last.iterations
@@ -383,9 +432,11 @@ pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
         monitor.poll(None)?;
     }
     monitor.poll(None)?;
+    // The recorder runs only with `--record`: listed when it is there.
     let services: Vec<ServiceId> = ServiceId::ALL
         .into_iter()
         .filter(|s| *s != ServiceId::Supervisor)
+        .filter(|s| *s != ServiceId::Recorder || monitor.beats.contains_key(s))
         .collect();
     print!("{}", monitor.report(&services));
     Ok(ExitCode::SUCCESS)

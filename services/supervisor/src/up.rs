@@ -272,8 +272,13 @@ struct Rig {
     last_status: Instant,
     /// The scenario's `[[faults]]` (none: `None`).
     injector: Option<crate::inject::Injector>,
-    /// Real time: the writer of the supervisor's own faults (topic deadlines).
+    /// The writer of the supervisor's own faults (topic deadlines, a dead or hung service),
+    /// open for the whole run: a writer opened only when a service has died would publish
+    /// and vanish before the readers (recorder, monitor) ever connected to it.
     faults: Option<rig_contract::ipc::Writer<rig_contract::Fault>>,
+    /// Lock-step: the simulated time of the last step run (the stamp of the supervisor's
+    /// faults); `None` in real time.
+    sim_t_ns: Option<u64>,
 }
 
 impl Rig {
@@ -466,8 +471,19 @@ impl Rig {
                 return Ok(EndReason::Signal);
             }
             self.inject(step * step_ns)?;
+            self.sim_t_ns = Some(step * step_ns);
+            // A participant that dies ends the step within a poll period (not the phase
+            // timeout): `explain` then names it.
+            let children = &mut self.children;
+            let mut watch = || match children.iter_mut().find_map(|c| {
+                c.try_wait()
+                    .map(|s| format!("{} exited ({})", c.service.name(), describe_status(&s)))
+            }) {
+                Some(reason) => Err(reason),
+                None => Ok(()),
+            };
             runner
-                .run_step(step, step * step_ns, false, phase_timeout)
+                .run_step_watched(step, step * step_ns, false, phase_timeout, poll, &mut watch)
                 .map_err(|e| self.explain(e))?;
             self.poll()?;
             if checked.elapsed() >= poll {
@@ -484,6 +500,34 @@ impl Rig {
             .map_err(|e| self.explain(e))?;
         self.poll()?;
         Ok(EndReason::Completed)
+    }
+
+    /// Publishes the supervisor's fault for a service that died (`service-dead`) or hung
+    /// (`service-hung`, [`crate::safety::is_hang`]), stamped with the run's clock (simulated
+    /// time in lock-step); logs it, and a failure to publish.
+    fn publish_service_fault(&mut self, service: &str, status: &str) {
+        use rig_contract::FaultCode;
+        let id = ServiceId::ALL.iter().find(|s| s.name() == service).copied();
+        let code = if crate::safety::is_hang(status) {
+            FaultCode::ServiceHung
+        } else {
+            FaultCode::ServiceDead
+        };
+        let t_ns = self.sim_t_ns.unwrap_or_else(rig_can::monotonic_ns);
+        let f = rig_contract::safety::FaultTracker::new(ServiceId::Supervisor).fault(
+            code,
+            true,
+            t_ns,
+            id.map_or(u64::from(u8::MAX), |s| s as u64),
+            0.0,
+            0.0,
+        );
+        tracing::error!(fault = %f.describe(), "rig: service {service}: {status}");
+        if let Some(w) = self.faults.as_mut()
+            && let Err(e) = w.publish(f)
+        {
+            tracing::warn!("rig: publishing the fault of {service}: {e}");
+        }
     }
 
     /// A lock-step failure, with the service that died if one did.
@@ -637,7 +681,10 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
     release_domain(&domain_name);
     match result? {
         EndReason::ServiceDied { service, status } => {
-            eprintln!("rig: service {service} died ({status}); the rig was stopped");
+            eprintln!(
+                "rig: service {service} {} ({status}); the rig was stopped",
+                died_or_hung(&status)
+            );
             Ok(ExitCode::FAILURE)
         }
         _ => Ok(ExitCode::SUCCESS),
@@ -669,7 +716,8 @@ fn run_on_domain(
     } = settings;
     let lockstep = plan.is_some();
     let domain = Domain::open(domain_name, ServiceId::Supervisor.name())?;
-    let monitor = Monitor::open(&domain)?;
+    let mut monitor = Monitor::open(&domain)?;
+    monitor.real_time = !lockstep;
     let mut runner = if lockstep {
         Some(LockstepRunner::new(&domain, participants)?)
     } else {
@@ -702,11 +750,8 @@ fn run_on_domain(
                 lockstep,
             )?)
         },
-        faults: if lockstep {
-            None
-        } else {
-            Some(domain.writer(rig_contract::FAULT)?)
-        },
+        faults: Some(domain.writer(rig_contract::FAULT)?),
+        sim_t_ns: lockstep.then_some(0),
     };
     println!(
         "rig: starting {} on domain {domain_name} ({}, {}, scenario {})",
@@ -734,7 +779,7 @@ fn run_on_domain(
     // Publish the fault (the motor driver latches, `rig status` shows it), then the safe
     // state.
     if let EndReason::ServiceDied { service, status } = &end {
-        crate::safety::publish_service_fault(&domain, service, status);
+        rig.publish_service_fault(service, status);
     }
     if let Some(bus) = bus.as_mut() {
         let (reason, detail) = match &end {
@@ -790,7 +835,7 @@ fn run_on_domain(
     if let Some(r) = rig.recorder.as_mut() {
         r.flush()?;
     }
-    print_summary(&rig, &end);
+    print_summary(&mut rig, &end);
     drop(bus);
     drop(runner);
     if let Some(dir) = &args.record
@@ -844,14 +889,31 @@ fn open_bus(cfg: &RigConfig) -> Result<AnyBus, SupervisorError> {
     })
 }
 
-fn print_summary(rig: &Rig, end: &EndReason) {
+/// "hung" for a service taken as hung ([`crate::safety::is_hang`]), else "died".
+fn died_or_hung(status: &str) -> &'static str {
+    if crate::safety::is_hang(status) {
+        "hung"
+    } else {
+        "died"
+    }
+}
+
+fn print_summary(rig: &mut Rig, end: &EndReason) {
+    if let EndReason::ServiceDied { service, status } = end
+        && let Some(id) = ServiceId::ALL.iter().find(|s| s.name() == *service)
+    {
+        let how = format!("{:<5} {status}", died_or_hung(status).to_uppercase());
+        rig.monitor.died.insert(*id, how);
+    }
     let m = &rig.monitor;
     let (lost_states, lost_motor) = m.reader_losses();
     let why = match end {
         EndReason::Signal => "stopped by signal".to_string(),
         EndReason::Duration => "duration elapsed".to_string(),
         EndReason::Completed => "lock-step run completed".to_string(),
-        EndReason::ServiceDied { service, status } => format!("service {service} died ({status})"),
+        EndReason::ServiceDied { service, status } => {
+            format!("service {service} {} ({status})", died_or_hung(status))
+        }
     };
     print!("rig: final status\n{}", m.report(&rig.services()));
     println!(

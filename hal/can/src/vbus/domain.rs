@@ -61,6 +61,7 @@ pub(crate) fn bus_shm_name(domain: &str, bus: &str) -> String {
 /// Fails if `domain` is not 1 to [`rig_config::MAX_DOMAIN_LEN`] characters of `[a-z0-9_-]`.
 pub fn iceoryx2_config(domain: &str) -> Result<Config, VbusError> {
     check_name("domain", domain)?;
+    quiet_iceoryx2_log();
     let mut cfg = Config::default();
     let invalid = |e: &dyn std::fmt::Debug| VbusError::Io {
         domain: domain.to_owned(),
@@ -74,6 +75,19 @@ pub fn iceoryx2_config(domain: &str) -> Result<Config, VbusError> {
     cfg.global
         .set_root_path(&Path::new(root.as_bytes()).map_err(|e| invalid(&e))?);
     Ok(cfg)
+}
+
+/// iceoryx2 logs to stderr on its own, at `Info` by default; its warnings (e.g. the
+/// cleanup of a dead node's resources when a service is opened after a process died) are
+/// multi-kilobyte dumps of its configuration that drown the rig's own messages, which say
+/// the same with context. So the rig's processes log iceoryx2's errors only, unless
+/// `IOX2_LOG_LEVEL` (trace, debug, info, warn, error, fatal) asks for more. Once per
+/// process.
+fn quiet_iceoryx2_log() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    });
 }
 
 /// What [`cleanup_domain`] / [`remove_domain_files`] found and did.
