@@ -2,8 +2,9 @@
 //! and τ_T (`host.safety.{angle,rate,sensor_torque}_limit*`), checked every cycle on usable
 //! sensor data, and — in real time only, lock-step runs are immune — repeated overruns
 //! (`host.safety.overrun_fault_cycles` in a row) and stalls (one wake-up later than
-//! `host.safety.stall_fault_after_s`, skipped periods included). Faults are edge-triggered
-//! and collected until the shell publishes them ([`PlantSafety::drain`]).
+//! `host.safety.stall_fault_after_s`: the ticker's lateness, which includes the periods it
+//! skipped, [`stall_ns`]). Faults are edge-triggered and collected until the shell
+//! publishes them ([`PlantSafety::drain`]).
 
 use rig_config::RigConfig;
 use rig_contract::safety::{FaultTracker, Persistence};
@@ -81,7 +82,11 @@ impl PlantSafety {
     }
 
     /// One real-time cycle's timing at `t_ns`: wake-up lateness, compute time, periods
-    /// skipped before this wake-up. Never called in lock-step.
+    /// skipped before this wake-up, as the ticker reports them (`rig_can::Tick`: the
+    /// lateness is measured from the deadline that was missed first, so it already holds the
+    /// skipped periods, `skipped = ⌊lateness / period⌋`). The stall is the lateness
+    /// ([`stall_ns`]); `loop-stall` is raised when it exceeds `stall_fault_after_s` (detail =
+    /// the skipped periods, value = the stall, s). Never called in lock-step.
     pub fn check_timing(&mut self, t_ns: u64, lateness_ns: u64, compute_ns: u64, skipped: u64) {
         let run = self.overruns.update(compute_ns > self.period_ns);
         let f = self.tracker.update(
@@ -93,7 +98,7 @@ impl PlantSafety {
             self.period_ns as f64 * 1e-9,
         );
         self.push(f);
-        let late = lateness_ns.saturating_add(skipped.saturating_mul(self.period_ns));
+        let late = stall_ns(lateness_ns, skipped, self.period_ns);
         let f = self.tracker.update(
             FaultCode::LoopStall,
             late > self.stall_fault_after_ns,
@@ -110,5 +115,21 @@ impl PlantSafety {
         for f in self.out.drain(..) {
             sink(f);
         }
+    }
+}
+
+/// How long a wake-up stalled, ns, from the ticker's lateness and skipped periods.
+///
+/// The ticker's lateness already includes the skipped periods (`skipped = ⌊lateness /
+/// period⌋`, `rig_can::Ticker::wait`): then the stall is the lateness, and the skipped
+/// periods are not added again (adding them counted every stall twice and tripped the
+/// stall bound at half of it). A caller that passes the lateness past the last skipped
+/// deadline instead (less than the skipped periods) has them added.
+pub fn stall_ns(lateness_ns: u64, skipped: u64, period_ns: u64) -> u64 {
+    let skipped_ns = skipped.saturating_mul(period_ns);
+    if lateness_ns >= skipped_ns {
+        lateness_ns
+    } else {
+        skipped_ns.saturating_add(lateness_ns)
     }
 }

@@ -1,18 +1,25 @@
 //! The `sensors` process: [`Sensors`] between the CAN bus and the [`SENSOR_SAMPLE`] topic.
 //!
-//! * Real time: wakes on every bus frame (`recv_timeout`, no polling), publishes one sample
-//!   per SteeringState frame, and one on a receive timeout of `host.sensors.steering_stale_after_s`
-//!   (so the loop sees the staleness).
+//! * Real time ([`RealTimeLoop`]): wakes on every bus frame (`recv_timeout`, no polling) and
+//!   publishes one sample per SteeringState frame. Without one it publishes a (stale) sample
+//!   by a deadline on its own clock, whatever other frames keep waking it (MotorState,
+//!   MotorCommand, grip, heartbeats: 1 kHz and more): `host.sensors.steering_stale_after_s`
+//!   after the last sample, or earlier when a stream timeout falls due
+//!   ([`SensorsSafety::timeout_due_ns`]). Every published sample is checked
+//!   ([`SensorsSafety::check`]), so `steering-timeout` is raised in the cycle it is due.
 //! * Lock-step, phase 1: takes every frame the emulator put on the bus in phase 0 of this step
 //!   and publishes the sample at the step's time.
 //!
 //! The sensors have no actuator: on SIGINT/SIGTERM they just stop.
 
-use crate::Sensors;
-use rig_can::{BusError, BusErrorKind, CanBus};
-use rig_contract::{SENSOR_SAMPLE, ServiceId};
+use crate::safety::SensorsSafety;
+use crate::{SensorCounts, Sensors};
+use rig_can::{BusError, BusErrorKind, CanBus, CanFrame, FrameKind};
+use rig_config::RigConfig;
+use rig_contract::{Fault, SENSOR_SAMPLE, SensorSample, ServiceId};
 use rig_protocol::SteeringState;
-use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus, secs};
+use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus};
+use std::time::Duration;
 
 /// The lock-step phase of the sensors (`rig_runner::PHASES`).
 pub const PHASE: u8 = 1;
@@ -22,12 +29,103 @@ pub fn main() -> std::process::ExitCode {
     rig_service::main(|cli: ServiceCli| run(Shell::from_args(ServiceId::Sensors, &cli.common)?))
 }
 
+/// The real-time loop's decisions, apart from the bus, the clock and IPC (the shell feeds it
+/// every wake-up and publishes what it returns): when a sample is published, and its check.
+///
+/// * A SteeringState data frame (standard id 0x183, whatever its E2E verdict) publishes the
+///   sample at once: one sample per frame, as the plant expects (it measures the samples'
+///   staleness from their receipt, `host.plant.sensors_stale_after_s`, so a fresh-looking
+///   sample published without a new frame would keep it applying torque on old data).
+/// * Any other wake-up (another frame, an error frame, the wait running out) publishes only
+///   when the deadline has passed: `host.sensors.steering_stale_after_s` + 1 ns after the
+///   last published sample (so the sample says `steering_stale`), or the instant the next
+///   stream timeout falls due ([`SensorsSafety::timeout_due_ns`]) if that is earlier.
+///   Other frames therefore never hold a sample or a check back: with SteeringState frames
+///   missing the samples come every `steering_stale_after_s`, and `steering-timeout` is
+///   raised at the first wake-up past `steering_timeout_s` after the last usable frame.
+/// * Every published sample goes through [`SensorsSafety::check`]; the faults wait in
+///   [`RealTimeLoop::drain_faults`].
+#[derive(Debug, Clone)]
+pub struct RealTimeLoop {
+    sensors: Sensors,
+    safety: SensorsSafety,
+    steering_id: u32,
+    stale_after_ns: u64,
+    deadline_ns: u64,
+}
+
+impl RealTimeLoop {
+    /// The loop of `cfg`, started at `now_ns` (the first deadline is one staleness bound
+    /// after it).
+    pub fn new(cfg: &RigConfig, now_ns: u64) -> Self {
+        let s = cfg.host.sensors.steering_stale_after_s;
+        let stale_after_ns = if s.is_finite() && s > 0.0 {
+            (s * 1e9).round() as u64
+        } else {
+            0
+        };
+        Self {
+            sensors: Sensors::new(cfg),
+            safety: SensorsSafety::new(cfg),
+            steering_id: u32::from(SteeringState::SPEC.id),
+            stale_after_ns,
+            deadline_ns: now_ns.saturating_add(stale_after_ns).saturating_add(1),
+        }
+    }
+
+    /// The instant by which the loop publishes and checks a sample even without a
+    /// SteeringState frame.
+    pub fn deadline_ns(&self) -> u64 {
+        self.deadline_ns
+    }
+
+    /// How long the loop may wait for a frame at `now_ns`: until the deadline (zero when it
+    /// has passed).
+    pub fn wait(&self, now_ns: u64) -> Duration {
+        Duration::from_nanos(self.deadline_ns.saturating_sub(now_ns))
+    }
+
+    /// One wake-up at `now_ns` with the frame it brought (`None`: the wait ran out, or a
+    /// receive failed). Returns the sample to publish, if one is due (see [`RealTimeLoop`]);
+    /// it has been checked, its faults are in [`RealTimeLoop::drain_faults`].
+    pub fn on_wake(&mut self, frame: Option<&CanFrame>, now_ns: u64) -> Option<SensorSample> {
+        let steering = frame.is_some_and(|f| {
+            f.kind() == FrameKind::Data && !f.is_extended() && f.raw_id() == self.steering_id
+        });
+        if let Some(f) = frame {
+            self.sensors.on_frame(f);
+            self.safety.on_frame(f);
+        }
+        if !steering && now_ns < self.deadline_ns {
+            return None;
+        }
+        let sample = self.sensors.sample(now_ns);
+        self.safety.check(&sample);
+        let next = now_ns.saturating_add(self.stale_after_ns).saturating_add(1);
+        self.deadline_ns = match self.safety.timeout_due_ns() {
+            Some(due) => next.min(due.max(now_ns.saturating_add(1))),
+            None => next,
+        };
+        Some(sample)
+    }
+
+    /// Hands every fault since the last call to `sink`.
+    pub fn drain_faults(&mut self, sink: impl FnMut(Fault)) {
+        self.safety.drain(sink);
+    }
+
+    /// The sensors' state.
+    pub fn sensors(&self) -> &Sensors {
+        &self.sensors
+    }
+}
+
 /// Checks the sample just published and publishes the faults it raised or ended.
 fn publish_faults(
     shell: &Shell,
-    safety: &mut crate::safety::SensorsSafety,
-    faults: &mut rig_contract::ipc::Writer<rig_contract::Fault>,
-    sample: &rig_contract::SensorSample,
+    safety: &mut SensorsSafety,
+    faults: &mut rig_contract::ipc::Writer<Fault>,
+    sample: &SensorSample,
 ) -> Result<(), ServiceError> {
     safety.check(sample);
     rig_service::publish_drained(shell, faults, |sink| safety.drain(sink))
@@ -35,13 +133,12 @@ fn publish_faults(
 
 /// Runs the service until SIGINT/SIGTERM (real time) or the end of the lock-step run.
 pub fn run(shell: Shell) -> Result<(), ServiceError> {
-    let mut sensors = Sensors::new(shell.config());
     let mut bus = shell.open_bus()?;
     let mut writer = shell.writer(SENSOR_SAMPLE)?;
     let mut faults = shell.writer(rig_contract::FAULT)?;
-    let mut safety = crate::safety::SensorsSafety::new(shell.config());
-    let steering_id = u32::from(SteeringState::SPEC.id);
-    if shell.lockstep() {
+    let c: SensorCounts = if shell.lockstep() {
+        let mut sensors = Sensors::new(shell.config());
+        let mut safety = SensorsSafety::new(shell.config());
         shell.run_lockstep(PHASE, |ev| match ev {
             LockstepEvent::Step { t_ns, .. } => {
                 drain_bus(&shell, &mut bus, |f| {
@@ -55,11 +152,12 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
             }
             LockstepEvent::Finish { .. } | LockstepEvent::Stop { .. } => Ok(()),
         })?;
+        sensors.counts()
     } else {
-        let timeout = secs(shell.config().host.sensors.steering_stale_after_s);
+        let mut rt = RealTimeLoop::new(shell.config(), shell.now_ns());
         shell.running();
         while !shell.stopping() {
-            let frame = match bus.recv_timeout(timeout) {
+            let frame = match bus.recv_timeout(rt.wait(shell.now_ns())) {
                 Ok(f) => f,
                 Err(e) if e.kind() == BusErrorKind::Disconnected => {
                     return Err(shell.bus_error(&bus, &e));
@@ -70,24 +168,15 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
                 }
             };
             shell.stats().iteration();
-            let publish = match &frame {
-                Some(f) => {
-                    sensors.on_frame(f);
-                    safety.on_frame(f);
-                    !f.is_extended() && f.raw_id() == steering_id
-                }
-                None => true,
-            };
-            if publish {
-                let sample = sensors.sample(shell.now_ns());
+            if let Some(sample) = rt.on_wake(frame.as_ref(), shell.now_ns()) {
                 writer.publish(sample).map_err(|e| shell.ipc_error(e))?;
                 shell.stats().published(1);
-                publish_faults(&shell, &mut safety, &mut faults, &sample)?;
+                rig_service::publish_drained(&shell, &mut faults, |sink| rt.drain_faults(sink))?;
             }
         }
         shell.stopping_state();
-    }
-    let c = sensors.counts();
+        rt.sensors().counts()
+    };
     println!(
         "sensors: stopped; SteeringState ok {} lost {} corrupt {}, GripForce ok {} lost {} corrupt {}",
         c.steering.ok, c.steering.lost, c.steering.corrupt, c.grip.ok, c.grip.lost, c.grip.corrupt

@@ -85,6 +85,8 @@ pub struct SensorsSafety {
     steering_e2e: RateWindow,
     grip_e2e: RateWindow,
     first_ns: Option<u64>,
+    /// When the next check would raise a stream timeout not active yet (after the last check).
+    timeout_due_ns: Option<u64>,
     babble: Vec<BabbleSlot>,
     out: Vec<Fault>,
 }
@@ -118,6 +120,7 @@ impl SensorsSafety {
             steering_e2e: RateWindow::new(window),
             grip_e2e: RateWindow::new(window),
             first_ns: None,
+            timeout_due_ns: None,
             babble: babble_slots(cfg),
             out: Vec::with_capacity(16),
         }
@@ -232,6 +235,7 @@ impl SensorsSafety {
         let now = s.stamp.t_ns;
         self.check_babble(now);
         let first = *self.first_ns.get_or_insert(now);
+        let mut due: Option<u64> = None;
         for (code, rx, timeout) in [
             (
                 FaultCode::SteeringTimeout,
@@ -243,16 +247,24 @@ impl SensorsSafety {
             // rx 0: no usable frame yet.
             let since = if rx == 0 { first } else { rx.max(first) };
             let age = now.saturating_sub(since);
+            let timed_out = age > timeout;
             let f = self.tracker.update(
                 code,
-                age > timeout,
+                timed_out,
                 now,
                 0,
                 age as f64 * 1e-9,
                 timeout as f64 * 1e-9,
             );
             self.push(f);
+            if !timed_out {
+                // The first instant at which `age > timeout` holds if nothing new comes
+                // (after `now`, since `age <= timeout` now).
+                let at = since.saturating_add(timeout).saturating_add(1);
+                due = Some(due.map_or(at, |d| d.min(at)));
+            }
         }
+        self.timeout_due_ns = due;
         let n = self.steering_e2e.push_total(errors(&s.steering));
         let f = self.tracker.update(
             FaultCode::SteeringE2eBurst,
@@ -273,6 +285,16 @@ impl SensorsSafety {
             self.e2e_max as f64,
         );
         self.push(f);
+    }
+
+    /// The earliest time at which a [`check`](Self::check) would raise a stream timeout
+    /// (`steering-timeout`, `grip-timeout`) that the last check found not active: just past
+    /// the timeout after the newest usable frame that sample knew of (or after the first
+    /// check, for a stream that never delivered). `None` before the first check and while
+    /// both timeouts are active. The real-time loop checks then at the latest, frames or no
+    /// frames, so a timeout is raised in the cycle it is due (docs/safety.md).
+    pub fn timeout_due_ns(&self) -> Option<u64> {
+        self.timeout_due_ns
     }
 
     /// Hands every fault since the last call to `sink`.
