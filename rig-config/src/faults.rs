@@ -28,6 +28,18 @@
 //! Bus faults (drop, corrupt, delay, silence, bus-off) go through the virtual bus's bus-wide
 //! fault block, which holds one configuration at a time: their windows must not overlap.
 //!
+//! CAN ids (`ids`, `frame_id`) follow one rule: a standard id is at most 0x7FF
+//! ([`MAX_STANDARD_ID`]), an extended id at most 0x1FFFFFFF ([`MAX_EXTENDED_ID`]); an id
+//! above 0x7FF can only be an extended one. The virtual bus's fault block matches `ids` by
+//! raw id, standard and extended frames alike; a babbled `frame_id` above 0x7FF is sent as an
+//! extended frame. The rig's own nodes send standard ids only.
+//!
+//! Every problem of an entry is a [`FaultIssue`] ([`FaultInjection::issues`]): a key set that
+//! the kind does not use, a key the kind needs and is missing, a value out of range. The
+//! loader reports them by key (`faults[0].node = "motor": allowed only with kind =
+//! "silence", "babble" or "bus-off"; kind = "drop" does not use it`); `rig inject` names its
+//! options instead (`--node is not used by --kind drop`).
+//!
 //! `error-frame` is not a bus-fault configuration: it is two frames (the onset at `from_s`,
 //! the end at `until_s`) that the injector sends, so it is free of the bus faults' no-overlap
 //! rule, with two rules of its own: error-frame windows do not overlap each other (the host
@@ -78,6 +90,47 @@ pub enum FaultKind {
 }
 
 impl FaultKind {
+    /// Every kind, in the order of the module docs.
+    pub const ALL: [Self; 12] = [
+        Self::Drop,
+        Self::Corrupt,
+        Self::Delay,
+        Self::Silence,
+        Self::Babble,
+        Self::BusOff,
+        Self::ErrorFrame,
+        Self::Kill,
+        Self::Pause,
+        Self::Hang,
+        Self::Stall,
+        Self::TopicValue,
+    ];
+
+    /// Whether an entry of this kind uses the optional key `key` (`probability`, `ids`,
+    /// ...; `seed` is every kind's). A key a kind does not use is refused when set.
+    pub fn takes(self, key: &str) -> bool {
+        use FaultKind as K;
+        match key {
+            "seed" => true,
+            "probability" => matches!(self, K::Drop | K::Corrupt),
+            "ids" => matches!(self, K::Drop | K::Corrupt | K::Delay),
+            "bits" => self == K::Corrupt,
+            "delay_s" => self == K::Delay,
+            "node" => matches!(self, K::Silence | K::Babble | K::BusOff),
+            "rate_hz" => matches!(self, K::Babble | K::TopicValue),
+            "frame_id" => self == K::Babble,
+            "error" => self == K::ErrorFrame,
+            "service" => matches!(self, K::Kill | K::Pause | K::Hang | K::Stall),
+            "topic" | "field" | "value" => self == K::TopicValue,
+            _ => false,
+        }
+    }
+
+    /// The kinds that use the optional key `key`.
+    pub fn taking(key: &str) -> Vec<Self> {
+        Self::ALL.into_iter().filter(|k| k.takes(key)).collect()
+    }
+
     /// A fault applied through the virtual bus's fault block.
     pub fn is_bus_fault(self) -> bool {
         matches!(
@@ -118,6 +171,18 @@ pub enum FaultNode {
 }
 
 impl FaultNode {
+    /// Every node.
+    pub const ALL: [Self; 3] = [Self::Steering, Self::Grip, Self::Motor];
+
+    /// The name in scenario files and on `rig inject --node`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Steering => "steering",
+            Self::Grip => "grip",
+            Self::Motor => "motor",
+        }
+    }
+
     /// The CANopen node id (docs/can-protocol.md).
     pub fn node_id(self) -> u16 {
         match self {
@@ -170,6 +235,17 @@ pub enum FaultTopic {
 }
 
 impl FaultTopic {
+    /// Every topic.
+    pub const ALL: [Self; 2] = [Self::SensorSample, Self::Impedance];
+
+    /// The name in scenario files and on `rig inject --topic`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SensorSample => "sensor-sample",
+            Self::Impedance => "impedance",
+        }
+    }
+
     /// The fields a `topic-value` fault may set.
     pub fn fields(self) -> &'static [&'static str] {
         match self {
@@ -193,6 +269,97 @@ pub const FAULT_SERVICES: &[&str] = &[
 pub const MAX_FAULT_WINDOW_S: f64 = 86_400.0;
 /// Highest babble or rogue-publisher rate, per second.
 pub const MAX_FAULT_RATE_HZ: f64 = 100_000.0;
+/// Highest standard (11-bit) CAN id.
+pub const MAX_STANDARD_ID: u32 = 0x7FF;
+/// Highest extended (29-bit) CAN id.
+pub const MAX_EXTENDED_ID: u32 = 0x1FFF_FFFF;
+/// Most `ids` an entry may target (the virtual bus's fault block holds 16).
+pub const MAX_FAULT_IDS: usize = 16;
+/// What a CAN id of `ids` or `frame_id` may be.
+pub const CAN_ID_RULE: &str =
+    "a standard id (at most 0x7FF) or an extended id (at most 0x1FFFFFFF)";
+
+/// What is wrong with one key of a `[[faults]]` entry.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FaultProblem {
+    /// The key is set, but the entry's kind does not use it; `value` as written.
+    NotUsed {
+        /// The value set.
+        value: String,
+    },
+    /// The entry's kind needs the key, and it is not set; `allowed` says what it takes.
+    Missing {
+        /// What the key takes.
+        allowed: String,
+    },
+    /// The value is outside the key's range.
+    OutOfRange {
+        /// The value set.
+        value: String,
+        /// What would be accepted.
+        allowed: String,
+    },
+    /// The value is not one the key takes (a name, a field, too many ids).
+    Invalid {
+        /// The value set.
+        value: String,
+        /// What would be accepted.
+        allowed: String,
+    },
+}
+
+/// One problem of a `[[faults]]` entry ([`FaultInjection::issues`]), by key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaultIssue {
+    /// The entry's key: `name`, `from_s`, `until_s`, `probability`, `ids`, ...
+    pub key: &'static str,
+    /// The entry's kind.
+    pub kind: FaultKind,
+    /// What is wrong.
+    pub problem: FaultProblem,
+}
+
+/// `kind = "a"`, `kind = "a" or "b"`, `kind = "a", "b" or "c"`.
+fn kinds_phrase(kinds: &[FaultKind]) -> String {
+    let names: Vec<String> = kinds.iter().map(|k| format!("\"{}\"", k.name())).collect();
+    let list = match names.split_last() {
+        Some((last, rest)) if !rest.is_empty() => format!("{} or {last}", rest.join(", ")),
+        Some((last, _)) => last.clone(),
+        None => String::new(),
+    };
+    format!("kind = {list}")
+}
+
+impl FaultIssue {
+    /// Reports the issue to `c` by key, as a sentence of the loader's `key = value: allowed
+    /// …` form.
+    pub fn report(&self, c: &mut Checker) {
+        let kind = self.kind.name();
+        match &self.problem {
+            FaultProblem::NotUsed { value } => c.fail(
+                self.key,
+                value,
+                format!(
+                    "only with {}; kind = \"{kind}\" does not use {}",
+                    kinds_phrase(&FaultKind::taking(self.key)),
+                    self.key
+                ),
+            ),
+            FaultProblem::Missing { allowed } => c.fail(
+                self.key,
+                "(not set)",
+                format!("{allowed}; kind = \"{kind}\" needs {}", self.key),
+            ),
+            FaultProblem::OutOfRange { value, allowed }
+            | FaultProblem::Invalid { value, allowed } => c.fail(self.key, value, allowed.as_str()),
+        }
+    }
+}
+
+/// A CAN id as written in messages: `0x183`.
+fn hex(id: u32) -> String {
+    format!("{id:#x}")
+}
 
 /// One `[[faults]]` entry. Which optional keys are required, allowed or rejected depends on
 /// `kind` (see the module docs); [`FaultInjection::check`] says which is wrong.
@@ -213,7 +380,8 @@ pub struct FaultInjection {
     /// drop, corrupt: probability in `[0, 1]` per targeted frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub probability: Option<f64>,
-    /// drop, corrupt, delay: raw CAN ids targeted (at most 16; empty: every id).
+    /// drop, corrupt, delay: raw CAN ids targeted, standard or extended (at most 16; empty:
+    /// every id).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub ids: Vec<u32>,
     /// corrupt: distinct payload bits flipped per corrupted frame (1..=64, default 1).
@@ -228,7 +396,7 @@ pub struct FaultInjection {
     /// babble: frames per second; topic-value: messages per second (default 1000).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
-    /// babble: the standard id babbled (default: the node's heartbeat id).
+    /// babble: the id babbled (default: the node's heartbeat id); above 0x7FF an extended id.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub frame_id: Option<u32>,
     /// error-frame: the controller state reported.
@@ -277,148 +445,216 @@ impl FaultInjection {
         self.from_s <= t_s && t_s < self.until_s
     }
 
-    /// Checks one entry (keys relative to the entry).
+    /// Checks one entry (keys relative to the entry): every [`Self::issues`] reported by
+    /// key.
     pub fn check(&self, c: &mut Checker) {
+        for issue in self.issues() {
+            issue.report(c);
+        }
+    }
+
+    /// The values of the optional keys that are set, as written (`None`: not set).
+    fn written(&self, key: &str) -> Option<String> {
+        let q = |s: &str| format!("{s:?}");
+        match key {
+            "probability" => self.probability.map(|v| v.to_string()),
+            "ids" => (!self.ids.is_empty()).then(|| {
+                let ids: Vec<String> = self.ids.iter().map(|&i| hex(i)).collect();
+                format!("[{}]", ids.join(", "))
+            }),
+            "bits" => self.bits.map(|v| v.to_string()),
+            "delay_s" => self.delay_s.map(|v| v.to_string()),
+            "node" => self.node.map(|n| q(n.name())),
+            "rate_hz" => self.rate_hz.map(|v| v.to_string()),
+            "frame_id" => self.frame_id.map(hex),
+            "error" => self.error.map(|e| q(e.name())),
+            "service" => self.service.as_deref().map(q),
+            "topic" => self.topic.map(|t| q(t.name())),
+            "field" => self.field.as_deref().map(q),
+            "value" => self.value.map(|v| v.to_string()),
+            _ => None,
+        }
+    }
+
+    /// What the optional key `key` takes, for an entry of this kind.
+    fn takes_what(&self, key: &str) -> String {
+        match key {
+            "probability" => "a probability in [0, 1]".into(),
+            "delay_s" => "seconds in (0, 60]".into(),
+            "node" => "one of steering, grip, motor".into(),
+            "rate_hz" => format!("a rate per second in (0, {MAX_FAULT_RATE_HZ}]"),
+            "error" => "one of bus-off, error-passive".into(),
+            "service" if self.kind == FaultKind::Stall => "plant (the 1 kHz loop)".into(),
+            "service" => format!("one of {}", FAULT_SERVICES.join(", ")),
+            "topic" => "one of sensor-sample, impedance".into(),
+            "field" => match self.topic {
+                Some(t) => format!("one of {}", t.fields().join(", ")),
+                None => "a field of the topic".into(),
+            },
+            "value" => "any number (nan, inf and -inf included)".into(),
+            _ => String::new(),
+        }
+    }
+
+    /// Every problem of this entry alone (the list's rules, unique names and overlaps, are
+    /// [`check_faults`]'s).
+    pub fn issues(&self) -> Vec<FaultIssue> {
         use FaultKind as K;
-        c.require(
-            crate::is_identifier(&self.name, 64),
-            "name",
-            &self.name,
-            "1-64 characters of [a-z0-9_-]",
-        );
-        c.range("from_s", self.from_s, 0.0, MAX_FAULT_WINDOW_S);
-        c.require(
-            self.until_s.is_finite() && self.until_s > self.from_s,
-            "until_s",
-            self.until_s,
-            "finite and after from_s",
-        );
         let k = self.kind;
-        // Which optional keys this kind takes.
-        let takes = |key: &str| -> bool {
-            match key {
-                "probability" => matches!(k, K::Drop | K::Corrupt),
-                "ids" => matches!(k, K::Drop | K::Corrupt | K::Delay),
-                "bits" => k == K::Corrupt,
-                "delay_s" => k == K::Delay,
-                "node" => matches!(k, K::Silence | K::Babble | K::BusOff),
-                "rate_hz" => matches!(k, K::Babble | K::TopicValue),
-                "frame_id" => k == K::Babble,
-                "error" => k == K::ErrorFrame,
-                "service" => matches!(k, K::Kill | K::Pause | K::Hang | K::Stall),
-                "topic" | "field" | "value" => k == K::TopicValue,
-                _ => false,
-            }
+        let mut out = Vec::new();
+        let mut push = |key: &'static str, problem: FaultProblem| {
+            out.push(FaultIssue {
+                key,
+                kind: k,
+                problem,
+            });
         };
-        let set = [
-            ("probability", self.probability.is_some()),
-            ("ids", !self.ids.is_empty()),
-            ("bits", self.bits.is_some()),
-            ("delay_s", self.delay_s.is_some()),
-            ("node", self.node.is_some()),
-            ("rate_hz", self.rate_hz.is_some()),
-            ("frame_id", self.frame_id.is_some()),
-            ("error", self.error.is_some()),
-            ("service", self.service.is_some()),
-            ("topic", self.topic.is_some()),
-            ("field", self.field.is_some()),
-            ("value", self.value.is_some()),
-        ];
-        for (key, is_set) in set {
-            if is_set && !takes(key) {
-                c.fail(key, "set", format!("not a key of kind = \"{}\"", k.name()));
-            }
-        }
-        let need = |c: &mut Checker, key: &str, present: bool| {
-            if !present {
-                c.fail(
-                    key,
-                    "missing",
-                    format!("required by kind = \"{}\"", k.name()),
-                );
-            }
-        };
-        match k {
-            K::Drop | K::Corrupt => {
-                need(c, "probability", self.probability.is_some());
-                if let Some(p) = self.probability {
-                    c.range("probability", p, 0.0, 1.0);
-                }
-                if let Some(b) = self.bits {
-                    c.int_range("bits", u64::from(b), 1, 64);
-                }
-            }
-            K::Delay => {
-                need(c, "delay_s", self.delay_s.is_some());
-                if let Some(d) = self.delay_s {
-                    c.require(
-                        d.is_finite() && d > 0.0 && d <= 60.0,
-                        "delay_s",
-                        d,
-                        "in (0, 60]",
-                    );
-                }
-            }
-            K::Silence | K::BusOff => need(c, "node", self.node.is_some()),
-            K::Babble => {
-                need(c, "node", self.node.is_some());
-                need(c, "rate_hz", self.rate_hz.is_some());
-                if let Some(id) = self.frame_id {
-                    c.require(id <= 0x7FF, "frame_id", id, "a standard id <= 0x7FF");
-                }
-            }
-            K::ErrorFrame => need(c, "error", self.error.is_some()),
-            K::Kill | K::Pause | K::Hang | K::Stall => {
-                need(c, "service", self.service.is_some());
-                if let Some(s) = &self.service {
-                    let ok = if k == K::Stall {
-                        s == "plant"
-                    } else {
-                        FAULT_SERVICES.contains(&s.as_str())
-                    };
-                    c.require(
-                        ok,
-                        "service",
-                        s,
-                        if k == K::Stall {
-                            "\"plant\" (the 1 kHz loop)"
-                        } else {
-                            "one of rig-emu, sensors, plant, motor-driver, modulator, recorder"
-                        },
-                    );
-                }
-            }
-            K::TopicValue => {
-                need(c, "topic", self.topic.is_some());
-                need(c, "field", self.field.is_some());
-                need(c, "value", self.value.is_some());
-                if let (Some(t), Some(f)) = (self.topic, &self.field) {
-                    c.require(
-                        t.fields().contains(&f.as_str()),
-                        "field",
-                        f,
-                        &format!("one of {}", t.fields().join(", ")),
-                    );
-                }
-            }
-        }
-        if let Some(r) = self.rate_hz {
-            c.require(
-                r.is_finite() && r > 0.0 && r <= MAX_FAULT_RATE_HZ,
-                "rate_hz",
-                r,
-                "in (0, 100000]",
+        let range = |value: String, allowed: String| FaultProblem::OutOfRange { value, allowed };
+        if !crate::is_identifier(&self.name, 64) {
+            push(
+                "name",
+                FaultProblem::Invalid {
+                    value: format!("{:?}", self.name),
+                    allowed: "1-64 characters of [a-z0-9_-]".into(),
+                },
             );
         }
-        c.require(
-            self.ids.len() <= 16,
-            "ids",
-            self.ids.len(),
-            "at most 16 ids",
-        );
-        if let Some(id) = self.ids.iter().find(|&&id| id > 0x1FFF_FFFF) {
-            c.fail("ids", id, "29-bit CAN ids");
+        let from_ok = self.from_s.is_finite() && (0.0..=MAX_FAULT_WINDOW_S).contains(&self.from_s);
+        if !from_ok {
+            push(
+                "from_s",
+                range(
+                    self.from_s.to_string(),
+                    format!("seconds in [0, {MAX_FAULT_WINDOW_S}]"),
+                ),
+            );
         }
+        // The order only once from_s is valid (else from_s's issue says it).
+        if !self.until_s.is_finite() || (from_ok && self.until_s <= self.from_s) {
+            push(
+                "until_s",
+                range(
+                    self.until_s.to_string(),
+                    format!("a finite time after from_s = {} s", self.from_s),
+                ),
+            );
+        }
+        const OPTIONAL: [&str; 12] = [
+            "probability",
+            "ids",
+            "bits",
+            "delay_s",
+            "node",
+            "rate_hz",
+            "frame_id",
+            "error",
+            "service",
+            "topic",
+            "field",
+            "value",
+        ];
+        for key in OPTIONAL {
+            if let Some(value) = self.written(key)
+                && !k.takes(key)
+            {
+                push(key, FaultProblem::NotUsed { value });
+            }
+        }
+        let needs: &[&'static str] = match k {
+            K::Drop | K::Corrupt => &["probability"],
+            K::Delay => &["delay_s"],
+            K::Silence | K::BusOff => &["node"],
+            K::Babble => &["node", "rate_hz"],
+            K::ErrorFrame => &["error"],
+            K::Kill | K::Pause | K::Hang | K::Stall => &["service"],
+            K::TopicValue => &["topic", "field", "value"],
+        };
+        for &key in needs {
+            if self.written(key).is_none() {
+                push(
+                    key,
+                    FaultProblem::Missing {
+                        allowed: self.takes_what(key),
+                    },
+                );
+            }
+        }
+        // Values, where the kind uses them (a key it does not use was reported above).
+        if let Some(p) = self.probability.filter(|_| k.takes("probability"))
+            && !(0.0..=1.0).contains(&p)
+        {
+            push(
+                "probability",
+                range(p.to_string(), self.takes_what("probability")),
+            );
+        }
+        if let Some(b) = self.bits.filter(|_| k.takes("bits"))
+            && !(1..=64).contains(&b)
+        {
+            push("bits", range(b.to_string(), "an integer in [1, 64]".into()));
+        }
+        if let Some(d) = self.delay_s.filter(|_| k.takes("delay_s"))
+            && !(d.is_finite() && d > 0.0 && d <= 60.0)
+        {
+            push("delay_s", range(d.to_string(), self.takes_what("delay_s")));
+        }
+        if let Some(r) = self.rate_hz.filter(|_| k.takes("rate_hz"))
+            && !(r.is_finite() && r > 0.0 && r <= MAX_FAULT_RATE_HZ)
+        {
+            push("rate_hz", range(r.to_string(), self.takes_what("rate_hz")));
+        }
+        if let Some(id) = self.frame_id.filter(|_| k.takes("frame_id"))
+            && id > MAX_EXTENDED_ID
+        {
+            push("frame_id", range(hex(id), CAN_ID_RULE.into()));
+        }
+        if k.takes("ids") {
+            if self.ids.len() > MAX_FAULT_IDS {
+                push(
+                    "ids",
+                    FaultProblem::Invalid {
+                        value: format!("{} ids", self.ids.len()),
+                        allowed: format!("at most {MAX_FAULT_IDS} ids"),
+                    },
+                );
+            }
+            if let Some(&id) = self.ids.iter().find(|&&id| id > MAX_EXTENDED_ID) {
+                push("ids", range(hex(id), CAN_ID_RULE.into()));
+            }
+        }
+        if let Some(s) = self.service.as_ref().filter(|_| k.takes("service")) {
+            let ok = if k == K::Stall {
+                s == "plant"
+            } else {
+                FAULT_SERVICES.contains(&s.as_str())
+            };
+            if !ok {
+                push(
+                    "service",
+                    FaultProblem::Invalid {
+                        value: format!("{s:?}"),
+                        allowed: self.takes_what("service"),
+                    },
+                );
+            }
+        }
+        if let (Some(t), Some(f)) = (self.topic, &self.field)
+            && k.takes("field")
+            && !t.fields().contains(&f.as_str())
+        {
+            push(
+                "field",
+                FaultProblem::Invalid {
+                    value: format!("{f:?}"),
+                    allowed: format!(
+                        "a field of topic {}: {}",
+                        t.name(),
+                        self.takes_what("field")
+                    ),
+                },
+            );
+        }
+        out
     }
 
     /// The seed of the entry at `index` of a scenario seeded with `scenario_seed`.
@@ -433,15 +669,15 @@ impl FaultInjection {
 pub fn check_faults(c: &mut Checker, faults: &[FaultInjection]) {
     for (i, f) in faults.iter().enumerate() {
         c.section(&format!("faults[{i}]"), |c| f.check(c));
-        if faults[..i].iter().any(|g| g.name == f.name) {
+        if let Some(j) = faults[..i].iter().position(|g| g.name == f.name) {
             c.fail(
                 &format!("faults[{i}].name"),
-                &f.name,
-                "unique in the scenario",
+                format!("{:?}", f.name),
+                format!("a name unique in the scenario (faults[{j}] has it too)"),
             );
         }
         if f.kind.is_bus_fault()
-            && let Some((j, _)) = faults[..i].iter().enumerate().find(|(_, g)| {
+            && let Some((j, g)) = faults[..i].iter().enumerate().find(|(_, g)| {
                 g.kind.is_bus_fault() && g.from_s < f.until_s && f.from_s < g.until_s
             })
         {
@@ -449,7 +685,8 @@ pub fn check_faults(c: &mut Checker, faults: &[FaultInjection]) {
                 &format!("faults[{i}].from_s"),
                 f.from_s,
                 format!(
-                    "no overlap with the window of faults[{j}] (bus faults apply one at a time)"
+                    "no overlap with the window of faults[{j}] ({:?}, [{}, {}) s): the virtual bus holds one bus fault at a time",
+                    g.name, g.from_s, g.until_s
                 ),
             );
         }
@@ -458,7 +695,10 @@ pub fn check_faults(c: &mut Checker, faults: &[FaultInjection]) {
                 c.fail(
                     &format!("faults[{i}].from_s"),
                     f.from_s,
-                    format!("no overlap with the window of faults[{j}] ({why})"),
+                    format!(
+                        "no overlap with the window of faults[{j}] ({:?}, [{}, {}) s): {why}",
+                        g.name, g.from_s, g.until_s
+                    ),
                 );
             }
         }
@@ -574,7 +814,8 @@ mod tests {
         let missing = FaultInjection::new("e", FaultKind::ErrorFrame, 0.5, 0.7);
         let i = issues(&[missing]).join("\n");
         assert!(
-            i.contains("faults[0].error") && i.contains("required by kind = \"error-frame\""),
+            i.contains("faults[0].error = (not set)")
+                && i.contains("kind = \"error-frame\" needs error"),
             "{i}"
         );
 
@@ -583,7 +824,10 @@ mod tests {
         pause.error = Some(FaultErrorClass::BusOff);
         let i = issues(&[pause]).join("\n");
         assert!(
-            i.contains("faults[0].error") && i.contains("not a key of kind = \"pause\""),
+            i.contains("faults[0].error = \"bus-off\"")
+                && i.contains(
+                    "only with kind = \"error-frame\"; kind = \"pause\" does not use error"
+                ),
             "{i}"
         );
 
@@ -618,7 +862,8 @@ mod tests {
         let mut hang = FaultInjection::new("h", FaultKind::Hang, 0.5, 0.7);
         let i = issues(std::slice::from_ref(&hang)).join("\n");
         assert!(
-            i.contains("faults[0].service") && i.contains("required by kind = \"hang\""),
+            i.contains("faults[0].service = (not set)")
+                && i.contains("kind = \"hang\" needs service"),
             "{i}"
         );
         hang.service = Some("nobody".into());
@@ -680,6 +925,126 @@ mod tests {
         );
         pause.service = Some("plant".into());
         assert!(issues(&[hang, pause]).is_empty());
+    }
+
+    #[test]
+    fn issues_name_the_key_and_read_as_sentences() {
+        let mut drop = FaultInjection::new("d", FaultKind::Drop, 1.0, 2.0);
+        drop.node = Some(FaultNode::Motor);
+        let i = issues(std::slice::from_ref(&drop)).join("\n");
+        assert!(
+            i.contains(
+                "faults[0].node = \"motor\": allowed only with kind = \"silence\", \"babble\" or \"bus-off\"; kind = \"drop\" does not use node"
+            ),
+            "{i}"
+        );
+        assert!(
+            i.contains(
+                "faults[0].probability = (not set): allowed a probability in [0, 1]; kind = \"drop\" needs probability"
+            ),
+            "{i}"
+        );
+        // Structured, for `rig inject`'s option names.
+        let got = drop.issues();
+        assert_eq!(got.len(), 2, "{got:?}");
+        assert!(got.iter().any(|g| g.key == "node"
+            && g.kind == FaultKind::Drop
+            && matches!(&g.problem, FaultProblem::NotUsed { value } if value == "\"motor\"")));
+        assert!(
+            got.iter().any(
+                |g| g.key == "probability" && matches!(g.problem, FaultProblem::Missing { .. })
+            )
+        );
+        let mut pause = FaultInjection::new("p", FaultKind::Pause, 1.0, 2.0);
+        let got = pause.issues();
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert_eq!(got[0].key, "service");
+        assert!(
+            matches!(&got[0].problem, FaultProblem::Missing { allowed } if allowed.contains("recorder"))
+        );
+        pause.service = Some("plant".into());
+        assert!(pause.issues().is_empty());
+        // A negative window start is a range issue of from_s alone (not also of until_s).
+        let early = FaultInjection::new("e", FaultKind::Kill, -5.0, 1.0);
+        let got = early.issues();
+        assert!(got.iter().any(|g| g.key == "from_s"
+            && matches!(&g.problem, FaultProblem::OutOfRange { value, allowed } if value == "-5" && allowed.contains("[0, 86400]"))), "{got:?}");
+        assert!(!got.iter().any(|g| g.key == "until_s"), "{got:?}");
+        let empty = FaultInjection::new("e", FaultKind::Kill, 1.0, 0.0);
+        assert!(empty.issues().iter().any(|g| g.key == "until_s"));
+    }
+
+    #[test]
+    fn can_ids_are_standard_up_to_0x7ff_or_extended_up_to_0x1fffffff_in_ids_and_frame_id() {
+        let mut drop = FaultInjection::new("d", FaultKind::Drop, 1.0, 2.0);
+        drop.probability = Some(1.0);
+        let mut babble = FaultInjection::new("b", FaultKind::Babble, 1.0, 2.0);
+        babble.node = Some(FaultNode::Grip);
+        babble.rate_hz = Some(100.0);
+        for id in [0, 0x183, MAX_STANDARD_ID, 0x9999, MAX_EXTENDED_ID] {
+            drop.ids = vec![id];
+            babble.frame_id = Some(id);
+            assert!(drop.issues().is_empty(), "{id:#x}: {:?}", drop.issues());
+            assert!(babble.issues().is_empty(), "{id:#x}: {:?}", babble.issues());
+        }
+        for id in [MAX_EXTENDED_ID + 1, u32::MAX] {
+            drop.ids = vec![0x183, id];
+            babble.frame_id = Some(id);
+            let want = format!("= {id:#x}: allowed {CAN_ID_RULE}");
+            let d = issues(std::slice::from_ref(&drop)).join("\n");
+            assert!(d.contains(&format!("faults[0].ids {want}")), "{d}");
+            let b = issues(std::slice::from_ref(&babble)).join("\n");
+            assert!(b.contains(&format!("faults[0].frame_id {want}")), "{b}");
+        }
+        drop.ids = (0..17).collect();
+        let d = issues(std::slice::from_ref(&drop)).join("\n");
+        assert!(
+            d.contains("faults[0].ids = 17 ids: allowed at most 16 ids"),
+            "{d}"
+        );
+    }
+
+    #[test]
+    fn every_kind_takes_what_the_module_docs_say() {
+        assert_eq!(FaultKind::ALL.len(), 12);
+        for k in FaultKind::ALL {
+            assert!(k.takes("seed"), "{k:?}");
+            assert!(!k.takes("bogus"), "{k:?}");
+        }
+        assert_eq!(
+            FaultKind::taking("node"),
+            vec![FaultKind::Silence, FaultKind::Babble, FaultKind::BusOff]
+        );
+        assert_eq!(FaultKind::taking("frame_id"), vec![FaultKind::Babble]);
+        for n in FaultNode::ALL {
+            let back: FaultNode = toml::Value::String(n.name().into()).try_into().unwrap();
+            assert_eq!(back, n);
+        }
+        for t in FaultTopic::ALL {
+            let back: FaultTopic = toml::Value::String(t.name().into()).try_into().unwrap();
+            assert_eq!(back, t);
+        }
+        for k in FaultKind::ALL {
+            let back: FaultKind = toml::Value::String(k.name().into()).try_into().unwrap();
+            assert_eq!(back, k);
+        }
+    }
+
+    #[test]
+    fn overlaps_and_duplicates_name_the_other_fault() {
+        let mut a = FaultInjection::new("a", FaultKind::Silence, 1.0, 2.0);
+        a.node = Some(FaultNode::Motor);
+        let mut b = a.clone();
+        b.from_s = 1.5;
+        let i = issues(&[a.clone(), b]).join("\n");
+        assert!(
+            i.contains("faults[1].name = \"a\": allowed a name unique in the scenario (faults[0] has it too)"),
+            "{i}"
+        );
+        assert!(
+            i.contains("no overlap with the window of faults[0] (\"a\", [1, 2) s): the virtual bus holds one bus fault at a time"),
+            "{i}"
+        );
     }
 
     #[test]

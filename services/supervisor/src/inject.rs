@@ -13,6 +13,36 @@
 //!
 //! Every action is logged (tracing `warn`) with the fault's name.
 //!
+//! # Faults that could never take effect
+//! [`Injector::new`] refuses, before the rig starts, a fault whose window starts at or after
+//! the end of the run (`from_s >= duration`: the run stops before its first instant) and a
+//! kill, pause, hang or stall of a service that does not run (the recorder without
+//! `rig up --record`, `rig-emu` with `--hardware`), which would otherwise stop the run
+//! mid-way on "no running process" ([`refuse_ineffective`], with the [`RunInfo`] that
+//! `rig up` passes: its duration and its services).
+//!
+//! # `rig inject`
+//! * Options are checked first, with the loader's rules ([`FaultInjection::issues`]), and
+//!   every problem is named by option, as a sentence (`--node is not used by --kind drop`,
+//!   `--kind pause needs --service`, `--for -1 is out of range: …`); exit code 2. The
+//!   numeric options take negative numbers, so that it is this check that answers them.
+//! * Real time only: its windows are on CLOCK_MONOTONIC, and a lock-step rig's frames and
+//!   steps carry simulated time, so no fault of it would ever take effect there. A rig runs
+//!   in lock-step when the lock-step request log ([`rig_contract::STEP_REQUEST`]) has a
+//!   writer: its supervisor, the [`rig_contract::ipc::LockstepRunner`], is the one writer
+//!   there is in lock-step, and a real-time rig has none (the recorder of a recorded run
+//!   reads the topic in both modes). [`runs_lockstep`] looks through a reader it drops at
+//!   once (on a real-time rig without a recorder the topic is created and removed again in
+//!   that call). A lock-step rig is refused, with the fault as a `[[faults]]` entry to put in
+//!   the scenario instead.
+//! * While the fault is on, it looks every 50 ms whether the rig still runs (its supervisor's
+//!   node, or without a supervisor any node but its own, in `Domain::list_nodes_in`). When
+//!   the rig stops (`rig down`, a killed service, the run's end), it ends the fault, closes
+//!   its bus endpoints, ports and node, and, as nothing of the domain runs any more, removes
+//!   what the supervisor's own cleanup had to leave because `rig inject` was still there
+//!   (iceoryx2's `…_global_mgmt` file in /dev/shm, the domain's root directory); it says so,
+//!   and exits 0 if the fault had started, 1 if not.
+//!
 //! # Error frames
 //! On SocketCAN (and a socketcand server's SocketCAN) error frames come from the kernel's CAN
 //! driver, which reports its controller's state to every socket; a user cannot send one, so
@@ -52,7 +82,8 @@ use std::time::{Duration, Instant};
 use rig_can::vbus::{BabbleConfig, Babbler, BusFaults, FaultConfig, VbusOptions, VirtualBus};
 use rig_can::{CanBus, CanFrame, FrameKind, SimClock};
 use rig_config::faults::{
-    FaultErrorClass, FaultInjection, FaultKind, FaultNode, FaultTopic, check_faults,
+    FaultErrorClass, FaultInjection, FaultIssue, FaultKind, FaultNode, FaultProblem, FaultTopic,
+    MAX_STANDARD_ID, check_faults,
 };
 use rig_config::{BusSection, Checker, DEFAULT_SCENARIO, RigConfig, Scenario};
 use rig_contract::ipc::{Domain, Reader, Writer};
@@ -102,6 +133,17 @@ pub enum InjectError {
         /// Its pid.
         pid: i32,
         /// The call that failed and why.
+        reason: String,
+    },
+    /// The fault could never take effect in this run (its window starts after the run's
+    /// end, or its service does not run).
+    #[error("fault {fault:?} (kind {kind}) would never take effect: {reason}")]
+    NeverTakesEffect {
+        /// The fault's name.
+        fault: String,
+        /// Its kind.
+        kind: &'static str,
+        /// Why not.
         reason: String,
     },
     /// Publishing on a topic failed.
@@ -224,12 +266,14 @@ pub fn bus_config(f: &FaultInjection, seed: u64, origin_ns: u64) -> FaultConfig 
     )
 }
 
+/// The frame a babble fault sends: `frame_id` (default: the node's heartbeat id), a
+/// standard frame up to 0x7FF, an extended one above (`None`: above 0x1FFFFFFF).
 fn babble_frame(f: &FaultInjection) -> Option<CanFrame> {
     let id = f
         .frame_id
         .or_else(|| f.node.map(|n| 0x700 + u32::from(n.node_id())))
-        .unwrap_or(0x7FF);
-    CanFrame::standard(u16::try_from(id).ok()?, &[0xFF; 8])
+        .unwrap_or(MAX_STANDARD_ID);
+    CanFrame::from_raw_parts(id, id > MAX_STANDARD_ID, FrameKind::Data, 8, [0xFF; 8], 0)
 }
 
 /// The onset and end frames of an `error-frame` fault, as SocketCAN reports the state.
@@ -528,15 +572,68 @@ pub fn refuse_unsupported(
     Ok(())
 }
 
+/// What the run the faults go into is: `rig up` knows its duration and its services;
+/// `rig inject` the services that run on the domain.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// The run's length, s (`None`: until stopped: real time with `--duration 0`, or
+    /// `rig inject` on a running rig).
+    pub duration_s: Option<f64>,
+    /// The services that run (the recorder only with `rig up --record`, `rig-emu` not with
+    /// `--hardware`).
+    pub services: Vec<ServiceId>,
+}
+
+/// The first fault of `faults` that could never take effect in `run`: a window that starts
+/// at or after the run's end (the run stops before its first instant), or a kill, pause,
+/// hang or stall of a service that does not run (the run would stop mid-way on "no running
+/// process").
+pub fn refuse_ineffective(faults: &[FaultInjection], run: &RunInfo) -> Result<(), InjectError> {
+    for f in faults {
+        let never = |reason: String| InjectError::NeverTakesEffect {
+            fault: f.name.clone(),
+            kind: f.kind.name(),
+            reason,
+        };
+        if let Some(d) = run.duration_s
+            && f.from_s >= d
+        {
+            return Err(never(format!(
+                "its window starts at from_s = {} s, at or after the end of the run (duration {d} s); start it before {d} s or make the run longer (--duration)",
+                f.from_s
+            )));
+        }
+        if let Some(name) = f.service.as_deref().filter(|_| f.kind.takes("service"))
+            && !run.services.iter().any(|s| s.name() == name)
+        {
+            let why = match name {
+                "recorder" => {
+                    "the recorder runs only in a recorded run (`rig up --record DIR`)".to_string()
+                }
+                "rig-emu" => "rig-emu does not run with --hardware (the real nodes do)".into(),
+                _ => format!("it does not run on this rig (running: {})", {
+                    let names: Vec<&str> = run.services.iter().map(|s| s.name()).collect();
+                    names.join(", ")
+                }),
+            };
+            return Err(never(format!("service {name} does not run: {why}")));
+        }
+    }
+    Ok(())
+}
+
 impl Injector {
     /// An injector for `faults` (checked again here) on the rig of `cfg` on `domain`.
-    /// `lockstep`: windows on simulated time; else on CLOCK_MONOTONIC from now.
+    /// `lockstep`: windows on simulated time; else on CLOCK_MONOTONIC from now. `run`: what
+    /// the run is; a fault that could never take effect in it is refused
+    /// ([`refuse_ineffective`]), as is one the rig cannot apply ([`refuse_unsupported`]).
     pub fn new(
         domain: &Domain,
         cfg: &RigConfig,
         faults: &[FaultInjection],
         scenario_seed: u64,
         lockstep: bool,
+        run: &RunInfo,
     ) -> Result<Self, SupervisorError> {
         let mut c = Checker::new();
         check_faults(&mut c, faults);
@@ -554,6 +651,7 @@ impl Injector {
             _ => (None, 0),
         };
         refuse_unsupported(domain.name(), cfg, faults, lockstep)?;
+        refuse_ineffective(faults, run)?;
         let entries = faults
             .iter()
             .enumerate()
@@ -651,6 +749,11 @@ impl Injector {
     /// Whether there is nothing to inject.
     pub fn is_empty(&self) -> bool {
         self.entries.is_empty()
+    }
+
+    /// Whether a fault has started (been applied) yet.
+    pub fn started(&self) -> bool {
+        self.entries.iter().any(|e| e.phase != Phase::Pending)
     }
 
     /// Whether every fault's window has passed.
@@ -822,7 +925,7 @@ impl Injector {
                 let frame = babble_frame(&f).ok_or_else(|| InjectError::Unsupported {
                     fault: f.name.clone(),
                     kind: f.kind.name(),
-                    reason: "frame_id is not a standard id".into(),
+                    reason: format!("frame_id is not {}", rig_config::faults::CAN_ID_RULE),
                 })?;
                 let cfg = BabbleConfig {
                     frame,
@@ -1014,7 +1117,8 @@ impl Drop for Injector {
 }
 
 /// `rig inject`'s options: one fault, applied now (or `--after` seconds from now) to the
-/// rig running on `--domain`, in real time.
+/// rig running on `--domain`, in real time. The numeric options take negative numbers
+/// (`--for -1`), so that the check, not the parser, names the option and its range.
 #[derive(Debug, clap::Args)]
 pub struct InjectArgs {
     /// The rig's domain.
@@ -1026,32 +1130,44 @@ pub struct InjectArgs {
     /// A name for the logs [default: the kind].
     #[arg(long)]
     pub name: Option<String>,
-    /// Start this many seconds from now.
-    #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
+    /// Start this many seconds from now (0 to 86400).
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        value_name = "SECONDS",
+        allow_negative_numbers = true
+    )]
     pub after: f64,
-    /// How long the fault lasts (kill: ignored).
-    #[arg(long = "for", default_value_t = 1.0, value_name = "SECONDS")]
+    /// How long the fault lasts, > 0 (kill: ignored).
+    #[arg(
+        long = "for",
+        default_value_t = 1.0,
+        value_name = "SECONDS",
+        allow_negative_numbers = true
+    )]
     pub for_s: f64,
-    /// drop, corrupt: probability per frame.
-    #[arg(long)]
+    /// drop, corrupt: probability per frame, in [0, 1].
+    #[arg(long, allow_negative_numbers = true)]
     pub probability: Option<f64>,
-    /// drop, corrupt, delay: raw CAN ids (hex with 0x, or decimal; repeatable).
-    #[arg(long = "id", value_parser = parse_id)]
+    /// drop, corrupt, delay: raw CAN ids, hex with 0x or decimal, repeatable: standard
+    /// (<= 0x7FF) or extended (<= 0x1FFFFFFF); standard and extended frames alike match.
+    #[arg(long = "id", value_parser = parse_id, allow_negative_numbers = true)]
     pub ids: Vec<u32>,
-    /// corrupt: bits flipped per frame.
-    #[arg(long)]
+    /// corrupt: bits flipped per frame, 1 to 64.
+    #[arg(long, value_parser = parse_bits, allow_negative_numbers = true)]
     pub bits: Option<u8>,
-    /// delay: seconds.
-    #[arg(long)]
+    /// delay: seconds, in (0, 60].
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub delay: Option<f64>,
     /// silence, babble, bus-off: steering | grip | motor.
     #[arg(long, value_parser = parse_node)]
     pub node: Option<FaultNode>,
-    /// babble, topic-value: per second.
-    #[arg(long)]
+    /// babble, topic-value: per second, in (0, 100000].
+    #[arg(long, allow_negative_numbers = true)]
     pub rate: Option<f64>,
-    /// babble: the id babbled.
-    #[arg(long, value_parser = parse_id)]
+    /// babble: the id babbled: standard (<= 0x7FF) or, above, an extended frame
+    /// (<= 0x1FFFFFFF) [default: the node's heartbeat id].
+    #[arg(long, value_parser = parse_id, allow_negative_numbers = true)]
     pub frame_id: Option<u32>,
     /// error-frame: bus-off | error-passive.
     #[arg(long, value_parser = parse_error_class)]
@@ -1069,33 +1185,18 @@ pub struct InjectArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub value: Option<f64>,
     /// Seed of the random draws.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
 }
 
 fn parse_kind(s: &str) -> Result<FaultKind, String> {
-    use FaultKind as K;
-    [
-        K::Drop,
-        K::Corrupt,
-        K::Delay,
-        K::Silence,
-        K::Babble,
-        K::BusOff,
-        K::ErrorFrame,
-        K::Kill,
-        K::Pause,
-        K::Hang,
-        K::Stall,
-        K::TopicValue,
-    ]
-    .into_iter()
-    .find(|k| k.name() == s)
-    .ok_or_else(|| {
-        format!(
-            "{s:?} is not a fault kind (drop, corrupt, delay, silence, babble, bus-off, error-frame, kill, pause, hang, stall, topic-value)"
-        )
-    })
+    FaultKind::ALL
+        .into_iter()
+        .find(|k| k.name() == s)
+        .ok_or_else(|| {
+            let names: Vec<&str> = FaultKind::ALL.iter().map(|k| k.name()).collect();
+            format!("{s:?} is not a fault kind ({})", names.join(", "))
+        })
 }
 
 fn parse_error_class(s: &str) -> Result<FaultErrorClass, String> {
@@ -1106,32 +1207,73 @@ fn parse_error_class(s: &str) -> Result<FaultErrorClass, String> {
 }
 
 fn parse_node(s: &str) -> Result<FaultNode, String> {
-    match s {
-        "steering" => Ok(FaultNode::Steering),
-        "grip" => Ok(FaultNode::Grip),
-        "motor" => Ok(FaultNode::Motor),
-        _ => Err(format!("{s:?} is not a node (steering, grip, motor)")),
-    }
+    FaultNode::ALL
+        .into_iter()
+        .find(|n| n.name() == s)
+        .ok_or_else(|| format!("{s:?} is not a node (steering, grip, motor)"))
 }
 
 fn parse_topic(s: &str) -> Result<FaultTopic, String> {
-    match s {
-        "sensor-sample" => Ok(FaultTopic::SensorSample),
-        "impedance" => Ok(FaultTopic::Impedance),
-        _ => Err(format!("{s:?} is not a topic (sensor-sample, impedance)")),
-    }
+    FaultTopic::ALL
+        .into_iter()
+        .find(|t| t.name() == s)
+        .ok_or_else(|| format!("{s:?} is not a topic (sensor-sample, impedance)"))
 }
 
+/// A CAN id, hex with `0x` or decimal; the range is the fault check's
+/// ([`rig_config::faults::CAN_ID_RULE`]), except for a negative number.
 fn parse_id(s: &str) -> Result<u32, String> {
+    if s.strip_prefix('-')
+        .is_some_and(|n| n.parse::<f64>().is_ok())
+    {
+        return Err(format!(
+            "{s} is out of range: expected {}",
+            rig_config::faults::CAN_ID_RULE
+        ));
+    }
     let r = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
         Some(h) => u32::from_str_radix(h, 16),
         None => s.parse(),
     };
-    r.map_err(|e| format!("{s:?} is not a CAN id: {e}"))
+    r.map_err(|e| format!("{s:?} is not a CAN id (hex with 0x, or decimal): {e}"))
+}
+
+/// `--bits`: an integer in [1, 64] (checked here: it does not fit the field otherwise).
+fn parse_bits(s: &str) -> Result<u8, String> {
+    match s.parse::<i64>() {
+        Ok(b) if (1..=64).contains(&b) => Ok(b as u8),
+        Ok(_) => Err(format!(
+            "{s} is out of range: expected an integer in [1, 64]"
+        )),
+        Err(e) => Err(format!("{s:?} is not an integer: {e}")),
+    }
+}
+
+/// The `rig inject` option of a `[[faults]]` key.
+pub fn option_of(key: &str) -> &'static str {
+    match key {
+        "name" => "--name",
+        "from_s" => "--after",
+        "until_s" => "--for",
+        "probability" => "--probability",
+        "ids" => "--id",
+        "bits" => "--bits",
+        "delay_s" => "--delay",
+        "node" => "--node",
+        "rate_hz" => "--rate",
+        "frame_id" => "--frame-id",
+        "error" => "--error",
+        "service" => "--service",
+        "topic" => "--topic",
+        "field" => "--field",
+        "value" => "--value",
+        "seed" => "--seed",
+        _ => "--kind",
+    }
 }
 
 impl InjectArgs {
-    /// The fault these options describe (not yet checked).
+    /// The fault these options describe (not yet checked: [`Self::problems`]).
     pub fn fault(&self) -> FaultInjection {
         let mut f = FaultInjection::new(
             self.name.as_deref().unwrap_or(self.kind.name()),
@@ -1154,13 +1296,155 @@ impl InjectArgs {
         f.value = self.value;
         f
     }
+
+    /// What is wrong with these options, one sentence each naming the options (`--node is
+    /// not used by --kind drop`, `--kind pause needs --service`); empty: nothing.
+    pub fn problems(&self) -> Vec<String> {
+        self.fault()
+            .issues()
+            .iter()
+            .map(|i| self.sentence(i))
+            .collect()
+    }
+
+    fn sentence(&self, i: &FaultIssue) -> String {
+        let opt = option_of(i.key);
+        let kind = i.kind.name();
+        match &i.problem {
+            FaultProblem::NotUsed { .. } => {
+                let users: Vec<&str> = FaultKind::taking(i.key).iter().map(|k| k.name()).collect();
+                format!(
+                    "{opt} is not used by --kind {kind} (only by --kind {})",
+                    users.join(", ")
+                )
+            }
+            FaultProblem::Missing { allowed } => format!("--kind {kind} needs {opt} ({allowed})"),
+            // The window's end is --after + --for: name --for's own value.
+            FaultProblem::OutOfRange { .. } if i.key == "until_s" => format!(
+                "--for {} is out of range: expected a positive, finite number of seconds",
+                self.for_s
+            ),
+            FaultProblem::OutOfRange { value, allowed } => {
+                format!("{opt} {value} is out of range: expected {allowed}")
+            }
+            FaultProblem::Invalid { .. } if i.key == "ids" => format!(
+                "--id is given {} times: at most {} ids are allowed",
+                self.ids.len(),
+                rig_config::faults::MAX_FAULT_IDS
+            ),
+            FaultProblem::Invalid { value, allowed } => {
+                format!("{opt} {value} is not valid: expected {allowed}")
+            }
+        }
+    }
+}
+
+/// How often `rig inject` looks whether the rig it injects into still runs.
+const RIG_CHECK_PERIOD: Duration = Duration::from_millis(50);
+
+/// Whether the rig on `domain` runs in lock-step: its supervisor is then the lock-step
+/// runner, the one writer of the request log [`rig_contract::STEP_REQUEST`] (a real-time rig
+/// has none: the recorder of a recorded run reads the topic in both modes, so it may exist
+/// without a writer). Looked at through a reader that is dropped at once: on a rig where
+/// the topic does not exist, it is created and removed again by this call, nothing of it
+/// stays.
+pub fn runs_lockstep(domain: &Domain) -> Result<bool, SupervisorError> {
+    let requests = domain.reader(rig_contract::STEP_REQUEST)?;
+    Ok(requests.writers() > 0)
+}
+
+/// Why the rig on `domain` is gone (`None`: it still runs): the supervisor `rig inject`
+/// found (`supervisor`, its pid) has no live node any more, or, without a supervisor, no
+/// node but this process's is alive.
+fn rig_gone(domain: &str, supervisor: Option<i32>) -> Option<String> {
+    let me = i32::try_from(std::process::id()).ok();
+    let nodes = match Domain::list_nodes_in(domain) {
+        Ok(n) => n,
+        Err(e) => {
+            tracing::debug!("rig inject: listing the nodes of domain {domain}: {e}");
+            return None;
+        }
+    };
+    match supervisor {
+        Some(pid) => (!nodes
+            .iter()
+            .any(|n| n.alive && n.pid == Some(pid) && n.name == ServiceId::Supervisor.name()))
+        .then(|| format!("its supervisor (node rig, pid {pid}) is gone")),
+        None => (!nodes.iter().any(|n| n.alive && n.pid != me))
+            .then(|| "no node of the domain is alive".to_string()),
+    }
+}
+
+/// After `rig inject` closed everything it opened on `domain`: if nothing of the domain
+/// runs any more (the rig stopped while the fault was on, and its supervisor's cleanup
+/// found this process still there), removes what iceoryx2 leaves of a domain (its
+/// `…_global_mgmt` file in /dev/shm, the root directory). Returns how many files were
+/// removed.
+fn clean_if_gone(domain: &str) -> usize {
+    match Domain::list_nodes_in(domain) {
+        Ok(nodes) if !nodes.iter().any(|n| n.alive) => {}
+        _ => return 0,
+    }
+    match rig_can::vbus::remove_domain_files(domain) {
+        Ok(r) => {
+            if !r.remaining_shm_files.is_empty() {
+                tracing::warn!(
+                    "rig inject: domain {domain}: left in /dev/shm: {:?}",
+                    r.remaining_shm_files
+                );
+            }
+            r.removed_files.len()
+        }
+        Err(e) => {
+            tracing::warn!("rig inject: cleaning domain {domain}: {e}");
+            0
+        }
+    }
+}
+
+/// How a `rig inject` on a running rig ended.
+#[derive(Debug, Clone, PartialEq)]
+enum Ended {
+    /// The fault's window passed.
+    Window,
+    /// Ctrl-C or SIGTERM.
+    Interrupted,
+    /// The rig stopped during the fault (`started`: the fault had been applied).
+    RigGone {
+        at_s: f64,
+        why: String,
+        started: bool,
+    },
+    /// The rig runs in lock-step: refused.
+    Lockstep,
 }
 
 /// `rig inject`: applies one fault to the rig running on the domain, in real time, and
-/// returns when its window has passed, or on Ctrl-C/SIGTERM, which ends the fault first (a
-/// hung main thread detached, a paused service continued, an error frame's end sent). The
-/// process stays alive for the window: it is the tracer of a `hang`.
+/// returns when its window has passed, on Ctrl-C/SIGTERM, or when the rig stops, each of
+/// which ends the fault first (a hung main thread detached, a paused service continued, an
+/// error frame's end sent). The process stays alive for the window: it is the tracer of a
+/// `hang`. Refused: invalid options (named, exit code 2), a lock-step rig (its frames carry
+/// simulated time: scenario `[[faults]]` are the way there), a fault that could never take
+/// effect (a service that does not run). When the rig stops during the fault, `rig inject`
+/// closes its endpoints and removes what is left of the domain.
 pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
+    let problems = a.problems();
+    if !problems.is_empty() {
+        for p in &problems {
+            eprintln!("rig inject: {p}");
+        }
+        return Ok(ExitCode::from(2));
+    }
+    for id in a
+        .ids
+        .iter()
+        .chain(&a.frame_id)
+        .filter(|&&id| id > MAX_STANDARD_ID)
+    {
+        println!(
+            "rig inject: note: {id:#x} is above 0x7FF, so it is an extended (29-bit) id; the rig's own nodes send standard ids only"
+        );
+    }
     let domain_name = a.domain.resolve()?;
     let nodes = Domain::list_nodes_in(&domain_name)?;
     if !nodes.iter().any(|n| n.alive) {
@@ -1175,6 +1459,7 @@ pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
             Some((*s, n.pid?))
         })
         .collect();
+    let supervisor = pids.get(&ServiceId::Supervisor).copied();
     let cfg_err = |source| rig_service::ServiceError::Config {
         service: "rig",
         source,
@@ -1182,9 +1467,7 @@ pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
     let s = Scenario::shipped(DEFAULT_SCENARIO).map_err(cfg_err)?;
     let mut cfg = s.rig_config(&s.name).map_err(cfg_err)?;
     cfg.rig.domain = domain_name.clone();
-    let domain = Domain::open(&domain_name, "rig-inject")?;
     let fault = a.fault();
-    let mut inj = Injector::new(&domain, &cfg, std::slice::from_ref(&fault), a.seed, false)?;
     let interrupted = Arc::new(AtomicBool::new(false));
     let flag = interrupted.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::Release)).map_err(|e| {
@@ -1193,10 +1476,92 @@ pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
             reason: e.to_string(),
         }
     })?;
+    let t0 = Instant::now();
+    let domain = Domain::open(&domain_name, "rig-inject")?;
+    let ended = inject_on(
+        &domain,
+        &cfg,
+        &fault,
+        a.seed,
+        &pids,
+        supervisor,
+        &interrupted,
+    );
+    // Every port and endpoint went with the injector; the node goes now. If the rig has
+    // gone meanwhile, nothing else of the domain will remove what is left.
+    drop(domain);
+    let removed = clean_if_gone(&domain_name);
+    match ended? {
+        Ended::Window => {
+            println!(
+                "rig inject: {} ({}) on domain {domain_name} ended after {:.3} s",
+                fault.name,
+                fault.kind.name(),
+                t0.elapsed().as_secs_f64()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Ended::Interrupted => {
+            println!("rig inject: interrupted: the fault was ended early");
+            Ok(ExitCode::SUCCESS)
+        }
+        Ended::RigGone { at_s, why, started } => {
+            println!(
+                "rig inject: the rig on domain {domain_name} stopped at t = {at_s:.3} s: {why}. {} rig inject closed its endpoints and its node{}.",
+                match (started, fault.kind) {
+                    (true, FaultKind::Kill) => "The kill had been done.",
+                    (true, _) => "The fault was ended early.",
+                    (false, _) => "The fault never started.",
+                },
+                if removed > 0 {
+                    format!(" and removed the {removed} files the domain had left")
+                } else {
+                    String::new()
+                }
+            );
+            Ok(if started {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
+        Ended::Lockstep => {
+            let mut entry = toml::to_string(&fault).unwrap_or_default();
+            entry = entry
+                .lines()
+                .map(|l| format!("  {l}\n"))
+                .collect::<String>();
+            eprintln!(
+                "rig inject: the rig on domain {domain_name} runs in lock-step (its supervisor is the lock-step runner: {} has a writer), and rig inject applies faults in real time only: its windows are on CLOCK_MONOTONIC, the lock-step rig's frames and steps on simulated time, so the fault would never take effect. Put it in the scenario's [[faults]] instead (windows on simulated time since the run's start, exact and repeatable: docs/safety.md \"Fault injection\"), e.g.\n  [[faults]]\n{entry}or run the rig in real time (rig up --clock real-time).",
+                rig_contract::STEP_REQUEST.spec.name
+            );
+            Ok(ExitCode::FAILURE)
+        }
+    }
+}
+
+/// The body of [`inject`] while its node on the domain is open.
+fn inject_on(
+    domain: &Domain,
+    cfg: &RigConfig,
+    fault: &FaultInjection,
+    seed: u64,
+    pids: &BTreeMap<ServiceId, i32>,
+    supervisor: Option<i32>,
+    interrupted: &AtomicBool,
+) -> Result<Ended, SupervisorError> {
+    if runs_lockstep(domain)? {
+        return Ok(Ended::Lockstep);
+    }
+    let run = RunInfo {
+        duration_s: None,
+        services: pids.keys().copied().collect(),
+    };
+    let mut inj = Injector::new(domain, cfg, std::slice::from_ref(fault), seed, false, &run)?;
     let start = Instant::now();
     let tick = Duration::from_millis(1);
+    let mut checked = Instant::now();
     // The tracer of a hang is this thread: every `at` and the `stop` below run here.
-    let mut result = Ok(());
     let mut printed = 0;
     let mut print_new = |inj: &Injector| {
         for (name, action) in &inj.log[printed..] {
@@ -1204,9 +1569,26 @@ pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
         }
         printed = inj.log.len();
     };
-    while !inj.finished() && !interrupted.load(Ordering::Acquire) {
+    let mut ended = Ended::Window;
+    let mut result = Ok(());
+    while !inj.finished() {
+        if interrupted.load(Ordering::Acquire) {
+            ended = Ended::Interrupted;
+            break;
+        }
+        if checked.elapsed() >= RIG_CHECK_PERIOD {
+            checked = Instant::now();
+            if let Some(why) = rig_gone(domain.name(), supervisor) {
+                ended = Ended::RigGone {
+                    at_s: start.elapsed().as_secs_f64(),
+                    why,
+                    started: inj.started(),
+                };
+                break;
+            }
+        }
         let t = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        if let Err(e) = inj.at(t, &pids) {
+        if let Err(e) = inj.at(t, pids) {
             result = Err(e);
             break;
         }
@@ -1214,18 +1596,10 @@ pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
         std::thread::sleep(tick);
     }
     inj.stop();
-    if interrupted.load(Ordering::Acquire) {
-        println!("rig inject: interrupted: the fault was ended early");
-    }
     print_new(&inj);
+    drop(inj);
     result?;
-    println!(
-        "rig inject: {} ({}) on domain {domain_name} ended after {:.3} s",
-        fault.name,
-        fault.kind.name(),
-        start.elapsed().as_secs_f64()
-    );
-    Ok(ExitCode::SUCCESS)
+    Ok(ended)
 }
 
 #[cfg(test)]
@@ -1553,6 +1927,268 @@ mod tests {
             libc::WIFSIGNALED(status) && libc::WTERMSIG(status) == libc::SIGKILL,
             "{status:#x}"
         );
+    }
+
+    /// `rig inject`'s options as clap parses them.
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: InjectArgs,
+    }
+
+    fn parse(args: &[&str]) -> Result<InjectArgs, String> {
+        use clap::Parser;
+        Cli::try_parse_from(std::iter::once("rig-inject").chain(args.iter().copied()))
+            .map(|c| c.args)
+            .map_err(|e| e.to_string())
+    }
+
+    fn problems(args: &[&str]) -> Vec<String> {
+        parse(args).unwrap().problems()
+    }
+
+    #[test]
+    fn negative_numbers_reach_the_check_which_names_the_option_and_its_range() {
+        let cases: [(&[&str], &str); 6] = [
+            (
+                &["--kind", "drop", "--probability", "1", "--for", "-1"],
+                "--for -1 is out of range: expected a positive, finite number of seconds",
+            ),
+            (
+                &["--kind", "drop", "--probability", "1", "--after", "-5"],
+                "--after -5 is out of range: expected seconds in [0, 86400]",
+            ),
+            (
+                &["--kind", "babble", "--node", "grip", "--rate", "-5"],
+                "--rate -5 is out of range: expected a rate per second in (0, 100000]",
+            ),
+            (
+                &["--kind", "delay", "--delay", "-1"],
+                "--delay -1 is out of range: expected seconds in (0, 60]",
+            ),
+            (
+                &["--kind", "drop", "--probability", "-0.5"],
+                "--probability -0.5 is out of range: expected a probability in [0, 1]",
+            ),
+            (
+                &["--kind", "drop", "--probability", "1", "--for=-1"],
+                "--for -1 is out of range: expected a positive, finite number of seconds",
+            ),
+        ];
+        for (args, want) in cases {
+            let p = problems(args);
+            assert_eq!(p, vec![want.to_string()], "{args:?}");
+        }
+        // The options that the parser checks name themselves too.
+        let e = parse(&["--kind", "corrupt", "--probability", "1", "--bits", "-1"]).unwrap_err();
+        assert!(
+            e.contains("--bits")
+                && e.contains("-1 is out of range: expected an integer in [1, 64]"),
+            "{e}"
+        );
+        let e = parse(&["--kind", "drop", "--probability", "1", "--id", "-1"]).unwrap_err();
+        assert!(
+            e.contains("--id") && e.contains("-1 is out of range"),
+            "{e}"
+        );
+        // Valid options: nothing to say.
+        assert!(problems(&["--kind", "drop", "--probability", "1", "--id", "0x183"]).is_empty());
+    }
+
+    #[test]
+    fn option_problems_are_sentences_that_name_the_options() {
+        let p = problems(&["--kind", "drop", "--node", "motor"]);
+        assert_eq!(
+            p,
+            vec![
+                "--node is not used by --kind drop (only by --kind silence, babble, bus-off)"
+                    .to_string(),
+                "--kind drop needs --probability (a probability in [0, 1])".to_string(),
+            ]
+        );
+        let p = problems(&["--kind", "pause"]);
+        assert_eq!(p.len(), 1, "{p:?}");
+        assert!(
+            p[0].starts_with("--kind pause needs --service (one of rig-emu, sensors"),
+            "{p:?}"
+        );
+        let p = problems(&["--kind", "stall", "--service", "sensors"]);
+        assert_eq!(
+            p,
+            vec!["--service \"sensors\" is not valid: expected plant (the 1 kHz loop)".to_string()]
+        );
+        let p = problems(&[
+            "--kind",
+            "topic-value",
+            "--topic",
+            "impedance",
+            "--field",
+            "x",
+            "--value",
+            "-inf",
+            "--frame-id",
+            "0x100",
+        ]);
+        assert!(
+            p.contains(
+                &"--frame-id is not used by --kind topic-value (only by --kind babble)".to_string()
+            ),
+            "{p:?}"
+        );
+        assert!(
+            p.iter().any(|l| l
+                .starts_with("--field \"x\" is not valid: expected a field of topic impedance")),
+            "{p:?}"
+        );
+        let p = problems(&["--kind", "kill", "--service", "plant", "--name", "Bad Name"]);
+        assert_eq!(
+            p,
+            vec![
+                "--name \"Bad Name\" is not valid: expected 1-64 characters of [a-z0-9_-]"
+                    .to_string()
+            ]
+        );
+        // No message mentions a scenario-file key.
+        let all = problems(&[
+            "--kind", "delay", "--node", "motor", "--bits", "3", "--for", "0",
+        ]);
+        assert_eq!(all.len(), 4, "{all:?}");
+        for line in &all {
+            assert!(!line.contains("faults["), "{line}");
+            assert!(!line.contains("_s ") && !line.contains("rate_hz"), "{line}");
+        }
+    }
+
+    #[test]
+    fn can_ids_follow_one_rule_on_id_and_frame_id() {
+        for id in ["0x183", "0x7FF", "0x9999", "0x1FFFFFFF"] {
+            assert!(
+                problems(&["--kind", "drop", "--probability", "1", "--id", id]).is_empty(),
+                "--id {id}"
+            );
+            assert!(
+                problems(&[
+                    "--kind",
+                    "babble",
+                    "--node",
+                    "grip",
+                    "--rate",
+                    "10",
+                    "--frame-id",
+                    id
+                ])
+                .is_empty(),
+                "--frame-id {id}"
+            );
+        }
+        let rule = "expected a standard id (at most 0x7FF) or an extended id (at most 0x1FFFFFFF)";
+        assert_eq!(
+            problems(&["--kind", "drop", "--probability", "1", "--id", "0x20000000"]),
+            vec![format!("--id 0x20000000 is out of range: {rule}")]
+        );
+        assert_eq!(
+            problems(&[
+                "--kind",
+                "babble",
+                "--node",
+                "grip",
+                "--rate",
+                "10",
+                "--frame-id",
+                "0x20000000"
+            ]),
+            vec![format!("--frame-id 0x20000000 is out of range: {rule}")]
+        );
+        // A babbled id above 0x7FF is an extended frame, up to 0x7FF a standard one.
+        let mut f = FaultInjection::new("b", FaultKind::Babble, 0.0, 1.0);
+        f.node = Some(FaultNode::Grip);
+        f.frame_id = Some(0x9999);
+        let frame = babble_frame(&f).unwrap();
+        assert!(frame.is_extended() && frame.raw_id() == 0x9999, "{frame:?}");
+        f.frame_id = Some(0x7FF);
+        let frame = babble_frame(&f).unwrap();
+        assert!(!frame.is_extended() && frame.raw_id() == 0x7FF, "{frame:?}");
+        f.frame_id = None;
+        assert_eq!(babble_frame(&f).unwrap().raw_id(), 0x704);
+        f.frame_id = Some(0x2000_0000);
+        assert!(babble_frame(&f).is_none());
+        // Bus faults match by raw id: an extended id goes to the bus's fault block as is.
+        let mut d = FaultInjection::new("d", FaultKind::Drop, 0.0, 1.0);
+        d.probability = Some(1.0);
+        d.ids = vec![0x9999];
+        let c = bus_config(&d, 0, 0);
+        assert_eq!(c.target_ids, vec![0x9999]);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn faults_that_could_never_take_effect_are_refused_naming_the_fault_and_why() {
+        let services = |extra: &[ServiceId]| -> Vec<ServiceId> {
+            let mut v = vec![
+                ServiceId::Emulator,
+                ServiceId::Sensors,
+                ServiceId::Plant,
+                ServiceId::MotorDriver,
+                ServiceId::Modulator,
+            ];
+            v.extend_from_slice(extra);
+            v
+        };
+        let run = RunInfo {
+            duration_s: Some(1.0),
+            services: services(&[]),
+        };
+        let mut late = FaultInjection::new("late", FaultKind::Drop, 5.0, 6.0);
+        late.probability = Some(1.0);
+        let e = refuse_ineffective(std::slice::from_ref(&late), &run)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("fault \"late\" (kind drop) would never take effect")
+                && e.contains("from_s = 5 s, at or after the end of the run (duration 1 s)"),
+            "{e}"
+        );
+        // At the end exactly: never; just before: it does.
+        late.from_s = 1.0;
+        assert!(refuse_ineffective(std::slice::from_ref(&late), &run).is_err());
+        late.from_s = 0.999;
+        refuse_ineffective(std::slice::from_ref(&late), &run).unwrap();
+        // Without a duration (real time until stopped, rig inject), any start.
+        late.from_s = 5.0;
+        let open = RunInfo {
+            duration_s: None,
+            services: services(&[]),
+        };
+        refuse_ineffective(std::slice::from_ref(&late), &open).unwrap();
+
+        for kind in [FaultKind::Kill, FaultKind::Pause, FaultKind::Hang] {
+            let mut f = FaultInjection::new("rec", kind, 0.5, 0.6);
+            f.service = Some("recorder".into());
+            let e = refuse_ineffective(std::slice::from_ref(&f), &run)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("fault \"rec\" (kind {})", kind.name()))
+                    && e.contains("service recorder does not run")
+                    && e.contains("rig up --record DIR"),
+                "{e}"
+            );
+            let recorded = RunInfo {
+                duration_s: Some(1.0),
+                services: services(&[ServiceId::Recorder]),
+            };
+            refuse_ineffective(std::slice::from_ref(&f), &recorded).unwrap();
+        }
+        let mut emu = FaultInjection::new("emu", FaultKind::Pause, 0.5, 0.6);
+        emu.service = Some("rig-emu".into());
+        let hardware = RunInfo {
+            duration_s: None,
+            services: vec![ServiceId::Sensors, ServiceId::Plant],
+        };
+        let e = refuse_ineffective(&[emu], &hardware)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rig-emu does not run with --hardware"), "{e}");
     }
 
     #[test]

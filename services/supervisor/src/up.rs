@@ -748,6 +748,10 @@ fn run_on_domain(
                 &resolved.scenario.faults,
                 resolved.scenario.seed,
                 lockstep,
+                &crate::inject::RunInfo {
+                    duration_s: duration.map(|d| d.as_secs_f64()),
+                    services: participants.iter().map(|&(s, _)| s).collect(),
+                },
             )?)
         },
         faults: Some(domain.writer(rig_contract::FAULT)?),
