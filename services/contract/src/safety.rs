@@ -108,11 +108,22 @@ fault_codes! {
     ServiceDead = 17, "service-dead", Safety;
     /// supervisor: a service's heartbeat is silent (detail: its `ServiceId`).
     ServiceHung = 18, "service-hung", Safety;
-    /// `motor-driver`: its safe-state latch is set (detail: the cause's code).
+    /// `motor-driver`: its safe-state latch is set (detail: the cause's code; value: the
+    /// cause's source, a `ServiceId` code). Also the answer to every `rig estop`
+    /// ([`SafetyCommandCode::EStop`]): when the latch was set already, the driver restates
+    /// it (the same message, stamped with the latch's time). An answer's `limit` is the
+    /// [`SafetyCommand::token`] of the command it answers; 0 when the latch was set by a
+    /// fault, not by a command.
     Latched = 19, "latched", Info;
-    /// `motor-driver`: `rig reset` cleared the latch.
+    /// `motor-driver`: the answer to a `rig reset` ([`SafetyCommandCode::Reset`]) that
+    /// cleared the latch (detail: the code of the cause it cleared; 0 when nothing was
+    /// latched). `limit`: the [`SafetyCommand::token`] of the command it answers.
     Reset = 20, "reset", Info;
-    /// `motor-driver`: `rig reset` refused (detail: the code of a cause still active).
+    /// `motor-driver`: the answer to a `rig reset` that was refused (detail: the code of a
+    /// cause still active; value: its source, a `ServiceId` code — except for `e-stop`,
+    /// which only the motor driver raises: there the value is the CAN node id
+    /// (`rig_protocol::spec::Node`) of the e-stop frame heard within the last
+    /// `ESTOP_QUIET_US`). `limit`: the [`SafetyCommand::token`] of the command it answers.
     ResetRefused = 21, "reset-refused", Info;
     /// `sensors`: frames of one CAN id the 1 kHz loop depends on (SteeringState, MotorState,
     /// MotorCommand, the e-stops) above `host.safety.babble_rate_factor` × its nominal rate
@@ -221,18 +232,72 @@ impl SafetyCommandCode {
 }
 
 /// `rig reset` / `rig estop` → `motor-driver`.
+///
+/// Every command is answered on the fault topic by the motor driver (`reset` or
+/// `reset-refused` for a reset, `latched` for an e-stop), and the answer carries the
+/// command's [`token`](Self::token) in its `limit` field (a `Fault` field those three codes
+/// do not otherwise use, so the `Fault` layout, the recorder's schema and the recordings
+/// stay as they are). A requester takes as its answer only the message with its own token:
+/// never an older answer from the topic's history, nor another requester's.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("rig_contract::SafetyCommand")]
 pub struct SafetyCommand {
-    /// Sequence number and time.
+    /// Sequence number (the writer's) and the requester's time of the request
+    /// (CLOCK_MONOTONIC, ns): with `requester_pid`, it identifies the request (the
+    /// [`token`](Self::token)). Never used as a time by the receiver.
     pub stamp: Stamp,
     /// [`SafetyCommandCode`].
     pub command: u8,
     /// Padding, zero.
     pub reserved: [u8; 7],
-    /// Process id of the requester (for the log).
+    /// Process id of the requester (for the log, and part of the token).
     pub requester_pid: u64,
+}
+
+impl SafetyCommand {
+    /// Tokens are below this (2^52), so an `f64` (the answer's `limit`) holds them exactly.
+    pub const TOKEN_LIMIT: u64 = 1 << 52;
+
+    /// The request token the motor driver's answer carries (as its `limit`): a hash of
+    /// the requester's pid, the request's time (`stamp.t_ns`) and the command, in
+    /// `1..TOKEN_LIMIT` (never 0, which marks a message that answers no command). Not
+    /// `stamp.seq`: the IPC writer overwrites it. Two requests of one process never share a
+    /// time, and two processes never share a pid at the same time, so distinct requests
+    /// collide only by chance (2^-52 per pair).
+    pub fn token(&self) -> u64 {
+        let mut x = self
+            .requester_pid
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .rotate_left(29)
+            ^ self.stamp.t_ns
+            ^ (u64::from(self.command) << 56);
+        // splitmix64's finaliser.
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^= x >> 31;
+        (x % (Self::TOKEN_LIMIT - 1)) + 1
+    }
+
+    /// The token as the answer's `limit` carries it.
+    pub fn token_f64(&self) -> f64 {
+        self.token() as f64
+    }
+
+    /// Whether `f` is the motor driver's answer to this command: from the motor driver, an
+    /// answer code of this command (`latched` for an e-stop; `reset` or `reset-refused` for
+    /// a reset), and this command's token.
+    pub fn is_answered_by(&self, f: &Fault) -> bool {
+        let code = f.fault_code();
+        let code_fits = match SafetyCommandCode::from_code(self.command) {
+            Some(SafetyCommandCode::EStop) => code == Some(FaultCode::Latched),
+            Some(SafetyCommandCode::Reset) => {
+                matches!(code, Some(FaultCode::Reset | FaultCode::ResetRefused))
+            }
+            None => false,
+        };
+        code_fits && f.source == ServiceId::MotorDriver as u8 && f.limit == self.token_f64()
+    }
 }
 
 /// Turns per-cycle conditions into edge-triggered [`Fault`]s and remembers which are active.
@@ -472,6 +537,64 @@ mod tests {
             .unwrap();
         assert!(!f.active);
         assert_eq!(t.active_safety(), None);
+    }
+
+    #[test]
+    fn a_safety_command_is_answered_only_by_the_motor_drivers_answer_with_its_token() {
+        let cmd = |pid, t_ns, code: SafetyCommandCode| SafetyCommand {
+            stamp: Stamp { seq: 0, t_ns },
+            command: code as u8,
+            reserved: [0; 7],
+            requester_pid: pid,
+        };
+        let reset = cmd(4242, 10_000_123_456_789, SafetyCommandCode::Reset);
+        let token = reset.token();
+        assert!((1..SafetyCommand::TOKEN_LIMIT).contains(&token));
+        // The f64 carries it exactly.
+        assert_eq!(reset.token_f64() as u64, token);
+        // The writer's sequence number is not part of it.
+        let mut renumbered = reset;
+        renumbered.stamp.seq = 7;
+        assert_eq!(renumbered.token(), token);
+        // Another pid, another time (1 ns), another command: another token.
+        let others = [
+            cmd(4243, 10_000_123_456_789, SafetyCommandCode::Reset),
+            cmd(4242, 10_000_123_456_790, SafetyCommandCode::Reset),
+            cmd(4242, 10_000_123_456_789, SafetyCommandCode::EStop),
+            SafetyCommand::default(),
+        ];
+        for o in others {
+            assert_ne!(o.token(), token, "{o:?}");
+            assert_ne!(o.token(), 0, "{o:?}");
+        }
+        let md = FaultTracker::new(ServiceId::MotorDriver);
+        let answer = |code, limit| md.fault(code, true, 1, 0, 0.0, limit);
+        assert!(reset.is_answered_by(&answer(FaultCode::Reset, reset.token_f64())));
+        assert!(reset.is_answered_by(&answer(FaultCode::ResetRefused, reset.token_f64())));
+        // An older answer (another token), or none (limit 0).
+        assert!(!reset.is_answered_by(&answer(FaultCode::Reset, others[1].token_f64())));
+        assert!(!reset.is_answered_by(&answer(FaultCode::Reset, 0.0)));
+        // Not an answer to a reset, though with the token.
+        assert!(!reset.is_answered_by(&answer(FaultCode::Latched, reset.token_f64())));
+        // Not from the motor driver.
+        let plant = FaultTracker::new(ServiceId::Plant);
+        assert!(!reset.is_answered_by(&plant.fault(
+            FaultCode::Reset,
+            true,
+            1,
+            0,
+            0.0,
+            reset.token_f64()
+        )));
+        let estop = others[2];
+        assert!(estop.is_answered_by(&answer(FaultCode::Latched, estop.token_f64())));
+        assert!(!estop.is_answered_by(&answer(FaultCode::Reset, estop.token_f64())));
+        // An unknown command has no answer.
+        let unknown = SafetyCommand {
+            command: 9,
+            ..reset
+        };
+        assert!(!unknown.is_answered_by(&answer(FaultCode::Reset, unknown.token_f64())));
     }
 
     #[test]

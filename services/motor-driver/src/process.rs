@@ -2,10 +2,14 @@
 //! bus and the [`MOTOR_STATUS`] topic.
 //!
 //! * Real time: a 1 kHz absolute-deadline [`Ticker`] (`host.motor_driver.command_period_s`,
-//!   skip-and-count after stalls); each cycle takes every request and every bus frame that
-//!   arrived, sends exactly one MotorCommand frame and publishes the status.
+//!   skip-and-count after stalls); each cycle takes every fault, bus frame, operator command
+//!   and request that arrived (in this order), sends exactly one MotorCommand frame and
+//!   publishes the status.
 //! * Lock-step, phase 3: this step's request and this step's frames, then one frame (stamped
 //!   with the step's time) and the status.
+//! * Operator commands (`rig reset`, `rig estop`, topic `rig/safety/command`): read each
+//!   cycle before the requests and frames, acted on and answered on the fault topic with
+//!   the command's token ([`MotorDriver::answer_safety_command`]) in the same cycle.
 //! * SIGINT/SIGTERM: the safe state first: [`SAFE_STATE_FRAMES`] Disabled frames with duty 0
 //!   (the motor node's bridge goes off), then exit.
 
@@ -39,7 +43,8 @@ struct Io {
 }
 
 impl Io {
-    /// One command cycle at `now_ns`: requests, frames, one frame out, the status.
+    /// One command cycle at `now_ns`: faults, frames, operator commands, requests, one
+    /// frame out, the status and the faults (with the commands' answers).
     fn cycle(
         &mut self,
         shell: &Shell,
@@ -49,8 +54,13 @@ impl Io {
         self.faults_in
             .drain(|f| driver.on_fault(&f))
             .map_err(|e| shell.ipc_error(e))?;
+        // The frames before the commands: a reset read in the same cycle as an e-stop frame
+        // (after a stall, the backlog of one) sees it as just heard and is refused.
+        drain_bus(shell, &mut self.bus, |f| driver.on_frame(f))?;
+        // Each command is answered (its token in the answer) on the fault topic at the end
+        // of this cycle.
         self.commands
-            .drain(|c| driver.on_safety_command(&c, now_ns))
+            .drain(|c| driver.answer_safety_command(&c, now_ns))
             .map_err(|e| shell.ipc_error(e))?;
         let mut rejected = 0;
         self.requests
@@ -61,7 +71,6 @@ impl Io {
             })
             .map_err(|e| shell.ipc_error(e))?;
         shell.stats().rejected(rejected);
-        drain_bus(shell, &mut self.bus, |f| driver.on_frame(f))?;
         self.send(shell, driver, now_ns)
     }
 

@@ -7,8 +7,16 @@
 //!   until a `rig reset` ([`SafetyCommandCode::Reset`]) finds every cause gone: no safety
 //!   fault active in any service (the faults are edge-triggered, so the driver keeps the set
 //!   of active ones per source), and no e-stop frame on the bus for
-//!   `rig_protocol::spec::ESTOP_QUIET_US`. A reset sends one `ClearFaults` frame (which
-//!   clears the motor node's own latches); the duty then slews up again from 0.
+//!   `rig_protocol::spec::ESTOP_QUIET_US`, measured on the driver's own clock: from the
+//!   cycle in which it read the last e-stop frame, never from the frame's timestamp (the
+//!   sender's clock: `rig estop` stamps CLOCK_MONOTONIC, a lock-step rig runs on simulated
+//!   time). A reset sends one `ClearFaults` frame (which clears the motor node's own
+//!   latches); the duty then slews up again from 0.
+//! * *Answers*: every operator command read by the service is answered on the fault topic
+//!   ([`MotorDriver::answer_safety_command`]): a reset with `reset` or `reset-refused`, an
+//!   e-stop with `latched` (restated when the latch was set already), each carrying the
+//!   command's [`SafetyCommand::token`] in its `limit`, so `rig reset` / `rig estop` take
+//!   the answer to their own command and nothing else.
 //! * *Own detection*, each cycle: MotorState missing for `host.safety.motor_state_timeout_s`,
 //!   MotorState E2E errors above `host.safety.e2e_max_errors_per_window` in
 //!   `e2e_window_s`, |current| above `current_limit_a`, bus voltage outside
@@ -16,9 +24,12 @@
 //!   `EStopLatched` bit, and the node's latched faults (watchdog, overtemperature, bridge;
 //!   not its current chopper, which is the node's protection acting).
 
+use crate::MotorDriver;
 use rig_config::RigConfig;
 use rig_contract::safety::{FaultTracker, RateWindow, cycles_of};
-use rig_contract::{Fault, FaultCode, ServiceId, Severity, StreamCounters};
+use rig_contract::{
+    Fault, FaultCode, SafetyCommand, SafetyCommandCode, ServiceId, Severity, StreamCounters,
+};
 use rig_protocol::{MotorState, spec};
 
 /// Sources whose active faults are tracked (every `ServiceId` code is below this).
@@ -37,8 +48,14 @@ pub struct SafetyLatch {
     current_limit_a: f64,
     bus_voltage_min_v: f64,
     bus_voltage_max_v: f64,
+    /// The time (our clock) of the last cycle in which an e-stop frame was read.
     last_estop_ns: Option<u64>,
+    /// An e-stop frame was read since the last [`check`](Self::check): the cycle's check
+    /// books it at its own time.
+    estop_heard: bool,
     estop_node: u8,
+    /// The token of the command being answered (0: none), the `limit` of the answers.
+    answering: u64,
     first_step_ns: Option<u64>,
     /// MotorState frames up to this time predate the reset's ClearFaults: their node
     /// latches are not new.
@@ -70,7 +87,9 @@ impl SafetyLatch {
             bus_voltage_min_v: s.bus_voltage_min_v,
             bus_voltage_max_v: s.bus_voltage_max_v,
             last_estop_ns: None,
+            estop_heard: false,
             estop_node: 0,
+            answering: 0,
             first_step_ns: None,
             node_latch_ignored_until_ns: 0,
             cycle_ns: secs_ns(cfg.nodes.fast_cycle_s),
@@ -83,17 +102,27 @@ impl SafetyLatch {
         self.latched
     }
 
+    /// The `latched` message of the latch set by `cause` (limit: the token of the command
+    /// being answered, 0 for none).
+    fn latched_message(&self, cause: &Fault) -> Fault {
+        self.tracker.fault(
+            FaultCode::Latched,
+            true,
+            cause.stamp.t_ns,
+            u64::from(cause.code),
+            f64::from(cause.source),
+            self.answer_limit(),
+        )
+    }
+
+    fn answer_limit(&self) -> f64 {
+        self.answering as f64
+    }
+
     fn latch(&mut self, cause: Fault) {
         if self.latched.is_none() {
             self.latched = Some(cause);
-            let f = self.tracker.fault(
-                FaultCode::Latched,
-                true,
-                cause.stamp.t_ns,
-                u64::from(cause.code),
-                f64::from(cause.source),
-                0.0,
-            );
+            let f = self.latched_message(&cause);
             tracing::error!(
                 cause = %cause.describe(),
                 "motor-driver: SAFE STATE latched: motor output zero until `rig reset`"
@@ -134,13 +163,20 @@ impl SafetyLatch {
         self.record(f);
     }
 
-    /// An e-stop frame (any id 0x001..0x004) on the bus at `t_ns`.
-    pub fn on_estop_frame(&mut self, id: u16, t_ns: u64) {
-        self.last_estop_ns = Some(self.last_estop_ns.map_or(t_ns, |t| t.max(t_ns)));
+    /// An e-stop frame (any id 0x001..0x004) read from the bus. `_frame_t_ns`, the frame's
+    /// timestamp, is on the sender's clock (CLOCK_MONOTONIC for `rig estop`, simulated time
+    /// for a lock-step node, a kernel's for SocketCAN) and is not used: the e-stop's quiet
+    /// time is measured from the cycle that reads it, at the time of that cycle's
+    /// [`check`](Self::check) (a [`reset`](Self::reset) before it in the same cycle counts
+    /// the frame as just heard).
+    pub fn on_estop_frame(&mut self, id: u16, _frame_t_ns: u64) {
+        self.estop_heard = true;
         self.estop_node = (id & 0x7f) as u8;
     }
 
-    /// `rig estop` at `t_ns`.
+    /// `rig estop` at `t_ns`: the `e-stop` fault (from the host node) and the latch. The
+    /// `latched` message is always sent, as the command's answer: restated (the same
+    /// message as when the latch was set, with the cause's time) if it was set already.
     pub fn estop_command(&mut self, t_ns: u64) {
         let f = self.tracker.fault(
             FaultCode::EStop,
@@ -151,7 +187,36 @@ impl SafetyLatch {
             0.0,
         );
         self.out.push(f);
-        self.latch(f);
+        match self.latched {
+            Some(cause) => {
+                let again = self.latched_message(&cause);
+                tracing::warn!(
+                    cause = %cause.describe(),
+                    "motor-driver: rig estop: the safe state is latched already"
+                );
+                self.out.push(again);
+            }
+            None => self.latch(f),
+        }
+    }
+
+    /// Whether an e-stop frame was read less than `ESTOP_QUIET_US` before `t_ns` (our
+    /// clock), or since the last check.
+    fn estop_recent(&self, t_ns: u64) -> bool {
+        self.estop_heard
+            || self
+                .last_estop_ns
+                .is_some_and(|t| t_ns.saturating_sub(t) < u64::from(spec::ESTOP_QUIET_US) * 1_000)
+    }
+
+    /// The answer to a `rig reset` that found nothing latched (`reset`, detail 0: no cause
+    /// cleared, no ClearFaults sent).
+    pub fn nothing_to_reset(&mut self, t_ns: u64) {
+        let f = self
+            .tracker
+            .fault(FaultCode::Reset, true, t_ns, 0, 0.0, self.answer_limit());
+        tracing::info!("motor-driver: rig reset: nothing is latched");
+        self.out.push(f);
     }
 
     /// `rig reset` at `t_ns`: clears the latch when every cause is gone. Returns whether
@@ -168,21 +233,25 @@ impl SafetyLatch {
         let still = active.iter().enumerate().find_map(|(src, bits)| {
             (*bits != 0).then(|| (src as u64, bits.trailing_zeros() as u64))
         });
-        let estop_recent = self
-            .last_estop_ns
-            .is_some_and(|t| t_ns.saturating_sub(t) < u64::from(spec::ESTOP_QUIET_US) * 1_000);
-        let refused = match (still, estop_recent) {
+        let refused = match (still, self.estop_recent(t_ns)) {
+            // value: the source service's code.
             (Some((src, code)), _) => Some((code, src as f64)),
+            // value: the e-stop frame's CAN node id (see FaultCode::ResetRefused).
             (None, true) => Some((FaultCode::EStop as u64, f64::from(self.estop_node))),
             (None, false) => None,
         };
-        if let Some((code, src)) = refused {
-            let f = self
-                .tracker
-                .fault(FaultCode::ResetRefused, true, t_ns, code, src, 0.0);
+        if let Some((code, value)) = refused {
+            let f = self.tracker.fault(
+                FaultCode::ResetRefused,
+                true,
+                t_ns,
+                code,
+                value,
+                self.answer_limit(),
+            );
             tracing::warn!(
-                "motor-driver: rig reset refused: {} (from service code {src}) is still active",
-                FaultCode::from_code(code as u8).map_or("?", FaultCode::name)
+                "motor-driver: rig reset refused: {} is still active",
+                refused_cause(&f)
             );
             self.out.push(f);
             return false;
@@ -199,7 +268,7 @@ impl SafetyLatch {
             t_ns,
             cause.map_or(0, |c| u64::from(c.code)),
             0.0,
-            0.0,
+            self.answer_limit(),
         );
         tracing::info!(
             "motor-driver: rig reset: latch cleared, ClearFaults sent to the motor node"
@@ -217,6 +286,9 @@ impl SafetyLatch {
         counters: &StreamCounters,
     ) {
         let first = *self.first_step_ns.get_or_insert(now_ns);
+        if std::mem::take(&mut self.estop_heard) {
+            self.last_estop_ns = Some(self.last_estop_ns.map_or(now_ns, |t| t.max(now_ns)));
+        }
         // Missing: measured from the newest frame, or from the first step before any.
         let since = latest.map_or(first, |(_, rx)| rx.max(first));
         let age = now_ns.saturating_sub(since);
@@ -244,9 +316,7 @@ impl SafetyLatch {
             self.e2e_max as f64,
         );
         self.emit(f);
-        let estop_active = self
-            .last_estop_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) < u64::from(spec::ESTOP_QUIET_US) * 1_000);
+        let estop_active = self.estop_recent(now_ns);
         let fresh = latest.filter(|_| age <= self.motor_state_timeout_ns);
         let node_latches = latest.filter(|(_, rx)| *rx > self.node_latch_ignored_until_ns);
         let node_estop =
@@ -310,5 +380,61 @@ impl SafetyLatch {
         for f in self.out.drain(..) {
             sink(f);
         }
+    }
+}
+
+/// What a `reset-refused` answer names as the cause still active: the fault's code and its
+/// source service, or for `e-stop` the node whose e-stop frames the driver heard within
+/// `ESTOP_QUIET_US` by its protocol name (`rig_protocol::spec::Node`) and the frame's
+/// name, e.g. `e-stop (EStop_Steering frames from node STEERING)`.
+fn refused_cause(f: &Fault) -> String {
+    let code = FaultCode::from_code(f.detail as u8);
+    let name = code.map_or("?", FaultCode::name);
+    // `value` is a small integer (a ServiceId code or a node id) carried as an f64.
+    let v = if f.value.is_finite() && (0.0..=255.0).contains(&f.value) {
+        Some(f.value as u8)
+    } else {
+        None
+    };
+    if code == Some(FaultCode::EStop) {
+        match v.and_then(spec::Node::from_node_id) {
+            Some(node) => format!(
+                "{name} ({} frames from node {})",
+                spec::estop_spec(node).name,
+                node.dbc_name()
+            ),
+            None => format!("{name} (e-stop frames from node id {})", f.value),
+        }
+    } else {
+        let source = v
+            .and_then(ServiceId::from_code)
+            .map_or("?", ServiceId::name);
+        format!("{name} (from {source})")
+    }
+}
+
+impl MotorDriver {
+    /// An operator's command (`rig reset`, `rig estop`) read at `now_ns`, acted on as
+    /// [`MotorDriver::on_safety_command`] does and **answered**: exactly one answer per
+    /// known command, carrying `c`'s [`SafetyCommand::token`] as its `limit` —
+    /// `reset` (detail: the cause cleared; 0 when nothing was latched) or `reset-refused`
+    /// (the cause still active) for a reset, `latched` for an e-stop (restated when the
+    /// latch was set already). The service's process shell calls this for every command it
+    /// reads; `rig reset` and `rig estop` wait for the answer with their token.
+    pub fn answer_safety_command(&mut self, c: &SafetyCommand, now_ns: u64) {
+        let code = SafetyCommandCode::from_code(c.command);
+        tracing::info!(
+            command = c.command,
+            requester_pid = c.requester_pid,
+            token = c.token(),
+            "motor-driver: safety command"
+        );
+        self.safety.answering = c.token();
+        let was_latched = self.safety.latched().is_some();
+        self.on_safety_command(c, now_ns);
+        if code == Some(SafetyCommandCode::Reset) && !was_latched {
+            self.safety.nothing_to_reset(now_ns);
+        }
+        self.safety.answering = 0;
     }
 }

@@ -3,13 +3,16 @@
 //! safety faults, their ends, resets, e-stop commands and e-stop frames the motor driver
 //! gets, the duty on the bus never exceeds `host.motor_driver.duty_limit`, grows by at most
 //! `duty_rate_limit_per_s × command_period_s` per frame, and is 0 (mode Disabled) in every
-//! frame while the safe-state latch is set.
+//! frame while the safe-state latch is set; and every reset and e-stop command gets exactly
+//! one answer with its token, which says what happened to the latch.
 
 use proptest::prelude::*;
 use rig_can::CanFrame;
 use rig_config::RigConfig;
 use rig_contract::safety::FaultTracker;
-use rig_contract::{FaultCode, MotorCommandRequest, SafetyCommand, SafetyCommandCode, ServiceId};
+use rig_contract::{
+    FaultCode, MotorCommandRequest, SafetyCommand, SafetyCommandCode, ServiceId, Stamp,
+};
 use rig_motor_driver::MotorDriver;
 use rig_protocol::{MotorCommand, MotorMode};
 
@@ -69,6 +72,7 @@ proptest! {
         let mut plant = FaultTracker::new(ServiceId::Plant);
         let mut t = 0u64;
         let mut prev = 0.0f64;
+        let mut requests = 0u64;
         for op in ops {
             match op {
                 Op::Request(m, duty) => {
@@ -87,8 +91,30 @@ proptest! {
                     } else {
                         SafetyCommandCode::EStop
                     };
-                    let c = SafetyCommand { command: code as u8, ..Default::default() };
-                    d.on_safety_command(&c, t);
+                    // A distinct request each time (its time), as `rig reset` / `rig estop`.
+                    requests += 1;
+                    let c = SafetyCommand {
+                        stamp: Stamp { seq: 0, t_ns: requests },
+                        command: code as u8,
+                        reserved: [0; 7],
+                        requester_pid: 77,
+                    };
+                    d.answer_safety_command(&c, t);
+                    let mut answers = Vec::new();
+                    d.drain_faults(|f| {
+                        if c.is_answered_by(&f) {
+                            answers.push(f);
+                        }
+                    });
+                    // Exactly one answer, and it says what happened to the latch.
+                    prop_assert_eq!(answers.len(), 1, "{:?}", answers);
+                    let latched = d.latched().is_some();
+                    match answers[0].fault_code() {
+                        Some(FaultCode::Latched) => prop_assert!(latched),
+                        Some(FaultCode::Reset) => prop_assert!(!latched),
+                        Some(FaultCode::ResetRefused) => prop_assert!(latched),
+                        other => prop_assert!(false, "answer {:?}", other),
+                    }
                 }
                 Op::EStopFrame => {
                     d.on_frame(&CanFrame::standard(0x002, &[1, 2, 3, 4]).unwrap().with_timestamp(t));

@@ -4,10 +4,15 @@
 //!   (`rig/safety/fault`): the faults active now, the safe-state latch, the last events.
 //! * `rig estop`: `EStop_Host` frames on the rig's bus (every e-stop id latches the motor
 //!   node, whatever its content) and a [`SafetyCommandCode::EStop`] to the motor driver,
-//!   whose latch then holds the output at zero; waits for the driver's `latched` fault.
+//!   whose latch then holds the output at zero; waits for the driver's `latched` answer.
 //! * `rig reset`: a [`SafetyCommandCode::Reset`] to the motor driver, which clears its latch
 //!   only when every cause is gone (no active safety fault, no e-stop frame for 100 ms);
 //!   prints its answer (`reset` or `reset-refused` and the cause still active).
+//!
+//! Both take as the answer only the motor driver's message carrying their command's token
+//! ([`SafetyCommand::token`], in the answer's `limit`; printed as `[request N]`), keep the
+//! command's writer until it arrives, and report "no answer" (exit 1) when it does not
+//! come within `--timeout`.
 
 use std::collections::BTreeMap;
 use std::process::ExitCode;
@@ -20,6 +25,7 @@ use rig_contract::ipc::Domain;
 use rig_contract::{
     FAULT, Fault, FaultCode, SAFETY_COMMAND, SafetyCommand, SafetyCommandCode, ServiceId, Stamp,
 };
+use rig_protocol::spec::Node;
 use rig_protocol::{CounterGen, EStopReason};
 
 use crate::{DomainArg, SupervisorError};
@@ -277,31 +283,46 @@ fn command(code: SafetyCommandCode) -> SafetyCommand {
     }
 }
 
-/// Publishes `code` to the motor driver and waits for a fault message from it that
-/// `answer` accepts.
+/// How often [`ask`] looks for the answer (and connects a motor driver that joined late).
+const ASK_POLL: Duration = Duration::from_millis(20);
+
+/// Publishes `cmd` to the motor driver and waits up to `timeout` (counted after
+/// `before_wait`) for **its** answer: the motor driver's fault message with `cmd`'s token
+/// ([`SafetyCommand::is_answered_by`]). Anything else on the fault topic — the history a
+/// late reader is handed (which arrives in a later cycle of each writer, not at once), older
+/// answers, other requesters' answers — is ignored. The command's writer lives until the
+/// answer arrived or the time is up: a writer that is gone before the motor driver read
+/// its sample takes the sample with it. `None`: no answer in time.
 fn ask(
     domain: &Domain,
-    code: SafetyCommandCode,
+    cmd: SafetyCommand,
     timeout: Duration,
     before_wait: impl FnOnce() -> Result<(), SupervisorError>,
-    answer: impl Fn(&Fault) -> bool,
 ) -> Result<Option<Fault>, SupervisorError> {
+    // The reader first, so that the answer cannot come before it exists.
     let mut faults = domain.reader(FAULT)?;
-    // Skip the history a late joiner gets.
-    faults.drain(|_| {})?;
     let mut writer = domain.writer(SAFETY_COMMAND)?;
-    writer.publish(command(code))?;
+    writer.publish(cmd)?;
     before_wait()?;
-    let start = Instant::now();
     let mut found = None;
-    while found.is_none() && start.elapsed() < timeout {
-        faults.wait(Duration::from_millis(20))?;
+    let start = Instant::now();
+    loop {
         faults.drain(|f| {
-            if found.is_none() && f.source == ServiceId::MotorDriver as u8 && answer(&f) {
+            if found.is_none() && cmd.is_answered_by(&f) {
                 found = Some(f);
             }
         })?;
+        if found.is_some() || start.elapsed() >= timeout {
+            break;
+        }
+        // A motor driver that subscribed after the publish gets the command from the
+        // writer's history, if the topic keeps one (`SAFETY_COMMAND.history`).
+        if let Err(e) = writer.update_connections() {
+            tracing::debug!("rig: {e}");
+        }
+        faults.wait(ASK_POLL.min(timeout.saturating_sub(start.elapsed())))?;
     }
+    drop(writer);
     Ok(found)
 }
 
@@ -312,6 +333,62 @@ fn alive_or_fail(domain_name: &str) -> Result<bool, SupervisorError> {
         println!("rig: no rig is running on domain {domain_name}");
     }
     Ok(alive)
+}
+
+/// A small integer (a `ServiceId` code, a node id) carried in a fault's `value`.
+fn small(value: f64) -> Option<u8> {
+    (value.is_finite() && (0.0..=255.0).contains(&value)).then_some(value as u8)
+}
+
+/// What a `reset-refused` answer names as the cause still active: the code and its source
+/// service; for `e-stop` (value: the CAN node id of the e-stop frames the motor driver
+/// heard within `ESTOP_QUIET_US`) the node by its protocol name and the frame's name.
+fn refused_cause(f: &Fault) -> String {
+    let code = FaultCode::from_code(f.detail as u8);
+    let name = code.map_or("?", FaultCode::name);
+    if code == Some(FaultCode::EStop) {
+        match small(f.value).and_then(Node::from_node_id) {
+            Some(node) => format!(
+                "{name} ({} frames from node {} within the last {} ms)",
+                rig_protocol::spec::estop_spec(node).name,
+                node.dbc_name(),
+                rig_protocol::spec::ESTOP_QUIET_US / 1000
+            ),
+            None => format!("{name} (e-stop frames from node id {})", f.value),
+        }
+    } else {
+        let source = small(f.value)
+            .and_then(ServiceId::from_code)
+            .map_or("?", ServiceId::name);
+        format!("{name} (from {source})")
+    }
+}
+
+/// The text of `rig estop`'s answer (`answer`: the motor driver's `latched` with the
+/// token of the request, which the text ends with, as `[request N]`: the `limit` of the
+/// answer in `rig status`).
+fn estop_text(
+    sent: u32,
+    request: u64,
+    answer: Option<&Fault>,
+    timeout: Duration,
+    domain: &str,
+) -> String {
+    let text = match answer {
+        Some(f) => format!(
+            "rig estop: {sent} EStop_Host frames sent; the motor driver confirms the safe state is latched (since t={:.3}s, by {} from {}); clear it with `rig reset --domain {domain}`",
+            f.stamp.t_ns as f64 * 1e-9,
+            FaultCode::from_code(f.detail as u8).map_or("?", FaultCode::name),
+            small(f.value)
+                .and_then(ServiceId::from_code)
+                .map_or("?", ServiceId::name),
+        ),
+        None => format!(
+            "rig estop: {sent} EStop_Host frames sent (the motor node latches on them), but no answer from the motor driver within {:.1} s: its latch is not confirmed (is the motor driver stopped or hung?); see `rig status --domain {domain}`",
+            timeout.as_secs_f64()
+        ),
+    };
+    format!("{text} [request {request}]")
 }
 
 /// `rig estop`.
@@ -339,45 +416,67 @@ pub fn estop(a: &SafetyArgs) -> Result<ExitCode, SupervisorError> {
     let mut counter = CounterGen::new();
     let mut sent = 0u32;
     let repeat = Duration::from_secs_f64(cfg.host.supervisor.estop_repeat_s);
-    let latched = ask(
-        &domain,
-        SafetyCommandCode::EStop,
-        timeout,
-        || {
-            // The protocol: at least 3 frames, one per estop_repeat_s.
-            for _ in 0..3 {
-                if let Some(f) =
-                    crate::up::estop_frame(counter.tick(), EStopReason::OperatorButton, 0)
-                {
-                    bus.send(&f).map_err(|e| SupervisorError::Bus {
-                        bus: rig_service::describe_bus(&domain_name, &cfg.bus),
-                        message: e.to_string(),
-                    })?;
-                    sent += 1;
-                }
-                std::thread::sleep(repeat);
+    let cmd = command(SafetyCommandCode::EStop);
+    let latched = ask(&domain, cmd, timeout, || {
+        // The protocol: at least 3 frames, one per estop_repeat_s.
+        for _ in 0..3 {
+            if let Some(f) = crate::up::estop_frame(counter.tick(), EStopReason::OperatorButton, 0)
+            {
+                bus.send(&f).map_err(|e| SupervisorError::Bus {
+                    bus: rig_service::describe_bus(&domain_name, &cfg.bus),
+                    message: e.to_string(),
+                })?;
+                sent += 1;
             }
-            Ok(())
-        },
-        |f| f.fault_code() == Some(FaultCode::Latched),
-    )?;
+            std::thread::sleep(repeat);
+        }
+        Ok(())
+    })?;
     tracing::warn!("rig estop: {sent} EStop_Host frames sent on domain {domain_name}");
-    match latched {
-        Some(f) => {
-            println!(
-                "rig estop: {sent} EStop_Host frames sent; the motor driver latched the safe state ({}); clear it with `rig reset --domain {domain_name}`",
-                f.describe()
-            );
-            Ok(ExitCode::SUCCESS)
-        }
-        None => {
-            println!(
-                "rig estop: {sent} EStop_Host frames sent (the motor node latches on them), but no `latched` answer from the motor driver within {:.1} s (it may have been latched already)",
+    println!(
+        "{}",
+        estop_text(sent, cmd.token(), latched.as_ref(), timeout, &domain_name)
+    );
+    Ok(if latched.is_some() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// The text of `rig reset`'s answer (ending with `[request N]`, as `rig estop`'s) and
+/// whether it succeeded (the latch is clear).
+fn reset_text(
+    request: u64,
+    answer: Option<&Fault>,
+    timeout: Duration,
+    domain: &str,
+) -> (String, bool) {
+    let (text, ok) = match answer {
+        Some(f) if f.fault_code() == Some(FaultCode::Reset) && f.detail == 0 => (
+            "rig reset: nothing was latched (the motor driver's safe-state latch is clear)".into(),
+            true,
+        ),
+        Some(f) if f.fault_code() == Some(FaultCode::Reset) => (
+            format!(
+                "rig reset: the safe-state latch is cleared (it was set by {}); the motor node got ClearFaults",
+                FaultCode::from_code(f.detail as u8).map_or("?", FaultCode::name)
+            ),
+            true,
+        ),
+        Some(f) => (
+            format!("rig reset: refused: {} is still active", refused_cause(f)),
+            false,
+        ),
+        None => (
+            format!(
+                "rig reset: no answer from the motor driver within {:.1} s: the latch may still be set (is the motor driver stopped or hung?); see `rig status --domain {domain}`",
                 timeout.as_secs_f64()
-            );
-            Ok(ExitCode::FAILURE)
-        }
-    }
+            ),
+            false,
+        ),
+    };
+    (format!("{text} [request {request}]"), ok)
 }
 
 /// `rig reset`.
@@ -388,39 +487,15 @@ pub fn reset(a: &SafetyArgs) -> Result<ExitCode, SupervisorError> {
         return Ok(ExitCode::FAILURE);
     }
     let domain = Domain::open(&domain_name, "rig-reset")?;
-    let answer = ask(
-        &domain,
-        SafetyCommandCode::Reset,
-        timeout,
-        || Ok(()),
-        |f| {
-            matches!(
-                f.fault_code(),
-                Some(FaultCode::Reset | FaultCode::ResetRefused)
-            )
-        },
-    )?;
-    match answer {
-        Some(f) if f.fault_code() == Some(FaultCode::Reset) => {
-            println!("rig reset: the safe-state latch is cleared; the motor node got ClearFaults");
-            Ok(ExitCode::SUCCESS)
-        }
-        Some(f) => {
-            println!(
-                "rig reset: refused: {} (from {}) is still active",
-                FaultCode::from_code(f.detail as u8).map_or("?", FaultCode::name),
-                ServiceId::from_code(f.value as u8).map_or("?", ServiceId::name)
-            );
-            Ok(ExitCode::FAILURE)
-        }
-        None => {
-            println!(
-                "rig reset: no answer from the motor driver within {:.1} s (nothing latched, or no motor driver)",
-                timeout.as_secs_f64()
-            );
-            Ok(ExitCode::FAILURE)
-        }
-    }
+    let cmd = command(SafetyCommandCode::Reset);
+    let answer = ask(&domain, cmd, timeout, || Ok(()))?;
+    let (text, ok) = reset_text(cmd.token(), answer.as_ref(), timeout, &domain_name);
+    println!("{text}");
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }
 
 #[cfg(test)]
@@ -495,6 +570,85 @@ mod tests {
         assert!(is_hang(&format!("{LOCKSTEP_NO_ANSWER} 500 within 2.0 s")));
         assert!(!is_hang("killed by signal 9 (SIGKILL)"));
         assert!(!is_hang("exit code 1"));
+    }
+
+    #[test]
+    fn a_refused_reset_names_the_estop_frames_node_by_its_protocol_name() {
+        let md = FaultTracker::new(ServiceId::MotorDriver);
+        let refused = |detail: FaultCode, value: f64| {
+            md.fault(FaultCode::ResetRefused, true, 1, detail as u64, value, 7.0)
+        };
+        let t = Duration::from_secs(2);
+        // After `rig estop`: the EStop_Host frames (node id 1, which as a ServiceId would
+        // read "sensors").
+        let (text, ok) = reset_text(7, Some(&refused(FaultCode::EStop, 1.0)), t, "d");
+        assert!(!ok);
+        assert_eq!(
+            text,
+            "rig reset: refused: e-stop (EStop_Host frames from node HOST within the last 100 ms) is still active [request 7]"
+        );
+        assert!(!text.contains("sensors"), "{text}");
+        let (text, _) = reset_text(7, Some(&refused(FaultCode::EStop, 3.0)), t, "d");
+        assert!(
+            text.contains("EStop_Steering frames from node STEERING"),
+            "{text}"
+        );
+        let (text, _) = reset_text(7, Some(&refused(FaultCode::EStop, 9.0)), t, "d");
+        assert!(text.contains("from node id 9"), "{text}");
+        // Any other cause: the code and its source service.
+        let (text, ok) = reset_text(
+            7,
+            Some(&refused(
+                FaultCode::BusOff,
+                f64::from(ServiceId::Sensors as u8),
+            )),
+            t,
+            "d",
+        );
+        assert!(!ok);
+        assert_eq!(
+            text,
+            "rig reset: refused: bus-off (from sensors) is still active [request 7]"
+        );
+    }
+
+    #[test]
+    fn reset_and_estop_texts_say_what_the_answer_says_and_no_answer_is_a_failure() {
+        let md = FaultTracker::new(ServiceId::MotorDriver);
+        let t = Duration::from_millis(1500);
+        let cleared = md.fault(FaultCode::Reset, true, 1, FaultCode::EStop as u64, 0.0, 5.0);
+        let (text, ok) = reset_text(7, Some(&cleared), t, "d");
+        assert!(ok);
+        assert!(text.contains("the safe-state latch is cleared (it was set by e-stop)"));
+        let nothing = md.fault(FaultCode::Reset, true, 1, 0, 0.0, 5.0);
+        let (text, ok) = reset_text(7, Some(&nothing), t, "d");
+        assert!(ok);
+        assert!(text.contains("nothing was latched"), "{text}");
+        let (text, ok) = reset_text(7, None, t, "d");
+        assert!(!ok);
+        assert!(text.contains("no answer from the motor driver within 1.5 s"));
+        assert!(!text.contains("cleared"), "{text}");
+        let latched = md.fault(
+            FaultCode::Latched,
+            true,
+            2_500_000_000,
+            FaultCode::TorqueRange as u64,
+            f64::from(ServiceId::Plant as u8),
+            5.0,
+        );
+        let text = estop_text(3, 7, Some(&latched), t, "d");
+        assert!(
+            text.contains(
+                "confirms the safe state is latched (since t=2.500s, by torque-range from plant)"
+            ),
+            "{text}"
+        );
+        let text = estop_text(3, 7, None, t, "d");
+        assert!(
+            text.contains("no answer from the motor driver within 1.5 s"),
+            "{text}"
+        );
+        assert!(text.contains("not confirmed"), "{text}");
     }
 
     #[test]
