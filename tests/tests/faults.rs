@@ -6,6 +6,7 @@
 //! commands on the bus from then on, and that the recording is complete (nothing lost) with
 //! the rig's state stream up to the fault bit-identical to a run without faults.
 
+use rig_contract::{FaultCode, ServiceId};
 use rig_tests::{TestDomain, bin_path};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -367,7 +368,7 @@ fn a_paused_service_is_named_hung_and_the_rig_stops_in_the_safe_state() {
     assert!(!r.out.status.success(), "a hung service fails the run");
     let text = r.stdout() + &String::from_utf8_lossy(&r.out.stderr);
     assert!(
-        text.contains("service sensors died (hung: no answer to lock-step step 500"),
+        text.contains("service sensors hung (no answer to lock-step step 500"),
         "{text}"
     );
     // The supervisor's fault (published after the recorder stopped: in its log).
@@ -395,6 +396,20 @@ fn a_killed_service_is_named_dead() {
     assert!(
         text.contains("SAFETY service-dead from rig detail 3"),
         "service-dead naming the plant (ServiceId 3)"
+    );
+    // Recorded, stamped with the simulated time of the step the death ended (the kill at
+    // 0.5 s; the runner's watch sees the exit within a poll period, not the phase timeout),
+    // and shown in the final status.
+    let rig_src = ServiceId::Supervisor as u8;
+    let dead = r
+        .faults()
+        .into_iter()
+        .find(|f| f.1 == rig_src && f.2 == FaultCode::ServiceDead as u8 && f.3)
+        .unwrap_or_else(|| panic!("service-dead not recorded: {:?}", r.faults()));
+    assert_eq!(dead.0, 500 * MS, "{dead:?}");
+    assert!(
+        text.contains("plant        DIED  killed by signal 9 (SIGKILL)"),
+        "{text}"
     );
     assert_complete_and_equal_until(&r, 500 * MS);
 }
@@ -521,7 +536,7 @@ fn a_hung_main_thread_keeps_its_heartbeat_is_named_hung_and_stops_after_the_deta
         "{text}"
     );
     assert!(
-        text.contains("service sensors died (hung: no answer to lock-step step 500"),
+        text.contains("service sensors hung (no answer to lock-step step 500"),
         "{text}"
     );
     assert!(!text.contains("stopped (not terminated)"), "{text}");

@@ -115,13 +115,13 @@ impl FaultBoard {
             self.seen
         ));
         for f in self.active.values() {
-            out.push_str(&format!("    active: {}\n", f.describe()));
+            out.push_str(&format!("    active: {} — {}\n", f.describe(), meaning(f)));
         }
         // In time order (a late reader gets each publisher's history one after the other).
         let mut recent: Vec<&Fault> = self.recent.iter().collect();
-        recent.sort_by_key(|f| f.stamp.t_ns);
+        recent.sort_by_key(|f| (f.stamp.t_ns, f.source, f.stamp.seq));
         for f in recent {
-            out.push_str(&format!("    event:  {}\n", f.describe()));
+            out.push_str(&format!("    event:  {} — {}\n", f.describe(), meaning(f)));
         }
         out
     }
@@ -137,7 +137,7 @@ pub fn is_hang(status: &str) -> bool {
 
 /// How the status of a service that did not answer its lock-step phase begins (stopped,
 /// stuck in its loop, or its main thread hung: lock-step cannot tell them apart).
-pub const LOCKSTEP_NO_ANSWER: &str = "hung: no answer to lock-step step";
+pub const LOCKSTEP_NO_ANSWER: &str = "no answer to lock-step step";
 
 /// How the status of a service whose main loop stopped while its heartbeat lives begins.
 pub const LOOP_STUCK: &str = "main loop stuck";
@@ -226,30 +226,6 @@ impl TopicDeadlines {
     }
 }
 
-/// Publishes the supervisor's fault for a service that died (`ServiceDead`) or hung
-/// (`ServiceHung`: its `status` says its heartbeat was silent); logs a failure to publish.
-pub fn publish_service_fault(domain: &Domain, service: &str, status: &str) {
-    let id = ServiceId::ALL.iter().find(|s| s.name() == service).copied();
-    let code = if is_hang(status) {
-        FaultCode::ServiceHung
-    } else {
-        FaultCode::ServiceDead
-    };
-    let f = rig_contract::safety::FaultTracker::new(ServiceId::Supervisor).fault(
-        code,
-        true,
-        rig_can::monotonic_ns(),
-        id.map_or(u64::from(u8::MAX), |s| s as u64),
-        0.0,
-        0.0,
-    );
-    tracing::error!(fault = %f.describe(), "rig: service {service}: {status}");
-    match domain.writer(FAULT).and_then(|mut w| w.publish(f)) {
-        Ok(_) => {}
-        Err(e) => tracing::warn!("rig: publishing the fault of {service}: {e}"),
-    }
-}
-
 /// `rig estop` / `rig reset` options.
 #[derive(Debug, clap::Args)]
 pub struct SafetyArgs {
@@ -333,6 +309,125 @@ fn alive_or_fail(domain_name: &str) -> Result<bool, SupervisorError> {
         println!("rig: no rig is running on domain {domain_name}");
     }
     Ok(alive)
+}
+
+/// The names of the services whose bits (`1 << ServiceId`) are set.
+fn service_names(bits: u64) -> String {
+    let names: Vec<_> = ServiceId::ALL
+        .iter()
+        .filter(|s| bits & (1 << (**s as u8)) != 0)
+        .map(|s| s.name())
+        .collect();
+    if names.is_empty() {
+        "?".into()
+    } else {
+        names.join(", ")
+    }
+}
+
+/// The names of the motor node's fault bits (MotorState byte 7, docs/can-protocol.md).
+fn motor_fault_names(bits: u64) -> String {
+    const NAMES: [&str; 8] = [
+        "WatchdogTripped",
+        "Overcurrent",
+        "Undervoltage",
+        "EStopLatched",
+        "CrcErrorSeen",
+        "SequenceErrorSeen",
+        "Overtemperature",
+        "BridgeFault",
+    ];
+    let names: Vec<_> = (0..8)
+        .filter(|i| bits & (1 << i) != 0)
+        .map(|i| NAMES[i])
+        .collect();
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
+    }
+}
+
+/// What a fault message means, in words, from its code-specific `detail`, `value` and
+/// `limit` (the raw fields stay in [`Fault::describe`]): what the operator reads in
+/// `rig status`.
+pub fn meaning(f: &Fault) -> String {
+    use FaultCode as C;
+    let Some(code) = f.fault_code() else {
+        return format!("unknown fault code {}", f.code);
+    };
+    let (v, l, d) = (f.value, f.limit, f.detail);
+    let text = match code {
+        C::SteeringTimeout | C::GripTimeout | C::MotorStateTimeout => {
+            format!("no usable frame for {v:.3} s (limit {l:.3} s)")
+        }
+        C::SteeringE2eBurst | C::GripE2eBurst | C::MotorStateE2eBurst => {
+            format!("{d} E2E errors (CRC, counter) in the window, more than {l}")
+        }
+        C::LoopOverrun => format!(
+            "compute above the period {d} cycles in a row (last {:.3} ms, period {:.3} ms)",
+            v * 1e3,
+            l * 1e3
+        ),
+        C::LoopStall => {
+            format!("the loop woke {v:.3} s late ({d} periods skipped, limit {l:.3} s)")
+        }
+        C::AngleRange => format!("|θ_S| = {:.3} rad beyond {l:.3} rad", v.abs()),
+        C::RateRange => format!("|θ̇_S| = {:.2} rad/s beyond {l:.2} rad/s", v.abs()),
+        C::TorqueRange => format!("|τ_T| = {:.2} N·m beyond {l:.2} N·m", v.abs()),
+        C::CurrentRange => format!("|i| = {:.2} A beyond {l:.2} A", v.abs()),
+        C::BusVoltageRange => format!("bus voltage {v:.2} V outside the allowed range"),
+        C::ModulatorFallback => {
+            let why = rig_contract::FallbackCode::from_code(d as u8)
+                .map_or_else(|| format!("code {d}"), |c| format!("{c:?}"));
+            format!("the modulator runs its fallback impedance ({why})")
+        }
+        C::EStop => match small(d as f64).and_then(Node::from_node_id) {
+            Some(node) => format!("an e-stop frame from node {}", node.dbc_name()),
+            None if d == 0 => "the motor node reports its e-stop latched".into(),
+            None => format!("an e-stop frame from node id {d}"),
+        },
+        C::MotorNodeFault => format!("the motor node latched: {}", motor_fault_names(d)),
+        C::ServiceDead => format!(
+            "service {} exited",
+            small(d as f64)
+                .and_then(ServiceId::from_code)
+                .map_or("?", ServiceId::name)
+        ),
+        C::ServiceHung => format!(
+            "service {} hung",
+            small(d as f64)
+                .and_then(ServiceId::from_code)
+                .map_or("?", ServiceId::name)
+        ),
+        C::TopicDeadline => format!(
+            "no message from {} for more than {l:.3} s",
+            service_names(d)
+        ),
+        C::Latched => format!(
+            "safe state latched (motor output zero) by {} from {}",
+            FaultCode::from_code(d as u8).map_or("?", FaultCode::name),
+            small(v)
+                .and_then(ServiceId::from_code)
+                .map_or("?", ServiceId::name)
+        ),
+        C::Reset if d == 0 => "rig reset: nothing was latched".into(),
+        C::Reset => format!(
+            "rig reset cleared the latch (its cause was {})",
+            FaultCode::from_code(d as u8).map_or("?", FaultCode::name)
+        ),
+        C::ResetRefused => format!("rig reset refused: {} is still active", refused_cause(f)),
+        C::BabbleLoopId | C::BabbleOtherId => {
+            format!("CAN id {d:#05x}: {v} frames in the window, more than {l}")
+        }
+        C::BusOff => format!("the host's CAN controller is bus-off (class {d:#x})"),
+        C::ErrorPassive => format!("the host's CAN controller is error-passive ({d:#x})"),
+    };
+    if f.active || matches!(code, C::Latched | C::Reset | C::ResetRefused) {
+        text
+    } else {
+        format!("ended: {text}")
+    }
 }
 
 /// A small integer (a `ServiceId` code, a node id) carried in a fault's `value`.
@@ -561,6 +656,82 @@ mod tests {
             d.check(3001 * MS, &rx(3001 * MS, 3001 * MS, 3001 * MS, 3001 * MS)),
             None
         );
+    }
+
+    #[test]
+    fn the_board_says_in_words_what_each_fault_means() {
+        let t = FaultTracker::new(ServiceId::MotorDriver);
+        let f = |code, active, detail, value, limit| t.fault(code, active, 0, detail, value, limit);
+        let cases = [
+            (
+                f(FaultCode::MotorNodeFault, true, 0x21, 0.0, 0.0),
+                "the motor node latched: WatchdogTripped, SequenceErrorSeen",
+            ),
+            (
+                f(
+                    FaultCode::Latched,
+                    true,
+                    FaultCode::MotorNodeFault as u64,
+                    2.0,
+                    0.0,
+                ),
+                "safe state latched (motor output zero) by motor-node-fault from motor-driver",
+            ),
+            (
+                f(FaultCode::TopicDeadline, true, 0b1010, 0.6, 0.5),
+                "no message from sensors, plant for more than 0.500 s",
+            ),
+            (
+                f(
+                    FaultCode::ServiceDead,
+                    true,
+                    ServiceId::Modulator as u64,
+                    0.0,
+                    0.0,
+                ),
+                "service modulator exited",
+            ),
+            (
+                f(FaultCode::SteeringTimeout, false, 0, 0.0098, 0.01),
+                "ended: no usable frame for 0.010 s (limit 0.010 s)",
+            ),
+            (
+                f(FaultCode::BabbleLoopId, true, 0x182, 301.0, 300.0),
+                "CAN id 0x182: 301 frames in the window, more than 300",
+            ),
+            (
+                f(FaultCode::Reset, true, 0, 0.0, 0.0),
+                "rig reset: nothing was latched",
+            ),
+        ];
+        for (fault, want) in cases {
+            assert_eq!(meaning(&fault), want);
+        }
+        let unknown = Fault {
+            code: 200,
+            ..Fault::default()
+        };
+        assert_eq!(meaning(&unknown), "unknown fault code 200");
+        // The board prints both: the raw fields and the words.
+        let mut b = FaultBoard::default();
+        b.on_fault(&cases_fault());
+        assert!(
+            b.report()
+                .contains("detail 33 value 0 limit 0 — the motor node latched"),
+            "{}",
+            b.report()
+        );
+    }
+
+    fn cases_fault() -> Fault {
+        FaultTracker::new(ServiceId::MotorDriver).fault(
+            FaultCode::MotorNodeFault,
+            true,
+            0,
+            0x21,
+            0.0,
+            0.0,
+        )
     }
 
     #[test]
