@@ -99,6 +99,67 @@ pub fn workspace_root() -> PathBuf {
         .unwrap_or_default()
 }
 
+/// One fault message of a `rig up --record DIR` run's DIR/fault.csv (`rig export`'s columns).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordedFault {
+    /// The publisher's sequence number.
+    pub seq: u64,
+    /// The detection time (the detecting service's clock).
+    pub t_ns: u64,
+    /// The detecting service (`ServiceId` code).
+    pub source: u8,
+    /// `FaultCode`.
+    pub code: u8,
+    /// `Severity`.
+    pub severity: u8,
+    /// Onset (`true`) or end.
+    pub active: bool,
+    /// Code-specific detail.
+    pub detail: u64,
+    /// The measured value.
+    pub value: f64,
+    /// The limit (for the motor driver's answers: the request's token).
+    pub limit: f64,
+}
+
+/// Every fault message of DIR/fault.csv, by its header's column names; panics naming the
+/// file and the column or line that does not parse.
+pub fn recorded_faults(dir: &Path) -> Vec<RecordedFault> {
+    let path = dir.join("fault.csv");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("{}: no column {name} in {header:?}", path.display()))
+    };
+    let cols = [
+        "seq", "t_ns", "source", "code", "severity", "active", "detail", "value", "limit",
+    ]
+    .map(col);
+    lines
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            let f = |i: usize| c.get(cols[i]).copied().unwrap_or("");
+            let bad = |i: usize| -> ! { panic!("{}: bad {:?} in {l:?}", path.display(), f(i)) };
+            RecordedFault {
+                seq: f(0).parse().unwrap_or_else(|_| bad(0)),
+                t_ns: f(1).parse().unwrap_or_else(|_| bad(1)),
+                source: f(2).parse().unwrap_or_else(|_| bad(2)),
+                code: f(3).parse().unwrap_or_else(|_| bad(3)),
+                severity: f(4).parse().unwrap_or_else(|_| bad(4)),
+                active: f(5) == "1",
+                detail: f(6).parse().unwrap_or_else(|_| bad(6)),
+                value: f(7).parse().unwrap_or_else(|_| bad(7)),
+                limit: f(8).parse().unwrap_or_else(|_| bad(8)),
+            }
+        })
+        .collect()
+}
+
 /// Starts `rig up` on `domain` in real time without a duration (and without socketcand or
 /// a status block), plus `extra` options, and waits until it runs (bounded by 240 s, a hang
 /// bound only); returns the process and the pids of the services from its "running:" line.

@@ -27,37 +27,18 @@ impl Run {
 
     /// (t_ns, source, code, active) of every fault message.
     fn faults(&self) -> Vec<(u64, u8, u8, bool)> {
-        let text = std::fs::read_to_string(self.dir.join("fault.csv")).unwrap();
-        text.lines()
-            .skip(1)
-            .map(|l| {
-                let c: Vec<&str> = l.split(',').collect();
-                (
-                    c[1].parse().unwrap(),
-                    c[2].parse().unwrap(),
-                    c[3].parse().unwrap(),
-                    c[5] == "1",
-                )
-            })
+        rig_tests::recorded_faults(&self.dir)
+            .into_iter()
+            .map(|f| (f.t_ns, f.source, f.code, f.active))
             .collect()
     }
 
     /// (t_ns, source, severity, active, detail) of every fault message of `code`.
     fn events(&self, code: u8) -> Vec<(u64, u8, u8, bool, u64)> {
-        let text = std::fs::read_to_string(self.dir.join("fault.csv")).unwrap();
-        text.lines()
-            .skip(1)
-            .map(|l| l.split(',').collect::<Vec<_>>())
-            .filter(|c| c[3].parse::<u8>().unwrap() == code)
-            .map(|c| {
-                (
-                    c[1].parse().unwrap(),
-                    c[2].parse().unwrap(),
-                    c[4].parse().unwrap(),
-                    c[5] == "1",
-                    c[6].parse().unwrap(),
-                )
-            })
+        rig_tests::recorded_faults(&self.dir)
+            .into_iter()
+            .filter(|f| f.code == code)
+            .map(|f| (f.t_ns, f.source, f.severity, f.active, f.detail))
             .collect()
     }
 

@@ -8,7 +8,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rig_contract::{FaultCode, ServiceId};
-use rig_tests::{TestDomain, run_rig, shm_files, start_real_time_rig};
+use rig_tests::{TestDomain, recorded_faults, run_rig, shm_files, start_real_time_rig};
 use std::time::Duration;
 
 const HANG: Duration = Duration::from_secs(240);
@@ -86,25 +86,6 @@ fn a_paused_service_raises_the_topic_deadline_and_it_ends_when_the_service_publi
     domain.finish();
 }
 
-/// (t_ns, source, code, active, detail) of every fault message in a `rig up --record DIR`'s
-/// DIR/fault.csv.
-fn recorded_faults(dir: &std::path::Path) -> Vec<(u64, u8, u8, bool, u64)> {
-    let text = std::fs::read_to_string(dir.join("fault.csv")).unwrap();
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            (
-                c[1].parse().unwrap(),
-                c[2].parse().unwrap(),
-                c[3].parse().unwrap(),
-                c[5] == "1",
-                c[6].parse().unwrap(),
-            )
-        })
-        .collect()
-}
-
 #[test]
 fn a_main_loop_that_hangs_while_its_heartbeat_lives_is_named_and_the_rig_stops_in_the_safe_state() {
     let domain = TestDomain::new("rt-hang");
@@ -153,19 +134,19 @@ fn a_main_loop_that_hangs_while_its_heartbeat_lives_is_named_and_the_rig_stops_i
     let rig_src = ServiceId::Supervisor as u8;
     let deadline = faults
         .iter()
-        .find(|f| f.1 == rig_src && f.2 == FaultCode::TopicDeadline as u8 && f.3)
+        .find(|f| f.source == rig_src && f.code == FaultCode::TopicDeadline as u8 && f.active)
         .unwrap_or_else(|| panic!("no topic-deadline onset: {faults:?}"));
     assert_ne!(
-        deadline.4 & (1 << (ServiceId::Plant as u8)),
+        deadline.detail & (1 << (ServiceId::Plant as u8)),
         0,
         "the deadline names the plant: {deadline:?}"
     );
     let hung = faults
         .iter()
-        .find(|f| f.1 == rig_src && f.2 == FaultCode::ServiceHung as u8 && f.3)
+        .find(|f| f.source == rig_src && f.code == FaultCode::ServiceHung as u8 && f.active)
         .unwrap_or_else(|| panic!("no service-hung: {faults:?}"));
-    assert_eq!(hung.4, ServiceId::Plant as u64, "{hung:?}");
-    assert!(deadline.0 < hung.0, "{deadline:?} {hung:?}");
+    assert_eq!(hung.detail, ServiceId::Plant as u64, "{hung:?}");
+    assert!(deadline.t_ns < hung.t_ns, "{deadline:?} {hung:?}");
     let _ = std::fs::remove_dir_all(&dir);
     assert!(
         shm_files(domain.name()).is_empty(),

@@ -13,42 +13,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rig_contract::{FaultCode, ServiceId};
-use rig_tests::{TestDomain, run_rig, shm_files, start_real_time_rig};
+use rig_tests::{TestDomain, recorded_faults, run_rig, shm_files, start_real_time_rig};
 use std::path::Path;
 use std::time::Duration;
 
 const HANG: Duration = Duration::from_secs(240);
-
-/// A fault message of DIR/fault.csv.
-#[derive(Debug, Clone, Copy)]
-struct Recorded {
-    t_ns: u64,
-    source: u8,
-    code: u8,
-    active: bool,
-    detail: u64,
-}
-
-fn recorded_faults(dir: &Path) -> Vec<Recorded> {
-    let text = std::fs::read_to_string(dir.join("fault.csv")).unwrap();
-    let mut lines = text.lines();
-    assert_eq!(
-        lines.next().unwrap(),
-        "seq,t_ns,source,code,severity,active,detail,value,limit"
-    );
-    lines
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            Recorded {
-                t_ns: c[1].parse().unwrap(),
-                source: c[2].parse().unwrap(),
-                code: c[3].parse().unwrap(),
-                active: c[5] == "1",
-                detail: c[6].parse().unwrap(),
-            }
-        })
-        .collect()
-}
 
 /// (t_ns, steering_rx_ns, steering_stale) of every sample in DIR/sensor_sample.csv.
 fn recorded_samples(dir: &Path) -> Vec<(u64, u64, bool)> {

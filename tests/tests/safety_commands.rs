@@ -10,7 +10,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rig_contract::{FaultCode, ServiceId};
-use rig_tests::{Proc, TestDomain, bin_path, run_rig, shm_files, start_real_time_rig};
+use rig_tests::{
+    Proc, TestDomain, bin_path, recorded_faults, run_rig, shm_files, start_real_time_rig,
+};
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
@@ -79,35 +81,14 @@ fn reset_until_cleared(domain: &TestDomain, asked: &mut Vec<(Asked, FaultCode)>)
     panic!("no reset cleared the latch in {RESET_TRIES} tries: {asked:?}");
 }
 
-/// (source, code, limit) of every fault message in a `rig up --record DIR`'s DIR/fault.csv.
-fn recorded_faults(dir: &Path) -> Vec<(u8, u8, f64)> {
-    let text = std::fs::read_to_string(dir.join("fault.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
-    };
-    let (source, code, limit) = (col("source"), col("code"), col("limit"));
-    lines
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            (
-                c[source].parse().unwrap(),
-                c[code].parse().unwrap(),
-                c[limit].parse().unwrap(),
-            )
-        })
-        .collect()
-}
-
 /// Every printed answer is the motor driver's answer to that very command: the recording
 /// holds exactly one message with the command's token, from the motor driver, of the code
 /// the text said.
 fn assert_each_answer_was_recorded(dir: &Path, asked: &[(Asked, FaultCode)]) {
-    let faults = recorded_faults(dir);
+    let faults: Vec<_> = recorded_faults(dir)
+        .into_iter()
+        .map(|f| (f.source, f.code, f.limit))
+        .collect();
     for (a, code) in asked {
         let answers: Vec<_> = faults
             .iter()

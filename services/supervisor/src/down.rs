@@ -16,11 +16,16 @@ use rig_contract::ipc::{Domain, NodeInfo};
 use crate::up::release_domain;
 use crate::{DomainArg, SupervisorError};
 
+/// The live nodes of the domain, each (pid, name) once: a process has a node per iceoryx2
+/// user (its IPC and its virtual-bus endpoint, both named after it), signalled once.
 fn alive_nodes(domain: &str) -> Result<Vec<NodeInfo>, SupervisorError> {
-    Ok(Domain::list_nodes_in(domain)?
+    let mut nodes: Vec<NodeInfo> = Domain::list_nodes_in(domain)?
         .into_iter()
         .filter(|n| n.alive && n.pid.is_some_and(|p| p > 0))
-        .collect())
+        .collect();
+    nodes.sort_by(|a, b| (a.pid, &a.name).cmp(&(b.pid, &b.name)));
+    nodes.dedup_by(|a, b| a.pid == b.pid && a.name == b.name);
+    Ok(nodes)
 }
 
 fn signal(pid: i32, sig: i32) {

@@ -151,11 +151,14 @@ pub fn services_of(hardware: bool) -> Vec<Participant> {
 /// domain still runs.
 fn claim_domain(domain: &str) -> Result<(), SupervisorError> {
     let nodes = Domain::list_nodes_in(domain)?;
-    let alive: Vec<String> = nodes
+    // A process has a node per iceoryx2 user (its IPC and its virtual-bus endpoint): named once.
+    let mut alive: Vec<String> = nodes
         .iter()
         .filter(|n| n.alive)
         .map(|n| format!("{} (pid {})", n.name, n.pid.unwrap_or(-1)))
         .collect();
+    alive.sort();
+    alive.dedup();
     if !alive.is_empty() {
         return Err(SupervisorError::AlreadyRunning {
             domain: domain.into(),

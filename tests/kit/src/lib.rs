@@ -4,11 +4,14 @@
 //!   checks that nothing was left behind;
 //! * [`Kid`]: a child process that is the running test binary itself, re-run with only one
 //!   test (the "child" test, which reads its role from the environment), talking line by
-//!   line over its stdin and stdout.
+//!   line over its stdin and stdout;
+//! * [`alloc::Counting`]: a counting global allocator for "no allocation" claims.
 //!
 //! Test code: a broken child is a failed test, so this panics where a test would.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+pub mod alloc;
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
