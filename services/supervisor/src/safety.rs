@@ -425,6 +425,12 @@ pub fn meaning(f: &Fault) -> String {
     };
     if f.active || matches!(code, C::Latched | C::Reset | C::ResetRefused) {
         text
+    } else if matches!(
+        code,
+        C::SteeringTimeout | C::GripTimeout | C::MotorStateTimeout
+    ) {
+        // The end's value is the age of the frame that ended it, not a silence.
+        "ended: usable frames again".into()
     } else {
         format!("ended: {text}")
     }
@@ -693,7 +699,7 @@ mod tests {
             ),
             (
                 f(FaultCode::SteeringTimeout, false, 0, 0.0098, 0.01),
-                "ended: no usable frame for 0.010 s (limit 0.010 s)",
+                "ended: usable frames again",
             ),
             (
                 f(FaultCode::BabbleLoopId, true, 0x182, 301.0, 300.0),
