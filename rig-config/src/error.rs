@@ -41,6 +41,16 @@ pub enum ConfigError {
         name: String,
         known: String,
     },
+    /// `--scenario ARG` is neither a shipped scenario's name nor a readable file.
+    #[error(
+        "scenario {arg:?} is neither a shipped scenario (known: {known}) nor a readable file: {source}"
+    )]
+    UnknownScenario {
+        arg: String,
+        known: String,
+        #[source]
+        source: std::io::Error,
+    },
     /// The configuration could not be written back as TOML.
     #[error("config cannot be serialised: {0}")]
     Serialize(String),

@@ -178,9 +178,19 @@ impl Scenario {
     /// A shipped scenario's name, or else a path to a scenario file.
     pub fn named_or_file(arg: &str) -> Result<Self, ConfigError> {
         if Self::shipped_names().contains(&arg) {
-            Self::shipped(arg)
-        } else {
-            Self::load(Path::new(arg))
+            return Self::shipped(arg);
+        }
+        let path = Path::new(arg);
+        // A name without a path separator or `.toml` that is no file: most likely a
+        // mistyped scenario name, so the error lists the shipped ones.
+        let looks_like_a_name = !arg.contains('/') && !arg.ends_with(".toml");
+        match std::fs::metadata(path) {
+            Err(source) if looks_like_a_name => Err(ConfigError::UnknownScenario {
+                arg: arg.to_string(),
+                known: Self::shipped_names().join(", "),
+                source,
+            }),
+            _ => Self::load(path),
         }
     }
 

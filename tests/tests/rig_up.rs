@@ -334,6 +334,21 @@ fn start_up_failures_name_the_service_or_the_input() {
         "{err}"
     );
     assert!(err.contains("cargo build"), "{err}");
+    // A negative duration reaches the range check (not clap's "unexpected argument").
+    for (opt, v) in [("--duration", "-1"), ("--status-every", "-2")] {
+        let out = rig()
+            .args(["up", "--domain", domain.name(), opt, v])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(
+            err.contains(&format!(
+                "{opt} {v}: expected a non-negative, finite number of seconds"
+            )),
+            "{err}"
+        );
+    }
     // A bad scenario name.
     let out = rig()
         .args([
@@ -348,6 +363,8 @@ fn start_up_failures_name_the_service_or_the_input() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("no-such-case"), "{err}");
+    // … with the shipped names to choose from.
+    assert!(err.contains("known: uncooperative-assistive"), "{err}");
     // A service that exits during start-up: an unusable config file for everyone... is
     // rejected before anything starts; a bad --duration too.
     let out = rig()

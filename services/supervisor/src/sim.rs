@@ -44,7 +44,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Simulated seconds to run [default: the scenario's duration].
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Write rig_state.csv and motor_status.csv into DIR.
     #[arg(long, value_name = "DIR")]

@@ -54,7 +54,7 @@ pub struct UpArgs {
     pub common: CommonArgs,
     /// Stop after this long: wall-clock seconds in real time (0: until Ctrl-C), simulated
     /// seconds in lock-step [default: the scenario's duration_s].
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Record the run into DIR: the `recorder` process writes every topic and the CAN
     /// traffic to DIR/run.rigrec; afterwards DIR gets one CSV per topic (rig_state.csv in the
@@ -69,7 +69,7 @@ pub struct UpArgs {
     pub no_socketcand: bool,
     /// Print the status block every this many seconds, 0 = never [default:
     /// host.supervisor.status_period_s].
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub status_every: Option<f64>,
     /// Directory of the services' binaries [default: the directory of `rig`].
     #[arg(long, value_name = "DIR")]
