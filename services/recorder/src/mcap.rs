@@ -8,9 +8,14 @@
 //!   objects (`steering.lost` → `{"steering":{"lost":..}}`) and `name[i]` elements arrays
 //!   (`gamma[0]`, `gamma[1]` → `"gamma":[..]`), so Foxglove's message paths read
 //!   `/rig/sensors/sample.steering.lost` and `/rig/modulator/impedance.gamma[0]`.
-//! * Log time is the message's own stamp (its `t_ns` field; the frame's timestamp for CAN),
-//!   publish time when the recorder took it (`rx_ns`); the sequence is the message's `seq`
-//!   (its low 32 bits).
+//! * Log time is when the recorder took the message or frame (`rx_ns`), on the run's clock:
+//!   in lock-step the step's simulated time from 0, in real time CLOCK_MONOTONIC. Publish
+//!   time is the message's own stamp (its `t_ns` field; the frame's timestamp for CAN),
+//!   which is on its writer's clock (heartbeats are CLOCK_MONOTONIC even in lock-step). The
+//!   sequence is the message's `seq` (its low 32 bits).
+//! * The file is written to a temporary file beside FILE and renamed into place at the
+//!   end; never over the recording itself, over an existing file only when asked
+//!   ([`export_mcap_with`]; see [`crate::export::OutputFile`]).
 //! * The header goes into a metadata record `rig.recording` (versions, scenario, clock,
 //!   bus, domain, step) and the scenario and configuration as attachments
 //!   (`scenario.toml`, `config.toml`).
@@ -22,10 +27,10 @@
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+use crate::export::{OutputError, OutputFile, check_output};
 use crate::format::{CanRecord, FieldInfo, Header, Record, StreamInfo};
 use crate::reader::{ReadError, RecordingReader, Truncation};
 use crate::schema::{Kind, Value};
@@ -37,6 +42,9 @@ pub enum McapError {
     /// The recording could not be read.
     #[error(transparent)]
     Read(#[from] ReadError),
+    /// The output is not usable (the recording itself, exists, a directory...).
+    #[error("MCAP export: {0}")]
+    Output(#[from] OutputError),
     /// The output file could not be created or written.
     #[error("MCAP export {path}: {source}")]
     Io {
@@ -46,8 +54,8 @@ pub enum McapError {
         #[source]
         source: std::io::Error,
     },
-    /// The MCAP writer failed.
-    #[error("MCAP export {path}: {source}")]
+    /// The MCAP writer failed (with its cause: "No space left on device").
+    #[error("MCAP export {path}: {}", error_chain(source))]
     Mcap {
         /// The output file.
         path: PathBuf,
@@ -77,6 +85,21 @@ pub enum McapError {
         /// How many.
         streams: usize,
     },
+}
+
+/// An error and its causes, `: `-separated.
+fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let t = c.to_string();
+        if !s.contains(&t) {
+            s.push_str(": ");
+            s.push_str(&t);
+        }
+        cur = c.source();
+    }
+    s
 }
 
 /// One channel of an MCAP export.
@@ -416,8 +439,19 @@ struct Chan {
 }
 
 /// Writes the recording as an MCAP file (see the module's description); streams the
-/// recording record by record (memory: one record and the MCAP writer's chunk).
+/// recording record by record (memory: one record and the MCAP writer's chunk). Refuses an
+/// existing file (see [`export_mcap_with`]).
 pub fn export_mcap(recording: &Path, out: &Path) -> Result<McapReport, McapError> {
+    export_mcap_with(recording, out, false)
+}
+
+/// [`export_mcap`]; `force`: replace an existing file.
+pub fn export_mcap_with(
+    recording: &Path,
+    out: &Path,
+    force: bool,
+) -> Result<McapReport, McapError> {
+    check_output(recording, out, force)?;
     let mut r = RecordingReader::open(recording)?;
     let header = r.header()?;
     let io_err = |source| McapError::Io {
@@ -437,7 +471,7 @@ pub fn export_mcap(recording: &Path, out: &Path) -> Result<McapReport, McapError
             streams: header.streams.len(),
         });
     }
-    let file = File::create(out).map_err(io_err)?;
+    let (guard, file) = OutputFile::create(recording, out, force)?;
     let mut w = ::mcap::WriteOptions::new()
         .compression(None)
         .profile("")
@@ -546,8 +580,8 @@ pub fn export_mcap(recording: &Path, out: &Path) -> Result<McapReport, McapError
                     &::mcap::records::MessageHeader {
                         channel_id: c.id,
                         sequence: num(c.seq_index).map_or(c.messages as u32, |s| s as u32),
-                        log_time: num(c.t_index).unwrap_or(rx_ns),
-                        publish_time: rx_ns,
+                        log_time: rx_ns,
+                        publish_time: num(c.t_index).unwrap_or(rx_ns),
                     },
                     buf.as_bytes(),
                 )
@@ -561,8 +595,8 @@ pub fn export_mcap(recording: &Path, out: &Path) -> Result<McapReport, McapError
                     &::mcap::records::MessageHeader {
                         channel_id: can_id,
                         sequence: can_messages as u32,
-                        log_time: frame.t_ns,
-                        publish_time: rx_ns,
+                        log_time: rx_ns,
+                        publish_time: frame.t_ns,
                     },
                     buf.as_bytes(),
                 )
@@ -573,7 +607,11 @@ pub fn export_mcap(recording: &Path, out: &Path) -> Result<McapReport, McapError
         }
     }
     w.finish().map_err(mcap_err)?;
-    w.into_inner().flush().map_err(io_err)?;
+    let file = w
+        .into_inner()
+        .into_inner()
+        .map_err(|e| io_err(e.into_error()))?;
+    guard.commit(file)?;
 
     let mut channels: Vec<McapChannel> = order
         .into_iter()

@@ -18,7 +18,16 @@ use crate::streams::{Recorded, StreamId};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ReadError {
-    /// Opening or reading the file failed.
+    /// The file could not be opened.
+    #[error("cannot open recording {path}: {source}")]
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Reading the file failed.
     #[error("recording {path}: reading at byte {offset} failed: {source}")]
     Io {
         /// The file.
@@ -31,13 +40,15 @@ pub enum ReadError {
     },
     /// The file does not start with the recording's magic.
     #[error(
-        "recording {path}: not a rig recording (starts with {found:02x?}, expected {MAGIC:02x?})"
+        "recording {path}: not a rig recording: {} (a recording starts with {})",
+        shown_bytes(found, true),
+        shown_bytes(&MAGIC, false)
     )]
     BadMagic {
         /// The file.
         path: PathBuf,
-        /// Its first 8 bytes.
-        found: [u8; 8],
+        /// Its first bytes (up to 8; fewer if the file is shorter).
+        found: Vec<u8>,
     },
     /// The file's format version is not this reader's.
     #[error("recording {path}: format version {version}, this reader reads {FORMAT_VERSION}")]
@@ -83,27 +94,82 @@ pub enum ReadError {
     },
 }
 
+/// Bytes as the start of a file: hex and, where printable, the text (only the bytes there).
+fn shown_bytes(b: &[u8], with_count: bool) -> String {
+    let hex: Vec<String> = b.iter().map(|x| format!("{x:02x}")).collect();
+    let text: String = b
+        .iter()
+        .flat_map(|&c| std::ascii::escape_default(c))
+        .map(char::from)
+        .collect();
+    let count = match (with_count, b.len()) {
+        (false, _) => String::new(),
+        (true, 0) => return "the file is empty".into(),
+        (true, n) if n < MAGIC.len() => format!("the file's only {n} bytes are "),
+        (true, n) => format!("its first {n} bytes are "),
+    };
+    format!("{count}{} (\"{text}\")", hex.join(" "))
+}
+
 /// Where a file was cut: the incomplete record (or preamble) and how much of it is there.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Truncation {
     /// Byte offset where the incomplete part starts (every byte before it was read).
     pub offset: u64,
-    /// Bytes of it in the file.
+    /// Bytes of it in the file (from `offset` to the end: none of them was read).
     pub present: u64,
     /// Bytes it needs (for a frame whose length field is cut: the frame header's 8).
     pub needed: u64,
+    /// The largest complete record before it (frame included), bytes; 0 if none.
+    pub largest_before: u64,
+}
+
+/// Bytes after a record's start beyond which an incomplete record is no longer taken for a
+/// plain cut: the file goes on far longer than any record before it.
+const SUSPECT_MIN_BYTES: u64 = 4096;
+
+impl Truncation {
+    /// The record's length field runs past the end of the file, but the file goes on well
+    /// beyond the size of the records before it (more than 4× the largest, and more than
+    /// 4 KiB): the length field may be damaged rather than the file cut. Either way the
+    /// bytes from [`Self::offset`] on were not read.
+    pub fn maybe_damaged_length(&self) -> bool {
+        self.largest_before > 0
+            && self.present > SUSPECT_MIN_BYTES
+            && self.present > 4 * self.largest_before
+    }
+
+    /// Bytes at the end of the file that were not read (the incomplete part).
+    pub fn unread(&self) -> u64 {
+        self.present
+    }
 }
 
 impl std::fmt::Display for Truncation {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "truncated at byte {}: the record starting at byte {} has {} of its {} bytes",
-            self.offset + self.present,
-            self.offset,
-            self.present,
-            self.needed
-        )
+        if self.maybe_damaged_length() {
+            write!(
+                f,
+                "a damaged length field or a cut at byte {}: the record starting there claims {} \
+                 bytes, but the file ends {} bytes later (byte {}), far more than the largest \
+                 record before it ({} bytes); those {} bytes were not read",
+                self.offset,
+                self.needed,
+                self.present,
+                self.offset + self.present,
+                self.largest_before,
+                self.present
+            )
+        } else {
+            write!(
+                f,
+                "truncated at byte {}: the record starting at byte {} has {} of its {} bytes",
+                self.offset + self.present,
+                self.offset,
+                self.present,
+                self.needed
+            )
+        }
     }
 }
 
@@ -117,6 +183,7 @@ pub struct RecordingReader<R: Read = BufReader<File>> {
     truncation: Option<Truncation>,
     done: bool,
     buf: Vec<u8>,
+    largest: u64,
 }
 
 impl<R: Read> std::fmt::Debug for RecordingReader<R> {
@@ -132,11 +199,19 @@ impl<R: Read> std::fmt::Debug for RecordingReader<R> {
 impl RecordingReader<BufReader<File>> {
     /// Opens a file and checks its magic and version.
     pub fn open(path: &Path) -> Result<Self, ReadError> {
-        let f = File::open(path).map_err(|source| ReadError::Io {
+        let f = File::open(path).map_err(|source| ReadError::Open {
             path: path.into(),
-            offset: 0,
             source,
         })?;
+        if f.metadata().is_ok_and(|m| m.is_dir()) {
+            return Err(ReadError::Open {
+                path: path.into(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::IsADirectory,
+                    "is a directory, not a recording file",
+                ),
+            });
+        }
         Self::new(BufReader::with_capacity(1 << 16, f), path)
     }
 }
@@ -153,15 +228,14 @@ impl<R: Read> RecordingReader<R> {
             truncation: None,
             done: false,
             buf: Vec::new(),
+            largest: 0,
         };
         let mut pre = [0u8; PREAMBLE_LEN];
         let n = r.fill(&mut pre)?;
         if n >= 8 && pre[..8] != MAGIC {
-            let mut found = [0u8; 8];
-            found.copy_from_slice(&pre[..8]);
             return Err(ReadError::BadMagic {
                 path: r.path,
-                found,
+                found: pre[..8].to_vec(),
             });
         }
         if n < PREAMBLE_LEN {
@@ -169,17 +243,16 @@ impl<R: Read> RecordingReader<R> {
             // inside the version field has the whole magic and part of the version).
             let m = n.min(MAGIC.len());
             if pre[..m] != MAGIC[..m] {
-                let mut found = [0u8; 8];
-                found[..n.min(8)].copy_from_slice(&pre[..n.min(8)]);
                 return Err(ReadError::BadMagic {
                     path: r.path,
-                    found,
+                    found: pre[..n.min(8)].to_vec(),
                 });
             }
             r.truncation = Some(Truncation {
                 offset: 0,
                 present: n as u64,
                 needed: PREAMBLE_LEN as u64,
+                largest_before: 0,
             });
             r.done = true;
             return Ok(r);
@@ -270,6 +343,7 @@ impl<R: Read> RecordingReader<R> {
         match rec {
             Ok(r) => {
                 self.record += 1;
+                self.largest = self.largest.max(u64::from(len) + FRAME_HEADER_LEN as u64);
                 Ok(Some(r))
             }
             Err(e) => {
@@ -281,20 +355,14 @@ impl<R: Read> RecordingReader<R> {
 
     fn truncated(&mut self, present: u64, needed: u64) {
         self.done = true;
-        self.truncation = Some(Truncation {
+        let t = Truncation {
             offset: self.record_offset,
             present,
             needed,
-        });
-        tracing::warn!(
-            "recording {}: {}",
-            self.path.display(),
-            Truncation {
-                offset: self.record_offset,
-                present,
-                needed
-            }
-        );
+            largest_before: self.largest,
+        };
+        self.truncation = Some(t);
+        tracing::warn!("recording {}: {t}", self.path.display());
     }
 
     /// Where the file was cut, once the reader got there (`None`: not cut, or not there yet).
@@ -415,6 +483,18 @@ pub struct Summary {
     pub ended: bool,
     /// Where the file was cut.
     pub truncation: Option<Truncation>,
+    /// The last step marker: (step, simulated time ns).
+    pub last_step: Option<(u64, u64)>,
+    /// The last step whose messages are all in the file: the step before the last marker,
+    /// or the last one if the end record follows it.
+    pub complete_step: Option<(u64, u64)>,
+    /// Receive time (`rx_ns`) of the first message or frame.
+    pub first_rx_ns: Option<u64>,
+    /// Receive time (`rx_ns`) of the last message or frame.
+    pub last_rx_ns: Option<u64>,
+    /// The end record's counters are [`Self::counters`]; otherwise they are the last
+    /// periodic counters record (older than the file's end), if any.
+    pub counters_are_final: bool,
 }
 
 impl Summary {
@@ -438,6 +518,10 @@ impl Summary {
             .collect();
         while let Some(rec) = r.next_record()? {
             s.records += 1;
+            if let Record::Message { rx_ns, .. } | Record::Can { rx_ns, .. } = &rec {
+                s.first_rx_ns.get_or_insert(*rx_ns);
+                s.last_rx_ns = Some(*rx_ns);
+            }
             match rec {
                 Record::Message { stream, values, .. } => {
                     let writer = publisher_index
@@ -461,17 +545,191 @@ impl Summary {
                     run.messages += 1;
                 }
                 Record::Can { .. } => s.can_frames += 1,
-                Record::Step { .. } => s.steps += 1,
-                Record::Counters(c) => s.counters = Some(c),
+                Record::Step { step, t_ns, .. } => {
+                    s.steps += 1;
+                    s.complete_step = s.last_step;
+                    s.last_step = Some((step, t_ns));
+                }
+                Record::Counters(c) => {
+                    s.counters = Some(c);
+                    s.counters_are_final = false;
+                }
                 Record::End(c) => {
                     s.counters = Some(c);
+                    s.counters_are_final = true;
                     s.ended = true;
+                    s.complete_step = s.last_step;
                 }
                 Record::Header(_) => {}
             }
         }
         s.truncation = r.truncation();
         Ok((header, s))
+    }
+
+    /// Messages of `stream` in the file.
+    pub fn messages(&self, stream: u8) -> u64 {
+        self.seqs
+            .iter()
+            .filter(|((s, _), _)| *s == stream)
+            .map(|(_, r)| r.messages)
+            .sum()
+    }
+
+    /// A time of the run in words: simulated seconds in lock-step, seconds after the first
+    /// record (and the CLOCK_MONOTONIC value) in real time.
+    pub fn time_in_words(&self, header: &Header, t_ns: u64) -> String {
+        if header.clock == "lock-step" {
+            format!("t = {:.3} s (simulated)", t_ns as f64 * 1e-9)
+        } else {
+            let t0 = self.first_rx_ns.unwrap_or(0);
+            format!(
+                "{:.3} s after the first record (CLOCK_MONOTONIC {:.3} s)",
+                t_ns.saturating_sub(t0) as f64 * 1e-9,
+                t_ns as f64 * 1e-9
+            )
+        }
+    }
+
+    /// Where the recorder's counters come from, in words.
+    pub fn counters_source(&self, header: &Header) -> String {
+        match &self.counters {
+            None => "no counters record in the file".into(),
+            Some(_) if self.counters_are_final => "the end record's final counters".into(),
+            Some(c) => format!(
+                "the last periodic counters record, taken at {}, older than the file's end",
+                self.time_in_words(header, c.at_ns)
+            ),
+        }
+    }
+
+    /// What keeps the recording from being proven complete, one sentence each: the cut or
+    /// the missing end record and the last complete step (or record) with its time, the
+    /// streams with sequence gaps and how many messages, the recorder's losses, and files
+    /// holding other numbers than the recorder's counters. Empty when [`Self::lossless`].
+    pub fn problems(&self, header: &Header) -> Vec<String> {
+        let mut v = Vec::new();
+        let topic =
+            |id: u8| StreamId::from_id(id).map_or(format!("stream #{id}"), |s| s.topic().into());
+        if let Some(t) = self.truncation {
+            v.push(format!("the file is cut: {t}"));
+        }
+        if !self.ended {
+            v.push(
+                "no end record: the recorder did not finish the file (killed, crashed, or still \
+                 recording)"
+                    .into(),
+            );
+        }
+        if !self.ended || self.truncation.is_some() {
+            match (self.complete_step, self.last_step) {
+                (Some((k, t)), _) => v.push(format!(
+                    "the last complete step is step {k} at {}; everything after it may be missing",
+                    self.time_in_words(header, t)
+                )),
+                (None, Some((k, _))) => v.push(format!(
+                    "no step is complete (the only step marker is step {k})"
+                )),
+                (None, None) => match self.last_rx_ns {
+                    Some(t) => v.push(format!(
+                        "the last complete record was received at {}; everything after it may \
+                         be missing",
+                        self.time_in_words(header, t)
+                    )),
+                    None => v.push("the file holds no message or frame".into()),
+                },
+            }
+        }
+        let writer_name = |stream: u8, w: u64| -> String {
+            match StreamId::from_id(stream).and_then(|s| s.publisher_field()) {
+                Some(f) => format!(" ({f} {w})"),
+                None => String::new(),
+            }
+        };
+        for ((stream, w), run) in &self.seqs {
+            if run.missing > 0 {
+                v.push(format!(
+                    "{}{}: {} messages missing (sequence gaps between seq {} and {}; {} in the file)",
+                    topic(*stream),
+                    writer_name(*stream, *w),
+                    run.missing,
+                    run.first,
+                    run.last,
+                    run.messages
+                ));
+            }
+        }
+        match &self.counters {
+            None => v.push("no counters record: the recorder's losses are unknown".into()),
+            Some(c) => {
+                let from = self.counters_source(header);
+                let topics_behind: Vec<String> = c
+                    .streams
+                    .iter()
+                    .filter(|sc| sc.received > self.messages(sc.stream))
+                    .map(|sc| {
+                        format!(
+                            "{}: {} messages in the file, {} received by {from}",
+                            topic(sc.stream),
+                            self.messages(sc.stream),
+                            sc.received
+                        )
+                    })
+                    .collect();
+                for sc in &c.streams {
+                    if sc.lost > 0 {
+                        v.push(format!(
+                            "{}: the recorder lost {} messages ({from})",
+                            topic(sc.stream),
+                            sc.lost
+                        ));
+                    }
+                }
+                if c.can_lost > 0 {
+                    v.push(format!(
+                        "CAN: the recorder lost {} frames ({from})",
+                        c.can_lost
+                    ));
+                }
+                // Fewer in the file than the recorder received: lost between it and the file.
+                v.extend(topics_behind);
+                if c.can_received > self.can_frames {
+                    v.push(format!(
+                        "CAN: {} frames in the file, {} received by {from}",
+                        self.can_frames, c.can_received
+                    ));
+                }
+                let ahead = c
+                    .streams
+                    .iter()
+                    .any(|sc| sc.received < self.messages(sc.stream))
+                    || c.can_received < self.can_frames;
+                if ahead && self.counters_are_final {
+                    for sc in &c.streams {
+                        if sc.received < self.messages(sc.stream) {
+                            v.push(format!(
+                                "{}: {} messages in the file, only {} received by {from}",
+                                topic(sc.stream),
+                                self.messages(sc.stream),
+                                sc.received
+                            ));
+                        }
+                    }
+                    if c.can_received < self.can_frames {
+                        v.push(format!(
+                            "CAN: {} frames in the file, only {} received by {from}",
+                            self.can_frames, c.can_received
+                        ));
+                    }
+                } else if ahead {
+                    v.push(format!(
+                        "the recorder's counters are {from}: they cannot vouch for the \
+                         messages and frames recorded after them"
+                    ));
+                }
+            }
+        }
+        v
     }
 
     /// Messages missing in the file by the sequence numbers, summed over every writer.

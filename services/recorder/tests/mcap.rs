@@ -1,7 +1,8 @@
 //! The MCAP export: the file reads back with the mcap crate's reader; every stream of the
 //! recording and the CAN traffic is a channel with a JSON schema, and each channel holds
 //! as many messages as the recording's Summary counts; messages are JSON whose values are
-//! the recorded ones, with the message's stamp as log time.
+//! the recorded ones, with the recorder's receive time (the run's clock) as log time and
+//! the message's own stamp as publish time.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -193,8 +194,8 @@ fn mcap_export_reads_back_with_every_channel_and_the_summary_s_message_counts() 
         let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
         match topic.as_str() {
             "/rig/plant/state" => {
-                assert_eq!(m.log_time, *k * 1_000_000, "log time = the stamp");
-                assert_eq!(m.publish_time, *k * 1_000_000 + 5, "publish time = rx_ns");
+                assert_eq!(m.log_time, *k * 1_000_000 + 5, "log time = rx_ns");
+                assert_eq!(m.publish_time, *k * 1_000_000, "publish time = the stamp");
                 assert_eq!(v["seq"], *k);
                 assert_eq!(v["column_angle_rad"].as_f64(), Some(0.001 * *k as f64));
                 if *k == 7 {
@@ -222,7 +223,12 @@ fn mcap_export_reads_back_with_every_channel_and_the_summary_s_message_counts() 
                 assert_eq!(v["lateness_us_log2"][3], *k * 100 + 99);
             }
             "/can/vbus0" => {
-                assert_eq!(m.log_time, *k * 1_000_000 + 100, "log time = frame stamp");
+                assert_eq!(m.log_time, *k * 1_000_000 + 200, "log time = rx_ns");
+                assert_eq!(
+                    m.publish_time,
+                    *k * 1_000_000 + 100,
+                    "publish time = frame stamp"
+                );
                 assert_eq!(v["id"], 0x183);
                 assert_eq!(v["data"], serde_json::json!([*k as u8, 2, 3]));
             }

@@ -1,7 +1,9 @@
 //! The rig's data streams as CSV: one row per [`RigState`] or [`MotorStatus`], every field,
 //! floats in Rust's shortest round-trip form (so two files are equal exactly when the
 //! streams are bit-identical). `rig up --record DIR` and `rig sim --out DIR` write the same
-//! format: `DIR/rig_state.csv` and `DIR/motor_status.csv`.
+//! format: `DIR/rig_state.csv` and `DIR/motor_status.csv` have the columns of the recording's
+//! CSV export (the field names of `rig_recorder`'s schema: `motor_state.ok`, ...). `rig sim`
+//! writes one motor status per step; a lock-step recording has one more, the finish step's.
 
 use rig_contract::{MotorStatus, RigState};
 use std::fmt::Write as _;
@@ -18,7 +20,7 @@ pub const MOTOR_STATUS_CSV: &str = "motor_status.csv";
 pub const RIG_STATE_HEADER: &str = "seq,t_ns,column_angle_rad,column_rate_rad_per_s,column_accel_rad_per_s2,sensor_torque_nm,grip_normalised,driver_damping_nms_per_rad,driver_stiffness_nm_per_rad,automation_damping_nms_per_rad,automation_stiffness_nm_per_rad,automation_intent_rad,automation_intent_rate_rad_per_s,automation_torque_nm,duty,vehicle_lateral_velocity_m_per_s,vehicle_yaw_rate_rad_per_s,vehicle_lateral_position_m,vehicle_yaw_rad,vehicle_distance_m,grip_level,sensors_stale,impedance_stale,motor_stale,sensor_seq,impedance_seq";
 
 /// Header of [`motor_status_row`].
-pub const MOTOR_STATUS_HEADER: &str = "seq,t_ns,motor_rx_ns,applied_duty,current_a,bus_voltage_v,commanded_duty,node_fault_bits,node_mode,request_stale,motor_state_stale,limited,ms_ok,ms_lost,ms_repeated,ms_corrupt,ms_wrong_sequence,ms_undecodable,commands_sent";
+pub const MOTOR_STATUS_HEADER: &str = "seq,t_ns,motor_rx_ns,applied_duty,current_a,bus_voltage_v,commanded_duty,node_fault_bits,node_mode,request_stale,motor_state_stale,limited,motor_state.ok,motor_state.lost,motor_state.repeated,motor_state.corrupt,motor_state.wrong_sequence,motor_state.undecodable,commands_sent";
 
 /// One CSV row of a rig state.
 pub fn rig_state_row(s: &RigState) -> String {
@@ -87,7 +89,7 @@ pub fn motor_status_row(m: &MotorStatus) -> String {
 
 /// Why a record could not be written.
 #[derive(Debug, thiserror::Error)]
-#[error("rig: record file {path}: {source}")]
+#[error("rig sim --out: {path}: {source}")]
 pub struct RecordError {
     /// The file.
     pub path: PathBuf,
@@ -142,6 +144,15 @@ impl std::fmt::Debug for Recorder {
 impl Recorder {
     /// Creates `dir` (if needed) and its two files.
     pub fn create(dir: &Path) -> Result<Self, RecordError> {
+        if std::fs::metadata(dir).is_ok_and(|m| !m.is_dir()) {
+            return Err(RecordError {
+                path: dir.to_path_buf(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotADirectory,
+                    "is not a directory (--out takes the folder to write the CSV files into)",
+                ),
+            });
+        }
         std::fs::create_dir_all(dir).map_err(|source| RecordError {
             path: dir.to_path_buf(),
             source,
@@ -163,5 +174,73 @@ impl Recorder {
     pub fn flush(&mut self) -> Result<(), RecordError> {
         self.states.flush()?;
         self.motor.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rig_contract::Stamp;
+    use rig_recorder::Fields;
+
+    fn schema_header<T: Fields>() -> String {
+        T::schema()
+            .iter()
+            .map(|(n, _)| *n)
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    fn schema_row<T: Fields>(m: &T) -> String {
+        let mut v = Vec::new();
+        m.values(&mut v);
+        let mut row = String::new();
+        for (i, x) in v.iter().enumerate() {
+            if i > 0 {
+                row.push(',');
+            }
+            x.write_csv(&mut row);
+        }
+        row
+    }
+
+    #[test]
+    fn sim_csv_headers_are_the_recording_export_s_columns() {
+        assert_eq!(RIG_STATE_HEADER, schema_header::<RigState>());
+        assert_eq!(MOTOR_STATUS_HEADER, schema_header::<MotorStatus>());
+    }
+
+    #[test]
+    fn sim_csv_rows_are_the_recording_export_s_rows() {
+        let mut m = MotorStatus {
+            stamp: Stamp { seq: 3, t_ns: 4 },
+            motor_rx_ns: 5,
+            applied_duty: -0.25,
+            current_a: 1.5,
+            bus_voltage_v: 24.0,
+            commanded_duty: 0.1,
+            node_fault_bits: 6,
+            node_mode: 2,
+            request_stale: true,
+            limited: true,
+            commands_sent: 9,
+            ..MotorStatus::default()
+        };
+        m.motor_state.ok = 11;
+        m.motor_state.lost = 12;
+        m.motor_state.undecodable = 13;
+        assert_eq!(motor_status_row(&m), schema_row(&m));
+        let s = RigState {
+            stamp: Stamp { seq: 7, t_ns: 8 },
+            column_angle_rad: 0.1,
+            duty: -0.0,
+            grip_level: 2,
+            motor_stale: true,
+            sensor_seq: 5,
+            impedance_seq: 6,
+            vehicle_distance_m: 1e-7,
+            ..RigState::default()
+        };
+        assert_eq!(rig_state_row(&s), schema_row(&s));
     }
 }

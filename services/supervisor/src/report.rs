@@ -61,8 +61,11 @@ pub enum ReportError {
     /// The recording could not be read.
     #[error(transparent)]
     Read(#[from] ReadError),
+    /// The output folder or a file in it is not usable (a file, the recording itself).
+    #[error(transparent)]
+    Output(#[from] rig_recorder::export::OutputError),
     /// An output file or the folder could not be written.
-    #[error("rig report: writing {path}: {source}")]
+    #[error("{path}: {source}")]
     Write {
         /// The file or folder.
         path: PathBuf,
@@ -71,7 +74,7 @@ pub enum ReportError {
         source: std::io::Error,
     },
     /// A figure could not be drawn or encoded.
-    #[error("rig report: figure {path}: {message}")]
+    #[error("figure {path}: {message}")]
     Plot {
         /// The figure.
         path: PathBuf,
@@ -629,6 +632,20 @@ fn markdown(
             "NOT proven complete".to_string()
         }
     );
+    let problems = summary.problems(header);
+    if !problems.is_empty() {
+        let _ = writeln!(m, "What is missing:\n");
+        for p in &problems {
+            let _ = writeln!(m, "* {p}");
+        }
+        let _ = writeln!(m);
+    }
+    let from = summary.counters_source(header);
+    let _ = writeln!(
+        m,
+        "Counts without a qualifier are of the file's own records; \"recorder received/lost\" \
+         are the recorder's counters, from {from}.\n"
+    );
     let _ = writeln!(
         m,
         "records {}, steps {}, CAN frames {} (recorder received {}, lost {}), sequence gaps {}, \
@@ -803,10 +820,41 @@ fn markdown(
 }
 
 fn report_err(e: ReportError) -> SupervisorError {
+    let what = match &e {
+        ReportError::Read(_) => "reading the recording",
+        ReportError::Output(_) => "the report's folder",
+        ReportError::Write { .. } => "writing the report",
+        ReportError::Plot { .. } => "drawing the report's figures",
+    };
     SupervisorError::Setup {
-        what: "rig report".into(),
+        what: format!("rig report: {what}"),
         reason: e.to_string(),
     }
+}
+
+/// Checks the output folder before the recording is read: a directory or absent, and none
+/// of the report's files the recording itself.
+fn check_out(rec: &Path, out: &Path) -> Result<(), ReportError> {
+    rig_recorder::export::check_output_dir(out)?;
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        let mut a = Some(parent);
+        while let Some(p) = a {
+            if let Ok(m) = std::fs::metadata(p) {
+                if !m.is_dir() {
+                    return Err(rig_recorder::export::OutputError::NotADirectory {
+                        path: p.into(),
+                    }
+                    .into());
+                }
+                break;
+            }
+            a = p.parent().filter(|p| !p.as_os_str().is_empty());
+        }
+    }
+    for f in std::iter::once(REPORT_FILE).chain(FIGURES.iter().map(|f| f.file)) {
+        rig_recorder::export::check_output(rec, &out.join(f), true)?;
+    }
+    Ok(())
 }
 
 /// What [`make_report`] wrote.
@@ -820,10 +868,17 @@ pub struct ReportFiles {
     pub lossless: bool,
     /// The recording was cut.
     pub truncated: bool,
+    /// What keeps it from being proven complete ([`Summary::problems`]).
+    pub problems: Vec<String>,
 }
 
 /// Writes the report of recording `rec` into `out`.
 pub fn make_report(rec: &Path, out: &Path, max_points: u64) -> Result<ReportFiles, ReportError> {
+    check_out(rec, out)?;
+    std::fs::create_dir_all(out).map_err(|source| ReportError::Write {
+        path: out.into(),
+        source,
+    })?;
     eprintln!("rig report: checking {}", rec.display());
     let (header, summary) = Summary::of_file(rec)?;
     let scenario = match Scenario::from_toml_str(&header.scenario_toml, "the recording's header") {
@@ -845,10 +900,6 @@ pub fn make_report(rec: &Path, out: &Path, max_points: u64) -> Result<ReportFile
         max_points,
         scenario.as_ref().map(|s| &s.driver.intent),
     )?;
-    std::fs::create_dir_all(out).map_err(|source| ReportError::Write {
-        path: out.into(),
-        source,
-    })?;
     let font = find_font();
     if font.is_none() {
         tracing::warn!("rig report: no TrueType font found: figures without text");
@@ -886,6 +937,7 @@ pub fn make_report(rec: &Path, out: &Path, max_points: u64) -> Result<ReportFile
         figures,
         lossless: summary.lossless(),
         truncated: summary.truncation.is_some(),
+        problems: summary.problems(&header),
     })
 }
 
@@ -914,10 +966,14 @@ pub fn report(args: &ReportArgs) -> Result<ExitCode, SupervisorError> {
             "NOT proven complete"
         }
     );
-    Ok(if r.truncated {
-        ExitCode::from(2)
-    } else {
+    for p in &r.problems {
+        println!("rig report: missing: {p}");
+    }
+    // The report covers what could be read; the exit code says whether that is all.
+    Ok(if r.lossless {
         ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
     })
 }
 
