@@ -61,6 +61,10 @@ pub struct UpArgs {
     /// format of `rig sim --out`) and can.log (candump -L). See docs/data.md.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
+    /// With `--record DIR`: replace a recording (and its exports) already in DIR; without
+    /// it, `rig up` refuses such a DIR before it starts anything.
+    #[arg(long, requires = "record")]
+    pub force: bool,
     /// TCP port (127.0.0.1) of the socketcand server that `rig-emu` runs on the virtual bus.
     #[arg(long, default_value_t = DEFAULT_SOCKETCAND_PORT)]
     pub socketcand_port: u16,
@@ -617,6 +621,10 @@ fn lockstep_plan(resolved: &Resolved, seconds: f64) -> Result<(u64, u64), Superv
 /// `rig up`.
 pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
     let resolved = args.common.resolve("rig")?;
+    // Never over an earlier recording, and never a file: before anything starts.
+    if let Some(dir) = &args.record {
+        crate::recording::prepare_record_dir(dir, args.force)?;
+    }
     let seconds = args.duration.unwrap_or(resolved.scenario.duration_s);
     let duration = Some(duration_arg("duration", seconds)?).filter(|d| !d.is_zero());
     let status_every = match args.status_every {
