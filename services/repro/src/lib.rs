@@ -9,15 +9,21 @@
 //!
 //! [`chapter2`] writes, per case, into `OUT/<case>/`: `adaptive.csv`, `baseline.csv` (one
 //! row per modulator update), `*_bands.csv` (2.5/50/97.5 % over the draws), `summary.csv`,
-//! and `figure.png` (the four panels of the seed's figure, baseline left, adaptive right),
-//! plus `OUT/summary.md` for all cases. The supervisor embeds [`Args`] as
+//! `draws.csv` (per draw: seed, safe-state latch, peak |τ_T| per segment), and `figure.png` (the four panels of the seed's figure, baseline left, adaptive right),
+//! plus `OUT/summary.csv` for all cases. The supervisor embeds [`Args`] as
 //! `rig sim chapter2 --case <case> --out DIR [--monte-carlo N]`.
+//!
+//! A run can end in the rig's safe state: a safety fault (e.g. `torque-range`, |τ_T| above
+//! `host.safety.sensor_torque_limit_nm`) latches the motor driver's output to zero, and from
+//! then on the wheel is limp whatever Z_A the modulator still publishes. Each run records
+//! that latch ([`Latch`]: when, which fault); the CSVs (`safe_state`, `latched_at_s`,
+//! `latch_cause`), the log and the figure (a red line and shading from then on) say so.
 
 pub mod plot;
 
 use rig_config::host::ModulatorPolicy;
 use rig_config::{IntentProfile, NmpcVariant, RigConfig, Scenario};
-use rig_contract::FallbackCode;
+use rig_contract::{FallbackCode, Fault, FaultCode};
 use rig_runner::{InProcessRig, RunError};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -207,6 +213,51 @@ pub struct Sample {
     pub solve_ns: u64,
     /// Fallback code of this update ([`FallbackCode`]).
     pub fallback: u8,
+    /// The motor driver's safe-state latch was set at this update: the motor output is zero
+    /// (τ_A = 0), whatever B_A, K_A the modulator published.
+    pub safe_state: bool,
+}
+
+/// The motor driver's safe-state latch in a run: from [`Latch::t_s`] on the motor output is
+/// zero until `rig reset` (none in a simulation), so the automation is off.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Latch {
+    /// Simulated time of the 1 kHz step in which the motor driver latched.
+    pub t_s: f64,
+    /// The fault's code name (e.g. `torque-range`).
+    pub cause: &'static str,
+    /// The service that detected it (e.g. `plant`).
+    pub source: &'static str,
+    /// The measured value that crossed the limit.
+    pub value: f64,
+    /// The limit.
+    pub limit: f64,
+    /// The fault in one line ([`Fault::describe`]).
+    pub description: String,
+}
+
+impl Latch {
+    /// From the motor driver's latched fault, at step time `t_s`.
+    pub fn from_fault(f: &Fault, t_s: f64) -> Self {
+        Self {
+            t_s,
+            cause: f.fault_code().map_or("unknown", FaultCode::name),
+            source: f
+                .source_service()
+                .map_or("?", rig_contract::ServiceId::name),
+            value: f.value,
+            limit: f.limit,
+            description: f.describe(),
+        }
+    }
+
+    /// `torque-range from plant (value -40.41, limit 40)`.
+    pub fn cause_text(&self) -> String {
+        format!(
+            "{} from {} (value {:.2}, limit {})",
+            self.cause, self.source, self.value, self.limit
+        )
+    }
 }
 
 /// One run.
@@ -218,6 +269,8 @@ pub struct Trace {
     pub seed: u64,
     /// Rows.
     pub samples: Vec<Sample>,
+    /// The safe-state latch, if the run latched it.
+    pub latch: Option<Latch>,
 }
 
 /// Time windows of one interaction mode of a case.
@@ -305,6 +358,46 @@ pub struct PolicyRun {
     pub mc_peak_abs_tau_t: Vec<Vec<f64>>,
     /// Bands over the draws (the main run included); `draws == 1` without Monte Carlo.
     pub bands: Bands,
+    /// The safe-state latch of every draw (the main run first), `None` where none.
+    pub mc_latch: Vec<Option<Latch>>,
+}
+
+impl PolicyRun {
+    /// (draws that latched, earliest, latest latch time) over the draws (main run included).
+    pub fn latch_range(&self) -> (usize, f64, f64) {
+        self.mc_latch
+            .iter()
+            .flatten()
+            .fold((0, f64::INFINITY, f64::NEG_INFINITY), |(n, lo, hi), l| {
+                (n + 1, lo.min(l.t_s), hi.max(l.t_s))
+            })
+    }
+
+    /// One line about the safe state of this policy's runs, e.g. `baseline (seed 1): SAFE
+    /// STATE latched at t = 13.723 s …; 11/11 draws latched, at 10.2-14.0 s`; `None` if no
+    /// draw latched.
+    pub fn latch_line(&self) -> Option<String> {
+        let (n, lo, hi) = self.latch_range();
+        if n == 0 {
+            return None;
+        }
+        let main = self.trace.latch.as_ref().map_or_else(
+            || "no safe state".to_string(),
+            |l| {
+                format!(
+                    "SAFE STATE latched at t = {:.3} s by {}: motor off from then on",
+                    l.t_s,
+                    l.cause_text()
+                )
+            },
+        );
+        Some(format!(
+            "{} (seed {}): {main}; {n}/{} draws latched, at {lo:.2}-{hi:.2} s",
+            self.trace.policy.name(),
+            self.trace.seed,
+            self.mc_latch.len()
+        ))
+    }
 }
 
 /// One case.
@@ -327,6 +420,28 @@ pub struct Report {
     pub cases: Vec<CaseReport>,
     /// Files written.
     pub files: Vec<PathBuf>,
+}
+
+impl CaseReport {
+    /// The case's safe-state lines ([`PolicyRun::latch_line`]), baseline first; empty if no
+    /// run latched.
+    pub fn latch_lines(&self) -> Vec<String> {
+        [&self.baseline, &self.adaptive]
+            .iter()
+            .filter_map(|r| r.latch_line())
+            .map(|l| format!("{} ({}) {l}", self.case.name(), self.case.figure()))
+            .collect()
+    }
+}
+
+impl Report {
+    /// Every case's safe-state lines (see [`CaseReport::latch_lines`]).
+    pub fn latch_lines(&self) -> Vec<String> {
+        self.cases
+            .iter()
+            .flat_map(CaseReport::latch_lines)
+            .collect()
+    }
 }
 
 /// The configuration of one run of a case.
@@ -361,8 +476,22 @@ pub fn run_case(
     seed: u64,
     variant: Option<Variant>,
 ) -> Result<Trace, ReproError> {
+    run_case_for(case, policy, seed, variant, None)
+}
+
+/// [`run_case`], with the scenario cut to its first `duration_s` seconds (`None`: whole).
+pub fn run_case_for(
+    case: Case,
+    policy: Policy,
+    seed: u64,
+    variant: Option<Variant>,
+    duration_s: Option<f64>,
+) -> Result<Trace, ReproError> {
     let (mut s, c) = case_config(case, policy, variant)?;
     s.seed = seed;
+    if let Some(d) = duration_s {
+        s.duration_s = s.duration_s.min(d);
+    }
     run_scenario(case.name(), &s, c, policy)
 }
 
@@ -399,8 +528,15 @@ pub fn run_scenario(
         source,
     })?;
     let mut samples = Vec::with_capacity(2048);
-    rig.run(|r| {
-        let Some(cmd) = r.impedance else { return };
+    let mut latch: Option<Latch> = None;
+    for _ in 0..rig.steps_total() {
+        let r = rig.step();
+        if latch.is_none()
+            && let Some(f) = rig.motor_driver().latched()
+        {
+            latch = Some(Latch::from_fault(&f, r.state.stamp.t_ns as f64 * 1e-9));
+        }
+        let Some(cmd) = r.impedance else { continue };
         let p = &r.truth.plant;
         samples.push(Sample {
             t_s: r.state.stamp.t_ns as f64 * 1e-9,
@@ -418,19 +554,22 @@ pub fn run_scenario(
             iterations: cmd.iterations,
             solve_ns: cmd.solve_ns,
             fallback: cmd.fallback,
+            safe_state: latch.is_some(),
         });
-    });
+    }
     tracing::debug!(
         case = name,
         policy = policy.name(),
         seed,
         rows = samples.len(),
+        latched_at_s = latch.as_ref().map(|l| l.t_s),
         "run done"
     );
     Ok(Trace {
         policy,
         seed,
         samples,
+        latch,
     })
 }
 
@@ -589,13 +728,13 @@ fn write(path: &Path, text: &str, files: &mut Vec<PathBuf>) -> Result<(), ReproE
 pub fn trace_csv(tr: &Trace) -> String {
     let mut s = String::from(
         "t_s,theta_h_rad,theta_a_rad,theta_s_rad,tau_h_nm,tau_a_nm,tau_t_nm,b_h,k_h,b_a,k_a,\
-         kkt_norm,gmres_iterations,solve_ns,fallback\n",
+         kkt_norm,gmres_iterations,solve_ns,fallback,safe_state\n",
     );
     for r in &tr.samples {
         let fb = FallbackCode::from_code(r.fallback).map_or("unknown", FallbackCode::name);
         let _ = writeln!(
             s,
-            "{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{},{},{}",
+            "{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{},{},{},{}",
             r.t_s,
             r.theta_h,
             r.theta_a,
@@ -610,7 +749,8 @@ pub fn trace_csv(tr: &Trace) -> String {
             r.kkt_norm,
             r.iterations,
             r.solve_ns,
-            fb
+            fb,
+            u8::from(r.safe_state)
         );
     }
     s
@@ -639,9 +779,25 @@ fn summary_rows(r: &CaseReport, out: &mut String) {
             let (lo, hi) = mc
                 .iter()
                 .fold((f64::INFINITY, 0.0f64), |(l, h), v| (l.min(*v), h.max(*v)));
+            let (latched_at, cause) =
+                run.trace
+                    .latch
+                    .as_ref()
+                    .map_or((String::new(), String::new()), |l| {
+                        (
+                            format!("{:.3}", l.t_s),
+                            format!("{} from {}", l.cause, l.source),
+                        )
+                    });
+            let (n_latched, l_lo, l_hi) = run.latch_range();
+            let (l_lo, l_hi) = if n_latched == 0 {
+                (String::new(), String::new())
+            } else {
+                (format!("{l_lo:.3}"), format!("{l_hi:.3}"))
+            };
             let _ = writeln!(
                 out,
-                "{},{},{},{:.1}-{:.1},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.4},{:.3e},{},{:.1},{:.1},{:.1}",
+                "{},{},{},{:.1}-{:.1},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.4},{:.3e},{},{:.1},{:.1},{:.1},{},{},{},{},{}",
                 r.case.name(),
                 r.case.figure(),
                 p,
@@ -664,6 +820,11 @@ fn summary_rows(r: &CaseReport, out: &mut String) {
                 run.stats.mean_iterations,
                 run.stats.median_solve_us,
                 run.stats.max_solve_us,
+                latched_at,
+                cause,
+                n_latched,
+                l_lo,
+                l_hi,
             );
         }
     }
@@ -671,7 +832,52 @@ fn summary_rows(r: &CaseReport, out: &mut String) {
 
 const SUMMARY_HEADER: &str = "case,figure,policy,segment_s,peak_abs_tau_t_nm,mc_peak_min,mc_peak_max,\
 hold_theta_h,hold_theta_a,hold_theta_s,hold_abs_tau_t,hold_b_a,hold_k_a,draws,min_b_a,min_k_a,\
-max_kkt_norm,fallbacks,mean_gmres_iterations,median_solve_us,max_solve_us\n";
+max_kkt_norm,fallbacks,mean_gmres_iterations,median_solve_us,max_solve_us,latched_at_s,latch_cause,\
+mc_latched,mc_latched_at_min_s,mc_latched_at_max_s\n";
+
+/// A case's `summary.csv`: one row per segment and policy (peak and hold numbers, the draws'
+/// peak range, the run's health, its safe-state latch and the draws' latch times).
+pub fn summary_csv(r: &CaseReport) -> String {
+    let mut rows = String::from(SUMMARY_HEADER);
+    summary_rows(r, &mut rows);
+    rows
+}
+
+/// A case's `draws.csv`: one row per policy and Monte-Carlo draw (the main run first): its
+/// seed, its safe-state latch (time, cause, value, limit; empty if none) and its peak |τ_T|
+/// per segment.
+pub fn draws_csv(r: &CaseReport) -> String {
+    let mut s = String::from("policy,seed,latched_at_s,latch_cause,latch_value,latch_limit");
+    for i in 0..r.segments.len() {
+        let _ = write!(s, ",peak_abs_tau_t_seg{}_nm", i + 1);
+    }
+    s.push('\n');
+    for run in [&r.baseline, &r.adaptive] {
+        for (k, l) in run.mc_latch.iter().enumerate() {
+            let _ = write!(
+                s,
+                "{},{}",
+                run.trace.policy.name(),
+                run.trace.seed.wrapping_add(k as u64)
+            );
+            match l {
+                Some(l) => {
+                    let _ = write!(
+                        s,
+                        ",{:.3},{} from {},{:.3},{}",
+                        l.t_s, l.cause, l.source, l.value, l.limit
+                    );
+                }
+                None => s.push_str(",,,,"),
+            }
+            for seg in &run.mc_peak_abs_tau_t {
+                let _ = write!(s, ",{:.4}", seg.get(k).copied().unwrap_or(f64::NAN));
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
 
 fn policy_run(
     case: Case,
@@ -680,7 +886,10 @@ fn policy_run(
     base_seed: u64,
     monte_carlo: u32,
     variant: Option<Variant>,
+    duration_s: Option<f64>,
 ) -> Result<PolicyRun, ReproError> {
+    let run_case =
+        |case, policy, seed, variant| run_case_for(case, policy, seed, variant, duration_s);
     let trace = run_case(case, policy, base_seed, variant)?;
     if trace.samples.is_empty() {
         return Err(ReproError::Empty(case.name()));
@@ -698,12 +907,18 @@ fn policy_run(
                 .collect()
         })
         .collect();
-    Ok(PolicyRun {
+    let mc_latch = draws.iter().map(|d| d.latch.clone()).collect();
+    let run = PolicyRun {
         trace,
         stats,
         mc_peak_abs_tau_t,
         bands: bands(&draws),
-    })
+        mc_latch,
+    };
+    if let Some(line) = run.latch_line() {
+        tracing::warn!("chapter 2 {} {line}", case.name());
+    }
+    Ok(run)
 }
 
 /// Runs one case (both policies, the draws).
@@ -712,20 +927,63 @@ pub fn run_one_case(
     monte_carlo: u32,
     variant: Option<Variant>,
 ) -> Result<CaseReport, ReproError> {
-    let (s, _) = case_config(case, Policy::Baseline, variant)?;
-    let segs = segments(&s);
+    run_one_case_for(case, monte_carlo, variant, None)
+}
+
+/// [`run_one_case`] over the scenario's first `duration_s` seconds (`None`: all of it); the
+/// segments that start later are dropped, the last one ends there.
+pub fn run_one_case_for(
+    case: Case,
+    monte_carlo: u32,
+    variant: Option<Variant>,
+    duration_s: Option<f64>,
+) -> Result<CaseReport, ReproError> {
+    let (mut s, _) = case_config(case, Policy::Baseline, variant)?;
+    if let Some(d) = duration_s {
+        s.duration_s = s.duration_s.min(d);
+    }
+    let mut segs = segments(&s);
+    segs.retain(|g| g.start_s < s.duration_s);
+    for g in &mut segs {
+        g.end_s = g.end_s.min(s.duration_s);
+    }
+    let duration_s = duration_s.map(|_| s.duration_s);
     tracing::info!(
         case = case.name(),
         figure = case.figure(),
         monte_carlo,
         "chapter 2 case"
     );
-    Ok(CaseReport {
+    let r = CaseReport {
         case,
-        adaptive: policy_run(case, Policy::Adaptive, &segs, s.seed, monte_carlo, variant)?,
-        baseline: policy_run(case, Policy::Baseline, &segs, s.seed, monte_carlo, variant)?,
+        adaptive: policy_run(
+            case,
+            Policy::Adaptive,
+            &segs,
+            s.seed,
+            monte_carlo,
+            variant,
+            duration_s,
+        )?,
+        baseline: policy_run(
+            case,
+            Policy::Baseline,
+            &segs,
+            s.seed,
+            monte_carlo,
+            variant,
+            duration_s,
+        )?,
         segments: segs,
-    })
+    };
+    let draws = r.baseline.mc_latch.len();
+    tracing::info!(
+        case = case.name(),
+        "chapter 2 case done: safe state latched in {}/{draws} baseline and {}/{draws} adaptive draws",
+        r.baseline.latch_range().0,
+        r.adaptive.latch_range().0,
+    );
+    Ok(r)
 }
 
 /// `rig sim chapter2`: runs the cases, writes CSV, PNG and the summary into `args.out`.
@@ -757,10 +1015,9 @@ pub fn chapter2(args: &Args) -> Result<Report, ReproError> {
                 &mut files,
             )?;
         }
-        let mut rows = String::from(SUMMARY_HEADER);
-        summary_rows(&r, &mut rows);
         summary_rows(&r, &mut summary);
-        write(&dir.join("summary.csv"), &rows, &mut files)?;
+        write(&dir.join("summary.csv"), &summary_csv(&r), &mut files)?;
+        write(&dir.join("draws.csv"), &draws_csv(&r), &mut files)?;
         if !args.no_plots {
             let png = dir.join("figure.png");
             plot::figure(&r, &png)?;

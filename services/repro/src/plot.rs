@@ -1,6 +1,11 @@
 //! PNG panels of the seed's Fig. 2.5-2.9: rows (A) intents and θ_S, (B) τ_T, τ_H, τ_A,
 //! (C) damping, (D) stiffness of both agents; baseline left, adaptive right; shaded 95 %
 //! bands over the Monte-Carlo draws for θ_S, B_A and K_A (as the seed's figures).
+//! A run that latched the safe state gets a red line at the latch and red shading from
+//! then on in all four panels ("safe state: motor off"): there the motor output is zero and
+//! the B_A, K_A drawn are only what the modulator still published. The other Monte-Carlo
+//! draws' latches are red ticks at the panels' top edge; the title's second line gives the
+//! number of draws that latched and their latch times.
 //!
 //! Lines and bands are drawn by plotters' bitmap backend into a buffer. Text (titles, tick
 //! labels) is drawn into the same buffer with ab_glyph from a TrueType font found at run
@@ -67,11 +72,47 @@ pub struct Canvas<'a> {
 }
 
 impl Canvas<'_> {
+    /// The width of a text in pixels (0 without a font).
+    pub fn text_width(&self, s: &str, px: f32) -> f32 {
+        let Some(font) = self.font else { return 0.0 };
+        let f = font.as_scaled(PxScale::from(px));
+        s.chars().map(|c| f.h_advance(f.glyph_id(c))).sum()
+    }
+
+    /// Text as [`Canvas::text`] on a white box (85 % opaque), readable over the lines.
+    pub fn boxed_text(&mut self, s: &str, x: f32, y: f32, px: f32, anchor: Anchor, rgb: [u8; 3]) {
+        let width = self.text_width(s, px);
+        if width <= 0.0 {
+            return;
+        }
+        let x0 = match anchor {
+            Anchor::Left => x,
+            Anchor::Center => x - width / 2.0,
+            Anchor::Right => x - width,
+        } - 3.0;
+        let (w, h) = (self.w as i64, self.h as i64);
+        let (xa, xb) = (x0.floor() as i64, (x0 + width + 6.0).ceil() as i64);
+        let (ya, yb) = (
+            (y - 0.65 * px).floor() as i64,
+            (y + 0.65 * px).ceil() as i64,
+        );
+        for py in ya.max(0)..yb.min(h) {
+            for px_ in xa.max(0)..xb.min(w) {
+                let i = ((py * w + px_) * 3) as usize;
+                for k in 0..3 {
+                    let old = f32::from(self.buf[i + k]);
+                    self.buf[i + k] = (old + (255.0 - old) * 0.85).round() as u8;
+                }
+            }
+        }
+        self.text(s, x, y, px, anchor, rgb);
+    }
+
     /// Text with its vertical centre at `y`.
     pub fn text(&mut self, s: &str, x: f32, y: f32, px: f32, anchor: Anchor, rgb: [u8; 3]) {
         let Some(font) = self.font else { return };
         let f = font.as_scaled(PxScale::from(px));
-        let width: f32 = s.chars().map(|c| f.h_advance(f.glyph_id(c))).sum();
+        let width = self.text_width(s, px);
         let mut caret = match anchor {
             Anchor::Left => x,
             Anchor::Center => x - width / 2.0,
@@ -141,7 +182,11 @@ struct Panel {
     title: &'static str,
     lines: &'static [(Getter, RGBColor)],
     band: Option<fn(&crate::Bands, usize) -> [f64; 3]>,
+    stroke: u32,
 }
+
+/// The safe-state latch's line (a run's own latch: full height; other draws': ticks).
+pub const LATCH_RED: RGBColor = RGBColor(200, 0, 0);
 
 const PANELS: [Panel; 4] = [
     Panel {
@@ -152,6 +197,7 @@ const PANELS: [Panel; 4] = [
             (|s| s.theta_s, BLACK),
         ],
         band: Some(|b, k| b.theta_s[k]),
+        stroke: 2,
     },
     Panel {
         title: "(B) τ_T black, τ_H red, τ_A blue [N·m]",
@@ -161,16 +207,19 @@ const PANELS: [Panel; 4] = [
             (|s| s.tau_t, BLACK),
         ],
         band: None,
+        stroke: 1,
     },
     Panel {
         title: "(C) B_H red, B_A blue [N·m·s/rad]",
         lines: &[(|s| s.b_h, RED), (|s| s.b_a, BLUE)],
         band: Some(|b, k| b.b_a[k]),
+        stroke: 2,
     },
     Panel {
         title: "(D) K_H red, K_A blue [N·m/rad]",
         lines: &[(|s| s.k_h, RED), (|s| s.k_a, BLUE)],
         band: Some(|b, k| b.k_a[k]),
+        stroke: 2,
     },
 ];
 
@@ -225,8 +274,12 @@ pub fn figure(r: &CaseReport, path: &Path) -> Result<(), ReproError> {
         .last()
         .map_or(1.0, |s| s.t_s)
         .max(1e-3);
-    // Texts to draw once plotters has released the buffer: (text, x, y, px, anchor).
-    let mut texts: Vec<(String, f32, f32, f32, Anchor)> = Vec::new();
+    // Texts to draw once plotters has released the buffer: (text, x, y, px, anchor, colour).
+    let mut texts: Vec<(String, f32, f32, f32, Anchor, [u8; 3])> = Vec::new();
+    let black = [0, 0, 0];
+    let red = [190, 0, 0];
+    // The safe-state notes, drawn on a white box.
+    let mut notes: Vec<(String, f32, f32, Anchor)> = Vec::new();
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         let body = root.margin(TOP, 20, LEFT, 20);
@@ -264,6 +317,15 @@ pub fn figure(r: &CaseReport, path: &Path) -> Result<(), ReproError> {
                         ))
                         .map_err(|e| err(e.to_string()))?;
                 }
+                if let Some(l) = &run.trace.latch {
+                    let t0 = l.t_s.min(t_end);
+                    chart
+                        .draw_series(std::iter::once(Rectangle::new(
+                            [(t0, lo), (t_end, hi)],
+                            RGBColor(230, 60, 60).mix(0.12).filled(),
+                        )))
+                        .map_err(|e| err(e.to_string()))?;
+                }
                 if let Some(b) = p.band.filter(|_| run.bands.draws > 1) {
                     let bd = &run.bands;
                     let upper: Vec<(f64, f64)> = (0..bd.t_s.len())
@@ -282,10 +344,30 @@ pub fn figure(r: &CaseReport, path: &Path) -> Result<(), ReproError> {
                         .map_err(|e| err(e.to_string()))?;
                 }
                 for (g, color) in p.lines {
+                    // plotters joins wide polylines with mitres, which spike far past the
+                    // data at a ringing torque's reversals: the torque panel uses 1 px.
                     chart
                         .draw_series(LineSeries::new(
                             run.trace.samples.iter().map(|s| (s.t_s, g(s))),
-                            color.stroke_width(2),
+                            color.stroke_width(p.stroke),
+                        ))
+                        .map_err(|e| err(e.to_string()))?;
+                }
+                if let Some(l) = &run.trace.latch {
+                    chart
+                        .draw_series(LineSeries::new(
+                            [(l.t_s, lo), (l.t_s, hi)],
+                            LATCH_RED.stroke_width(2),
+                        ))
+                        .map_err(|e| err(e.to_string()))?;
+                }
+                // The other draws' latches: short red ticks down from the top edge.
+                for l in run.mc_latch.iter().skip(1).flatten() {
+                    let t = l.t_s.min(t_end);
+                    chart
+                        .draw_series(LineSeries::new(
+                            [(t, hi), (t, hi - 0.06 * (hi - lo))],
+                            LATCH_RED.stroke_width(2),
                         ))
                         .map_err(|e| err(e.to_string()))?;
                 }
@@ -300,11 +382,26 @@ pub fn figure(r: &CaseReport, path: &Path) -> Result<(), ReproError> {
                 };
                 for &v in &yt {
                     let (x, y) = at(0.0, v);
-                    texts.push((fmt_tick(v), x - 6.0, y, FONT_PX, Anchor::Right));
+                    texts.push((fmt_tick(v), x - 6.0, y, FONT_PX, Anchor::Right, black));
                 }
                 for &t in &xt {
                     let (x, y) = at(t, lo);
-                    texts.push((fmt_tick(t), x, y + 12.0, FONT_PX, Anchor::Center));
+                    texts.push((fmt_tick(t), x, y + 12.0, FONT_PX, Anchor::Center, black));
+                }
+                if let Some(l) = &run.trace.latch {
+                    let (x, y) = at(l.t_s.min(t_end), hi);
+                    let note = if i == 0 {
+                        format!("safe state at {:.2} s ({}): motor off", l.t_s, l.cause)
+                    } else {
+                        "safe state: motor off".to_string()
+                    };
+                    let right_half = l.t_s > 0.6 * t_end;
+                    let (x, a) = if right_half {
+                        (x - 5.0, Anchor::Right)
+                    } else {
+                        (x + 5.0, Anchor::Left)
+                    };
+                    notes.push((note, x, y + 12.0, a));
                 }
                 let (x0, y0) = at(0.0, hi);
                 let title = if j == 0 {
@@ -312,10 +409,10 @@ pub fn figure(r: &CaseReport, path: &Path) -> Result<(), ReproError> {
                 } else {
                     format!("{}  — adaptive NMPC", p.title)
                 };
-                texts.push((title, x0, y0 - 14.0, FONT_PX, Anchor::Left));
+                texts.push((title, x0, y0 - 14.0, FONT_PX, Anchor::Left, black));
                 if i == 3 {
                     let (x, y) = at(t_end / 2.0, lo);
-                    texts.push(("t [s]".into(), x, y + 34.0, FONT_PX, Anchor::Center));
+                    texts.push(("t [s]".into(), x, y + 34.0, FONT_PX, Anchor::Center, black));
                 }
             }
         }
@@ -343,8 +440,38 @@ pub fn figure(r: &CaseReport, path: &Path) -> Result<(), ReproError> {
         Anchor::Center,
         [0, 0, 0],
     );
-    for (s, x, y, px, a) in &texts {
-        canvas.text(s, *x, *y, *px, *a, [0, 0, 0]);
+    let latches: Vec<String> = [&r.baseline, &r.adaptive]
+        .iter()
+        .filter_map(|run| {
+            let (n, lo, hi) = run.latch_range();
+            (n > 0).then(|| {
+                format!(
+                    "{}: safe state latched in {n}/{} draw{} at {lo:.1}–{hi:.1} s",
+                    run.trace.policy.name(),
+                    run.mc_latch.len(),
+                    if run.mc_latch.len() == 1 { "" } else { "s" }
+                )
+            })
+        })
+        .collect();
+    if !latches.is_empty() {
+        canvas.text(
+            &format!(
+                "{}; red line and shading: this run's safe state (motor off), red ticks: the other draws' latches",
+                latches.join("; ")
+            ),
+            w as f32 / 2.0,
+            47.0,
+            FONT_PX,
+            Anchor::Center,
+            red,
+        );
+    }
+    for (s, x, y, px, a, rgb) in &texts {
+        canvas.text(s, *x, *y, *px, *a, *rgb);
+    }
+    for (s, x, y, a) in &notes {
+        canvas.boxed_text(s, *x, *y, FONT_PX, *a, red);
     }
     image::save_buffer(path, &buf, w, h, image::ColorType::Rgb8).map_err(|e| err(e.to_string()))
 }

@@ -178,8 +178,14 @@ fn fig_2_9_four_modes_z_a_direction_per_segment() {
         seg[3]
     );
     // The baseline (Z_A fixed at [0.5, 1]) against a weak driver: the wheel-column torsion
-    // mode is unstable in the 1 kHz loop (pinned: a rig finding, docs/reproduction.md §4).
+    // mode is unstable in the 1 kHz loop (pinned: a rig finding, docs/reproduction.md §4)
+    // until the plant's torque range latches the safe state (seed 1: in segment 1); the
+    // adaptive run never latches over the 60 s.
     assert!(r.baseline.stats.segments[0].peak_abs_tau_t > 10.0);
+    let l = r.baseline.trace.latch.as_ref().expect("baseline latch");
+    assert_eq!(l.cause, "torque-range");
+    assert!(l.t_s > 8.0 && l.t_s < 15.0, "{l:?}");
+    assert_eq!(r.adaptive.trace.latch, None);
 }
 
 #[test]

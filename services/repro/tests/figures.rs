@@ -31,6 +31,15 @@ fn show(name: &str, case: Case, tr: &Trace) {
             st.median_solve_us
         );
     }
+    match &tr.latch {
+        Some(l) => println!(
+            "{name} [{}]: SAFE STATE latched at {:.3} s by {} (motor off from then on)",
+            case.name(),
+            l.t_s,
+            l.cause_text()
+        ),
+        None => println!("{name} [{}]: no safe state", case.name()),
+    }
 }
 
 #[test]
@@ -60,6 +69,9 @@ fn chapter2_outputs() {
         "{}",
         std::fs::read_to_string(format!("{out}/summary.csv")).unwrap()
     );
+    for l in rep.latch_lines() {
+        println!("{l}");
+    }
 }
 
 #[test]
