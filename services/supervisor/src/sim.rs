@@ -148,6 +148,10 @@ fn chapter2(args: &rig_repro::Args) -> Result<ExitCode, SupervisorError> {
         report.files.len(),
         args.out.display()
     );
+    // A run that latched the safe state is not the seed's figure from then on: say so.
+    for line in report.latch_lines() {
+        println!("rig sim chapter2: {line}");
+    }
     Ok(ExitCode::SUCCESS)
 }
 
