@@ -11,8 +11,9 @@
 //!   service of the *same name* (iceoryx2 keys services by name and messaging pattern). The
 //!   writer notifies after every send; a reader sleeps in `ppoll` on its listener's file
 //!   descriptor (nanosecond timeout, unlike the WaitSet which rounds up to whole ms) and
-//!   drains the listener before it re-checks, so it never spins. [`wait_any`] waits on several
-//!   readers and any other file descriptors (a CAN socket) at once.
+//!   drains the listener when it woke readable, before it re-checks, so it never spins (a
+//!   notification left pending only makes the next sleep return once). [`wait_any`] waits on
+//!   several readers and any other file descriptors (a CAN socket) at once.
 //! - *Sequence numbers.* [`Writer::publish`] stamps `stamp.seq` with the writer's own running
 //!   number (0, 1, 2, ...). A reader tracks the last number per publisher (iceoryx2's
 //!   publisher id), so [`Reader::lost`] is exact also on topics with several writers and
@@ -22,7 +23,9 @@
 //!   service's own iceoryx2 deadline is not set: its notifier then fails (and logs) every late
 //!   notification, which in lock-step runs is the normal case.
 //! - *Lock-step.* [`LockstepRunner`] and [`LockstepClient`] over [`STEP_REQUEST`] and
-//!   [`STEP_DONE`], event-woken on both sides.
+//!   [`STEP_DONE`], event-woken on both sides. On one CPU the runner yields once after each
+//!   request, so the woken participant runs at once and its answer finds the runner runnable
+//!   (two context switches a phase, not three).
 
 use std::fmt::Debug;
 use std::os::fd::RawFd;
@@ -770,8 +773,8 @@ pub const MAX_WAITABLES: usize = 64;
 pub trait Waitable {
     /// The descriptor to poll for `POLLIN`.
     fn poll_fd(&self) -> RawFd;
-    /// Consumes pending wake-ups and tells whether data is available now. `fd_readable`: the
-    /// descriptor was reported readable (always `false` before the first sleep).
+    /// Tells whether data is available now, consuming the pending wake-ups if `fd_readable`:
+    /// the descriptor was reported readable (always `false` before the first sleep).
     fn check_ready(&self, fd_readable: bool) -> Result<bool, IpcError>;
 }
 
@@ -780,10 +783,14 @@ impl<T: Stamped> Waitable for Reader<T> {
         self.raw_fd()
     }
 
-    /// Drains the listener (even if `fd_readable` is false: cheap, and the next sleep then
-    /// does not wake for stale notifications), then checks for samples.
-    fn check_ready(&self, _fd_readable: bool) -> Result<bool, IpcError> {
-        self.drain_listener()?;
+    /// Drains the listener only when its descriptor was reported readable (a drain is two
+    /// `recvfrom`s when nothing is pending), then checks for samples (shared memory only).
+    /// A notification left pending makes the next sleep return at once; it is drained then,
+    /// and the sleep repeated: no wake-up is lost and none spins.
+    fn check_ready(&self, fd_readable: bool) -> Result<bool, IpcError> {
+        if fd_readable {
+            self.drain_listener()?;
+        }
         self.has_data()
     }
 }
@@ -937,6 +944,16 @@ pub struct LockstepRunner {
     phase_requests: Vec<Option<Writer<StepRequest>>>,
     done: Reader<StepDone>,
     participants: Vec<Participant>,
+    /// The distinct phases, ascending ([`Self::phases`]).
+    phases: Vec<u8>,
+    /// Per phase (index = phase): its participants' services, in participant order.
+    expected: Vec<Vec<ServiceId>>,
+    /// Per participant of the phase being run: not answered yet (reused, no allocation per
+    /// phase).
+    pending: Vec<bool>,
+    /// This thread may run on one CPU only (`host.supervisor.lockstep_one_cpu`): after a
+    /// request it yields the CPU to the woken participant once.
+    one_cpu: bool,
     resend_after: Duration,
     domain: String,
 }
@@ -957,21 +974,31 @@ impl LockstepRunner {
         let done = domain.reader(STEP_DONE)?;
         let requests = domain.writer(STEP_REQUEST)?;
         let mut phase_requests: Vec<Option<Writer<StepRequest>>> = Vec::new();
+        let mut expected: Vec<Vec<ServiceId>> = Vec::new();
         for &(service, phase) in participants {
             let topic = phase_topic(phase, service)?;
             let i = usize::from(phase);
             if phase_requests.len() <= i {
                 phase_requests.resize_with(i + 1, || None);
+                expected.resize_with(i + 1, Vec::new);
             }
             if phase_requests[i].is_none() {
                 phase_requests[i] = Some(domain.writer(topic)?);
             }
+            expected[i].push(service);
         }
+        let mut phases: Vec<u8> = participants.iter().map(|&(_, ph)| ph).collect();
+        phases.sort_unstable();
+        phases.dedup();
         Ok(Self {
             requests,
             phase_requests,
             done,
             participants: participants.to_vec(),
+            phases,
+            pending: Vec::with_capacity(expected.iter().map(Vec::len).max().unwrap_or(0)),
+            expected,
+            one_cpu: on_one_cpu(),
             resend_after: Duration::from_millis(200),
             domain: domain.name().into(),
         })
@@ -989,10 +1016,7 @@ impl LockstepRunner {
 
     /// The distinct phases of the participants, ascending.
     pub fn phases(&self) -> Vec<u8> {
-        let mut p: Vec<u8> = self.participants.iter().map(|&(_, ph)| ph).collect();
-        p.sort_unstable();
-        p.dedup();
-        p
+        self.phases.clone()
     }
 
     /// Waits (polling every ms: start-up only) until every phase's request topic has at
@@ -1065,8 +1089,8 @@ impl LockstepRunner {
         last: bool,
         timeout: Duration,
     ) -> Result<(), IpcError> {
-        for phase in self.phases() {
-            self.run(step, t_ns, phase, last, timeout)?;
+        for i in 0..self.phases.len() {
+            self.run(step, t_ns, self.phases[i], last, timeout)?;
         }
         Ok(())
     }
@@ -1084,7 +1108,8 @@ impl LockstepRunner {
         every: Duration,
         watch: &mut LockstepWatch<'_>,
     ) -> Result<(), IpcError> {
-        for phase in self.phases() {
+        for i in 0..self.phases.len() {
+            let phase = self.phases[i];
             self.run_watched(step, t_ns, phase, last, timeout, Some((every, &mut *watch)))?;
         }
         Ok(())
@@ -1110,24 +1135,34 @@ impl LockstepRunner {
         timeout: Duration,
         mut watch: Option<(Duration, &mut LockstepWatch<'_>)>,
     ) -> Result<(), IpcError> {
-        let expected: Vec<ServiceId> = self
-            .participants
-            .iter()
-            .filter(|&&(_, p)| p == phase)
-            .map(|&(s, _)| s)
-            .collect();
-        let mut pending = vec![true; expected.len()];
+        let expected: &[ServiceId] = self
+            .expected
+            .get(usize::from(phase))
+            .map_or(&[], Vec::as_slice);
+        let pending = &mut self.pending;
+        pending.clear();
+        pending.resize(expected.len(), true);
+        let mut left_to_answer = expected.len();
         let req = StepRequest {
             stamp: Stamp { seq: step, t_ns },
             phase,
             last,
             reserved: [0; 6],
         };
-        let start = Instant::now();
-        let mut sent_at = start;
-        let mut watched_at = start;
         self.requests.publish_quietly(req)?;
-        self.publish_to_phase(req)?;
+        publish_to_phase(&mut self.phase_requests, req)?;
+        if self.one_cpu && !expected.is_empty() {
+            // On one CPU the woken participant waits for this thread to sleep. Yielding
+            // once lets it run now, so its answer does not wake (and preempt) this thread
+            // only for the participant to be switched in again to go to sleep: two
+            // context switches a phase instead of three. Not a spin: one yield, then the
+            // event-woken wait below.
+            // SAFETY: sched_yield has no preconditions.
+            unsafe { libc::sched_yield() };
+        }
+        // The clock is read only once the answers are not there at the first look (on one
+        // CPU the participant often answers before the runner looks).
+        let mut times: Option<(Instant, Instant, Instant)> = None;
         loop {
             while let Some(d) = self.done.try_take()? {
                 if d.step != step || d.phase != phase {
@@ -1135,15 +1170,18 @@ impl LockstepRunner {
                 }
                 if let Some(i) =
                     step_done_service(&d).and_then(|s| expected.iter().position(|&e| e == s))
+                    && pending[i]
                 {
                     pending[i] = false;
+                    left_to_answer -= 1;
                 }
             }
-            if !pending.contains(&true) {
+            if left_to_answer == 0 {
                 return Ok(());
             }
             let now = Instant::now();
-            let elapsed = now - start;
+            let (start, sent_at, watched_at) = times.get_or_insert((now, now, now));
+            let elapsed = now - *start;
             if elapsed >= timeout {
                 return Err(IpcError::LockstepTimeout {
                     domain: self.domain.clone(),
@@ -1153,7 +1191,7 @@ impl LockstepRunner {
                     timeout,
                     missing: expected
                         .iter()
-                        .zip(&pending)
+                        .zip(pending.iter())
                         .filter(|&(_, &p)| p)
                         .map(|(s, _)| s.name())
                         .collect(),
@@ -1161,9 +1199,9 @@ impl LockstepRunner {
             }
             let mut left = timeout - elapsed;
             if let Some((every, watch)) = watch.as_mut() {
-                let since_watch = now - watched_at;
+                let since_watch = now - *watched_at;
                 if since_watch >= *every {
-                    watched_at = now;
+                    *watched_at = now;
                     if let Err(reason) = watch() {
                         return Err(IpcError::LockstepAborted {
                             domain: self.domain.clone(),
@@ -1176,10 +1214,10 @@ impl LockstepRunner {
                 }
                 left = left.min(*every - since_watch);
             }
-            let since_send = now - sent_at;
+            let since_send = now - *sent_at;
             if since_send >= self.resend_after {
-                self.publish_to_phase(req)?;
-                sent_at = now;
+                publish_to_phase(&mut self.phase_requests, req)?;
+                *sent_at = now;
                 continue;
             }
             let left = left.min(self.resend_after - since_send);
@@ -1187,22 +1225,34 @@ impl LockstepRunner {
         }
     }
 
-    /// Publishes `req` on its phase's topic (waking the phase's services); a phase without
-    /// participants has no topic open and is skipped.
-    fn publish_to_phase(&mut self, req: StepRequest) -> Result<(), IpcError> {
-        match self
-            .phase_requests
-            .get_mut(usize::from(req.phase))
-            .and_then(Option::as_mut)
-        {
-            Some(w) => w.publish_as_is(req),
-            None => Ok(()),
-        }
-    }
-
     /// Answers lost by the runner's reader (should stay 0).
     pub fn lost_answers(&self) -> u64 {
         self.done.lost()
+    }
+}
+
+/// Whether the calling thread's CPU affinity is a single CPU.
+fn on_one_cpu() -> bool {
+    // SAFETY: a zeroed cpu_set_t is valid; sched_getaffinity writes at most its size.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0
+            && libc::CPU_COUNT(&set) == 1
+    }
+}
+
+/// Publishes `req` on its phase's topic of `phase_requests` (waking the phase's services); a
+/// phase without participants has no topic open and is skipped.
+fn publish_to_phase(
+    phase_requests: &mut [Option<Writer<StepRequest>>],
+    req: StepRequest,
+) -> Result<(), IpcError> {
+    match phase_requests
+        .get_mut(usize::from(req.phase))
+        .and_then(Option::as_mut)
+    {
+        Some(w) => w.publish_as_is(req),
+        None => Ok(()),
     }
 }
 
@@ -1255,7 +1305,8 @@ impl LockstepClient {
     /// requests of other phases are skipped, and a repeat of the last request is answered
     /// again (if it was) but not handed out twice. The step index is `req.stamp.seq`.
     pub fn next_request(&mut self, timeout: Duration) -> Result<Option<StepRequest>, IpcError> {
-        let start = Instant::now();
+        // The clock is read only when there is nothing at the first look.
+        let mut start: Option<Instant> = None;
         loop {
             while let Some(r) = self.requests.try_take()? {
                 if r.phase != self.phase {
@@ -1273,7 +1324,7 @@ impl LockstepClient {
                 self.last = Some((r, false));
                 return Ok(Some(r));
             }
-            let elapsed = start.elapsed();
+            let elapsed = start.get_or_insert_with(Instant::now).elapsed();
             if elapsed >= timeout {
                 return Ok(None);
             }

@@ -54,7 +54,7 @@ pub(crate) fn bus_shm_name(domain: &str, bus: &str) -> String {
 }
 
 /// The iceoryx2 configuration of a rig domain: iceoryx2's defaults with the global prefix
-/// `rig.<domain>.` and the root path [`domain_root`]. Every process and service of the rig
+/// `rig.<domain>.`, the root path [`domain_root`] and event ids up to 0 only. Every process and service of the rig
 /// should be built with it (`NodeBuilder::new().config(&cfg)`), so two rigs or two parallel
 /// tests on one host never see each other.
 ///
@@ -74,6 +74,10 @@ pub fn iceoryx2_config(domain: &str) -> Result<Config, VbusError> {
     root.push('/');
     cfg.global
         .set_root_path(&Path::new(root.as_bytes()).map_err(|e| invalid(&e))?);
+    // Every notification of the rig carries event id 0 (the notifiers' default), and a
+    // listener's drain sweeps every id up to the maximum with one atomic swap each: with
+    // iceoryx2's default maximum (255) that was 256 swaps, ~1-2 µs, per wake-up.
+    cfg.defaults.event.event_id_max_value = 0;
     Ok(cfg)
 }
 
