@@ -4,39 +4,18 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rig_contract::{ImpedanceCommand, MotorStatus, RigState, SensorSample, Stamp};
 use rig_recorder::export::{candump_line, export_candump, export_csv};
 use rig_recorder::format::RecordRef;
 use rig_recorder::{
-    CanRecord, Counters, Fields, Header, Kind, ReadError, Record, RecordingReader, RecordingWriter,
-    StreamCount, StreamId, Summary, Value, all_streams,
+    CanRecord, Counters, Fields, Kind, ReadError, Record, RecordingReader, RecordingWriter,
+    StreamCount, StreamId, Summary, Value,
 };
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rig-recorder-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn header() -> Header {
-    Header {
-        format_version: rig_recorder::format::FORMAT_VERSION,
-        versions: rig_recorder::versions(),
-        created_unix_ns: 1,
-        domain: "test".into(),
-        clock: "lock-step".into(),
-        bus: "virtual:test/vbus0".into(),
-        bus_name: "vbus0".into(),
-        step_ns: 1_000_000,
-        scenario_name: "unit".into(),
-        scenario_toml: "name = \"unit\"\n".into(),
-        config_toml: "[rig]\nname = \"x\"\n".into(),
-        streams: all_streams(),
-    }
-}
+mod common;
+use common::{header, temp_dir};
 
 fn state(i: u64) -> RigState {
     RigState {

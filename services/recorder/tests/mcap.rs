@@ -7,37 +7,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 
 use rig_contract::{Fault, ImpedanceCommand, LoopTiming, RigState, SensorSample, Stamp};
 use rig_recorder::mcap::{CAN_SCHEMA, export_mcap};
-use rig_recorder::{
-    CanRecord, Counters, Header, RecordingWriter, StreamCount, StreamId, Summary, all_streams,
-};
+use rig_recorder::{CanRecord, Counters, RecordingWriter, StreamCount, StreamId, Summary};
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rig-recorder-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn header() -> Header {
-    Header {
-        format_version: rig_recorder::format::FORMAT_VERSION,
-        versions: rig_recorder::versions(),
-        created_unix_ns: 1,
-        domain: "test".into(),
-        clock: "lock-step".into(),
-        bus: "virtual:test/vbus0".into(),
-        bus_name: "vbus0".into(),
-        step_ns: 1_000_000,
-        scenario_name: "unit".into(),
-        scenario_toml: "name = \"unit\"\n".into(),
-        config_toml: "[rig]\nname = \"x\"\n".into(),
-        streams: all_streams(),
-    }
-}
+mod common;
+use common::{header, temp_dir};
 
 const STEPS: u64 = 300;
 

@@ -8,7 +8,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rig_contract::{RigState, Stamp};
 use rig_recorder::export::{
@@ -16,33 +16,12 @@ use rig_recorder::export::{
 };
 use rig_recorder::mcap::{McapError, export_mcap, export_mcap_with};
 use rig_recorder::{
-    CanRecord, Counters, Header, ReadError, Record, RecordingReader, RecordingWriter, StreamCount,
-    StreamId, Summary, all_streams,
+    CanRecord, Counters, ReadError, Record, RecordingReader, RecordingWriter, StreamCount,
+    StreamId, Summary,
 };
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rig-outputs-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn header() -> Header {
-    Header {
-        format_version: rig_recorder::format::FORMAT_VERSION,
-        versions: rig_recorder::versions(),
-        created_unix_ns: 1,
-        domain: "test".into(),
-        clock: "lock-step".into(),
-        bus: "virtual:test/vbus0".into(),
-        bus_name: "vbus0".into(),
-        step_ns: 1_000_000,
-        scenario_name: "unit".into(),
-        scenario_toml: "name = \"unit\"\n".into(),
-        config_toml: "[rig]\nname = \"x\"\n".into(),
-        streams: all_streams(),
-    }
-}
+mod common;
+use common::{header, temp_dir};
 
 /// `steps` steps of a rig state and a frame each; `skip`: rig-state seqs left out (a gap);
 /// `end`: write the end record.
