@@ -343,7 +343,7 @@ fn a_node_babbling_a_heartbeat_id_is_a_babble_warning_within_two_cycles() {
 fn a_paused_service_is_named_hung_and_the_rig_stops_in_the_safe_state() {
     let r = run(
         "pause",
-        "host.supervisor.lockstep_phase_timeout_s = 1.0",
+        "host.supervisor.lockstep_phase_timeout_s = 3.0",
         "[[faults]]\nname = \"freeze-sensors\"\nkind = \"pause\"\nservice = \"sensors\"\nfrom_s = 0.5\nuntil_s = 0.9\n",
     );
     assert!(!r.out.status.success(), "a hung service fails the run");
@@ -352,7 +352,7 @@ fn a_paused_service_is_named_hung_and_the_rig_stops_in_the_safe_state() {
         text.contains("service sensors hung (no answer to lock-step step 500"),
         "{text}"
     );
-    // The supervisor's fault (published after the recorder stopped: in its log).
+    // The supervisor's fault, in its log (and recorded).
     assert!(
         text.contains("SAFETY service-hung from rig detail 1"),
         "service-hung naming sensors (ServiceId 1)"
@@ -505,7 +505,7 @@ fn an_error_passive_error_frame_is_a_warning_until_error_active_and_changes_no_s
 fn a_hung_main_thread_keeps_its_heartbeat_is_named_hung_and_stops_after_the_detach() {
     let r = run(
         "hang",
-        "host.supervisor.lockstep_phase_timeout_s = 1.0",
+        "host.supervisor.lockstep_phase_timeout_s = 3.0",
         "[[faults]]\nname = \"hang-sensors\"\nkind = \"hang\"\nservice = \"sensors\"\nfrom_s = 0.5\nuntil_s = 0.9\n",
     );
     assert!(!r.out.status.success(), "a hung service fails the run");
