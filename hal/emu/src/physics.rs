@@ -414,6 +414,36 @@ struct Eval {
     limited: bool,
 }
 
+/// Products and sums of the parameters that the right-hand side uses on every evaluation,
+/// computed once (each is the same operation on the same operands as the inline expression
+/// it replaces, so the bits are the same).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Coeffs {
+    /// J_w = J_SW + J_H.
+    jw: f64,
+    /// J_c = J_S + n²·J_M.
+    jc: f64,
+    /// b_S + n²·b_M.
+    b_col: f64,
+    /// n·k_I (left-associated as in `n * k_I * i`).
+    n_ki: f64,
+    /// k_b − k_I.
+    kb_minus_ki: f64,
+}
+
+impl Coeffs {
+    fn of(p: &PlantParams) -> Self {
+        let n = p.belt_ratio;
+        Self {
+            jw: p.wheel_side_inertia_kg_m2(),
+            jc: p.column_side_inertia_kg_m2(),
+            b_col: p.column_damping_nms_per_rad + n * n * p.motor_friction_nms_per_rad,
+            n_ki: n * p.torque_constant_nm_per_a,
+            kb_minus_ki: p.back_emf_v_s_per_rad - p.torque_constant_nm_per_a,
+        }
+    }
+}
+
 fn finite_or_zero(x: f64) -> f64 {
     if x.is_finite() { x } else { 0.0 }
 }
@@ -422,6 +452,7 @@ fn finite_or_zero(x: f64) -> f64 {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plant {
     p: PlantParams,
+    c: Coeffs,
     x: PlantState,
     ledger: EnergyLedger,
     time_s: f64,
@@ -432,6 +463,7 @@ impl Plant {
     pub fn new(params: PlantParams) -> Result<Self, PlantError> {
         params.validate()?;
         Ok(Self {
+            c: Coeffs::of(&params),
             p: params,
             x: PlantState::default(),
             ledger: EnergyLedger::default(),
@@ -530,7 +562,7 @@ impl Plant {
         x[8] = self.ledger.dissipated_j;
         for k in 0..n {
             let t0 = f64::from(k) * h;
-            x = self.rk4(&x, &mut e, theta_h0, t0, h);
+            x = self.rk4(&x, &e, theta_h0, t0, h);
             // Project an overshoot of the current limit back; book the removed energy.
             let lim = self.p.current_limit_a;
             let i = x[4];
@@ -553,21 +585,87 @@ impl Plant {
     }
 
     /// One RK4 step of length `h` starting at `t0` within the interval; the intent moves
-    /// linearly from `theta_h0`.
-    fn rk4(&self, x: &Aug, e: &mut Excitation, theta_h0: f64, t0: f64, h: f64) -> Aug {
+    /// linearly from `theta_h0` (each stage's intent is passed to [`Plant::rhs`] by value, not
+    /// written into `e`). The same operations in the same order as evaluating
+    /// [`Plant::eval`] four times on full augmented states (the ledger entries of a stage's
+    /// input are never read, so they are not formed).
+    #[inline(always)]
+    fn rk4(&self, x: &Aug, e: &Excitation, theta_h0: f64, t0: f64, h: f64) -> Aug {
         let rate = e.intent_rate_rad_per_s;
-        e.intent_rad = theta_h0 + rate * t0;
-        let k1 = self.eval(x, e).d;
-        e.intent_rad = theta_h0 + rate * (t0 + 0.5 * h);
-        let k2 = self.eval(&axpy(x, 0.5 * h, &k1), e).d;
-        let k3 = self.eval(&axpy(x, 0.5 * h, &k2), e).d;
-        e.intent_rad = theta_h0 + rate * (t0 + h);
-        let k4 = self.eval(&axpy(x, h, &k3), e).d;
+        let half = 0.5 * h;
+        let k1 = self.rhs(&[x[0], x[1], x[2], x[3], x[4]], e, theta_h0 + rate * t0);
+        let mid = theta_h0 + rate * (t0 + half);
+        let k2 = self.rhs(&stage(x, half, &k1), e, mid);
+        let k3 = self.rhs(&stage(x, half, &k2), e, mid);
+        let k4 = self.rhs(&stage(x, h, &k3), e, theta_h0 + rate * (t0 + h));
+        let h6 = h / 6.0;
         let mut out = *x;
-        for j in 0..NX {
-            out[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        for (j, o) in out.iter_mut().enumerate() {
+            *o += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
         }
         out
+    }
+
+    /// The right-hand side `d` of [`Plant::eval`] alone, from the five states, with the
+    /// parameter products of [`Coeffs`] and the intent `intent_rad` in place of
+    /// `e.intent_rad`: bit for bit the same values (tested).
+    #[inline(always)]
+    fn rhs(&self, x: &[f64; 5], e: &Excitation, intent_rad: f64) -> Aug {
+        let p = &self.p;
+        let c = &self.c;
+        let [th_w, om_w, th_s, om_s, i] = *x;
+        let n = p.belt_ratio;
+        let dth = th_w - th_s;
+        let dom = om_w - om_s;
+        let tau_t = p.torque_sensor_stiffness_nm_per_rad * dth;
+        let tau_td = p.torque_sensor_damping_nms_per_rad * dom;
+        let tau_h =
+            e.damping * (e.intent_rate_rad_per_s - om_w) + e.stiffness * (intent_rad - th_w);
+
+        let pen = self.stop_penetration(th_w);
+        let k_stop = p.end_stop_stiffness_nm_per_rad;
+        let raw = -(k_stop * pen + p.end_stop_damping_nms_per_rad * om_w);
+        let tau_stop = if pen > 0.0 {
+            raw.min(0.0)
+        } else if pen < 0.0 {
+            raw.max(0.0)
+        } else {
+            0.0
+        };
+
+        let om_m = n * om_s;
+        let emf = p.back_emf_v_s_per_rad * om_m;
+        let (di, v_eff, i_eff) = match e.voltage_v {
+            None => (0.0, 0.0, 0.0),
+            Some(v) => {
+                let di = (v - p.resistance_ohm * i - emf) / p.inductance_h;
+                let lim = p.current_limit_a;
+                if (i >= lim && di > 0.0) || (i <= -lim && di < 0.0) {
+                    (0.0, p.resistance_ohm * i + emf, i)
+                } else {
+                    (di, v, i)
+                }
+            }
+        };
+        let tau_motor_col = c.n_ki * i_eff;
+        let b_col_om_s = c.b_col * om_s;
+
+        let acc_w = (tau_h - tau_t - tau_td + tau_stop) / c.jw;
+        let acc_s =
+            (tau_t + tau_td + e.road_torque_nm - b_col_om_s - p.column_stiffness_nm_per_rad * th_s
+                + tau_motor_col)
+                / c.jc;
+
+        let p_supply = v_eff * i_eff;
+        let p_driver = tau_h * om_w;
+        let p_road = e.road_torque_nm * om_s;
+        let p_diss = tau_td * dom + b_col_om_s * om_s + p.resistance_ohm * i_eff * i_eff
+            - (tau_stop + k_stop * pen) * om_w
+            + c.kb_minus_ki * i_eff * om_m;
+
+        [
+            om_w, acc_w, om_s, acc_s, di, p_supply, p_driver, p_road, p_diss,
+        ]
     }
 
     /// Sub-steps for an interval: at least ⌈dt / max_substep⌉, and enough for ρ·h ≤
@@ -783,10 +881,69 @@ fn from_aug(x: &Aug) -> PlantState {
     }
 }
 
-fn axpy(x: &Aug, a: f64, y: &Aug) -> Aug {
-    let mut out = *x;
-    for (o, yy) in out.iter_mut().zip(y.iter()) {
-        *o += a * yy;
+/// The five states of a stage's input, `x + a·k` (RK4's `axpy` on the states only: a
+/// stage never reads the ledger entries).
+#[inline(always)]
+fn stage(x: &Aug, a: f64, k: &Aug) -> [f64; 5] {
+    let mut out = [x[0], x[1], x[2], x[3], x[4]];
+    for (o, kk) in out.iter_mut().zip(k.iter()) {
+        *o += a * kk;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Rng;
+
+    /// The integrator's right-hand side is bit for bit [`Plant::eval`]'s, in every branch
+    /// (stops, current limit, coasting).
+    #[test]
+    fn rhs_is_eval_bit_for_bit() {
+        let cfg = RigConfig::preset("seed-ch2-assistive").unwrap();
+        let plant = Plant::from_config(&cfg).unwrap();
+        let lim = plant.p.current_limit_a;
+        let stop = plant.p.wheel_angle_limit_rad;
+        let mut rng = Rng::new(7);
+        for k in 0..20_000 {
+            let mut u = |s: f64| (rng.uniform() * 2.0 - 1.0) * s;
+            let x: Aug = [
+                u(1.5 * stop),
+                u(20.0),
+                u(1.5 * stop),
+                u(20.0),
+                if k % 4 == 0 {
+                    lim * u(1.0).signum()
+                } else {
+                    u(1.2 * lim)
+                },
+                u(1.0),
+                u(1.0),
+                u(1.0),
+                u(1.0),
+            ];
+            let bridge = match k % 3 {
+                0 => BridgeCommand::Coast,
+                1 => BridgeCommand::Duty(u(1.2)),
+                _ => BridgeCommand::Voltage(u(30.0)),
+            };
+            let inputs = PlantInputs {
+                bridge,
+                intent_rad: u(1.0),
+                intent_rate_rad_per_s: u(5.0),
+                arm_damping_nms_per_rad: u(2.0).abs(),
+                arm_stiffness_nm_per_rad: u(50.0).abs(),
+                road_torque_nm: u(1.0),
+            };
+            let e = plant.excitation(&inputs);
+            let want = plant.eval(&x, &e).d;
+            let got = plant.rhs(&[x[0], x[1], x[2], x[3], x[4]], &e, e.intent_rad);
+            assert_eq!(
+                want.map(f64::to_bits),
+                got.map(f64::to_bits),
+                "x = {x:?}, e = {e:?}"
+            );
+        }
+    }
 }
