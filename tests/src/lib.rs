@@ -164,20 +164,35 @@ pub fn recorded_faults(dir: &Path) -> Vec<RecordedFault> {
 /// a status block), plus `extra` options, and waits until it runs (bounded by 240 s, a hang
 /// bound only); returns the process and the pids of the services from its "running:" line.
 pub fn start_real_time_rig(domain: &TestDomain, extra: &[&str]) -> (Proc, Vec<(String, i32)>) {
+    start_rig_up(
+        domain,
+        &[&["--clock", "real-time", "--duration", "0"], extra].concat(),
+    )
+}
+
+/// [`start_real_time_rig`] for a lock-step run of `duration` simulated seconds.
+pub fn start_lockstep_rig(
+    domain: &TestDomain,
+    duration: &str,
+    extra: &[&str],
+) -> (Proc, Vec<(String, i32)>) {
+    start_rig_up(
+        domain,
+        &[&["--clock", "lock-step", "--duration", duration], extra].concat(),
+    )
+}
+
+fn start_rig_up(domain: &TestDomain, args: &[&str]) -> (Proc, Vec<(String, i32)>) {
     let mut cmd = Command::new(bin_path("rig"));
     cmd.args([
         "up",
         "--domain",
         domain.name(),
         "--no-socketcand",
-        "--clock",
-        "real-time",
-        "--duration",
-        "0",
         "--status-every",
         "0",
     ])
-    .args(extra);
+    .args(args);
     let mut p = Proc::spawn("rig", cmd);
     let line = p.wait_for_line("rig: running:", Duration::from_secs(240));
     let pids = line

@@ -162,19 +162,7 @@ fn rig_up_refuses_faults_that_could_never_take_effect_before_anything_starts() {
 fn rig_inject_refuses_a_lock_step_rig_and_points_to_scenario_faults() {
     let domain = TestDomain::new("inj-lockstep");
     // Lock-step is the shipped default clock.
-    let mut cmd = Command::new(bin_path("rig"));
-    cmd.args([
-        "up",
-        "--domain",
-        domain.name(),
-        "--duration",
-        "600",
-        "--no-socketcand",
-        "--status-every",
-        "0",
-    ]);
-    let mut rig = Proc::spawn("rig", cmd);
-    rig.wait_for_line("rig: running:", HANG);
+    let (mut rig, _) = rig_tests::start_lockstep_rig(&domain, "600", &[]);
     let out = run_rig(&[
         "inject",
         "--domain",

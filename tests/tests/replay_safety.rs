@@ -445,29 +445,9 @@ fn verify_of_a_killed_rig_up_reports_the_unfinished_step_not_a_divergence() {
     let root = Scratch::new("killed");
     let domain = TestDomain::new("rpkilled");
     let run = root.0.join("run");
-    let mut cmd = Command::new(bin_path("rig"));
-    cmd.args([
-        "up",
-        "--domain",
-        domain.name(),
-        "--clock",
-        "lock-step",
-        "--duration",
-        "60",
-        "--record",
-        s(&run),
-        "--no-socketcand",
-        "--status-every",
-        "0",
-    ]);
-    let mut p = Proc::spawn("rig up", cmd);
-    let line = p.wait_for_line("rig: running:", Duration::from_secs(240));
-    let pids: Vec<i32> = line
-        .split("(pid ")
-        .skip(1)
-        .filter_map(|x| x.split(')').next()?.parse().ok())
-        .collect();
-    assert!(!pids.is_empty(), "{line}");
+    let (mut p, pids) = rig_tests::start_lockstep_rig(&domain, "60", &["--record", s(&run)]);
+    let pids: Vec<i32> = pids.into_iter().map(|(_, pid)| pid).collect();
+    assert!(!pids.is_empty());
     // Let it run some steps, then kill the supervisor: the services stop by PDEATHSIG.
     let file = run.join(RECORDING_FILE);
     let start = Instant::now();

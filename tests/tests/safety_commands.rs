@@ -220,19 +220,7 @@ fn rig_reset_while_the_motor_driver_is_stopped_gets_no_answer_and_fails() {
 fn on_a_lock_step_rig_rig_reset_clears_the_latch_of_rig_estop_once_the_estop_frames_are_quiet() {
     let domain = TestDomain::new("ls-safety-cmd");
     // Lock-step (the default clock), long enough for the test.
-    let mut cmd = Command::new(bin_path("rig"));
-    cmd.args([
-        "up",
-        "--domain",
-        domain.name(),
-        "--no-socketcand",
-        "--duration",
-        "3600",
-        "--status-every",
-        "0",
-    ]);
-    let mut rig = Proc::spawn("rig", cmd);
-    rig.wait_for_line("rig: running:", HANG);
+    let (rig, _) = rig_tests::start_lockstep_rig(&domain, "3600", &[]);
     let mut asked = Vec::new();
     for _ in 0..2 {
         estop(&domain, &mut asked);
