@@ -224,6 +224,7 @@ stamped!(
     SensorSample,
     MotorCommandRequest,
     MotorStatus,
+    SafetyState,
     ImpedanceCommand,
     RigState,
     LoopTiming,

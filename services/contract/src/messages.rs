@@ -257,6 +257,56 @@ pub struct MotorStatus {
     pub commands_sent: u64,
 }
 
+/// `motor-driver` → supervisor, `rig status`, recorder: the host's safe-state latch and what
+/// the motor driver knows of the motor node's own safety state. Published on every change
+/// and at least every `host.motor_driver.safety_state_period_s`; the topic keeps the last
+/// value (history 1), so a late reader (`rig status`) always gets the current state and
+/// never has to rebuild it from fault events that age out of the fault topic's history.
+/// The counters are per run (since the motor driver started).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rig_contract::SafetyState")]
+pub struct SafetyState {
+    /// Sequence number and time (the motor driver's clock).
+    pub stamp: Stamp,
+    /// The host's safe-state latch is set: every MotorCommand says `Disabled`, and
+    /// `EStop_Host` frames keep the motor node latched.
+    pub latched: bool,
+    /// The newest usable MotorState reports `EStopLatched`.
+    pub node_estop_latched: bool,
+    /// The newest usable MotorState is fresh (within the staleness bound); when `false` the
+    /// node's bits here are the last known, not the current ones.
+    pub node_state_fresh: bool,
+    /// The code of the fault that set the latch (`FaultCode`), 0 when clear.
+    pub cause_code: u8,
+    /// The source of that fault (`ServiceId` code), 0 when clear.
+    pub cause_source: u8,
+    /// The newest usable MotorState's mode (`MotorModeCode`).
+    pub node_mode: u8,
+    /// The newest usable MotorState's fault bits (as `MotorStatus::node_fault_bits`).
+    pub node_fault_bits: u8,
+    /// Padding, zero.
+    pub reserved: u8,
+    /// When the latch was set (the cause's time), 0 when clear.
+    pub latched_since_ns: u64,
+    /// Times the latch was set in this run.
+    pub latch_count: u64,
+    /// MotorState frames in this run with the node's `CrcErrorSeen` bit (a command the
+    /// node rejected for its CRC).
+    pub node_crc_error_reports: u64,
+    /// MotorState frames in this run with the node's `SequenceErrorSeen` bit (a command
+    /// rejected as repeated or out of sequence).
+    pub node_sequence_error_reports: u64,
+    /// `ErrorCount` of the motor node's newest heartbeat (since the node's boot).
+    pub node_error_count: u64,
+    /// Increase of the node's `ErrorCount` since the first heartbeat of this run.
+    pub node_errors_this_run: u64,
+    /// `EStop_Host` frames the motor driver sent in this run (while latched).
+    pub estop_frames_sent: u64,
+    /// `Heartbeat_Host` frames the motor driver sent in this run.
+    pub host_heartbeats_sent: u64,
+}
+
 /// `modulator` → `plant`: the automation's impedance gains Z_A and its intent θ_A.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]

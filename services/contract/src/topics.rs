@@ -72,6 +72,9 @@ pub const SENSOR_SAMPLE: Topic<SensorSample> = Topic::new(TopicSpec {
 pub const MOTOR_REQUEST: Topic<MotorCommandRequest> = Topic::new(data("rig/motor/request", 20));
 /// `motor-driver` → `plant`, supervisor: the motor node's state, 1 kHz.
 pub const MOTOR_STATUS: Topic<MotorStatus> = Topic::new(data("rig/motor/status", 20));
+/// `motor-driver` → supervisor, `rig status`, recorder: the safe-state latch and the motor
+/// node's safety state, on change and periodically; the last value is kept for late readers.
+pub const SAFETY_STATE: Topic<SafetyState> = Topic::new(data("rig/motor/safety", 1000));
 /// `plant` → `modulator`, supervisor, recorder: the rig's state, 1 kHz.
 pub const RIG_STATE: Topic<RigState> = Topic::new(data("rig/plant/state", 20));
 /// `plant` → supervisor: loop timing, 10 Hz.
@@ -160,10 +163,11 @@ pub const SAFETY_COMMAND: Topic<SafetyCommand> = Topic::new(TopicSpec {
 });
 
 /// Every topic's spec (for `rig status`, the recorder, and the test that names are unique).
-pub const ALL_TOPICS: [TopicSpec; 11] = [
+pub const ALL_TOPICS: [TopicSpec; 12] = [
     SENSOR_SAMPLE.spec,
     MOTOR_REQUEST.spec,
     MOTOR_STATUS.spec,
+    SAFETY_STATE.spec,
     RIG_STATE.spec,
     LOOP_TIMING.spec,
     IMPEDANCE.spec,

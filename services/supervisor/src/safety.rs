@@ -422,6 +422,34 @@ pub fn meaning(f: &Fault) -> String {
         }
         C::BusOff => format!("the host's CAN controller is bus-off (class {d:#x})"),
         C::ErrorPassive => format!("the host's CAN controller is error-passive ({d:#x})"),
+        C::NodeRejections => {
+            let mut why = Vec::new();
+            if d & 1 != 0 {
+                why.push("bad CRC");
+            }
+            if d & 2 != 0 {
+                why.push("repeated or out of sequence");
+            }
+            if d & 4 != 0 {
+                why.push("its error count rose");
+            }
+            format!(
+                "the motor node rejected {v} commands in the window ({}), more than {l}: a second sender on the bus?",
+                why.join(", ")
+            )
+        }
+        C::NodeHeartbeatLost => match small(d as f64).and_then(Node::from_node_id) {
+            Some(node) => format!(
+                "no heartbeat from node {} for {v:.3} s (limit {l:.3} s)",
+                node.dbc_name()
+            ),
+            None => format!("no heartbeat from node id {d} for {v:.3} s (limit {l:.3} s)"),
+        },
+        C::MotorNodeMismatch => format!(
+            "the motor node reports mode {} with applied duty {v:.4} while the host commands Disabled ({l} cycles allowed)",
+            rig_contract::MotorModeCode::from_code(d as u8)
+                .map_or_else(|| format!("code {d}"), |m| format!("{m:?}"))
+        ),
     };
     if f.active || matches!(code, C::Latched | C::Reset | C::ResetRefused) {
         text
