@@ -524,3 +524,105 @@ fn virtual_bus_through_server() {
     drop(peer);
     let _ = remove_domain_files(&domain);
 }
+
+/// Reads a raw connection until it ends (EOF or a reset) or 20 s passed (a hang bound);
+/// returns what arrived and whether it ended.
+fn read_to_end(s: &mut TcpStream) -> (String, bool) {
+    s.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut got = Vec::new();
+    let mut buf = [0u8; 16 * 1024];
+    while Instant::now() < deadline {
+        match s.read(&mut buf) {
+            Ok(0) => return (String::from_utf8_lossy(&got).into_owned(), true),
+            Ok(n) => got.extend_from_slice(&buf[..n]),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(_) => return (String::from_utf8_lossy(&got).into_owned(), true),
+        }
+    }
+    (String::from_utf8_lossy(&got).into_owned(), false)
+}
+
+#[test]
+fn a_megabyte_of_garbage_gets_a_bounded_number_of_error_replies_and_a_closed_connection() {
+    use rig_can::socketcand::DEFAULT_MAX_PROTOCOL_ERRORS;
+    let (parts, ctl) = test_bus(false);
+    let server = SocketcandServer::spawn(config("vcan0"), move || {
+        Ok::<_, TestBusError>(parts.build())
+    })
+    .unwrap();
+    let addr = server.local_addr();
+    // A well-behaved client, connected before and served after.
+    let mut good = SocketcandClient::connect(addr, "vcan0").unwrap();
+
+    for (what, garbage) in [
+        ("1 MB of '<'", vec![b'<'; 1 << 20]),
+        ("unknown commands", b"< bogus >".repeat(100_000)),
+    ] {
+        let mut s = TcpStream::connect(addr).unwrap();
+        let mut w = s.try_clone().unwrap();
+        // Write from another thread: the server stops reading at some point.
+        let writer = std::thread::spawn(move || {
+            let _ = w.write_all(&garbage);
+        });
+        let (got, ended) = read_to_end(&mut s);
+        writer.join().unwrap();
+        assert!(ended, "{what}: the server did not close the connection");
+        let replies = got.matches("< error ").count();
+        println!(
+            "{what}: {replies} error replies, then closed; last line: {}",
+            got.rsplit("< error ").next().unwrap_or("")
+        );
+        assert!(
+            replies <= DEFAULT_MAX_PROTOCOL_ERRORS as usize + 1,
+            "{what}: {replies} error replies"
+        );
+        assert!(got.starts_with("< hi >"), "{what}: {got:.200}");
+        assert!(
+            got.ends_with(": closing the connection >")
+                && got.contains("< error too many protocol errors (16 in a row"),
+            "{what}: the last line says why: {got}"
+        );
+        // The other client is still served.
+        ctl.inject.send(std_frame(0x55, &[1])).unwrap();
+        assert_eq!(recv(&mut good).raw_id(), 0x55, "{what}");
+    }
+    // A new client too.
+    let mut late = SocketcandClient::connect(addr, "vcan0").unwrap();
+    ctl.inject.send(std_frame(0x56, &[2])).unwrap();
+    assert_eq!(recv(&mut late).raw_id(), 0x56);
+    assert_eq!(recv(&mut good).raw_id(), 0x56);
+    let stats = server.stop().unwrap();
+    assert_eq!(stats.clients_closed_for_errors, 2, "{stats:?}");
+    assert_eq!(stats.clients_accepted, 4, "{stats:?}");
+}
+
+#[test]
+fn valid_commands_between_errors_keep_the_connection() {
+    // Errors in a row are limited; a valid command in between resets the count.
+    let (parts, _ctl) = test_bus(false);
+    let server = SocketcandServer::spawn(config("vcan0"), move || {
+        Ok::<_, TestBusError>(parts.build())
+    })
+    .unwrap();
+    let mut s = TcpStream::connect(server.local_addr()).unwrap();
+    assert_eq!(read_until(&mut s, "< hi >"), "< hi >");
+    let limit = rig_can::socketcand::DEFAULT_MAX_PROTOCOL_ERRORS as usize;
+    let mut want = String::new();
+    for _ in 0..3 {
+        for _ in 0..limit - 1 {
+            s.write_all(b"< bogus >").unwrap();
+            want.push_str("< error unknown command >");
+        }
+        s.write_all(b"< echo >").unwrap();
+        want.push_str("< echo >");
+    }
+    assert_eq!(read_until(&mut s, &want), want);
+    let stats = server.stop().unwrap();
+    assert_eq!(stats.clients_closed_for_errors, 0);
+}

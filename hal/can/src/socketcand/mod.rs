@@ -13,6 +13,6 @@ mod server;
 
 pub use client::{ClientOptions, SocketcandClient, SocketcandError};
 pub use server::{
-    BEACON_INTERVAL, BEACON_PORT, DEFAULT_PORT, ServerConfig, ServerError, ServerHandle,
-    ServerStats, ShutdownHandle, SocketcandServer, beacon_xml,
+    BEACON_INTERVAL, BEACON_PORT, DEFAULT_MAX_PROTOCOL_ERRORS, DEFAULT_PORT, ServerConfig,
+    ServerError, ServerHandle, ServerStats, ShutdownHandle, SocketcandServer, beacon_xml,
 };

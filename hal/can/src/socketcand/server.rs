@@ -32,6 +32,12 @@ pub const DEFAULT_PORT: u16 = 29536;
 pub const BEACON_PORT: u16 = 42000;
 /// How often a beacon is sent.
 pub const BEACON_INTERVAL: Duration = Duration::from_secs(3);
+/// Default of [`ServerConfig::max_protocol_errors`].
+pub const DEFAULT_MAX_PROTOCOL_ERRORS: u32 = 16;
+/// After the last error reply to a client closed for protocol errors, how long the server
+/// still reads (and discards) what the client sends, so that the client gets the final
+/// error line and an orderly end of stream rather than a reset that may discard it.
+const CLOSE_DRAIN: Duration = Duration::from_secs(1);
 
 /// Server settings.
 #[derive(Debug, Clone)]
@@ -57,6 +63,13 @@ pub struct ServerConfig {
     /// Send frame timestamps as wall-clock time (what socketcand sends) instead of the bus
     /// endpoint's clock (CLOCK_MONOTONIC or simulated time). Default off.
     pub wall_clock_timestamps: bool,
+    /// Protocol errors in a row (each answered with `< error ... >`: unparseable elements,
+    /// unknown commands, commands in the wrong state, a refused bus) after which the server
+    /// sends a last `< error too many protocol errors ... >` and closes the connection. Any
+    /// accepted command resets the count, so error replies never outnumber the client's
+    /// valid commands by more than this. Default [`DEFAULT_MAX_PROTOCOL_ERRORS`]; 0 is taken
+    /// as 1.
+    pub max_protocol_errors: u32,
 }
 
 impl Default for ServerConfig {
@@ -71,6 +84,7 @@ impl Default for ServerConfig {
             client_queue: 4096,
             rawmode_pause: Duration::from_millis(50),
             wall_clock_timestamps: false,
+            max_protocol_errors: DEFAULT_MAX_PROTOCOL_ERRORS,
         }
     }
 }
@@ -140,6 +154,9 @@ pub struct ServerStats {
     pub client_frames_dropped: u64,
     /// Beacons sent.
     pub beacons_sent: u64,
+    /// Connections closed by the server after
+    /// [`ServerConfig::max_protocol_errors`] protocol errors in a row.
+    pub clients_closed_for_errors: u64,
 }
 
 /// Asks a running server to stop; cheap to clone, usable from any thread (and signal
@@ -363,7 +380,8 @@ impl Drop for ServerHandle {
 /// Client to bus thread.
 enum Inbound {
     Frame(u64, CanFrame),
-    Gone(u64),
+    /// The client's reader ended; `true` if it closed the connection for protocol errors.
+    Gone(u64, bool),
 }
 
 /// To a client's writer thread.
@@ -374,6 +392,9 @@ enum Outbound {
     Frame(CanFrame),
     /// `< ok >` to `< rawmode >`, then this pause, then frames.
     RawOk(Duration),
+    /// A last reply, then the end of the stream (write side shut down); the writer says on
+    /// the channel when it is written.
+    Close(String, mpsc::Sender<()>),
 }
 
 struct ClientSlot {
@@ -453,6 +474,7 @@ impl Core {
                 raw: raw.clone(),
                 bus_name: self.config.bus_name.clone(),
                 pause: self.config.rawmode_pause,
+                max_errors: self.config.max_protocol_errors.max(1),
                 shutdown: self.shutdown.clone(),
             };
             thread::Builder::new()
@@ -539,7 +561,10 @@ impl Core {
                         }
                     }
                 },
-                Inbound::Gone(id) => {
+                Inbound::Gone(id, for_errors) => {
+                    if for_errors {
+                        self.stats.clients_closed_for_errors += 1;
+                    }
                     if let Some(c) = self.clients.iter_mut().find(|c| c.id == id) {
                         c.dead = true;
                     }
@@ -640,7 +665,12 @@ fn writer_loop(mut stream: TcpStream, rx: Receiver<Outbound>) {
     let mut buf = String::with_capacity(16 * 1024);
     let mut raw = false;
     // Appends one message; returns the pause to take after writing, if any.
-    let push = |buf: &mut String, raw: &mut bool, m: Outbound| -> Option<Duration> {
+    let mut close: Option<mpsc::Sender<()>> = None;
+    let push = |buf: &mut String,
+                raw: &mut bool,
+                close: &mut Option<mpsc::Sender<()>>,
+                m: Outbound|
+     -> Option<Duration> {
         match m {
             Outbound::Text(t) => buf.push_str(&t),
             Outbound::Frame(f) if *raw => {
@@ -658,22 +688,34 @@ fn writer_loop(mut stream: TcpStream, rx: Receiver<Outbound>) {
                 *raw = true;
                 return Some(pause);
             }
+            Outbound::Close(text, done) => {
+                buf.push_str(&text);
+                *close = Some(done);
+                return Some(Duration::ZERO);
+            }
         }
         None
     };
     while let Ok(first) = rx.recv() {
         buf.clear();
-        let mut pause = push(&mut buf, &mut raw, first);
+        let mut pause = push(&mut buf, &mut raw, &mut close, first);
         while pause.is_none() && buf.len() < 15 * 1024 {
             match rx.try_recv() {
-                Ok(m) => pause = push(&mut buf, &mut raw, m),
+                Ok(m) => pause = push(&mut buf, &mut raw, &mut close, m),
                 Err(_) => break,
             }
         }
-        if !buf.is_empty() && stream.write_all(buf.as_bytes()).is_err() {
+        let written = buf.is_empty() || stream.write_all(buf.as_bytes()).is_ok();
+        if let Some(done) = close.take() {
+            // An orderly end of stream after the last line; the reader drains the rest.
+            let _ = stream.shutdown(Shutdown::Write);
+            let _ = done.send(());
+            return;
+        }
+        if !written {
             break;
         }
-        if let Some(d) = pause {
+        if let Some(d) = pause.filter(|d| !d.is_zero()) {
             thread::sleep(d);
         }
     }
@@ -696,7 +738,17 @@ struct ReaderCtx {
     raw: Arc<AtomicBool>,
     bus_name: String,
     pause: Duration,
+    max_errors: u32,
     shutdown: ShutdownHandle,
+}
+
+/// How a client's reader ended.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum End {
+    /// The client left, the socket failed, or the server stops.
+    Gone,
+    /// Closed by the server after too many protocol errors in a row.
+    TooManyErrors,
 }
 
 impl ReaderCtx {
@@ -705,22 +757,65 @@ impl ReaderCtx {
     }
 
     fn run(mut self) {
-        if self.reply(Element::Hi) {
-            self.serve();
-        }
-        let _ = self.inbound.send(Inbound::Gone(self.id));
+        let end = if self.reply(Element::Hi) {
+            self.serve()
+        } else {
+            End::Gone
+        };
+        let _ = self
+            .inbound
+            .send(Inbound::Gone(self.id, end == End::TooManyErrors));
     }
 
-    fn serve(&mut self) {
+    /// Sends the last error line, lets the writer end the stream, and reads (discarding)
+    /// what the client still sends for up to [`CLOSE_DRAIN`].
+    fn close_for_errors(&mut self, errors: u32, last: &str) -> End {
+        tracing::warn!(
+            peer = %self.peer,
+            errors,
+            last,
+            "closing socketcand connection: too many protocol errors in a row"
+        );
+        let text = Element::Error(format!(
+            "too many protocol errors ({errors} in a row without a valid command, last: {}): closing the connection",
+            last.replace(['<', '>'], "")
+        ))
+        .to_string();
+        let (done_tx, done_rx) = mpsc::channel();
+        if self.out.send(Outbound::Close(text, done_tx)).is_ok() {
+            // Bounded by the socket's write timeout.
+            let _ = done_rx.recv_timeout(Duration::from_secs(10));
+        }
+        let deadline = Instant::now() + CLOSE_DRAIN;
+        let mut buf = [0u8; 16 * 1024];
+        while Instant::now() < deadline && !self.shutdown.is_shutdown() {
+            match self.stream.read(&mut buf) {
+                Ok(0) => break,
+                Ok(_) => {}
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock
+                            | io::ErrorKind::TimedOut
+                            | io::ErrorKind::Interrupted
+                    ) => {}
+                Err(_) => break,
+            }
+        }
+        End::TooManyErrors
+    }
+
+    fn serve(&mut self) -> End {
         let mut state = State::NoBus;
+        let mut errors: u32 = 0;
         let mut decoder = Decoder::new();
         let mut buf = [0u8; 16 * 1024];
         loop {
             if self.shutdown.is_shutdown() {
-                return;
+                return End::Gone;
             }
             match self.stream.read(&mut buf) {
-                Ok(0) => return,
+                Ok(0) => return End::Gone,
                 Ok(n) => decoder.push(&buf[..n]),
                 Err(e)
                     if matches!(
@@ -734,57 +829,82 @@ impl ReaderCtx {
                 }
                 Err(e) => {
                     tracing::debug!(peer = %self.peer, "read failed: {e}");
-                    return;
+                    return End::Gone;
                 }
             }
             while let Some(item) = decoder.next_element() {
-                let ok = match item {
+                let (ok, error) = match item {
                     Ok(element) => self.handle(element, &mut state),
                     Err(e) if e.reason == OUTSIDE_ELEMENT => {
                         tracing::debug!(peer = %self.peer, "ignored: {e}");
-                        true
+                        (true, None)
                     }
                     Err(e) => {
                         tracing::debug!(peer = %self.peer, "bad command: {e}");
-                        self.reply(Element::Error("unknown command".into()))
+                        (
+                            self.reply(Element::Error("unknown command".into())),
+                            Some(e.to_string()),
+                        )
                     }
                 };
                 if !ok {
-                    return;
+                    return End::Gone;
+                }
+                match error {
+                    None => errors = 0,
+                    Some(last) => {
+                        errors += 1;
+                        if errors >= self.max_errors {
+                            return self.close_for_errors(errors, &last);
+                        }
+                    }
                 }
             }
         }
     }
 
-    /// Handles one command; `false` when the connection should end.
-    fn handle(&mut self, element: Element, state: &mut State) -> bool {
+    /// Replies `< error TEXT >`; `(still connected, Some(TEXT))`, a protocol error.
+    fn reply_error(&self, text: String) -> (bool, Option<String>) {
+        let ok = self.reply(Element::Error(text.clone()));
+        (ok, Some(text))
+    }
+
+    /// Handles one command: `false` when the connection should end, and the protocol error
+    /// the command was, if any.
+    fn handle(&mut self, element: Element, state: &mut State) -> (bool, Option<String>) {
         match (element, *state) {
-            (Element::Echo, _) => self.reply(Element::Echo),
+            (Element::Echo, _) => (self.reply(Element::Echo), None),
             (Element::Open(name), State::NoBus) => {
                 if name == self.bus_name {
                     *state = State::Bcm;
-                    self.reply(Element::Ok)
+                    (self.reply(Element::Ok), None)
                 } else {
                     tracing::info!(peer = %self.peer, "refused bus '{name}'");
-                    self.reply(Element::Error(format!(
+                    self.reply_error(format!(
                         "could not open bus '{name}' (this server has '{}')",
                         self.bus_name
-                    )))
+                    ))
                 }
             }
-            (Element::Open(_), _) => self.reply(Element::Error("bus already open".into())),
+            (Element::Open(_), _) => self.reply_error("bus already open".into()),
             (Element::RawMode, State::NoBus) | (Element::Send(_), State::NoBus) => {
-                self.reply(Element::Error("no bus open".into()))
+                self.reply_error("no bus open".into())
             }
             (Element::RawMode, _) => {
                 *state = State::Raw;
                 // The bus thread queues frames from now on; the writer drops those queued
                 // before this ok and sends the rest after the ok and the pause.
                 self.raw.store(true, Ordering::Release);
-                self.out.send(Outbound::RawOk(self.pause)).is_ok()
+                (self.out.send(Outbound::RawOk(self.pause)).is_ok(), None)
             }
-            (Element::Send(frame), _) => self.inbound.send(Inbound::Frame(self.id, frame)).is_ok(),
-            (_, _) => self.reply(Element::Error("unknown command".into())),
+            (Element::Send(frame), _) => (
+                self.inbound.send(Inbound::Frame(self.id, frame)).is_ok(),
+                None,
+            ),
+            (other, _) => {
+                let ok = self.reply(Element::Error("unknown command".into()));
+                (ok, Some(format!("unknown command: {other}")))
+            }
         }
     }
 }
