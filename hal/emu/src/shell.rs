@@ -13,7 +13,7 @@
 
 use crate::{DriverScenario, EmuError, Hardware, IntentProfile};
 use rig_can::socketcan::{ReceiveClock, SocketCanBus, SocketCanOptions};
-use rig_can::socketcand::{ServerConfig, ServerHandle, SocketcandServer};
+use rig_can::socketcand::{ServerConfig, ServerError, ServerHandle, SocketcandServer};
 use rig_can::vbus::{VbusOptions, VirtualBus};
 use rig_can::{BusError, CanBus, CanFrame, Ticker};
 use rig_config::{BusSection, ConfigError, RigConfig};
@@ -80,6 +80,17 @@ pub enum ShellError {
     /// The socketcand server failed.
     #[error("socketcand server: {0}")]
     Server(String),
+    /// The socketcand server's port cannot be listened on (another program holds it).
+    #[error(
+        "cannot serve the bus over socketcand on {addr} ({source}): stop what holds the port, \
+         pass --no-socketcand, or another port with --socketcand-port PORT (0 picks a free one)"
+    )]
+    SocketcandPort {
+        /// The address asked for.
+        addr: std::net::SocketAddr,
+        /// Why it could not be bound.
+        source: std::io::Error,
+    },
     /// The backend named in the configuration cannot carry emulated hardware.
     #[error("bus.backend {0:?} cannot host emulated hardware: use \"virtual\" or \"socketcan\"")]
     Backend(String),
@@ -124,6 +135,11 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
                     stale_buses = report.stale_buses_removed,
                     "removed what a crashed run left in domain {domain}"
                 );
+            }
+            // The server's port first: if it is taken, nothing of the domain is opened. (The
+            // server itself starts after the emulator's endpoint: its thread opens its own.)
+            if let Some(port) = options.socketcand_port {
+                probe_port(port)?;
             }
             let bus = VirtualBus::open_section(
                 &domain,
@@ -172,6 +188,14 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
     }
 }
 
+/// Fails with [`ShellError::SocketcandPort`] if the server could not listen on `port`.
+fn probe_port(port: u16) -> Result<(), ShellError> {
+    let addr = std::net::SocketAddr::new(ServerConfig::default().bind, port);
+    std::net::TcpListener::bind(addr)
+        .map(drop)
+        .map_err(|source| ShellError::SocketcandPort { addr, source })
+}
+
 fn start_server<B, E, F>(port: u16, bus_name: &str, make: F) -> Result<ServerHandle, ShellError>
 where
     B: CanBus + 'static,
@@ -183,8 +207,10 @@ where
         bus_name: bus_name.to_string(),
         ..ServerConfig::default()
     };
-    let handle =
-        SocketcandServer::spawn(config, make).map_err(|e| ShellError::Server(e.to_string()))?;
+    let handle = SocketcandServer::spawn(config, make).map_err(|e| match e {
+        ServerError::Bind { addr, source } => ShellError::SocketcandPort { addr, source },
+        other => ShellError::Server(other.to_string()),
+    })?;
     println!(
         "rig-emu: socketcand server on {} (bus {bus_name}): python-can `interface='socketcand', host='{}', port={}, channel='{bus_name}'`",
         handle.local_addr(),
@@ -199,7 +225,7 @@ fn drive<B: CanBus>(
     mut bus: B,
     options: &EmuOptions,
     stop: Arc<AtomicBool>,
-    server: Option<ServerHandle>,
+    mut server: Option<ServerHandle>,
 ) -> Result<RunSummary, ShellError> {
     let mut summary = RunSummary::default();
     let mut ticker = Ticker::new(Duration::from_nanos(hw.cycle_ns()));
@@ -251,6 +277,20 @@ fn drive<B: CanBus>(
         }
         if let Some(msg) = failed {
             break Err(bus_failure(&msg));
+        }
+        // The socketcand server only watches the bus: if it ends, say so, and go on.
+        if server.as_ref().is_some_and(ServerHandle::is_finished)
+            && let Some(s) = server.take()
+        {
+            match s.join() {
+                Ok(stats) => tracing::error!(
+                    ?stats,
+                    "rig-emu: the socketcand server stopped; the emulated nodes go on without it"
+                ),
+                Err(e) => tracing::error!(
+                    "rig-emu: the socketcand server failed ({e}); the emulated nodes go on without it"
+                ),
+            }
         }
         if let Some(at) = next_status
             && Instant::now() >= at

@@ -618,9 +618,43 @@ fn lockstep_plan(resolved: &Resolved, seconds: f64) -> Result<(u64, u64), Superv
     Ok((steps, step_ns))
 }
 
+/// Before anything starts: the port `rig-emu`'s socketcand server will listen on
+/// (127.0.0.1:`--socketcand-port`) must be free, or the emulator would fail after the rig's
+/// domain and the first processes exist. Only where the server runs: the emulator in real
+/// time (lock-step and `--hardware` runs have none), without `--no-socketcand`, and not on
+/// port 0 (a free one is picked).
+fn check_socketcand_port_free(args: &UpArgs, resolved: &Resolved) -> Result<(), SupervisorError> {
+    if args.no_socketcand
+        || args.socketcand_port == 0
+        || resolved.hardware
+        || resolved.clock == ClockMode::LockStep
+    {
+        return Ok(());
+    }
+    let addr = std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, args.socketcand_port));
+    match std::net::TcpListener::bind(addr) {
+        Ok(probe) => {
+            drop(probe);
+            Ok(())
+        }
+        Err(e) => Err(SupervisorError::Setup {
+            what: format!(
+                "socketcand port {addr} (--socketcand-port {})",
+                args.socketcand_port
+            ),
+            reason: format!(
+                "cannot listen there ({e}), so rig-emu could not serve the virtual bus on it; \
+                 stop what holds the port, pass --no-socketcand, or another port with \
+                 --socketcand-port PORT (0 picks a free one). Nothing was started"
+            ),
+        }),
+    }
+}
+
 /// `rig up`.
 pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
     let resolved = args.common.resolve("rig")?;
+    check_socketcand_port_free(args, &resolved)?;
     // Never over an earlier recording, and never a file: before anything starts.
     if let Some(dir) = &args.record {
         crate::recording::prepare_record_dir(dir, args.force)?;
