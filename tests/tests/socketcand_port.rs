@@ -54,7 +54,10 @@ fn rig_up_refuses_a_taken_socketcand_port_before_starting_anything() {
         "{stderr}"
     );
     assert!(!stdout.contains("rig: starting"), "{stdout}");
-    assert!(!stderr.contains("(pid "), "no service was started: {stderr}");
+    assert!(
+        !stderr.contains("(pid "),
+        "no service was started: {stderr}"
+    );
     assert!(
         shm_files(domain.name()).is_empty(),
         "{:?}",

@@ -778,7 +778,10 @@ impl ReaderCtx {
         );
         let text = Element::Error(format!(
             "too many protocol errors ({errors} in a row without a valid command, last: {}): closing the connection",
-            last.replace(['<', '>'], "")
+            last.replace(['<', '>'], " ")
+                .split_whitespace()
+                .collect::<Vec<_>>()
+                .join(" ")
         ))
         .to_string();
         let (done_tx, done_rx) = mpsc::channel();
