@@ -233,6 +233,8 @@ stamped!(
     ServiceStatus,
     crate::safety::Fault,
     crate::safety::SafetyCommand,
+    RigInfo,
+    SupervisorBoard,
 );
 
 /// The service code a [`LockstepClient`] writes into a [`StepDone`]: `reserved[0]` (the

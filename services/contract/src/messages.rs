@@ -673,3 +673,433 @@ pub enum ServiceStateCode {
     /// Shutting down (safe state driven).
     Stopping = 3,
 }
+
+// ---------------------------------------------------------------- the supervisor's topics
+
+/// Bytes of [`RigInfo::config_toml`]: the resolved configuration as TOML. The largest
+/// shipped preset serialises to 4677 bytes (`rig_info_holds_every_shipped_configuration_...`
+/// in rig-supervisor, which also checks every shipped scenario); 16 KiB leaves room for a
+/// lab's own settings (a longer `[rig] name`, more sections).
+pub const RIG_INFO_CONFIG_BYTES: usize = 16 * 1024;
+/// Bytes of each short text field of [`RigInfo`] (names, origins, the bus's description).
+pub const RIG_INFO_TEXT_BYTES: usize = 256;
+/// [`RigInfo::format`] of this contract: a reader that finds another refuses the message.
+pub const RIG_INFO_FORMAT: u32 = 1;
+
+/// Why a [`RigInfo`] cannot be built or read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RigInfoError {
+    /// A text does not fit its fixed-size field.
+    #[error("RigInfo.{field}: {len} bytes do not fit the field's {max} bytes")]
+    TooLong {
+        /// The field.
+        field: &'static str,
+        /// The text's length.
+        len: usize,
+        /// The field's size.
+        max: usize,
+    },
+    /// A text contains a NUL byte (the fields are NUL-padded).
+    #[error("RigInfo.{field}: the text contains a NUL byte")]
+    Nul {
+        /// The field.
+        field: &'static str,
+    },
+    /// A field read back is not UTF-8.
+    #[error("RigInfo.{field} is not UTF-8 (byte {at})")]
+    NotUtf8 {
+        /// The field.
+        field: &'static str,
+        /// Where the first invalid byte is.
+        at: usize,
+    },
+    /// The message is of another format.
+    #[error("RigInfo format {found}, this reader reads format {RIG_INFO_FORMAT}")]
+    Format {
+        /// The format found.
+        found: u32,
+    },
+    /// The clock code is unknown.
+    #[error("RigInfo.clock = {found} is no clock code (0 lock-step, 1 real-time)")]
+    Clock {
+        /// The code found.
+        found: u8,
+    },
+}
+
+fn put_text(field: &'static str, dst: &mut [u8], text: &str) -> Result<(), RigInfoError> {
+    if text.len() > dst.len() {
+        return Err(RigInfoError::TooLong {
+            field,
+            len: text.len(),
+            max: dst.len(),
+        });
+    }
+    if text.as_bytes().contains(&0) {
+        return Err(RigInfoError::Nul { field });
+    }
+    dst.fill(0);
+    dst[..text.len()].copy_from_slice(text.as_bytes());
+    Ok(())
+}
+
+fn get_text<'a>(field: &'static str, src: &'a [u8]) -> Result<&'a str, RigInfoError> {
+    let end = src.iter().position(|b| *b == 0).unwrap_or(src.len());
+    std::str::from_utf8(&src[..end]).map_err(|e| RigInfoError::NotUtf8 {
+        field,
+        at: e.valid_up_to(),
+    })
+}
+
+/// `rig up` → every command that talks to the rig (`rig estop`, `rig inject`, `rig reset`,
+/// `rig status`): what the running rig runs on. Published once by `rig up` before any
+/// service starts, kept (history 1) until the run ends. The whole resolved configuration
+/// (its `[bus]` section included) travels as TOML in a fixed-size, NUL-padded array; the
+/// texts are NUL-padded UTF-8.
+#[repr(C)]
+#[derive(Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rig_contract::RigInfo")]
+pub struct RigInfo {
+    /// Sequence number and the time `rig up` published it (CLOCK_MONOTONIC).
+    pub stamp: Stamp,
+    /// [`RIG_INFO_FORMAT`].
+    pub format: u32,
+    /// The clock: [`RigInfo::CLOCK_LOCK_STEP`] or [`RigInfo::CLOCK_REAL_TIME`].
+    pub clock: u8,
+    /// `--hardware`: the real nodes, no emulator.
+    pub hardware: bool,
+    /// Padding, zero.
+    pub reserved: [u8; 2],
+    /// The supervisor's process id.
+    pub supervisor_pid: u64,
+    /// The scenario's name.
+    pub scenario_name: [u8; RIG_INFO_TEXT_BYTES],
+    /// Where the scenario came from: `shipped` or the file given to `--scenario`.
+    pub scenario_origin: [u8; RIG_INFO_TEXT_BYTES],
+    /// Where the configuration came from: `scenario` (its preset) or the `--config` file.
+    pub config_origin: [u8; RIG_INFO_TEXT_BYTES],
+    /// The bus in words (`virtual bus vbus1 on domain d`, `SocketCAN vcan0`).
+    pub bus: [u8; RIG_INFO_TEXT_BYTES],
+    /// The resolved configuration as TOML (`RigConfig::to_toml_string`).
+    pub config_toml: [u8; RIG_INFO_CONFIG_BYTES],
+}
+
+impl Default for RigInfo {
+    fn default() -> Self {
+        Self {
+            stamp: Stamp::default(),
+            format: RIG_INFO_FORMAT,
+            clock: 0,
+            hardware: false,
+            reserved: [0; 2],
+            supervisor_pid: 0,
+            scenario_name: [0; RIG_INFO_TEXT_BYTES],
+            scenario_origin: [0; RIG_INFO_TEXT_BYTES],
+            config_origin: [0; RIG_INFO_TEXT_BYTES],
+            bus: [0; RIG_INFO_TEXT_BYTES],
+            config_toml: [0; RIG_INFO_CONFIG_BYTES],
+        }
+    }
+}
+
+impl std::fmt::Debug for RigInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RigInfo")
+            .field("stamp", &self.stamp)
+            .field("format", &self.format)
+            .field("clock", &self.clock)
+            .field("hardware", &self.hardware)
+            .field("supervisor_pid", &self.supervisor_pid)
+            .field(
+                "scenario_name",
+                &get_text("scenario_name", &self.scenario_name),
+            )
+            .field("bus", &get_text("bus", &self.bus))
+            .finish_non_exhaustive()
+    }
+}
+
+/// The texts of a [`RigInfo`], read back.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RigInfoText<'a> {
+    /// [`RigInfo::scenario_name`].
+    pub scenario_name: &'a str,
+    /// [`RigInfo::scenario_origin`].
+    pub scenario_origin: &'a str,
+    /// [`RigInfo::config_origin`].
+    pub config_origin: &'a str,
+    /// [`RigInfo::bus`].
+    pub bus: &'a str,
+    /// [`RigInfo::config_toml`].
+    pub config_toml: &'a str,
+}
+
+impl RigInfo {
+    /// [`RigInfo::clock`] of a lock-step run.
+    pub const CLOCK_LOCK_STEP: u8 = 0;
+    /// [`RigInfo::clock`] of a real-time run.
+    pub const CLOCK_REAL_TIME: u8 = 1;
+
+    /// Fills the text fields; an error names the field that does not fit.
+    pub fn set_texts(&mut self, t: &RigInfoText<'_>) -> Result<(), RigInfoError> {
+        put_text("scenario_name", &mut self.scenario_name, t.scenario_name)?;
+        put_text(
+            "scenario_origin",
+            &mut self.scenario_origin,
+            t.scenario_origin,
+        )?;
+        put_text("config_origin", &mut self.config_origin, t.config_origin)?;
+        put_text("bus", &mut self.bus, t.bus)?;
+        put_text("config_toml", &mut self.config_toml, t.config_toml)
+    }
+
+    /// The text fields, checked (format, clock code, UTF-8).
+    pub fn texts(&self) -> Result<RigInfoText<'_>, RigInfoError> {
+        if self.format != RIG_INFO_FORMAT {
+            return Err(RigInfoError::Format { found: self.format });
+        }
+        if self.clock > Self::CLOCK_REAL_TIME {
+            return Err(RigInfoError::Clock { found: self.clock });
+        }
+        Ok(RigInfoText {
+            scenario_name: get_text("scenario_name", &self.scenario_name)?,
+            scenario_origin: get_text("scenario_origin", &self.scenario_origin)?,
+            config_origin: get_text("config_origin", &self.config_origin)?,
+            bus: get_text("bus", &self.bus)?,
+            config_toml: get_text("config_toml", &self.config_toml)?,
+        })
+    }
+}
+
+/// What the supervisor knows of the safe-state latch ([`SupervisorBoard::latch`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum LatchCode {
+    /// No [`SafetyState`] from the motor driver yet: unknown.
+    NoSafetyState = 0,
+    /// The motor driver's newest [`SafetyState`] says clear.
+    Clear = 1,
+    /// The motor driver's newest [`SafetyState`] says latched.
+    Latched = 2,
+    /// The newest [`SafetyState`] is too old to stand for now: unknown.
+    Stale = 3,
+    /// The motor driver died: unknown.
+    DriverDead = 4,
+    /// The motor driver hung: unknown.
+    DriverHung = 5,
+}
+
+impl LatchCode {
+    /// Every code.
+    pub const ALL: [LatchCode; 6] = [
+        LatchCode::NoSafetyState,
+        LatchCode::Clear,
+        LatchCode::Latched,
+        LatchCode::Stale,
+        LatchCode::DriverDead,
+        LatchCode::DriverHung,
+    ];
+    /// From a code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| *x as u8 == c)
+    }
+}
+
+/// A service's health as the supervisor sees it ([`SupervisorBoard::services`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum HealthCode {
+    /// Not part of this run.
+    NotInRun = 0,
+    /// Heartbeats arrive.
+    Alive = 1,
+    /// Started, no heartbeat yet.
+    NoHeartbeat = 2,
+    /// Its heartbeat is older than the status's silence bound (not yet taken as hung).
+    Silent = 3,
+    /// Hung (heartbeat silent, main loop stuck, no lock-step answer).
+    Hung = 4,
+    /// Exited.
+    Dead = 5,
+}
+
+impl HealthCode {
+    /// Every code.
+    pub const ALL: [HealthCode; 6] = [
+        HealthCode::NotInRun,
+        HealthCode::Alive,
+        HealthCode::NoHeartbeat,
+        HealthCode::Silent,
+        HealthCode::Hung,
+        HealthCode::Dead,
+    ];
+    /// From a code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| *x as u8 == c)
+    }
+    /// In words.
+    pub fn name(self) -> &'static str {
+        match self {
+            HealthCode::NotInRun => "not in this run",
+            HealthCode::Alive => "alive",
+            HealthCode::NoHeartbeat => "no heartbeat",
+            HealthCode::Silent => "silent",
+            HealthCode::Hung => "hung",
+            HealthCode::Dead => "dead",
+        }
+    }
+}
+
+/// The most active faults a [`SupervisorBoard`] lists.
+pub const BOARD_MAX_FAULTS: usize = 32;
+/// Entries of [`SupervisorBoard::services`], indexed by `ServiceId` code.
+pub const BOARD_SERVICES: usize = 8;
+
+/// `rig up` → `rig status`, remote monitors: the supervisor's fault board. The faults
+/// active now (kept by the supervisor from every fault message since the start of the
+/// run, never aged out), the latch as the supervisor knows it, every service's health.
+/// Republished on every change and at least every `host.supervisor.poll_period_s`; the
+/// topic keeps the last one (history 1).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_contract::SupervisorBoard")]
+pub struct SupervisorBoard {
+    /// Sequence number and time (the run's clock: simulated in lock-step).
+    pub stamp: Stamp,
+    /// [`LatchCode`].
+    pub latch: u8,
+    /// The latch's cause (`FaultCode`) when latched (the last known when unknown), else 0.
+    pub latch_cause_code: u8,
+    /// The cause's source (`ServiceId` code), else 0.
+    pub latch_cause_source: u8,
+    /// The last known latch before it became unknown: 1 latched, 0 clear or never known.
+    pub last_known_latched: bool,
+    /// Padding, zero.
+    pub reserved: [u8; 4],
+    /// [`HealthCode`] per `ServiceId` code.
+    pub services: [u8; BOARD_SERVICES],
+    /// When the latch was set (the motor driver's clock), 0 when clear or unknown.
+    pub latched_since_ns: u64,
+    /// Times the latch was set in this run (the motor driver's count).
+    pub latch_count: u64,
+    /// Faults active now (may be more than the [`BOARD_MAX_FAULTS`] listed).
+    pub active_total: u64,
+    /// Entries of `active` in use.
+    pub active_len: u64,
+    /// Fault messages the supervisor has seen in this run.
+    pub faults_seen: u64,
+    /// The active faults (their onset messages), by (source, code).
+    pub active: [crate::safety::Fault; BOARD_MAX_FAULTS],
+}
+
+impl SupervisorBoard {
+    /// The latch code, if known.
+    pub fn latch_code(&self) -> Option<LatchCode> {
+        LatchCode::from_code(self.latch)
+    }
+    /// The health of `service`.
+    pub fn health(&self, service: ServiceId) -> Option<HealthCode> {
+        self.services
+            .get(service as usize)
+            .and_then(|c| HealthCode::from_code(*c))
+    }
+    /// The active faults listed.
+    pub fn active_faults(&self) -> &[crate::safety::Fault] {
+        let n = usize::try_from(self.active_len)
+            .unwrap_or(BOARD_MAX_FAULTS)
+            .min(BOARD_MAX_FAULTS);
+        &self.active[..n]
+    }
+}
+
+#[cfg(test)]
+mod supervisor_topic_tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    fn texts<'a>(toml: &'a str, name: &'a str) -> RigInfoText<'a> {
+        RigInfoText {
+            scenario_name: name,
+            scenario_origin: "shipped",
+            config_origin: "scenario",
+            bus: "virtual bus vbus1 on domain d",
+            config_toml: toml,
+        }
+    }
+
+    #[test]
+    fn rig_info_texts_round_trip_and_too_long_or_nul_texts_are_refused_by_field() {
+        let mut i = RigInfo::default();
+        i.set_texts(&texts("[bus]\nname = \"vbus1\"\n", "four-modes"))
+            .unwrap();
+        let t = i.texts().unwrap();
+        assert_eq!(t.scenario_name, "four-modes");
+        assert_eq!(t.config_toml, "[bus]\nname = \"vbus1\"\n");
+        assert_eq!(t.bus, "virtual bus vbus1 on domain d");
+        // A shorter text overwrites a longer one completely.
+        i.set_texts(&texts("x", "u")).unwrap();
+        assert_eq!(i.texts().unwrap().scenario_name, "u");
+        assert_eq!(i.texts().unwrap().config_toml, "x");
+        let long = "a".repeat(RIG_INFO_TEXT_BYTES + 1);
+        assert_eq!(
+            i.set_texts(&texts("x", &long)).unwrap_err(),
+            RigInfoError::TooLong {
+                field: "scenario_name",
+                len: RIG_INFO_TEXT_BYTES + 1,
+                max: RIG_INFO_TEXT_BYTES
+            }
+        );
+        let full = "b".repeat(RIG_INFO_CONFIG_BYTES);
+        i.set_texts(&texts(&full, "u")).unwrap();
+        assert_eq!(i.texts().unwrap().config_toml.len(), RIG_INFO_CONFIG_BYTES);
+        assert_eq!(
+            i.set_texts(&texts("a\0b", "u")).unwrap_err(),
+            RigInfoError::Nul {
+                field: "config_toml"
+            }
+        );
+    }
+
+    #[test]
+    fn a_rig_info_of_another_format_or_with_bad_bytes_is_refused() {
+        let mut i = RigInfo::default();
+        i.format = 7;
+        assert_eq!(i.texts().unwrap_err(), RigInfoError::Format { found: 7 });
+        let mut i = RigInfo {
+            clock: 9,
+            ..RigInfo::default()
+        };
+        assert_eq!(i.texts().unwrap_err(), RigInfoError::Clock { found: 9 });
+        i.clock = RigInfo::CLOCK_REAL_TIME;
+        i.bus[0] = b'o';
+        i.bus[1] = 0xff;
+        assert_eq!(
+            i.texts().unwrap_err(),
+            RigInfoError::NotUtf8 {
+                field: "bus",
+                at: 1
+            }
+        );
+    }
+
+    #[test]
+    fn board_codes_round_trip_and_the_active_list_is_bounded() {
+        for c in LatchCode::ALL {
+            assert_eq!(LatchCode::from_code(c as u8), Some(c));
+        }
+        for c in HealthCode::ALL {
+            assert_eq!(HealthCode::from_code(c as u8), Some(c));
+        }
+        assert_eq!(LatchCode::from_code(200), None);
+        let b = SupervisorBoard {
+            active_len: u64::MAX,
+            ..SupervisorBoard::default()
+        };
+        assert_eq!(b.active_faults().len(), BOARD_MAX_FAULTS);
+        assert_eq!(
+            SupervisorBoard::default().health(ServiceId::MotorDriver),
+            Some(HealthCode::NotInRun)
+        );
+    }
+}

@@ -162,8 +162,32 @@ pub const SAFETY_COMMAND: Topic<SafetyCommand> = Topic::new(TopicSpec {
     deadline_ns: 0,
 });
 
+/// `rig up` → `rig estop`, `rig inject`, `rig reset`, `rig status`: what the running rig runs
+/// on (its bus, configuration, scenario, clock, hardware flag, the supervisor's pid).
+/// Published once before any service starts; the last one is kept (history 1) for the
+/// commands that join later. One writer; a small buffer (the message is about 17 KiB).
+pub const RIG_INFO: Topic<RigInfo> = Topic::new(TopicSpec {
+    name: "rig/supervisor/info",
+    history: 1,
+    subscriber_buffer: 2,
+    max_publishers: 1,
+    max_subscribers: 16,
+    deadline_ns: 0,
+});
+/// `rig up` → `rig status`, monitors: the supervisor's fault board (active faults, the
+/// latch as the supervisor knows it, every service's health), on change and periodically;
+/// the last one is kept (history 1).
+pub const SUPERVISOR_BOARD: Topic<SupervisorBoard> = Topic::new(TopicSpec {
+    name: "rig/supervisor/board",
+    history: 1,
+    subscriber_buffer: 64,
+    max_publishers: 1,
+    max_subscribers: 16,
+    deadline_ns: 0,
+});
+
 /// Every topic's spec (for `rig status`, the recorder, and the test that names are unique).
-pub const ALL_TOPICS: [TopicSpec; 12] = [
+pub const ALL_TOPICS: [TopicSpec; 14] = [
     SENSOR_SAMPLE.spec,
     MOTOR_REQUEST.spec,
     MOTOR_STATUS.spec,
@@ -176,6 +200,8 @@ pub const ALL_TOPICS: [TopicSpec; 12] = [
     STEP_DONE.spec,
     FAULT.spec,
     SAFETY_COMMAND.spec,
+    RIG_INFO.spec,
+    SUPERVISOR_BOARD.spec,
 ];
 
 #[cfg(test)]

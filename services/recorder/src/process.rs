@@ -25,7 +25,7 @@ use rig_config::{BusSection, ClockMode};
 use rig_contract::ipc::Reader;
 use rig_contract::{
     FAULT, IMPEDANCE, LOOP_TIMING, MOTOR_REQUEST, MOTOR_STATUS, RIG_STATE, SAFETY_COMMAND,
-    SENSOR_SAMPLE, SERVICE_STATUS, STEP_DONE, STEP_REQUEST, ServiceId,
+    SAFETY_STATE, SENSOR_SAMPLE, SERVICE_STATUS, STEP_DONE, STEP_REQUEST, ServiceId,
 };
 use rig_service::{CommonArgs, LockstepEvent, ServiceError, Shell, secs};
 
@@ -113,6 +113,7 @@ struct Inputs {
     step_done: Reader<rig_contract::StepDone>,
     faults: Reader<rig_contract::Fault>,
     safety_commands: Reader<rig_contract::SafetyCommand>,
+    safety_states: Reader<rig_contract::SafetyState>,
     bus: AnyBus,
     frames: Vec<CanFrame>,
     can_received: u64,
@@ -153,6 +154,7 @@ impl Inputs {
             step_done: shell.reader(STEP_DONE)?,
             faults: shell.reader(FAULT)?,
             safety_commands: shell.reader(SAFETY_COMMAND)?,
+            safety_states: shell.reader(SAFETY_STATE)?,
             bus: shell.open_bus()?,
             frames: Vec::with_capacity(256),
             can_received: 0,
@@ -184,7 +186,8 @@ impl Inputs {
             step_requests,
             step_done,
             faults,
-            safety_commands
+            safety_commands,
+            safety_states
         );
         self.frames.clear();
         let frames = &mut self.frames;
@@ -244,6 +247,7 @@ impl Inputs {
                 count(&self.step_done),
                 count(&self.faults),
                 count(&self.safety_commands),
+                count(&self.safety_states),
             ],
             can_received: self.can_received,
             can_lost: self.bus.stats().rx_lost,

@@ -7,7 +7,7 @@
 
 use rig_contract::{
     Fault, ImpedanceCommand, LoopTiming, MotorCommandRequest, MotorStatus, RigState, SafetyCommand,
-    SensorSample, ServiceStatus, StepDone, StepRequest,
+    SafetyState, SensorSample, ServiceStatus, StepDone, StepRequest,
 };
 use serde::{Deserialize, Serialize};
 
@@ -391,6 +391,26 @@ fields!(SafetyCommand, "SafetyCommand", m, [
     "requester_pid": u64 => m.requester_pid,
 ]);
 
+fields!(SafetyState, "SafetyState", m, [
+    "seq": u64 => m.stamp.seq,
+    "t_ns": u64 => m.stamp.t_ns,
+    "latched": bool => m.latched,
+    "node_estop_latched": bool => m.node_estop_latched,
+    "node_state_fresh": bool => m.node_state_fresh,
+    "cause_code": u8 => m.cause_code,
+    "cause_source": u8 => m.cause_source,
+    "node_mode": u8 => m.node_mode,
+    "node_fault_bits": u8 => m.node_fault_bits,
+    "latched_since_ns": u64 => m.latched_since_ns,
+    "latch_count": u64 => m.latch_count,
+    "node_crc_error_reports": u64 => m.node_crc_error_reports,
+    "node_sequence_error_reports": u64 => m.node_sequence_error_reports,
+    "node_error_count": u64 => m.node_error_count,
+    "node_errors_this_run": u64 => m.node_errors_this_run,
+    "estop_frames_sent": u64 => m.estop_frames_sent,
+    "host_heartbeats_sent": u64 => m.host_heartbeats_sent,
+]);
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -440,6 +460,14 @@ mod tests {
         let mut d = StepDone::default();
         d.reserved[0] = 4;
         roundtrip(d);
+        roundtrip(SafetyState {
+            latched: true,
+            cause_code: 7,
+            node_fault_bits: 0x08,
+            latch_count: 3,
+            host_heartbeats_sent: u64::MAX,
+            ..SafetyState::default()
+        });
     }
 
     #[test]
@@ -450,6 +478,7 @@ mod tests {
             MotorStatus::schema(),
             LoopTiming::schema(),
             ImpedanceCommand::schema(),
+            SafetyState::schema(),
         ] {
             let mut names: Vec<_> = schema.iter().map(|(n, _)| *n).collect();
             let n = names.len();

@@ -3,8 +3,8 @@
 use rig_contract::{
     FAULT, Fault, IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming, MOTOR_REQUEST,
     MOTOR_STATUS, MotorCommandRequest, MotorStatus, RIG_STATE, RigState, SAFETY_COMMAND,
-    SENSOR_SAMPLE, SERVICE_STATUS, STEP_DONE, STEP_REQUEST, SafetyCommand, SensorSample,
-    ServiceStatus, StepDone, StepRequest, Topic,
+    SAFETY_STATE, SENSOR_SAMPLE, SERVICE_STATUS, STEP_DONE, STEP_REQUEST, SafetyCommand,
+    SafetyState, SensorSample, ServiceStatus, StepDone, StepRequest, Topic,
 };
 
 use crate::format::{FieldInfo, StreamInfo};
@@ -36,11 +36,14 @@ pub enum StreamId {
     Fault = 9,
     /// `rig/safety/command`.
     SafetyCommand = 10,
+    /// `rig/motor/safety` (recordings made before it existed lack it: their header does
+    /// not list it, and every reader goes by the header).
+    SafetyState = 11,
 }
 
 impl StreamId {
     /// Every stream, in id order (the order the recorder drains them in each step).
-    pub const ALL: [StreamId; 11] = [
+    pub const ALL: [StreamId; 12] = [
         StreamId::SensorSample,
         StreamId::MotorRequest,
         StreamId::MotorStatus,
@@ -52,6 +55,7 @@ impl StreamId {
         StreamId::StepDone,
         StreamId::Fault,
         StreamId::SafetyCommand,
+        StreamId::SafetyState,
     ];
 
     /// From an id.
@@ -73,6 +77,7 @@ impl StreamId {
             StreamId::StepDone => STEP_DONE.spec.name,
             StreamId::Fault => FAULT.spec.name,
             StreamId::SafetyCommand => SAFETY_COMMAND.spec.name,
+            StreamId::SafetyState => SAFETY_STATE.spec.name,
         }
     }
 
@@ -90,6 +95,7 @@ impl StreamId {
             StreamId::StepDone => "step_done",
             StreamId::Fault => "fault",
             StreamId::SafetyCommand => "safety_command",
+            StreamId::SafetyState => "safety_state",
         }
     }
 
@@ -121,6 +127,7 @@ impl StreamId {
             StreamId::StepDone => info::<StepDone>(self, STEP_DONE),
             StreamId::Fault => info::<Fault>(self, FAULT),
             StreamId::SafetyCommand => info::<SafetyCommand>(self, SAFETY_COMMAND),
+            StreamId::SafetyState => info::<SafetyState>(self, SAFETY_STATE),
         }
     }
 
@@ -172,4 +179,5 @@ recorded!(
     StepDone => StepDone,
     Fault => Fault,
     SafetyCommand => SafetyCommand,
+    SafetyState => SafetyState,
 );

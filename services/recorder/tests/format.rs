@@ -360,3 +360,80 @@ fn a_file_cut_at_any_byte_reads_every_complete_record() {
         &failures[..failures.len().min(5)]
     );
 }
+
+/// A recording made before the safety-state stream existed (its header lists streams 0-10
+/// only, as every recording of format 1 before it did) reads, checks and exports as before:
+/// no `safety_state.csv`, complete. A recording with the stream exports it as
+/// `safety_state.csv`, its columns the schema's.
+#[test]
+fn a_recording_without_the_safety_state_stream_still_reads_and_one_with_it_exports_its_csv() {
+    use rig_contract::SafetyState;
+    let dir = temp_dir("older");
+    let old = dir.join("old.rigrec");
+    let mut h = header();
+    h.streams.retain(|s| s.id != StreamId::SafetyState as u8);
+    assert_eq!(h.streams.len(), 11);
+    let mut w = RecordingWriter::create(&old, &h, 4096, false).unwrap();
+    w.step(0, 0, false).unwrap();
+    w.message(&state(0), 0).unwrap();
+    let records = w.records();
+    w.finish(&Counters {
+        at_ns: 0,
+        streams: vec![StreamCount {
+            stream: StreamId::RigState as u8,
+            received: 1,
+            lost: 0,
+        }],
+        can_received: 0,
+        can_lost: 0,
+        records,
+    })
+    .unwrap();
+    let (h_back, summary) = Summary::of_file(&old).unwrap();
+    assert!(summary.lossless(), "{:?}", summary.problems(&h_back));
+    export_csv(&old, &dir.join("old-csv")).unwrap();
+    assert!(dir.join("old-csv/rig_state.csv").is_file());
+    assert!(!dir.join("old-csv/safety_state.csv").exists());
+
+    let new = dir.join("new.rigrec");
+    let mut w = RecordingWriter::create(&new, &header(), 4096, false).unwrap();
+    w.step(0, 0, false).unwrap();
+    let s = SafetyState {
+        stamp: Stamp { seq: 0, t_ns: 7 },
+        latched: true,
+        node_estop_latched: true,
+        node_fault_bits: 0x08,
+        cause_code: 15,
+        cause_source: 2,
+        latch_count: 1,
+        ..SafetyState::default()
+    };
+    w.message(&s, 7).unwrap();
+    let records = w.records();
+    w.finish(&Counters {
+        at_ns: 7,
+        streams: vec![StreamCount {
+            stream: StreamId::SafetyState as u8,
+            received: 1,
+            lost: 0,
+        }],
+        can_received: 0,
+        can_lost: 0,
+        records,
+    })
+    .unwrap();
+    export_csv(&new, &dir.join("new-csv")).unwrap();
+    let text = std::fs::read_to_string(dir.join("new-csv/safety_state.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(
+        head,
+        SafetyState::schema()
+            .iter()
+            .map(|(n, _)| *n)
+            .collect::<Vec<_>>()
+    );
+    assert!(head.contains(&"node_fault_bits") && head.contains(&"latched"));
+    assert_eq!(lines.next().unwrap(), "0,7,1,1,0,15,2,0,8,0,1,0,0,0,0,0,0");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -21,7 +21,7 @@ const STEPS: u64 = 300;
 /// impedance command every 10th, loop timing every 100th, one fault.
 fn write_recording(path: &std::path::Path) {
     let mut w = RecordingWriter::create(path, &header(), 1 << 16, false).unwrap();
-    let mut counts = [0u64; 11];
+    let mut counts = [0u64; StreamId::ALL.len()];
     let mut frames = 0u64;
     for k in 0..STEPS {
         let t = k * 1_000_000;

@@ -85,7 +85,7 @@ use rig_config::faults::{
     FaultErrorClass, FaultInjection, FaultIssue, FaultKind, FaultNode, FaultProblem, FaultTopic,
     MAX_STANDARD_ID, check_faults,
 };
-use rig_config::{BusSection, Checker, DEFAULT_SCENARIO, RigConfig, Scenario};
+use rig_config::{BusSection, Checker, RigConfig};
 use rig_contract::ipc::{Domain, Reader, Writer};
 use rig_contract::{IMPEDANCE, ImpedanceCommand, SENSOR_SAMPLE, SensorSample, ServiceId};
 
@@ -1460,13 +1460,11 @@ pub fn inject(a: &InjectArgs) -> Result<ExitCode, SupervisorError> {
         })
         .collect();
     let supervisor = pids.get(&ServiceId::Supervisor).copied();
-    let cfg_err = |source| rig_service::ServiceError::Config {
-        service: "rig",
-        source,
-    };
-    let s = Scenario::shipped(DEFAULT_SCENARIO).map_err(cfg_err)?;
-    let mut cfg = s.rig_config(&s.name).map_err(cfg_err)?;
-    cfg.rig.domain = domain_name.clone();
+    // The rig's bus and configuration, as its supervisor published them (never the default
+    // scenario's: a rig on vbus1 would see no fault).
+    let rig = crate::info::running_rig(&domain_name, "rig-inject")?;
+    tracing::info!("rig inject: the rig on {}", crate::info::describe(&rig));
+    let cfg = rig.config;
     let fault = a.fault();
     let interrupted = Arc::new(AtomicBool::new(false));
     let flag = interrupted.clone();
@@ -1606,6 +1604,7 @@ fn inject_on(
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+    use rig_config::{DEFAULT_SCENARIO, Scenario};
     use std::sync::atomic::AtomicU64;
 
     #[test]

@@ -38,6 +38,7 @@
 
 pub mod children;
 pub mod down;
+pub mod info;
 pub mod inject;
 pub mod record;
 pub mod recording;
@@ -126,6 +127,9 @@ pub enum SupervisorError {
     /// The in-process run could not be built.
     #[error("rig sim: {0}")]
     Sim(#[from] rig_runner::RunError),
+    /// The running rig's info is missing or unreadable (`rig estop`, `rig inject`, ...).
+    #[error(transparent)]
+    Info(#[from] info::InfoError),
     /// Anything else during set-up.
     #[error("rig: {what}: {reason}")]
     Setup {

@@ -20,10 +20,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rig_can::{AnyBus, CanBus, Clock, MonotonicClock};
-use rig_config::{DEFAULT_SCENARIO, Scenario};
 use rig_contract::ipc::Domain;
 use rig_contract::{
-    FAULT, Fault, FaultCode, SAFETY_COMMAND, SafetyCommand, SafetyCommandCode, ServiceId, Stamp,
+    FAULT, Fault, FaultCode, HealthCode, LatchCode, SAFETY_COMMAND, SafetyCommand,
+    SafetyCommandCode, SafetyState, ServiceId, Stamp, SupervisorBoard,
 };
 use rig_protocol::spec::Node;
 use rig_protocol::{CounterGen, EStopReason};
@@ -47,6 +47,10 @@ pub struct FaultBoard {
     pub seen: u64,
     /// How many events `recent` keeps.
     keep: usize,
+    /// Active faults in all (the board of `rig status` may list fewer).
+    pub active_total: usize,
+    /// The active faults are not known (`rig status` without a board from the supervisor).
+    pub active_unknown: bool,
 }
 
 impl Default for FaultBoard {
@@ -64,6 +68,8 @@ impl FaultBoard {
             recent: Vec::new(),
             seen: 0,
             keep: keep.max(1),
+            active_total: 0,
+            active_unknown: false,
         }
     }
 
@@ -95,27 +101,39 @@ impl FaultBoard {
         self.recent.push(*f);
     }
 
-    /// The status block's fault lines (empty when nothing was ever reported).
-    pub fn report(&self) -> String {
-        if self.seen == 0 {
-            return "  faults: none\n".into();
+    /// The status block's latch and fault lines: the latch as `latch` says (never from the
+    /// fault events, which age out of the fault topic's history), the active faults, the
+    /// last events.
+    pub fn report(&self, latch: &Latch) -> String {
+        let mut out = latch.line();
+        if self.seen == 0 && self.active.is_empty() {
+            out.push_str(if self.active_unknown {
+                "  faults: active ones unknown (no board from the supervisor)\n"
+            } else {
+                "  faults: none\n"
+            });
+            return out;
         }
-        let mut out = String::new();
-        match &self.latched {
-            Some(l) => out.push_str(&format!(
-                "  SAFE STATE LATCHED since t={:.3}s by {} (motor output zero; `rig reset` clears it once the cause is gone)\n",
-                l.stamp.t_ns as f64 * 1e-9,
-                FaultCode::from_code(l.detail as u8).map_or("?", FaultCode::name),
-            )),
-            None => out.push_str("  safe-state latch: clear\n"),
+        if self.active_unknown {
+            out.push_str(&format!(
+                "  faults: active ones unknown (no board from the supervisor), {} messages\n",
+                self.seen
+            ));
+        } else {
+            out.push_str(&format!(
+                "  faults: {} active, {} messages\n",
+                self.active.len().max(self.active_total),
+                self.seen
+            ));
         }
-        out.push_str(&format!(
-            "  faults: {} active, {} messages\n",
-            self.active.len(),
-            self.seen
-        ));
         for f in self.active.values() {
             out.push_str(&format!("    active: {} — {}\n", f.describe(), meaning(f)));
+        }
+        if self.active_total > self.active.len() {
+            out.push_str(&format!(
+                "    ... and {} more active faults than the board lists\n",
+                self.active_total - self.active.len()
+            ));
         }
         // In time order (a late reader gets each publisher's history one after the other).
         let mut recent: Vec<&Fault> = self.recent.iter().collect();
@@ -124,6 +142,140 @@ impl FaultBoard {
             out.push_str(&format!("    event:  {} — {}\n", f.describe(), meaning(f)));
         }
         out
+    }
+
+    /// Takes the active faults from the supervisor's board (`rig status`): the board keeps
+    /// every fault of the run, the fault topic only the last few of each publisher.
+    pub fn take_active_from(&mut self, board: &SupervisorBoard) {
+        self.active = board
+            .active_faults()
+            .iter()
+            .map(|f| ((f.source, f.code), *f))
+            .collect();
+        self.active_total = usize::try_from(board.active_total).unwrap_or(usize::MAX);
+        self.seen = self.seen.max(board.faults_seen);
+        self.active_unknown = false;
+    }
+}
+
+/// The safe-state latch as far as it is known: from the motor driver's [`SafetyState`]
+/// (the last value kept), unknown when there is none, when it is stale, or when the
+/// motor driver died or hung. Never "clear" without a fresh `SafetyState` that says so.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Latch {
+    /// What is known.
+    pub code: LatchCode,
+    /// The cause (`FaultCode`) of the latch, or of the last known latch.
+    pub cause_code: u8,
+    /// The cause's source (`ServiceId`).
+    pub cause_source: u8,
+    /// When it was set (the motor driver's clock).
+    pub since_ns: u64,
+    /// Times set in this run.
+    pub count: u64,
+    /// The last known state said latched (for an unknown latch).
+    pub last_known_latched: bool,
+    /// Age of the newest `SafetyState` (for [`LatchCode::Stale`]), ns.
+    pub age_ns: u64,
+}
+
+impl Latch {
+    /// The latch from the newest `SafetyState` (`None`: none received), whether it is
+    /// fresh (`age_ns` old, newer than the staleness bound), and the motor driver's health.
+    pub fn of(safety: Option<&SafetyState>, fresh: bool, age_ns: u64, driver: HealthCode) -> Self {
+        let mut l = Latch {
+            code: LatchCode::NoSafetyState,
+            cause_code: 0,
+            cause_source: 0,
+            since_ns: 0,
+            count: 0,
+            last_known_latched: false,
+            age_ns,
+        };
+        if let Some(s) = safety {
+            l.cause_code = s.cause_code;
+            l.cause_source = s.cause_source;
+            l.since_ns = s.latched_since_ns;
+            l.count = s.latch_count;
+            l.last_known_latched = s.latched;
+            l.code = match (fresh, s.latched) {
+                (false, _) => LatchCode::Stale,
+                (true, true) => LatchCode::Latched,
+                (true, false) => LatchCode::Clear,
+            };
+        }
+        match driver {
+            HealthCode::Dead => l.code = LatchCode::DriverDead,
+            HealthCode::Hung => l.code = LatchCode::DriverHung,
+            _ => {}
+        }
+        l
+    }
+
+    /// The latch as a board of the supervisor states it.
+    pub fn of_board(b: &SupervisorBoard) -> Self {
+        Latch {
+            code: b.latch_code().unwrap_or(LatchCode::NoSafetyState),
+            cause_code: b.latch_cause_code,
+            cause_source: b.latch_cause_source,
+            since_ns: b.latched_since_ns,
+            count: b.latch_count,
+            last_known_latched: b.last_known_latched,
+            age_ns: 0,
+        }
+    }
+
+    /// `true` only when a fresh `SafetyState` says clear.
+    pub fn is_clear(&self) -> bool {
+        self.code == LatchCode::Clear
+    }
+
+    fn cause(&self) -> String {
+        format!(
+            "{} from {}",
+            FaultCode::from_code(self.cause_code).map_or("?", FaultCode::name),
+            ServiceId::from_code(self.cause_source).map_or("?", ServiceId::name)
+        )
+    }
+
+    fn last_known(&self) -> String {
+        if self.last_known_latched {
+            format!(
+                "last known: LATCHED since t={:.3}s by {}",
+                self.since_ns as f64 * 1e-9,
+                self.cause()
+            )
+        } else {
+            "last known: clear".into()
+        }
+    }
+
+    /// The status block's latch line.
+    pub fn line(&self) -> String {
+        match self.code {
+            LatchCode::Latched => format!(
+                "  SAFE STATE LATCHED since t={:.3}s by {} (motor output zero; `rig reset` clears it once the cause is gone)\n",
+                self.since_ns as f64 * 1e-9,
+                self.cause()
+            ),
+            LatchCode::Clear => "  safe-state latch: clear\n".into(),
+            LatchCode::NoSafetyState => {
+                "  safe-state latch: unknown (no safety state from the motor driver)\n".into()
+            }
+            LatchCode::Stale => format!(
+                "  safe-state latch: unknown (the motor driver's safety state is {:.1} s old: stopped or hung?; {})\n",
+                self.age_ns as f64 * 1e-9,
+                self.last_known()
+            ),
+            LatchCode::DriverDead => format!(
+                "  safe-state latch: unknown (the motor driver died; {})\n",
+                self.last_known()
+            ),
+            LatchCode::DriverHung => format!(
+                "  safe-state latch: unknown (the motor driver hung; {})\n",
+                self.last_known()
+            ),
+        }
     }
 }
 
@@ -527,13 +679,11 @@ pub fn estop(a: &SafetyArgs) -> Result<ExitCode, SupervisorError> {
     if !alive_or_fail(&domain_name)? {
         return Ok(ExitCode::FAILURE);
     }
-    let cfg_err = |source| rig_service::ServiceError::Config {
-        service: "rig",
-        source,
-    };
-    let s = Scenario::shipped(DEFAULT_SCENARIO).map_err(cfg_err)?;
-    let mut cfg = s.rig_config(&s.name).map_err(cfg_err)?;
-    cfg.rig.domain = domain_name.clone();
+    // The bus the rig runs on, as its supervisor published it (never the default
+    // scenario's: a rig on vbus1 or on can0 would never see the frames).
+    let rig = crate::info::running_rig(&domain_name, "rig-estop")?;
+    tracing::info!("rig estop: the rig on {}", crate::info::describe(&rig));
+    let cfg = rig.config;
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock);
     let mut bus = AnyBus::open(&domain_name, &cfg.bus, "rig-estop", clock).map_err(|e| {
         SupervisorError::Bus {
@@ -615,6 +765,8 @@ pub fn reset(a: &SafetyArgs) -> Result<ExitCode, SupervisorError> {
     if !alive_or_fail(&domain_name)? {
         return Ok(ExitCode::FAILURE);
     }
+    // Only a rig that says what it is gets commands.
+    crate::info::running_rig(&domain_name, "rig-reset")?;
     let domain = Domain::open(&domain_name, "rig-reset")?;
     let cmd = command(SafetyCommandCode::Reset);
     let answer = ask(&domain, cmd, timeout, || Ok(()))?;
@@ -750,10 +902,10 @@ mod tests {
         let mut b = FaultBoard::default();
         b.on_fault(&cases_fault());
         assert!(
-            b.report()
+            b.report(&Latch::of(None, false, 0, HealthCode::Alive))
                 .contains("detail 33 value 0 limit 0 — the motor node latched"),
             "{}",
-            b.report()
+            b.report(&Latch::of(None, false, 0, HealthCode::Alive))
         );
     }
 
@@ -874,8 +1026,18 @@ mod tests {
             0.0,
         ));
         assert_eq!(b.active.len(), 1);
-        assert!(b.report().contains("SAFE STATE LATCHED"));
-        assert!(b.report().contains("torque-range"));
+        assert!(b.latched.is_some());
+        let fresh_latched = Latch::of(
+            Some(&SafetyState {
+                latched: true,
+                ..SafetyState::default()
+            }),
+            true,
+            0,
+            HealthCode::Alive,
+        );
+        assert!(b.report(&fresh_latched).contains("SAFE STATE LATCHED"));
+        assert!(b.report(&fresh_latched).contains("torque-range"));
         let off = plant
             .update(FaultCode::TorqueRange, false, 2, 0, 1.0, 40.0)
             .unwrap();
@@ -883,6 +1045,175 @@ mod tests {
         b.on_fault(&md.fault(FaultCode::Reset, true, 3, 0, 0.0, 0.0));
         assert!(b.active.is_empty());
         assert!(b.latched.is_none());
-        assert!(b.report().contains("latch: clear"));
+    }
+
+    fn safety(latched: bool) -> SafetyState {
+        SafetyState {
+            latched,
+            cause_code: if latched { FaultCode::EStop as u8 } else { 0 },
+            cause_source: if latched {
+                ServiceId::MotorDriver as u8
+            } else {
+                0
+            },
+            latched_since_ns: if latched { 2_000_000_000 } else { 0 },
+            latch_count: 1,
+            ..SafetyState::default()
+        }
+    }
+
+    #[test]
+    fn the_latch_comes_from_the_safety_state_and_is_never_clear_without_a_fresh_one() {
+        let alive = HealthCode::Alive;
+        // No safety state: unknown, whatever the fault events said.
+        let l = Latch::of(None, false, 0, alive);
+        assert_eq!(l.code, LatchCode::NoSafetyState);
+        assert_eq!(
+            l.line(),
+            "  safe-state latch: unknown (no safety state from the motor driver)\n"
+        );
+        // Fresh: latched or clear as it says.
+        let l = Latch::of(Some(&safety(true)), true, 0, alive);
+        assert_eq!(l.code, LatchCode::Latched);
+        assert!(
+            l.line()
+                .contains("SAFE STATE LATCHED since t=2.000s by e-stop from motor-driver"),
+            "{}",
+            l.line()
+        );
+        let l = Latch::of(Some(&safety(false)), true, 0, alive);
+        assert!(l.is_clear());
+        assert_eq!(l.line(), "  safe-state latch: clear\n");
+        // A stale clear is no clear.
+        let l = Latch::of(Some(&safety(false)), false, 3_000_000_000, alive);
+        assert_eq!(l.code, LatchCode::Stale);
+        assert!(
+            l.line()
+                .contains("unknown (the motor driver's safety state is 3.0 s old")
+        );
+        assert!(l.line().contains("last known: clear"), "{}", l.line());
+        // A dead or hung motor driver: unknown, even with a fresh-looking last state.
+        for (h, code, word) in [
+            (HealthCode::Dead, LatchCode::DriverDead, "died"),
+            (HealthCode::Hung, LatchCode::DriverHung, "hung"),
+        ] {
+            for latched in [false, true] {
+                let l = Latch::of(Some(&safety(latched)), true, 0, h);
+                assert_eq!(l.code, code);
+                assert!(!l.is_clear());
+                assert!(
+                    l.line()
+                        .contains(&format!("unknown (the motor driver {word}")),
+                    "{}",
+                    l.line()
+                );
+                assert_eq!(l.line().contains("last known: LATCHED"), latched);
+            }
+        }
+        // Through the board: the same.
+        let mut b = SupervisorBoard {
+            latch: LatchCode::DriverDead as u8,
+            last_known_latched: true,
+            latch_cause_code: FaultCode::EStop as u8,
+            ..SupervisorBoard::default()
+        };
+        assert_eq!(Latch::of_board(&b).code, LatchCode::DriverDead);
+        b.latch = 250;
+        assert_eq!(Latch::of_board(&b).code, LatchCode::NoSafetyState);
+    }
+
+    #[test]
+    fn the_board_lists_faults_that_aged_out_of_the_fault_topic_history() {
+        // The reproduction: an e-stop latched, then five short drop faults, each an
+        // onset and an end: the latch's event is long gone from the last 8 of the motor
+        // driver, but the board (kept since the start) and the safety state still hold.
+        let md = FaultTracker::new(ServiceId::MotorDriver);
+        let mut sensors = FaultTracker::new(ServiceId::Sensors);
+        let mut all = FaultBoard::default();
+        let mut history: Vec<Fault> = Vec::new();
+        let mut book = |f: Fault, all: &mut FaultBoard| {
+            all.on_fault(&f);
+            history.push(f);
+        };
+        book(md.fault(FaultCode::EStop, true, 1, 1, 0.0, 0.0), &mut all);
+        book(
+            md.fault(
+                FaultCode::Latched,
+                true,
+                1,
+                FaultCode::EStop as u64,
+                2.0,
+                0.0,
+            ),
+            &mut all,
+        );
+        for i in 0..5u64 {
+            for active in [true, false] {
+                let f = sensors
+                    .update(
+                        FaultCode::SteeringTimeout,
+                        active,
+                        10 + 2 * i,
+                        0,
+                        0.02,
+                        0.01,
+                    )
+                    .unwrap();
+                book(f, &mut all);
+                book(
+                    md.fault(
+                        FaultCode::MotorStateTimeout,
+                        active,
+                        11 + 2 * i,
+                        0,
+                        0.02,
+                        0.01,
+                    ),
+                    &mut all,
+                );
+            }
+        }
+        // What a late reader of the fault topic gets: the last 8 of each publisher.
+        let mut late = FaultBoard::default();
+        for src in [ServiceId::MotorDriver as u8, ServiceId::Sensors as u8] {
+            let of: Vec<_> = history.iter().filter(|f| f.source == src).collect();
+            for f in &of[of.len().saturating_sub(8)..] {
+                late.on_fault(f);
+            }
+        }
+        assert!(late.latched.is_none(), "the old way loses the latch");
+        // The supervisor's board has it.
+        let mut m = crate::status::Monitor::board_of(&all, Some(&safety(true)));
+        assert_eq!(m.latch, LatchCode::Latched as u8);
+        assert_eq!(m.active_total, 1, "{:?}", m.active_faults());
+        assert_eq!(m.active_faults()[0].code, FaultCode::EStop as u8);
+        // `rig status` takes the active faults from the board.
+        let mut shown = late.clone();
+        shown.take_active_from(&m);
+        let text = shown.report(&Latch::of_board(&m));
+        assert!(text.contains("SAFE STATE LATCHED"), "{text}");
+        assert!(text.contains("faults: 1 active"), "{text}");
+        assert!(
+            text.contains("active: ") && text.contains("e-stop"),
+            "{text}"
+        );
+        // The motor driver dies: unknown, never clear.
+        m.latch = LatchCode::DriverDead as u8;
+        let text = shown.report(&Latch::of_board(&m));
+        assert!(
+            text.contains("safe-state latch: unknown (the motor driver died; last known: LATCHED"),
+            "{text}"
+        );
+        assert!(!text.contains("clear"), "{text}");
+        // No board: the active faults are unknown, not "0 active".
+        let mut none = late.clone();
+        none.active.clear();
+        none.active_unknown = true;
+        let text = none.report(&Latch::of(None, false, 0, HealthCode::Alive));
+        assert!(
+            text.contains("active ones unknown (no board from the supervisor)"),
+            "{text}"
+        );
+        assert!(!text.contains("0 active"), "{text}");
     }
 }

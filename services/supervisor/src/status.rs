@@ -7,10 +7,13 @@ use std::time::{Duration, Instant};
 
 use rig_contract::ipc::{Domain, Reader};
 use rig_contract::{
-    IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming, MOTOR_STATUS, MotorStatus, RIG_STATE,
-    RigState, SENSOR_SAMPLE, SERVICE_STATUS, SensorSample, ServiceId, ServiceStateCode,
-    ServiceStatus,
+    BOARD_MAX_FAULTS, HealthCode, IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming,
+    MOTOR_STATUS, MotorStatus, RIG_STATE, RigState, SAFETY_STATE, SENSOR_SAMPLE, SERVICE_STATUS,
+    SUPERVISOR_BOARD, SafetyState, SensorSample, ServiceId, ServiceStateCode, ServiceStatus,
+    SupervisorBoard,
 };
+
+use crate::safety::Latch;
 
 use crate::record::Recorder;
 use crate::{DomainArg, SupervisorError};
@@ -74,6 +77,19 @@ pub struct Monitor {
     samples: Reader<SensorSample>,
     impedance: Reader<ImpedanceCommand>,
     faults: Reader<rig_contract::Fault>,
+    safety: Reader<SafetyState>,
+    /// The motor driver's newest safety state (the latch), its receipt (CLOCK_MONOTONIC)
+    /// and how many were received.
+    pub safety_state: Option<(SafetyState, u64)>,
+    /// Safety states received.
+    pub safety_states_seen: u64,
+    /// The first safety state received may be the topic's history, of any age (`rig
+    /// status`, which joins late): then only a second one shows the motor driver is live.
+    pub safety_history_first: bool,
+    /// A safety state older than this stands for nothing now: the latch is unknown.
+    pub safety_stale_after: Duration,
+    /// When the readers were opened (CLOCK_MONOTONIC).
+    pub opened_ns: u64,
     /// What the fault topic said (active faults, the safe-state latch, last events).
     pub fault_board: crate::safety::FaultBoard,
     /// Heartbeats per service.
@@ -98,6 +114,8 @@ pub struct Monitor {
     /// Services known to have died or hung: "DIED  killed by signal 9 (SIGKILL)", "HUNG  …"
     /// (the status block says so instead of what their last heartbeat said).
     pub died: BTreeMap<ServiceId, String>,
+    /// The same, typed: [`HealthCode::Dead`] or [`HealthCode::Hung`].
+    pub ended: BTreeMap<ServiceId, HealthCode>,
     /// `false` in a lock-step run: iterations then stand still whenever the runner waits,
     /// so a still count means nothing and the status block does not flag it.
     pub real_time: bool,
@@ -123,6 +141,12 @@ impl Monitor {
             samples: domain.reader(SENSOR_SAMPLE)?,
             impedance: domain.reader(IMPEDANCE)?,
             faults: domain.reader(rig_contract::FAULT)?,
+            safety: domain.reader(SAFETY_STATE)?,
+            safety_state: None,
+            safety_states_seen: 0,
+            safety_history_first: false,
+            safety_stale_after: HEARTBEAT_SILENT_AFTER,
+            opened_ns: rig_can::monotonic_ns(),
             fault_board: crate::safety::FaultBoard::default(),
             beats: BTreeMap::new(),
             state: None,
@@ -135,6 +159,7 @@ impl Monitor {
             first_state_seq: None,
             next_state_seq: None,
             died: BTreeMap::new(),
+            ended: BTreeMap::new(),
             real_time: true,
         })
     }
@@ -253,6 +278,20 @@ impl Monitor {
             Ok(Some(c)) => self.command = Some(c),
             Ok(None) => {}
             Err(e) => keep(Err(e.into())),
+        }
+        let (mut last, mut n) = (None, 0u64);
+        keep(
+            self.safety
+                .drain(|s| {
+                    last = Some(s);
+                    n += 1;
+                })
+                .map(|_| ())
+                .map_err(SupervisorError::from),
+        );
+        if let Some(s) = last {
+            self.safety_state = Some((s, rig_can::monotonic_ns()));
+            self.safety_states_seen += n;
         }
         let board = &mut self.fault_board;
         keep(
@@ -380,13 +419,149 @@ impl Monitor {
                 if r.motor_stale { " motor-stale" } else { "" },
             ));
         }
-        out.push_str(&self.fault_board.report());
+        out.push_str(&self.fault_board.report(&self.latch(services, now)));
         out
+    }
+
+    /// Books a service that died or hung (`hung`), with its status for the status block.
+    pub fn mark_ended(&mut self, service: ServiceId, hung: bool, status: &str) {
+        let how = if hung { "HUNG" } else { "DIED" };
+        self.died.insert(service, format!("{how:<5} {status}"));
+        self.ended.insert(
+            service,
+            if hung {
+                HealthCode::Hung
+            } else {
+                HealthCode::Dead
+            },
+        );
+    }
+
+    /// The health of `service` at `now_ns`, if it is one of the run's `services`.
+    pub fn health(&self, service: ServiceId, services: &[ServiceId], now_ns: u64) -> HealthCode {
+        if let Some(h) = self.ended.get(&service) {
+            return *h;
+        }
+        if !services.contains(&service) {
+            return HealthCode::NotInRun;
+        }
+        match self.beats.get(&service) {
+            None => HealthCode::NoHeartbeat,
+            Some(b) if b.alive(now_ns) => HealthCode::Alive,
+            Some(_) => HealthCode::Silent,
+        }
+    }
+
+    /// The safe-state latch as known now ([`Latch::of`]): from the newest safety state, if
+    /// it is fresh, unless the motor driver died or hung.
+    pub fn latch(&self, services: &[ServiceId], now_ns: u64) -> Latch {
+        let driver = self.health(ServiceId::MotorDriver, services, now_ns);
+        let (state, age_ns) = match &self.safety_state {
+            Some((s, rx)) => (Some(s), now_ns.saturating_sub(*rx)),
+            None => (None, 0),
+        };
+        let live = !(self.safety_history_first && self.safety_states_seen < 2);
+        let fresh = live && age_ns <= self.safety_stale_after.as_nanos() as u64;
+        // A history sample alone: its age is unknown, at least the time listened.
+        let age_ns = if live {
+            age_ns
+        } else {
+            now_ns.saturating_sub(self.opened_ns)
+        };
+        Latch::of(state, fresh, age_ns, driver)
+    }
+
+    /// The supervisor's board now: the latch, every service's health, the active faults.
+    pub fn board(&self, services: &[ServiceId], now_ns: u64) -> SupervisorBoard {
+        let mut health = [HealthCode::NotInRun as u8; rig_contract::BOARD_SERVICES];
+        for s in ServiceId::ALL {
+            if let Some(slot) = health.get_mut(s as usize) {
+                *slot = self.health(s, services, now_ns) as u8;
+            }
+        }
+        board_from(&self.fault_board, &self.latch(services, now_ns), health)
+    }
+
+    /// A board from a fault board and a fresh safety state alone (every service "not in
+    /// this run"): for tests of what the board and `rig status` make of them.
+    pub fn board_of(
+        faults: &crate::safety::FaultBoard,
+        safety: Option<&SafetyState>,
+    ) -> SupervisorBoard {
+        let latch = Latch::of(safety, true, 0, HealthCode::NotInRun);
+        board_from(
+            faults,
+            &latch,
+            [HealthCode::NotInRun as u8; rig_contract::BOARD_SERVICES],
+        )
     }
 }
 
-/// `rig status`: the domain's nodes and the newest state, timing and heartbeats. Exit code 1
-/// when no rig runs on the domain.
+/// A board of `faults`, `latch` and the services' health codes.
+fn board_from(
+    faults: &crate::safety::FaultBoard,
+    latch: &Latch,
+    services: [u8; rig_contract::BOARD_SERVICES],
+) -> SupervisorBoard {
+    let mut b = SupervisorBoard {
+        latch: latch.code as u8,
+        latch_cause_code: latch.cause_code,
+        latch_cause_source: latch.cause_source,
+        last_known_latched: latch.last_known_latched,
+        latched_since_ns: latch.since_ns,
+        latch_count: latch.count,
+        services,
+        active_total: faults.active.len() as u64,
+        faults_seen: faults.seen,
+        ..SupervisorBoard::default()
+    };
+    for (slot, f) in b.active.iter_mut().zip(faults.active.values()) {
+        *slot = *f;
+    }
+    b.active_len = faults.active.len().min(BOARD_MAX_FAULTS) as u64;
+    b
+}
+
+/// What `rig status` takes from the supervisor's board and the node list: the active
+/// faults (the board keeps every fault of the run; without a board they are unknown), and
+/// a motor driver that died or hung (the board says so, or its node is dead), which makes
+/// the latch unknown.
+pub fn apply_board(
+    monitor: &mut Monitor,
+    board: Option<&SupervisorBoard>,
+    nodes: &[rig_contract::ipc::NodeInfo],
+) {
+    match board {
+        Some(b) => {
+            monitor.fault_board.take_active_from(b);
+            for s in ServiceId::ALL {
+                match b.health(s) {
+                    Some(HealthCode::Dead) => {
+                        monitor.mark_ended(s, false, "(the supervisor's board)")
+                    }
+                    Some(HealthCode::Hung) => {
+                        monitor.mark_ended(s, true, "(the supervisor's board)")
+                    }
+                    _ => {}
+                }
+            }
+        }
+        None => {
+            monitor.fault_board.active.clear();
+            monitor.fault_board.active_unknown = true;
+        }
+    }
+    let driver = ServiceId::MotorDriver.name();
+    let dead = nodes.iter().any(|n| n.name == driver && !n.alive);
+    let alive = nodes.iter().any(|n| n.name == driver && n.alive);
+    if dead && !alive && !monitor.ended.contains_key(&ServiceId::MotorDriver) {
+        monitor.mark_ended(ServiceId::MotorDriver, false, "its node is dead");
+    }
+}
+
+/// `rig status`: the domain's nodes, the rig's run info, and the newest state, timing,
+/// heartbeats, the latch (from the motor driver's safety state) and the supervisor's fault
+/// board. Exit code 1 when no rig runs on the domain.
 pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
     let domain_name = arg.resolve()?;
     let nodes = Domain::list_nodes_in(&domain_name)?;
@@ -416,15 +591,31 @@ pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
         println!("{n}");
     }
     let domain = Domain::open(&domain_name, "rig-status")?;
+    // What the rig runs on, as its supervisor published it: never guessed.
+    match crate::info::read_info(&domain, crate::info::INFO_WAIT)? {
+        Some(i) => match crate::info::parse(&domain_name, &i) {
+            Ok(r) => println!("  rig: {}", crate::info::describe(&r)),
+            Err(e) => println!("  rig: {e}"),
+        },
+        None => println!(
+            "  rig: the rig on domain {domain_name} publishes no run info on {}: started by an older rig, or its supervisor is gone or hangs?",
+            rig_contract::RIG_INFO.spec.name
+        ),
+    }
+    let mut boards = domain.reader(SUPERVISOR_BOARD)?;
     let mut monitor = Monitor::open(&domain)?;
+    // The safety state's history (one sample) may be of any age: a live motor driver shows
+    // by a second one within the time listened.
+    monitor.safety_history_first = true;
     // Every event the fault topic's history holds (up to 8 per publisher), not only the
     // last few the status block of `rig up` shows.
     monitor.fault_board = crate::safety::FaultBoard::keeping(
         rig_contract::FAULT.spec.history * rig_contract::FAULT.spec.max_publishers,
     );
     // Heartbeats come at 10 Hz and have no history: listen for a moment (long enough for
-    // the iteration rates, which need 0.5 s; the fault topic's history arrives within a
-    // cycle of each service, the supervisor's within its poll period).
+    // the iteration rates, which need 0.5 s, and for two of the motor driver's safety
+    // states, every 0.1 s; the fault topic's history arrives within a cycle of each
+    // service, the supervisor's board within its poll period).
     let listen = Duration::from_millis(650);
     let start = Instant::now();
     while start.elapsed() < listen {
@@ -432,12 +623,15 @@ pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
         monitor.poll(None)?;
     }
     monitor.poll(None)?;
+    let mut board = None;
+    boards.drain(|b| board = Some(b))?;
     // The recorder runs only with `--record`: listed when it is there.
     let services: Vec<ServiceId> = ServiceId::ALL
         .into_iter()
         .filter(|s| *s != ServiceId::Supervisor)
         .filter(|s| *s != ServiceId::Recorder || monitor.beats.contains_key(s))
         .collect();
+    apply_board(&mut monitor, board.as_ref(), &nodes);
     print!("{}", monitor.report(&services));
     Ok(ExitCode::SUCCESS)
 }

@@ -286,6 +286,20 @@ struct Rig {
     /// Lock-step: the simulated time of the last step run (the stamp of the supervisor's
     /// faults); `None` in real time.
     sim_t_ns: Option<u64>,
+    /// The run's info ([`crate::info`]), published before any service started.
+    info: Option<rig_contract::ipc::Writer<rig_contract::RigInfo>>,
+    /// The supervisor's board ([`Rig::publish_board`]).
+    board: Option<BoardWriter>,
+}
+
+/// The writer of the supervisor's board and what it published last.
+struct BoardWriter {
+    writer: rig_contract::ipc::Writer<rig_contract::SupervisorBoard>,
+    last: Option<rig_contract::SupervisorBoard>,
+    /// What the last board was built from (fault messages, safety states, ended services).
+    last_inputs: (u64, u64, usize),
+    last_at: Instant,
+    every: Duration,
 }
 
 impl Rig {
@@ -360,6 +374,51 @@ impl Rig {
 
     fn poll(&mut self) -> Result<(), SupervisorError> {
         self.monitor.poll(self.recorder.as_mut())
+    }
+
+    /// Books a service that died or hung in the monitor (status block, board).
+    fn mark_ended(&mut self, service: &str, status: &str) {
+        if let Some(id) = ServiceId::ALL.iter().find(|s| s.name() == service) {
+            self.monitor
+                .mark_ended(*id, crate::safety::is_hang(status), status);
+        }
+    }
+
+    /// Publishes the supervisor's board when it changed, and at least every
+    /// `host.supervisor.poll_period_s` (wall time); hands the run's info and the board to
+    /// readers that joined since (`rig status`, `rig estop`, ...).
+    fn publish_board(&mut self) {
+        let Some(bw) = self.board.as_mut() else {
+            return;
+        };
+        let due = bw.last_at.elapsed() >= bw.every;
+        let m = &self.monitor;
+        let inputs = (m.fault_board.seen, m.safety_states_seen, m.ended.len());
+        if !due && bw.last.is_some() && inputs == bw.last_inputs {
+            return;
+        }
+        bw.last_inputs = inputs;
+        let services: Vec<ServiceId> = self.children.iter().map(|c| c.service).collect();
+        let mut b = self.monitor.board(&services, rig_can::monotonic_ns());
+        if !due && bw.last.is_some_and(|l| l == b) {
+            return;
+        }
+        bw.last = Some(b);
+        b.stamp.t_ns = self.sim_t_ns.unwrap_or_else(rig_can::monotonic_ns);
+        if let Err(e) = bw.writer.publish(b) {
+            tracing::warn!("rig: publishing the supervisor's board: {e}");
+        }
+        if due {
+            bw.last_at = Instant::now();
+            if let Err(e) = bw.writer.update_connections() {
+                tracing::debug!("rig: {e}");
+            }
+            if let Some(w) = self.info.as_ref()
+                && let Err(e) = w.update_connections()
+            {
+                tracing::debug!("rig: {e}");
+            }
+        }
     }
 
     /// Applies the scenario's faults due at `t_ns` since the start of the run.
@@ -456,6 +515,7 @@ impl Rig {
                 return Ok(silent);
             }
             self.check_deadlines(&mut deadlines);
+            self.publish_board();
             self.maybe_status();
             std::thread::sleep(poll);
         }
@@ -493,6 +553,7 @@ impl Rig {
                 .run_step_watched(step, step * step_ns, false, phase_timeout, poll, &mut watch)
                 .map_err(|e| self.explain(e))?;
             self.poll()?;
+            self.publish_board();
             if checked.elapsed() >= poll {
                 checked = Instant::now();
                 if let Some(dead) = self.dead_child() {
@@ -567,6 +628,26 @@ impl Rig {
         }
         e.into()
     }
+}
+
+/// Publishes the run's info ([`crate::info`]: bus, configuration, scenario, clock,
+/// hardware, pid) and opens the board's writer, before any service starts.
+fn open_run_topics(rig: &mut Rig, domain: &Domain, args: &UpArgs) -> Result<(), SupervisorError> {
+    let info = crate::info::rig_info_of(
+        &rig.resolved,
+        args.common.scenario.as_deref(),
+        args.common.config.as_deref(),
+    )?;
+    rig.info = Some(crate::info::publish(domain, info)?);
+    rig.board = Some(BoardWriter {
+        writer: domain.writer(rig_contract::SUPERVISOR_BOARD)?,
+        last: None,
+        last_inputs: (0, 0, 0),
+        last_at: Instant::now(),
+        every: secs(rig.sup().poll_period_s),
+    });
+    rig.publish_board();
+    Ok(())
 }
 
 /// Installs the SIGINT/SIGTERM handler of the supervisor.
@@ -767,7 +848,10 @@ fn run_on_domain(
         },
         faults: Some(domain.writer(rig_contract::FAULT)?),
         sim_t_ns: lockstep.then_some(0),
+        info: None,
+        board: None,
     };
+    open_run_topics(&mut rig, &domain, args)?;
     println!(
         "rig: starting {} on domain {domain_name} ({}, {}, scenario {})",
         resolved.config.rig.name,
@@ -795,6 +879,7 @@ fn run_on_domain(
     // state.
     if let EndReason::ServiceDied { service, status } = &end {
         rig.publish_service_fault(service, status);
+        rig.mark_ended(service, status);
     }
     if let Some(bus) = bus.as_mut() {
         let (reason, detail) = match &end {
@@ -812,6 +897,7 @@ fn run_on_domain(
             if let Err(e) = rig.poll() {
                 tracing::warn!("rig: reading the rig's topics during the safe state: {e}");
             }
+            rig.publish_board();
         });
         match r.confirmed_after {
             Some(t) => println!(
@@ -914,11 +1000,8 @@ fn died_or_hung(status: &str) -> &'static str {
 }
 
 fn print_summary(rig: &mut Rig, end: &EndReason) {
-    if let EndReason::ServiceDied { service, status } = end
-        && let Some(id) = ServiceId::ALL.iter().find(|s| s.name() == *service)
-    {
-        let how = format!("{:<5} {status}", died_or_hung(status).to_uppercase());
-        rig.monitor.died.insert(*id, how);
+    if let EndReason::ServiceDied { service, status } = end {
+        rig.mark_ended(service, status);
     }
     let m = &rig.monitor;
     let (lost_states, lost_motor) = m.reader_losses();
