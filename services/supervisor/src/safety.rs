@@ -177,6 +177,8 @@ pub struct Latch {
     pub last_known_latched: bool,
     /// Age of the newest `SafetyState` (for [`LatchCode::Stale`]), ns.
     pub age_ns: u64,
+    /// A `SafetyState` was ever received (else there is no last known state).
+    pub ever_known: bool,
 }
 
 impl Latch {
@@ -191,6 +193,7 @@ impl Latch {
             count: 0,
             last_known_latched: false,
             age_ns,
+            ever_known: safety.is_some(),
         };
         if let Some(s) = safety {
             l.cause_code = s.cause_code;
@@ -222,6 +225,7 @@ impl Latch {
             count: b.latch_count,
             last_known_latched: b.last_known_latched,
             age_ns: 0,
+            ever_known: b.last_known_latched || b.latch_code() != Some(LatchCode::NoSafetyState),
         }
     }
 
@@ -239,7 +243,9 @@ impl Latch {
     }
 
     fn last_known(&self) -> String {
-        if self.last_known_latched {
+        if !self.ever_known {
+            "no safety state was ever received".into()
+        } else if self.last_known_latched {
             format!(
                 "last known: LATCHED since t={:.3}s by {}",
                 self.since_ns as f64 * 1e-9,
@@ -1110,6 +1116,12 @@ mod tests {
                 assert_eq!(l.line().contains("last known: LATCHED"), latched);
             }
         }
+        // Dead before any safety state: nothing is claimed as last known.
+        let l = Latch::of(None, false, 0, HealthCode::Dead);
+        assert_eq!(
+            l.line(),
+            "  safe-state latch: unknown (the motor driver died; no safety state was ever received)\n"
+        );
         // Through the board: the same.
         let mut b = SupervisorBoard {
             latch: LatchCode::DriverDead as u8,

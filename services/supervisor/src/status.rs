@@ -571,6 +571,9 @@ pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
             "rig status: no rig is running on domain {domain_name} ({} dead nodes)",
             nodes.len()
         );
+        // Looking at a domain leaves iceoryx2's management file: nothing of the domain
+        // runs, so nothing else would remove it (`rig up` does so when it claims one).
+        crate::up::release_domain(&domain_name);
         return Ok(ExitCode::FAILURE);
     }
     println!("rig status: domain {domain_name}");
