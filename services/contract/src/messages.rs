@@ -1063,8 +1063,10 @@ mod supervisor_topic_tests {
 
     #[test]
     fn a_rig_info_of_another_format_or_with_bad_bytes_is_refused() {
-        let mut i = RigInfo::default();
-        i.format = 7;
+        let i = RigInfo {
+            format: 7,
+            ..RigInfo::default()
+        };
         assert_eq!(i.texts().unwrap_err(), RigInfoError::Format { found: 7 });
         let mut i = RigInfo {
             clock: 9,

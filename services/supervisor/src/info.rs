@@ -149,7 +149,7 @@ pub fn parse(domain: &str, info: &RigInfo) -> Result<RunningRig, InfoError> {
         reason,
     };
     let t = info.texts().map_err(|e| bad(e.to_string()))?;
-    let config = RigConfig::from_toml_str(t.config_toml, &format!("{}", RIG_INFO.spec.name))
+    let config = RigConfig::from_toml_str(t.config_toml, RIG_INFO.spec.name)
         .map_err(|e| bad(e.to_string()))?;
     Ok(RunningRig {
         domain: domain.into(),
@@ -324,10 +324,13 @@ mod tests {
 
     #[test]
     fn an_unreadable_rig_info_is_an_error_that_names_the_domain() {
-        let mut i = RigInfo::default();
+        let i = RigInfo::default();
         let e = parse("dom1", &i).unwrap_err().to_string();
         assert!(e.contains("domain dom1"), "{e}");
-        i.format = 2;
+        let i = RigInfo {
+            format: 2,
+            ..RigInfo::default()
+        };
         let e = parse("dom1", &i).unwrap_err().to_string();
         assert!(e.contains("format 2"), "{e}");
     }
