@@ -13,13 +13,14 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use rig_can::socketcan::CanFilter;
 use rig_config::{BusSection, DEFAULT_SCENARIO, Scenario};
 use rig_contract::MOTOR_STATUS;
 use rig_contract::ipc::Domain;
 use rig_protocol::{EStopReason, Message, Node, decode_any};
 use rig_tests::{Proc, TestDomain, bin_path, run_rig, shm_files};
 use rig_vcan_tests::{open, vcan};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// Bounds every wait of this test (a hang bound, not a timing assertion).
@@ -91,18 +92,33 @@ fn rig_estop_latches_the_motor_node_of_a_hardware_rig_on_vcan() {
     rig.wait_for_line("rig: running:", SLOW);
     let ipc = Domain::open(&d, "test-vcan-estop").unwrap();
     let mut motor = ipc.reader(MOTOR_STATUS).unwrap();
+    // Only the frames this test looks at (a socket's receive queue is bounded: the whole
+    // bus's traffic during a `rig estop` that takes seconds under TCG would overflow it),
+    // read while `rig estop` runs.
+    bus.set_filters(&[
+        CanFilter::new(u32::from(rig_protocol::spec::ids::ESTOP_HOST), 0x7ff),
+        CanFilter::new(u32::from(rig_protocol::spec::ids::MOTOR_STATE), 0x7ff),
+    ])
+    .unwrap();
     while let Ok(Some(_)) = rig_can::CanBus::try_recv(&mut bus) {}
-    let estop = run_rig(&["estop", "--domain", &d, "--timeout", "120"]);
-    let text = String::from_utf8_lossy(&estop.stdout).to_string()
-        + &String::from_utf8_lossy(&estop.stderr);
-    println!("{text}");
-    assert!(estop.status.success(), "rig estop: {text}");
+    let mut estop = Command::new(bin_path("rig"))
+        .args(["estop", "--domain", &d, "--timeout", "120"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     // The frames on the vcan since: rig estop's EStop_Host frames, then the node's answer.
     let mut operator_estops = 0;
     let mut node_latched = false;
+    let mut estop_status = None;
     let start = Instant::now();
-    while start.elapsed() < SLOW && !(operator_estops >= 3 && node_latched) {
-        match rig_can::CanBus::recv_timeout(&mut bus, Duration::from_millis(200)) {
+    while start.elapsed() < SLOW
+        && !(operator_estops >= 3 && node_latched && estop_status.is_some())
+    {
+        if estop_status.is_none() {
+            estop_status = estop.try_wait().unwrap();
+        }
+        match rig_can::CanBus::recv_timeout(&mut bus, Duration::from_millis(50)) {
             Ok(Some(f)) => match decode_any(f.id(), f.data()) {
                 Ok((Message::EStop(e), _))
                     if e.source == Node::Host && e.reason == EStopReason::OperatorButton =>
@@ -120,6 +136,15 @@ fn rig_estop_latches_the_motor_node_of_a_hardware_rig_on_vcan() {
             Err(e) => panic!("reading {iface}: {e}"),
         }
     }
+    let out = estop.wait_with_output().unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    println!("rig estop:\n{text}");
+    assert!(out.status.success(), "rig estop: {text}");
+    assert!(
+        text.contains("the motor driver confirms the safe state is latched"),
+        "{text}"
+    );
     assert!(
         operator_estops >= 3,
         "rig estop's EStop_Host frames on {iface}: {operator_estops}"
