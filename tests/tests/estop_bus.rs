@@ -14,7 +14,7 @@ use rig_contract::{FAULT, FaultCode, MOTOR_STATUS, ServiceId};
 use rig_protocol::{Message, decode_any};
 use rig_tests::{Proc, TestDomain, bin_path, run_rig, shm_files, start_real_time_rig};
 use std::path::PathBuf;
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -75,6 +75,7 @@ fn rig_estop_reaches_the_motor_node_on_the_rigs_own_virtual_bus() {
         BUS,
         VbusOptions::default()
             .node_name("test-listener")
+            .queue_frames(65_536)
             .clock(Arc::new(MonotonicClock)),
     )
     .unwrap();
@@ -96,17 +97,25 @@ fn rig_estop_reaches_the_motor_node_on_the_rigs_own_virtual_bus() {
     let mut pause = Proc::spawn("rig inject", cmd);
     pause.wait_for_line("SIGSTOP to motor-driver", HANG);
     while let Ok(Some(_)) = bus.try_recv() {}
-    let mut cmd = Command::new(bin_path("rig"));
-    cmd.args(["estop", "--domain", domain.name(), "--timeout", "20"]);
-    let estop = cmd.output().unwrap();
-    let estop_text = String::from_utf8_lossy(&estop.stdout).to_string();
-    println!("{estop_text}");
+    // Read while `rig estop` runs: the listener's queue keeps the newest frames only.
+    let mut estop = Command::new(bin_path("rig"))
+        .args(["estop", "--domain", domain.name(), "--timeout", "20"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     // Everything the bus carried meanwhile: e-stop frames only from `rig estop` (the motor
     // driver, the one other sender of EStop_Host, was stopped until after them).
     let mut host_estops = 0;
     let mut node_latched_after = false;
+    let mut estop_status = None;
     let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(2) {
+    while start.elapsed() < HANG
+        && !(node_latched_after && host_estops >= 3 && estop_status.is_some())
+    {
+        if estop_status.is_none() {
+            estop_status = estop.try_wait().unwrap();
+        }
         match bus.recv_timeout(Duration::from_millis(20)) {
             Ok(Some(f)) => match decode_any(f.id(), f.data()) {
                 Ok((Message::EStop(e), _)) if e.source == rig_protocol::Node::Host => {
@@ -120,10 +129,10 @@ fn rig_estop_reaches_the_motor_node_on_the_rigs_own_virtual_bus() {
             Ok(None) => {}
             Err(e) => panic!("reading {BUS}: {e}"),
         }
-        if node_latched_after && host_estops >= 3 {
-            break;
-        }
     }
+    let estop = estop.wait_with_output().unwrap();
+    let estop_text = String::from_utf8_lossy(&estop.stdout).to_string();
+    println!("{estop_text}{}", String::from_utf8_lossy(&estop.stderr));
     assert!(
         host_estops >= 3,
         "rig estop's EStop_Host frames must be on the rig's bus {BUS}: {host_estops} seen; rig estop said: {estop_text}"

@@ -880,6 +880,8 @@ fn run_on_domain(
     if let EndReason::ServiceDied { service, status } = &end {
         rig.publish_service_fault(service, status);
         rig.mark_ended(service, status);
+        // On the board (`rig status`: the latch is unknown) before the safe state.
+        rig.publish_board();
     }
     if let Some(bus) = bus.as_mut() {
         let (reason, detail) = match &end {
