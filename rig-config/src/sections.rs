@@ -416,6 +416,10 @@ pub struct Nodes {
     pub motor_duty_rate_limit_per_s: f64,
     /// Physics sub-steps per fast cycle in the emulator.
     pub emulator_substeps: u64,
+    /// The motor node declares the host lost after this many heartbeat periods
+    /// (`heartbeat_cycle_s`) without a `Heartbeat_Host` in Operational: it leaves
+    /// Operational, turns the bridge off and latches `WatchdogTripped` (docs/can-protocol.md).
+    pub host_heartbeat_missed_max: u64,
 }
 
 impl Validate for Nodes {
@@ -429,6 +433,12 @@ impl Validate for Nodes {
             self.motor_duty_rate_limit_per_s,
         );
         c.int_range("emulator_substeps", self.emulator_substeps, 1, 1000);
+        c.int_range(
+            "host_heartbeat_missed_max",
+            self.host_heartbeat_missed_max,
+            1,
+            100,
+        );
     }
 }
 

@@ -180,6 +180,11 @@ pub struct MotorNodeCounters {
     /// Command checker restarts: a MotorCommand arrived after more than the node's staleness
     /// bound without a CRC-good one (see [`MotorNode`]), so the checker was reset first.
     pub checker_restarts: u64,
+    /// `Heartbeat_Host` frames in Operational received.
+    pub host_heartbeats: u64,
+    /// Times the host was declared lost (no `Heartbeat_Host` in Operational for
+    /// `nodes.host_heartbeat_missed_max` periods while Operational).
+    pub host_losses: u64,
 }
 
 /// Motor node: accepts E2E-protected MotorCommand frames, enforces its own duty and slew
@@ -197,6 +202,16 @@ pub struct MotorNodeCounters {
 /// Fault bits: the latched ones stay until ClearFaults; the event bits (CrcErrorSeen,
 /// SequenceErrorSeen) are set by a rejected command and cleared once a MotorState has
 /// reported them.
+///
+/// NMT (docs/can-protocol.md, "Node state machine"): the node starts PreOperational
+/// (bridge off, MotorState and heartbeats still sent) and enters Operational at the first
+/// cycle after it received a `Heartbeat_Host` (0x701) in Operational. When, while
+/// Operational, no such heartbeat arrived for more than `nodes.host_heartbeat_missed_max`
+/// heartbeat periods, the host is lost: the node goes back to PreOperational, turns the
+/// bridge off and latches `WatchdogTripped` (the host sees `motor-node-fault`); it is
+/// Operational again at the next host heartbeat, and drives the bridge again only after a
+/// `ClearFaults` and a `Duty` command. The heartbeat's `ErrorCount` counts rejected
+/// commands, watchdog trips and host losses since power-on (saturating at 65535).
 #[derive(Debug, Clone)]
 pub struct MotorNode {
     checker: Checker,
@@ -226,6 +241,11 @@ pub struct MotorNode {
     crc_error_seen: bool,
     sequence_error_seen: bool,
     powered_down: bool,
+    /// Operational (else PreOperational): the host's heartbeat was seen.
+    operational: bool,
+    /// When the newest `Heartbeat_Host` in Operational was received.
+    host_heartbeat_ns: Option<u64>,
+    host_lost_after_ns: u64,
     counters: MotorNodeCounters,
     now_ns: u64,
 }
@@ -257,6 +277,10 @@ impl MotorNode {
             crc_error_seen: false,
             sequence_error_seen: false,
             powered_down: false,
+            operational: false,
+            host_heartbeat_ns: None,
+            host_lost_after_ns: secs_to_ns(n.heartbeat_cycle_s)
+                .saturating_mul(n.host_heartbeat_missed_max),
             counters: MotorNodeCounters::default(),
             now_ns: 0,
         }
@@ -271,6 +295,16 @@ impl MotorNode {
             self.last_estop_ns = Some(t_ns);
             self.counters.estop_frames += 1;
             self.target_duty = 0.0;
+            return;
+        }
+        if id == spec::ids::HEARTBEAT_HOST {
+            if let Ok(hb) = Heartbeat::decode(spec::HEARTBEAT_HOST.standard_id(), data)
+                && hb.node == Node::Host
+                && hb.state == NmtState::Operational
+            {
+                self.host_heartbeat_ns = Some(t_ns);
+                self.counters.host_heartbeats += 1;
+            }
             return;
         }
         if id != MotorCommand::SPEC.id {
@@ -358,8 +392,21 @@ impl MotorNode {
         if let Some(c) = self.cycles_since_heard.as_mut() {
             *c = c.saturating_add(1);
         }
+        // NMT: Operational while the host's heartbeat is heard.
+        let host_alive = self
+            .host_heartbeat_ns
+            .is_some_and(|h| t_ns.saturating_sub(h) <= self.host_lost_after_ns);
+        if self.operational && !host_alive {
+            self.operational = false;
+            self.watchdog_tripped = true;
+            self.counters.host_losses += 1;
+            self.target_duty = 0.0;
+        } else if !self.operational && host_alive {
+            self.operational = true;
+        }
 
-        let inhibited = self.watchdog_tripped || self.estop_latched || self.powered_down;
+        let inhibited =
+            self.watchdog_tripped || self.estop_latched || self.powered_down || !self.operational;
         let previous = self.applied.duty();
         self.applied = if inhibited {
             // The safe state: no torque, immediately (no slew on the way down to zero).
@@ -402,8 +449,15 @@ impl MotorNode {
         // Reported: the event bits start again for the next MotorState.
         self.crc_error_seen = false;
         self.sequence_error_seen = false;
-        let errors = (self.counters.rejected.min(u64::from(u16::MAX))) as u16;
-        let nmt = if inhibited {
+        let c = &self.counters;
+        let errors = c
+            .rejected
+            .saturating_add(c.watchdog_trips)
+            .saturating_add(c.host_losses)
+            .min(u64::from(u16::MAX)) as u16;
+        let nmt = if !self.operational {
+            NmtState::PreOperational
+        } else if inhibited {
             NmtState::Stopped
         } else {
             NmtState::Operational
@@ -434,6 +488,11 @@ impl MotorNode {
     /// `true` while an e-stop is latched.
     pub fn estop_latched(&self) -> bool {
         self.estop_latched
+    }
+
+    /// `true` while Operational (the host's heartbeat is heard).
+    pub fn operational(&self) -> bool {
+        self.operational
     }
 
     /// The node's counters.

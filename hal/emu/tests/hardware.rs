@@ -7,8 +7,8 @@ use rig_can::CanFrame;
 use rig_config::RigConfig;
 use rig_emu::{BridgeOutput, DriverScenario, Hardware, IntentProfile};
 use rig_protocol::{
-    Checker, CounterGen, EStop, EStopReason, Message, MotorCommand, MotorMode, MotorState, Node,
-    SteeringState, Verdict, decode_any,
+    Checker, CounterGen, EStop, EStopReason, Heartbeat, Message, MotorCommand, MotorMode,
+    MotorState, NmtState, Node, SteeringState, Verdict, decode_any,
 };
 use std::collections::HashMap;
 
@@ -37,12 +37,29 @@ fn run(
 ) -> Vec<CanFrame> {
     let mut out = Vec::new();
     for k in 0..cycles {
+        // The host is alive: its heartbeat every 100 cycles (the motor node needs it to be
+        // Operational).
+        if k % 100 == 0 {
+            hw.receive(&host_heartbeat());
+        }
         for f in input(k) {
             hw.receive(&f);
         }
         hw.tick(&mut |f| out.push(f));
     }
     out
+}
+
+fn host_heartbeat() -> CanFrame {
+    to_can(
+        Heartbeat {
+            node: Node::Host,
+            state: NmtState::Operational,
+            uptime_ms: 0,
+            error_count: 0,
+        }
+        .encode(),
+    )
 }
 
 fn last_motor_state(frames: &[CanFrame]) -> MotorState {
@@ -517,4 +534,125 @@ fn a_sender_stuck_on_one_frame_is_never_restarted_into_acceptance() {
     assert_eq!(hw.motor_counters().checker_restarts, 0);
     assert!(hw.motor_node().watchdog_tripped());
     assert!(states.iter().all(|s| s.faults.sequence_error_seen));
+}
+
+fn heartbeats(frames: &[CanFrame], node: Node) -> Vec<Heartbeat> {
+    frames
+        .iter()
+        .filter_map(|f| match decode_any(f.id(), f.data()) {
+            Ok((Message::Heartbeat(h), _)) if h.node == node => Some(h),
+            _ => None,
+        })
+        .collect()
+}
+
+fn duty_cmd(tx: &mut CounterGen, mode: MotorMode, duty: f64) -> CanFrame {
+    to_can(MotorCommand { mode, duty }.encode(tx.tick()))
+}
+
+#[test]
+fn the_motor_node_drives_the_bridge_only_after_the_hosts_heartbeat() {
+    let mut hw = Hardware::new(&cfg(), &hold(0.0)).unwrap();
+    let mut tx = CounterGen::new();
+    // Valid Duty commands, but no Heartbeat_Host: PreOperational, bridge off.
+    let mut frames = Vec::new();
+    for _ in 0..250 {
+        hw.receive(&duty_cmd(&mut tx, MotorMode::Duty, 0.3));
+        hw.tick(&mut |f| frames.push(f));
+        assert_eq!(hw.truth().bridge, BridgeOutput::Off);
+    }
+    assert!(!hw.motor_node().operational());
+    let hb = heartbeats(&frames, Node::Motor);
+    assert_eq!(hb.len(), 3);
+    assert!(hb.iter().all(|h| h.state == NmtState::PreOperational));
+    assert_eq!(last_motor_state(&frames).mode, MotorMode::Disabled);
+    // A host heartbeat in another state does not count.
+    let mut stopped = host_heartbeat();
+    stopped.data_mut()[0] = NmtState::PreOperational as u8;
+    hw.receive(&stopped);
+    hw.receive(&duty_cmd(&mut tx, MotorMode::Duty, 0.3));
+    hw.tick(&mut |_| {});
+    assert_eq!(hw.truth().bridge, BridgeOutput::Off);
+    // The host's heartbeat in Operational: Operational in the next cycle, the command applies.
+    hw.receive(&host_heartbeat());
+    hw.receive(&duty_cmd(&mut tx, MotorMode::Duty, 0.3));
+    hw.tick(&mut |_| {});
+    assert!(hw.motor_node().operational());
+    assert!(hw.truth().bridge.duty() > 0.0);
+    assert_eq!(hw.motor_counters().host_heartbeats, 1);
+}
+
+#[test]
+fn a_lost_host_heartbeat_turns_the_bridge_off_latches_watchdog_and_needs_clear_faults() {
+    for missed in [3u64, 6] {
+        let mut c = cfg();
+        c.nodes.host_heartbeat_missed_max = missed;
+        let mut hw = Hardware::new(&c, &hold(0.0)).unwrap();
+        let mut tx = CounterGen::new();
+        // Heartbeats at 0 and 100 ms, then none: lost at the first cycle more than
+        // missed × 100 ms after the one read at 100 ms.
+        let mut frames = Vec::new();
+        let mut off_at = None;
+        for k in 0..(100 + missed * 100 + 50) {
+            if k <= 100 && k % 100 == 0 {
+                hw.receive(&host_heartbeat());
+            }
+            hw.receive(&duty_cmd(&mut tx, MotorMode::Duty, 0.2));
+            hw.tick(&mut |f| frames.push(f));
+            if k > 10 && hw.truth().bridge == BridgeOutput::Off {
+                off_at.get_or_insert(k);
+            }
+        }
+        assert_eq!(off_at, Some(100 + missed * 100 + 1), "missed = {missed}");
+        assert!(hw.motor_node().watchdog_tripped());
+        assert!(!hw.motor_node().operational());
+        assert_eq!(hw.motor_counters().host_losses, 1);
+        let st = last_motor_state(&frames);
+        assert!(st.faults.watchdog_tripped);
+        assert_eq!((st.mode, st.applied_duty), (MotorMode::Disabled, 0.0));
+        assert_eq!(
+            heartbeats(&frames, Node::Motor).last().unwrap().state,
+            NmtState::PreOperational
+        );
+        // The heartbeat alone does not bring torque back: ClearFaults, then Duty.
+        let frames = run(&mut hw, 5, |_| {
+            vec![duty_cmd(&mut tx, MotorMode::Duty, 0.2)]
+        });
+        assert!(hw.motor_node().operational());
+        assert_eq!(hw.truth().bridge, BridgeOutput::Off);
+        assert!(last_motor_state(&frames).faults.watchdog_tripped);
+        run(&mut hw, 1, |_| {
+            vec![duty_cmd(&mut tx, MotorMode::ClearFaults, 0.0)]
+        });
+        assert_eq!(hw.truth().bridge, BridgeOutput::Off);
+        run(&mut hw, 1, |_| {
+            vec![duty_cmd(&mut tx, MotorMode::Duty, 0.2)]
+        });
+        assert!(hw.truth().bridge.duty() > 0.0);
+    }
+}
+
+#[test]
+fn the_motor_heartbeat_counts_rejections_and_watchdog_trips_in_error_count() {
+    let mut hw = Hardware::new(&cfg(), &hold(0.0)).unwrap();
+    let mut tx = CounterGen::new();
+    // 3 corrupted commands among good ones, then a watchdog trip.
+    let frames = run(&mut hw, 250, |k| {
+        let mut f = duty_cmd(&mut tx, MotorMode::Duty, 0.1);
+        if (10..13).contains(&k) {
+            f.data_mut()[0] ^= 0x40;
+        }
+        if k >= 140 { vec![] } else { vec![f] }
+    });
+    let hb = heartbeats(&frames, Node::Motor);
+    assert_eq!(hb[0].error_count, 0);
+    assert_eq!(hb[1].error_count, 3, "3 rejections");
+    assert_eq!(hb[2].error_count, 3 + 1, "and the watchdog trip");
+    assert!(hw.motor_node().watchdog_tripped());
+    // Each rejection showed in exactly one MotorState.
+    let crc = motor_states(&frames)
+        .iter()
+        .filter(|s| s.faults.crc_error_seen)
+        .count();
+    assert_eq!(crc, 3);
 }

@@ -16,6 +16,9 @@ pub struct MotorDriverService {
     pub motor_state_stale_after_s: f64,
     /// Period of the MotorCommand frames.
     pub command_period_s: f64,
+    /// `SafetyState` (`rig/motor/safety`) is published on every change of the latch or the
+    /// node's safety bits, and at least this often.
+    pub safety_state_period_s: f64,
 }
 
 impl Validate for MotorDriverService {
@@ -35,5 +38,11 @@ impl Validate for MotorDriverService {
             1.0,
         );
         c.range("command_period_s", self.command_period_s, 1e-4, 0.1);
+        c.range(
+            "safety_state_period_s",
+            self.safety_state_period_s,
+            1e-3,
+            10.0,
+        );
     }
 }

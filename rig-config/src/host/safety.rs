@@ -46,6 +46,18 @@ pub struct SafetyService {
     /// (`babble-loop-id`, SAFETY, for the ids the loop depends on; `babble-other-id`,
     /// warning, for the rest).
     pub babble_rate_factor: f64,
+    /// Commands the motor node reported rejecting (MotorState frames with `CrcErrorSeen`
+    /// or `SequenceErrorSeen`, plus the increase of its heartbeat's `ErrorCount`) within
+    /// `e2e_window_s` above this: the warning `node-rejections` (a second sender on the
+    /// bus, or a damaged command path).
+    pub node_rejections_max_per_window: u64,
+    /// A node's heartbeat (`Heartbeat_<Node>`) missing for more than this many periods of
+    /// `nodes.heartbeat_cycle_s`: the safety fault `node-heartbeat-lost` (sensors).
+    pub heartbeat_missed_max: u64,
+    /// The motor node reports applied duty ≠ 0 or `Duty` mode while the host commands
+    /// `Disabled` or is latched, for more than this many cycles in a row: the safety fault
+    /// `motor-node-mismatch` (the node reports a command one or two cycles late).
+    pub node_mismatch_cycles: u64,
 }
 
 impl Validate for SafetyService {
@@ -85,6 +97,14 @@ impl Validate for SafetyService {
         c.range("bus_voltage_max_v", self.bus_voltage_max_v, 0.0, 1e3);
         c.range("babble_window_s", self.babble_window_s, 1e-3, 10.0);
         c.range("babble_rate_factor", self.babble_rate_factor, 1.5, 1e3);
+        c.int_range(
+            "node_rejections_max_per_window",
+            self.node_rejections_max_per_window,
+            0,
+            1_000_000,
+        );
+        c.int_range("heartbeat_missed_max", self.heartbeat_missed_max, 1, 100);
+        c.int_range("node_mismatch_cycles", self.node_mismatch_cycles, 2, 1000);
         c.require(
             self.bus_voltage_min_v < self.bus_voltage_max_v,
             "bus_voltage_min_v",

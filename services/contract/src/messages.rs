@@ -285,8 +285,9 @@ pub struct SafetyState {
     pub node_mode: u8,
     /// The newest usable MotorState's fault bits (as `MotorStatus::node_fault_bits`).
     pub node_fault_bits: u8,
-    /// Padding, zero.
-    pub reserved: u8,
+    /// The NMT state of the motor node's newest heartbeat (`Heartbeat_Motor` byte 0: 0
+    /// Boot, 4 Stopped, 5 Operational, 127 PreOperational); 0 before the first.
+    pub node_nmt_state: u8,
     /// When the latch was set (the cause's time), 0 when clear.
     pub latched_since_ns: u64,
     /// Times the latch was set in this run.

@@ -145,16 +145,18 @@ fault_codes! {
     /// deadline, s). One fault for all of them: a new message whenever the set changes, the
     /// end when every watched topic flows again.
     TopicDeadline = 26, "topic-deadline", Safety;
-    /// `motor-driver`: the motor node reported rejected commands (MotorState frames with
-    /// its `CrcErrorSeen` or `SequenceErrorSeen` bit, plus the increase of its heartbeat's
-    /// `ErrorCount`) above `host.safety.node_rejections_max_per_window` within
+    /// `motor-driver`: the motor node reported rejected commands (the larger of: MotorState
+    /// frames with its `CrcErrorSeen` or `SequenceErrorSeen` bit; the increase of its
+    /// heartbeat's `ErrorCount`) above `host.safety.node_rejections_max_per_window` within
     /// `host.safety.e2e_window_s` (detail: bit 0 CRC, bit 1 sequence, bit 2 error count;
     /// value: rejections in the window; limit: the threshold). A second sender on the bus,
     /// or a damaged command path.
     NodeRejections = 27, "node-rejections", Warning;
-    /// `sensors`: a node's heartbeat (`Heartbeat_<Node>`, 0x700 + node id) missed for
-    /// `host.safety.heartbeat_missed_max` heartbeat periods (`nodes.heartbeat_cycle_s`)
-    /// (detail: the CAN node id; value: the silence, s; limit: the bound, s).
+    /// `sensors`: a node's heartbeat (`Heartbeat_<Node>`, 0x700 + node id) missed for more
+    /// than `host.safety.heartbeat_missed_max` heartbeat periods (`nodes.heartbeat_cycle_s`)
+    /// (detail: the CAN node id, the lowest of the lost nodes at the onset; value: the
+    /// silence, s; limit: the bound, s). Ends when the motor, steering and grip nodes are
+    /// all heard again.
     NodeHeartbeatLost = 28, "node-heartbeat-lost", Safety;
     /// `motor-driver`: the motor node reports applied duty, or `Duty` mode, while the host
     /// commands `Disabled` or is latched, for longer than

@@ -42,25 +42,54 @@ use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
 use rig_contract::{
     Fault, InvalidMessage, MotorCommandRequest, MotorModeCode, MotorStatus, SafetyCommand,
-    SafetyCommandCode, Stamp, StreamCounters,
+    SafetyCommandCode, SafetyState, Stamp, StreamCounters,
 };
 use rig_protocol::{
-    Checker, CounterGen, MotorCommand, MotorFaults, MotorMode, MotorState, Verdict,
+    Checker, CounterGen, EStop, Heartbeat, MotorCommand, MotorFaults, MotorMode, MotorState,
+    NmtState, Node, RawFrame, Verdict, spec,
 };
 
 /// Resolution of the MotorCommand `Duty` signal (raw × 1e-4).
 const DUTY_LSB: f64 = 1e-4;
 
+/// A protocol frame as a bus frame stamped `t_ns`. Every frame of the protocol table
+/// (standard id ≤ 0x7FF, DLC ≤ 8) is a valid CAN frame, so this is `None` only for a bug in
+/// `rig-protocol`.
+fn can_frame(raw: &RawFrame, t_ns: u64) -> Option<CanFrame> {
+    CanFrame::standard(raw.raw_id(), raw.payload()).map(|f| f.with_timestamp(t_ns))
+}
+
 /// What [`MotorDriver::step`] produces each cycle.
-#[must_use = "the frame must be sent every cycle"]
+///
+/// The frames go on the bus in the order of [`MotorDriverOutput::frames`]: the
+/// `EStop_Host` frame (0x001) when one is due, the MotorCommand (0x202, every cycle), the
+/// `Heartbeat_Host` (0x701) when one is due. No allocation: at most three frames.
+#[must_use = "the frames must be sent every cycle"]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotorDriverOutput {
+    /// `EStop_Host` (0x001, DLC 4), every `host.supervisor.estop_repeat_s` while latched.
+    pub estop: Option<CanFrame>,
     /// The MotorCommand frame (0x202, DLC 4) to send this cycle, stamped with the step's
     /// `now_ns` (the bus stamps it again when it sends it).
     pub frame: CanFrame,
+    /// `Heartbeat_Host` (0x701, DLC 7), every `nodes.heartbeat_cycle_s` from the first step.
+    pub heartbeat: Option<CanFrame>,
     /// The status message to publish this cycle (`stamp.t_ns = now_ns`, `stamp.seq` left 0:
     /// the IPC writer numbers the messages).
     pub status: MotorStatus,
+    /// [`SafetyState`] to publish this cycle (on a change of the latch or the node's
+    /// safety bits, and every `host.motor_driver.safety_state_period_s`).
+    pub safety_state: Option<SafetyState>,
+}
+
+impl MotorDriverOutput {
+    /// The frames to send this cycle, in bus order (e-stop, command, heartbeat).
+    pub fn frames(&self) -> impl Iterator<Item = &CanFrame> {
+        self.estop
+            .iter()
+            .chain(std::iter::once(&self.frame))
+            .chain(self.heartbeat.iter())
+    }
 }
 
 /// The motor driver's own counters (the ones [`MotorStatus`] has no field for).
@@ -72,6 +101,10 @@ pub struct MotorDriverCounters {
     pub requests_rejected: u64,
     /// MotorCommand frames produced (one per [`MotorDriver::step`]).
     pub commands_sent: u64,
+    /// `EStop_Host` frames produced (while latched).
+    pub estop_frames_sent: u64,
+    /// `Heartbeat_Host` frames produced.
+    pub heartbeats_sent: u64,
 }
 
 /// The motor driver's state.
@@ -129,8 +162,34 @@ pub struct MotorDriver {
     motor_state: Stream,
     counters: MotorDriverCounters,
     safety: safety::SafetyLatch,
-    /// A reset cleared the latch: send one ClearFaults frame next.
-    reset_clear_pending: bool,
+    /// A granted reset: one ClearFaults frame at the first step at or after this time
+    /// (the e-stop quiet time after the driver's last EStop_Host frame).
+    clear_at_ns: Option<u64>,
+    estop_tx: CounterGen,
+    estop_repeat_ns: u64,
+    next_estop_ns: Option<u64>,
+    last_estop_sent_ns: Option<u64>,
+    heartbeat_period_ns: u64,
+    /// The first step's time (uptime 0 of the host's heartbeat) and the next heartbeat's.
+    heartbeat_at: Option<(u64, u64)>,
+    /// Mode of the previous MotorCommand frame.
+    last_mode: MotorMode,
+    node: NodeReports,
+    safety_state_period_ns: u64,
+    last_safety_state: Option<(SafetyState, u64)>,
+}
+
+/// What the motor node reported about the commands it rejected, in this run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct NodeReports {
+    crc_reports: u64,
+    sequence_reports: u64,
+    /// `ErrorCount` of the previous and the newest `Heartbeat_Motor`, its increase in this
+    /// run (from the first heartbeat, across node reboots), and the node's NMT state.
+    previous_error_count: Option<u64>,
+    error_count: u64,
+    errors_this_run: u64,
+    nmt_state: u8,
 }
 
 impl MotorDriver {
@@ -162,7 +221,17 @@ impl MotorDriver {
             ),
             counters: MotorDriverCounters::default(),
             safety: safety::SafetyLatch::new(cfg),
-            reset_clear_pending: false,
+            clear_at_ns: None,
+            estop_tx: CounterGen::new(),
+            estop_repeat_ns: secs_to_ns(cfg.host.supervisor.estop_repeat_s).max(1),
+            next_estop_ns: None,
+            last_estop_sent_ns: None,
+            heartbeat_period_ns: secs_to_ns(cfg.nodes.heartbeat_cycle_s).max(1),
+            heartbeat_at: None,
+            last_mode: MotorMode::Disabled,
+            node: NodeReports::default(),
+            safety_state_period_ns: secs_to_ns(m.safety_state_period_s).max(1),
+            last_safety_state: None,
         }
     }
 
@@ -178,7 +247,15 @@ impl MotorDriver {
         match SafetyCommandCode::from_code(c.command) {
             Some(SafetyCommandCode::Reset) => {
                 if self.safety.latched().is_some() && self.safety.reset(now_ns) {
-                    self.reset_clear_pending = true;
+                    // The node clears its e-stop only after ESTOP_QUIET_US without any
+                    // e-stop frame: stop the EStop_Host frames, wait, then ClearFaults.
+                    // The margin of one repeat period covers the frames' bus latency.
+                    let quiet = u64::from(spec::ESTOP_QUIET_US) * 1_000 + self.estop_repeat_ns;
+                    self.clear_at_ns = Some(
+                        self.last_estop_sent_ns
+                            .map_or(now_ns, |t| t.saturating_add(quiet).max(now_ns)),
+                    );
+                    self.next_estop_ns = None;
                     self.last_duty = 0.0;
                 }
             }
@@ -232,13 +309,38 @@ impl MotorDriver {
             self.safety.on_estop_frame(id, frame.timestamp_ns);
             return;
         }
-        if frame.is_extended()
-            || frame.kind() != FrameKind::Data
-            || frame.raw_id() != u32::from(MotorState::SPEC.id)
-        {
+        if frame.is_extended() || frame.kind() != FrameKind::Data {
             return;
         }
-        self.motor_state.on_frame(frame);
+        if frame.raw_id() == u32::from(spec::ids::HEARTBEAT_MOTOR) {
+            if let Ok(hb) = Heartbeat::decode(frame.id(), frame.data()) {
+                let count = u64::from(hb.error_count);
+                let n = &mut self.node;
+                let increase = match n.previous_error_count {
+                    Some(p) if count >= p => count - p,
+                    // Backwards: the node rebooted and counts from 0 again.
+                    Some(_) => count,
+                    None => 0,
+                };
+                n.previous_error_count = Some(count);
+                n.error_count = count;
+                n.errors_this_run = n.errors_this_run.saturating_add(increase);
+                n.nmt_state = hb.state as u8;
+            }
+            return;
+        }
+        if frame.raw_id() != u32::from(MotorState::SPEC.id) {
+            return;
+        }
+        if let Some(state) = self.motor_state.on_frame(frame) {
+            let n = &mut self.node;
+            if state.faults.crc_error_seen {
+                n.crc_reports = n.crc_reports.saturating_add(1);
+            }
+            if state.faults.sequence_error_seen {
+                n.sequence_reports = n.sequence_reports.saturating_add(1);
+            }
+        }
     }
 
     /// One command cycle at `now_ns`: the MotorCommand frame to send and the status to
@@ -250,15 +352,26 @@ impl MotorDriver {
             .map(|(req, _)| req);
         self.safety
             .check(now_ns, self.motor_state.latest, &self.motor_state.counters);
-        let latched = self.safety.latched().is_some();
+        let observation = self.node_observation(now_ns);
+        self.safety.check_node(now_ns, &observation);
+        let latched = self.safety.latched();
+        if latched.is_some() {
+            self.clear_at_ns = None;
+        }
         let (mode, duty, limited) = match fresh {
-            _ if latched => {
+            _ if latched.is_some() => {
                 self.clear_pending = false;
                 (MotorMode::Disabled, 0.0, false)
             }
-            _ if self.reset_clear_pending => {
-                self.reset_clear_pending = false;
+            _ if self.clear_at_ns.is_some_and(|t| now_ns >= t) => {
+                self.clear_at_ns = None;
+                self.safety.clear_faults_sent(now_ns);
                 (MotorMode::ClearFaults, 0.0, false)
+            }
+            // Waiting out the e-stop quiet time before the reset's ClearFaults.
+            _ if self.clear_at_ns.is_some() => {
+                self.clear_pending = false;
+                (MotorMode::Disabled, 0.0, false)
             }
             None => {
                 self.clear_pending = false;
@@ -287,13 +400,16 @@ impl MotorDriver {
             0.0
         };
         self.last_duty = duty;
+        self.last_mode = mode;
 
-        let raw = MotorCommand { mode, duty }.encode(self.tx.tick());
-        let Some(frame) = CanFrame::standard(raw.raw_id(), raw.payload()) else {
+        let Some(frame) = can_frame(&MotorCommand { mode, duty }.encode(self.tx.tick()), now_ns)
+        else {
             // MotorCommand is always id 0x202 with DLC 4, which CanFrame::standard accepts.
             unreachable!("MotorCommand frame 0x202/DLC 4 is a valid CAN frame")
         };
         self.counters.commands_sent = self.counters.commands_sent.saturating_add(1);
+        let estop = latched.and_then(|cause| self.estop_frame(&cause, now_ns));
+        let heartbeat = self.heartbeat_frame(now_ns);
 
         let (state, motor_rx_ns) = self.motor_state.latest.unwrap_or_default();
         let status = MotorStatus {
@@ -315,10 +431,143 @@ impl MotorDriver {
             motor_state: self.motor_state.counters,
             commands_sent: self.counters.commands_sent,
         };
+        let safety_state = self.safety_state(now_ns);
         MotorDriverOutput {
-            frame: frame.with_timestamp(now_ns),
+            estop,
+            frame,
+            heartbeat,
             status,
+            safety_state,
         }
+    }
+
+    /// The node's behaviour this cycle, for the mismatch and rejection checks.
+    fn node_observation(&self, now_ns: u64) -> safety::NodeObservation {
+        let n = &self.node;
+        let reports = n.crc_reports.saturating_add(n.sequence_reports);
+        safety::NodeObservation {
+            fresh: self
+                .motor_state
+                .latest
+                .filter(|_| !self.motor_state.is_stale(now_ns))
+                .map(|(s, _)| (s.mode, s.applied_duty)),
+            commanded_off: self.last_mode != MotorMode::Duty || self.safety.latched().is_some(),
+            rejections_total: reports.max(n.errors_this_run),
+            rejection_bits: u64::from(n.crc_reports > 0)
+                | u64::from(n.sequence_reports > 0) << 1
+                | u64::from(n.errors_this_run > 0) << 2,
+        }
+    }
+
+    /// The `EStop_Host` frame due at `now_ns` while latched by `cause`: at once when the
+    /// latch is set, then every `estop_repeat_s` (docs/can-protocol.md).
+    fn estop_frame(&mut self, cause: &Fault, now_ns: u64) -> Option<CanFrame> {
+        if self.next_estop_ns.is_some_and(|t| now_ns < t) {
+            return None;
+        }
+        let next = self
+            .next_estop_ns
+            .map_or(now_ns, |t| {
+                t.max(now_ns.saturating_sub(self.estop_repeat_ns))
+            })
+            .saturating_add(self.estop_repeat_ns);
+        self.next_estop_ns = Some(next.max(now_ns.saturating_add(1)));
+        let (reason, detail) = safety::estop_reason(cause);
+        let raw = EStop {
+            source: Node::Host,
+            reason,
+            detail,
+        }
+        .encode(self.estop_tx.tick());
+        self.last_estop_sent_ns = Some(now_ns);
+        self.safety.estop_frame_sent();
+        self.counters.estop_frames_sent = self.counters.estop_frames_sent.saturating_add(1);
+        can_frame(&raw, now_ns)
+    }
+
+    /// The `Heartbeat_Host` frame due at `now_ns`: at the first step, then every
+    /// `nodes.heartbeat_cycle_s` (on the first step's grid; a late step sends one and
+    /// moves on, never a burst). State Operational, uptime from the first step.
+    fn heartbeat_frame(&mut self, now_ns: u64) -> Option<CanFrame> {
+        let (t0, next) = *self.heartbeat_at.get_or_insert((now_ns, now_ns));
+        if now_ns < next {
+            return None;
+        }
+        let periods = (now_ns - t0) / self.heartbeat_period_ns + 1;
+        let following = t0.saturating_add(periods.saturating_mul(self.heartbeat_period_ns));
+        self.heartbeat_at = Some((t0, following));
+        let raw = Heartbeat {
+            node: Node::Host,
+            state: NmtState::Operational,
+            uptime_ms: ((now_ns - t0) / 1_000_000) as u32,
+            error_count: 0,
+        }
+        .encode();
+        self.counters.heartbeats_sent = self.counters.heartbeats_sent.saturating_add(1);
+        can_frame(&raw, now_ns)
+    }
+
+    /// The [`SafetyState`] now, and whether it is due (a change of the latch or the node's
+    /// safety bits, or `safety_state_period_s` since the last one).
+    fn safety_state(&mut self, now_ns: u64) -> Option<SafetyState> {
+        let latched = self.safety.latched();
+        let latest = self.motor_state.latest;
+        let (state, _) = latest.unwrap_or_default();
+        let n = &self.node;
+        let s = SafetyState {
+            stamp: Stamp {
+                seq: 0,
+                t_ns: now_ns,
+            },
+            latched: latched.is_some(),
+            node_estop_latched: latest.is_some() && state.faults.estop_latched,
+            node_state_fresh: latest.is_some() && !self.motor_state.is_stale(now_ns),
+            cause_code: latched.map_or(0, |c| c.code),
+            cause_source: latched.map_or(0, |c| c.source),
+            node_mode: state.mode as u8,
+            node_fault_bits: motor_fault_bits(&state.faults),
+            node_nmt_state: n.nmt_state,
+            latched_since_ns: latched.map_or(0, |c| c.stamp.t_ns),
+            latch_count: self.safety.latch_count(),
+            node_crc_error_reports: n.crc_reports,
+            node_sequence_error_reports: n.sequence_reports,
+            node_error_count: n.error_count,
+            node_errors_this_run: n.errors_this_run,
+            estop_frames_sent: self.counters.estop_frames_sent,
+            host_heartbeats_sent: self.counters.heartbeats_sent,
+        };
+        // A change: the latch, its cause, the node's latched bits (not the one-frame event
+        // bits nor the live chopper bit), its mode, freshness and NMT state.
+        const LATCHED_BITS: u8 = 0b1100_1101;
+        let key = |x: &SafetyState| {
+            (
+                x.latched,
+                x.cause_code,
+                x.cause_source,
+                x.node_estop_latched,
+                x.node_state_fresh,
+                x.node_mode,
+                x.node_fault_bits & LATCHED_BITS,
+                x.node_nmt_state,
+            )
+        };
+        let due = match &self.last_safety_state {
+            None => true,
+            Some((last, at)) => {
+                key(last) != key(&s) || now_ns.saturating_sub(*at) >= self.safety_state_period_ns
+            }
+        };
+        if due {
+            self.last_safety_state = Some((s, now_ns));
+            Some(s)
+        } else {
+            None
+        }
+    }
+
+    /// The newest [`SafetyState`] produced (also when it was not due for publishing).
+    pub fn last_safety_state(&self) -> Option<SafetyState> {
+        self.last_safety_state.map(|(s, _)| s)
     }
 
     /// The driver's own counters.
@@ -476,7 +725,8 @@ impl Stream {
         }
     }
 
-    fn on_frame(&mut self, frame: &CanFrame) {
+    /// Checks one MotorState frame; returns the state if it was usable and decoded.
+    fn on_frame(&mut self, frame: &CanFrame) -> Option<MotorState> {
         let t = frame.timestamp_ns;
         if self
             .last_heard_ns
@@ -485,10 +735,11 @@ impl Stream {
             self.checker.reset();
         }
         let c = &mut self.counters;
+        let mut usable = None;
         match self.checker.check(frame.data()) {
             Verdict::CrcError | Verdict::WrongId { .. } => {
                 c.corrupt = c.corrupt.saturating_add(1);
-                return;
+                return None;
             }
             Verdict::Repeated => c.repeated = c.repeated.saturating_add(1),
             Verdict::WrongSequence => c.wrong_sequence = c.wrong_sequence.saturating_add(1),
@@ -500,12 +751,14 @@ impl Stream {
                     Ok((state, _counter)) => {
                         c.ok = c.ok.saturating_add(1);
                         self.latest = Some((state, t));
+                        usable = Some(state);
                     }
                     Err(_) => c.undecodable = c.undecodable.saturating_add(1),
                 }
             }
         }
         self.last_heard_ns = Some(self.last_heard_ns.map_or(t, |h| h.max(t)));
+        usable
     }
 
     fn is_stale(&self, now_ns: u64) -> bool {

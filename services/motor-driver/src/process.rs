@@ -3,10 +3,12 @@
 //!
 //! * Real time: a 1 kHz absolute-deadline [`Ticker`] (`host.motor_driver.command_period_s`,
 //!   skip-and-count after stalls); each cycle takes every fault, bus frame, operator command
-//!   and request that arrived (in this order), sends exactly one MotorCommand frame and
-//!   publishes the status.
-//! * Lock-step, phase 3: this step's request and this step's frames, then one frame (stamped
-//!   with the step's time) and the status.
+//!   and request that arrived (in this order), sends the cycle's frames
+//!   ([`crate::MotorDriverOutput::frames`]: EStop_Host while latched, every 10 ms; the
+//!   MotorCommand; Heartbeat_Host every 100 ms) and publishes the status and, when due, the
+//!   [`SafetyState`].
+//! * Lock-step, phase 3: this step's request and this step's frames, then the same frames
+//!   (stamped with the step's time) and messages.
 //! * Operator commands (`rig reset`, `rig estop`, topic `rig/safety/command`): read each
 //!   cycle before the requests and frames, acted on and answered on the fault topic with
 //!   the command's token ([`MotorDriver::answer_safety_command`]) in the same cycle.
@@ -18,7 +20,8 @@ use rig_can::{AnyBus, Ticker};
 use rig_contract::MotorStatus;
 use rig_contract::ipc::{Reader, Writer};
 use rig_contract::{
-    MOTOR_REQUEST, MOTOR_STATUS, MotorCommandRequest, MotorModeCode, ServiceId, Stamp,
+    MOTOR_REQUEST, MOTOR_STATUS, MotorCommandRequest, MotorModeCode, SAFETY_STATE, SafetyState,
+    ServiceId, Stamp,
 };
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus, secs, send_frame};
 
@@ -37,6 +40,7 @@ struct Io {
     bus: AnyBus,
     requests: Reader<MotorCommandRequest>,
     status: Writer<MotorStatus>,
+    safety_state: Writer<SafetyState>,
     faults_in: Reader<rig_contract::Fault>,
     commands: Reader<rig_contract::SafetyCommand>,
     faults_out: Writer<rig_contract::Fault>,
@@ -81,11 +85,20 @@ impl Io {
         now_ns: u64,
     ) -> Result<(), ServiceError> {
         let out = driver.step(now_ns);
-        send_frame(shell, &mut self.bus, &out.frame)?;
+        // The same frames in the same order as the in-process rig (rig_runner).
+        for frame in out.frames() {
+            send_frame(shell, &mut self.bus, frame)?;
+        }
         self.status
             .publish(out.status)
             .map_err(|e| shell.ipc_error(e))?;
         shell.stats().published(1);
+        if let Some(state) = out.safety_state {
+            self.safety_state
+                .publish(state)
+                .map_err(|e| shell.ipc_error(e))?;
+            shell.stats().published(1);
+        }
         rig_service::publish_drained(shell, &mut self.faults_out, |sink| {
             driver.drain_faults(sink)
         })
@@ -120,6 +133,7 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
         bus: shell.open_bus()?,
         requests: shell.reader(MOTOR_REQUEST)?,
         status: shell.writer(MOTOR_STATUS)?,
+        safety_state: shell.writer(SAFETY_STATE)?,
         faults_in: shell.reader(rig_contract::FAULT)?,
         commands: shell.reader(rig_contract::SAFETY_COMMAND)?,
         faults_out: shell.writer(rig_contract::FAULT)?,

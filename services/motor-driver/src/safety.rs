@@ -30,7 +30,7 @@ use rig_contract::safety::{FaultTracker, RateWindow, cycles_of};
 use rig_contract::{
     Fault, FaultCode, SafetyCommand, SafetyCommandCode, ServiceId, Severity, StreamCounters,
 };
-use rig_protocol::{MotorState, spec};
+use rig_protocol::{EStopReason, MotorState, spec};
 
 /// Sources whose active faults are tracked (every `ServiceId` code is below this).
 const SOURCES: usize = 8;
@@ -61,7 +61,33 @@ pub struct SafetyLatch {
     /// latches are not new.
     node_latch_ignored_until_ns: u64,
     cycle_ns: u64,
+    /// `rig estop` was commanded: the `e-stop` condition holds until a granted reset.
+    operator_estop: bool,
+    /// The driver sent `EStop_Host` frames since its last `ClearFaults`: the node's
+    /// `EStopLatched` is then the driver's own doing, not a new e-stop.
+    own_estop_since_clear: bool,
+    /// Consecutive cycles in which the node did not do what the host commanded.
+    mismatch_run: u64,
+    mismatch_cycles: u64,
+    rejections: RateWindow,
+    rejections_max: u64,
+    latch_count: u64,
     out: Vec<Fault>,
+}
+
+/// What the motor driver knows of the motor node's behaviour in one cycle, for
+/// [`SafetyLatch::check_node`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct NodeObservation {
+    /// The newest MotorState is fresh (within `motor_state_timeout_s`): its mode and duty.
+    pub fresh: Option<(rig_protocol::MotorMode, f64)>,
+    /// The host commanded a non-Duty mode in its previous frame, or is latched.
+    pub commanded_off: bool,
+    /// Rejections the node reported in this run (monotone): the larger of the MotorState
+    /// event-bit reports and the heartbeat's `ErrorCount` increase.
+    pub rejections_total: u64,
+    /// Which reports contributed (bit 0 CRC, bit 1 sequence, bit 2 error count).
+    pub rejection_bits: u64,
 }
 
 fn secs_ns(s: f64) -> u64 {
@@ -93,6 +119,13 @@ impl SafetyLatch {
             first_step_ns: None,
             node_latch_ignored_until_ns: 0,
             cycle_ns: secs_ns(cfg.nodes.fast_cycle_s),
+            operator_estop: false,
+            own_estop_since_clear: false,
+            mismatch_run: 0,
+            mismatch_cycles: s.node_mismatch_cycles,
+            rejections: RateWindow::new(cycles_of(s.e2e_window_s, cfg.host.plant.period_s) as usize),
+            rejections_max: s.node_rejections_max_per_window,
+            latch_count: 0,
             out: Vec::with_capacity(32),
         }
     }
@@ -122,6 +155,7 @@ impl SafetyLatch {
     fn latch(&mut self, cause: Fault) {
         if self.latched.is_none() {
             self.latched = Some(cause);
+            self.latch_count = self.latch_count.saturating_add(1);
             let f = self.latched_message(&cause);
             tracing::error!(
                 cause = %cause.describe(),
@@ -177,8 +211,14 @@ impl SafetyLatch {
     /// `rig estop` at `t_ns`: the `e-stop` fault (from the host node) and the latch. The
     /// `latched` message is always sent, as the command's answer: restated (the same
     /// message as when the latch was set, with the cause's time) if it was set already.
+    ///
+    /// The `e-stop` fault is edge-triggered like every other: its onset only when it is not
+    /// active already (a repeated `rig estop` gets its `latched` answer, no second onset),
+    /// and it stays active until a granted `rig reset` publishes its end.
     pub fn estop_command(&mut self, t_ns: u64) {
-        let f = self.tracker.fault(
+        self.operator_estop = true;
+        let was_latched = self.latched;
+        let f = self.tracker.update(
             FaultCode::EStop,
             true,
             t_ns,
@@ -186,8 +226,12 @@ impl SafetyLatch {
             0.0,
             0.0,
         );
-        self.out.push(f);
-        match self.latched {
+        if let Some(f) = f {
+            // The onset first, then (recording it) the latch and its `latched` answer.
+            self.out.push(f);
+            self.record(&f);
+        }
+        match was_latched {
             Some(cause) => {
                 let again = self.latched_message(&cause);
                 tracing::warn!(
@@ -196,7 +240,20 @@ impl SafetyLatch {
                 );
                 self.out.push(again);
             }
-            None => self.latch(f),
+            None if self.latched.is_some() => {} // latched just now, answered
+            None => {
+                // Not latched, e-stop active already (frames or the node's bit without a
+                // latch cannot happen: every safety onset latches); latch on the command.
+                let cause = self.tracker.fault(
+                    FaultCode::EStop,
+                    true,
+                    t_ns,
+                    u64::from(spec::Node::Host as u8),
+                    0.0,
+                    0.0,
+                );
+                self.latch(cause);
+            }
         }
     }
 
@@ -257,11 +314,31 @@ impl SafetyLatch {
             return false;
         }
         let cause = self.latched.take();
+        self.operator_estop = false;
+        // Every onset gets an end: the node's latches this reset clears (e-stop,
+        // motor-node-fault) and the latch itself.
+        for code in [FaultCode::EStop, FaultCode::MotorNodeFault] {
+            let f = self.tracker.update(code, false, t_ns, 0, 0.0, 0.0);
+            if let Some(f) = f {
+                self.record(&f);
+                self.out.push(f);
+            }
+        }
         self.active[own] &= !node_bits;
-        self.tracker.forget(FaultCode::EStop);
-        self.tracker.forget(FaultCode::MotorNodeFault);
-        // The ClearFaults frame reaches the node within a cycle; its answer a cycle later.
-        self.node_latch_ignored_until_ns = t_ns.saturating_add(2 * self.cycle_ns);
+        if let Some(c) = cause {
+            let end = self.tracker.fault(
+                FaultCode::Latched,
+                false,
+                t_ns,
+                u64::from(c.code),
+                f64::from(c.source),
+                0.0,
+            );
+            self.out.push(end);
+        }
+        // The node's latches are not new until its answer to the ClearFaults frame, which
+        // the driver sends after the e-stop quiet time ([`SafetyLatch::clear_faults_sent`]).
+        self.node_latch_ignored_until_ns = u64::MAX;
         let f = self.tracker.fault(
             FaultCode::Reset,
             true,
@@ -319,11 +396,15 @@ impl SafetyLatch {
         let estop_active = self.estop_recent(now_ns);
         let fresh = latest.filter(|_| age <= self.motor_state_timeout_ns);
         let node_latches = latest.filter(|(_, rx)| *rx > self.node_latch_ignored_until_ns);
-        let node_estop =
-            fresh.is_some() && node_latches.is_some_and(|(s, _)| s.faults.estop_latched);
+        // The node's EStopLatched starts an `e-stop` only when the driver has not sent
+        // EStop_Host frames itself since its last ClearFaults (while latched it keeps the
+        // node latched); an `e-stop` already active lasts as long as the node's latch.
+        let node_estop = fresh.is_some()
+            && (!self.own_estop_since_clear || self.tracker.is_active(FaultCode::EStop))
+            && node_latches.is_some_and(|(s, _)| s.faults.estop_latched);
         let f = self.tracker.update(
             FaultCode::EStop,
-            estop_active || node_estop,
+            estop_active || node_estop || self.operator_estop,
             now_ns,
             u64::from(if estop_active { self.estop_node } else { 0 }),
             0.0,
@@ -373,6 +454,72 @@ impl SafetyLatch {
             0.0,
         );
         self.emit(f);
+    }
+
+    /// The driver's checks of the node's behaviour at `now_ns` (after [`check`](Self::check)):
+    ///
+    /// * `motor-node-mismatch` (SAFETY): the node reports applied duty ≠ 0 or `Duty` mode
+    ///   while the host commanded a non-Duty mode in its previous frame or is latched, for
+    ///   more than `host.safety.node_mismatch_cycles` cycles in a row (detail: the node's
+    ///   mode code; value: its applied duty; limit: the cycles). Ends at the first cycle
+    ///   that matches.
+    /// * `node-rejections` (warning): the rejections the node reported within
+    ///   `e2e_window_s` above `host.safety.node_rejections_max_per_window` (detail: the
+    ///   reports that contributed, bit 0 CRC, bit 1 sequence, bit 2 error count; value: the
+    ///   rejections in the window; limit: the threshold).
+    pub fn check_node(&mut self, now_ns: u64, node: &NodeObservation) {
+        let mismatch = match node.fresh {
+            Some((mode, duty)) => {
+                node.commanded_off && (mode == rig_protocol::MotorMode::Duty || duty != 0.0)
+            }
+            None => false,
+        };
+        self.mismatch_run = if mismatch {
+            self.mismatch_run.saturating_add(1)
+        } else {
+            0
+        };
+        let (mode, duty) = node
+            .fresh
+            .map_or((0, 0.0), |(m, d)| (u64::from(m as u8), d));
+        let f = self.tracker.update(
+            FaultCode::MotorNodeMismatch,
+            self.mismatch_run > self.mismatch_cycles,
+            now_ns,
+            mode,
+            duty,
+            self.mismatch_cycles as f64,
+        );
+        self.emit(f);
+        let n = self.rejections.push_total(node.rejections_total);
+        let f = self.tracker.update(
+            FaultCode::NodeRejections,
+            n > self.rejections_max,
+            now_ns,
+            node.rejection_bits,
+            n as f64,
+            self.rejections_max as f64,
+        );
+        self.emit(f);
+    }
+
+    /// The driver sent an `EStop_Host` frame: the node's `EStopLatched` is its own doing
+    /// until the next `ClearFaults`.
+    pub fn estop_frame_sent(&mut self) {
+        self.own_estop_since_clear = true;
+    }
+
+    /// The driver sent the reset's `ClearFaults` frame at `t_ns`: MotorState frames from
+    /// the next two cycles may still show the node's old latches (the frame reaches the
+    /// node within a cycle, its answer comes a cycle later); after that a latch is new.
+    pub fn clear_faults_sent(&mut self, t_ns: u64) {
+        self.own_estop_since_clear = false;
+        self.node_latch_ignored_until_ns = t_ns.saturating_add(2 * self.cycle_ns);
+    }
+
+    /// Times the latch was set in this run.
+    pub fn latch_count(&self) -> u64 {
+        self.latch_count
     }
 
     /// Hands every fault produced since the last call to `sink` (to publish).
@@ -436,5 +583,40 @@ impl MotorDriver {
             self.safety.nothing_to_reset(now_ns);
         }
         self.safety.answering = 0;
+    }
+}
+
+/// The `Reason` and `Detail` of the `EStop_Host` frames the driver sends while latched by
+/// `cause` (docs/can-protocol.md, "The host's e-stop"):
+///
+/// | cause | Reason | Detail |
+/// |---|---|---|
+/// | `e-stop` from `rig estop` (detail = HOST) | SupervisorCommand | 0 |
+/// | `e-stop` heard from another node, or the node's own `EStopLatched` | Unspecified | the node id (0: from the node's status) |
+/// | `node-heartbeat-lost` | HeartbeatLost | the lost node's id |
+/// | `steering-timeout` / `motor-state-timeout` | StreamTimeout | 3 (STEERING) / 2 (MOTOR) |
+/// | `steering-e2e-burst` / `motor-state-e2e-burst` | E2eErrors | 3 / 2 |
+/// | `current-range` | Overcurrent | the fault code (12) |
+/// | `torque-range` | TorqueLimit | the fault code (11) |
+/// | `angle-range` | AngleLimit | the fault code (9) |
+/// | anything else (loop stall, topic deadline, a dead service, babble, bus-off, rate or voltage range, motor-node fault or mismatch, ...) | SupervisorCommand | the fault code |
+pub fn estop_reason(cause: &Fault) -> (EStopReason, u8) {
+    let detail = u8::try_from(cause.detail).unwrap_or(0);
+    match FaultCode::from_code(cause.code) {
+        Some(FaultCode::EStop) if detail == spec::Node::Host as u8 => {
+            (EStopReason::SupervisorCommand, 0)
+        }
+        Some(FaultCode::EStop) => (EStopReason::Unspecified, detail),
+        Some(FaultCode::NodeHeartbeatLost) => (EStopReason::HeartbeatLost, detail),
+        Some(FaultCode::SteeringTimeout) => {
+            (EStopReason::StreamTimeout, spec::Node::Steering as u8)
+        }
+        Some(FaultCode::MotorStateTimeout) => (EStopReason::StreamTimeout, spec::Node::Motor as u8),
+        Some(FaultCode::SteeringE2eBurst) => (EStopReason::E2eErrors, spec::Node::Steering as u8),
+        Some(FaultCode::MotorStateE2eBurst) => (EStopReason::E2eErrors, spec::Node::Motor as u8),
+        Some(FaultCode::CurrentRange) => (EStopReason::Overcurrent, cause.code),
+        Some(FaultCode::TorqueRange) => (EStopReason::TorqueLimit, cause.code),
+        Some(FaultCode::AngleRange) => (EStopReason::AngleLimit, cause.code),
+        _ => (EStopReason::SupervisorCommand, cause.code),
     }
 }

@@ -32,7 +32,9 @@ fn cycle(rig: &mut Rig, request: Option<MotorCommandRequest>) -> (MotorCommand, 
         rig.driver.on_request(&r, t).unwrap();
     }
     let out = rig.driver.step(t);
-    rig.hw.receive(&out.frame);
+    for f in out.frames() {
+        rig.hw.receive(f);
+    }
     let (cmd, _) = MotorCommand::decode(out.frame.id(), out.frame.data()).unwrap();
     // MotorStatus mirrors the node's MotorState of this cycle, field for field.
     let st = node_state.expect("one MotorState per cycle");

@@ -108,7 +108,7 @@ fn quiet_time_is_measured_on_the_drivers_clock(frame_clock: impl Fn(u64) -> u64)
     );
     assert!(d.latched().is_some());
     // A reset each cycle until one is accepted (bounded: 10 × the quiet time). The
-    // driver's `e-stop` stays active meanwhile (the accepted reset forgets it).
+    // driver's `e-stop` stays active meanwhile (the accepted reset publishes its end).
     let mut accepted = None;
     let mut n = 0u64;
     while accepted.is_none() && k < last_frame_cycle + 10 * QUIET_CYCLES {
@@ -116,14 +116,15 @@ fn quiet_time_is_measured_on_the_drivers_clock(frame_clock: impl Fn(u64) -> u64)
         let c = command(SafetyCommandCode::Reset, n);
         let faults = cycle(&mut d, t(k), None, Some(&c));
         let a = answer(&c, &faults);
-        assert!(
-            !faults
-                .iter()
-                .any(|f| f.fault_code() == Some(FaultCode::EStop) && !f.active),
-            "e-stop ended before the quiet time: {faults:?}"
-        );
+        let estop_ended = faults
+            .iter()
+            .any(|f| f.fault_code() == Some(FaultCode::EStop) && !f.active);
         match a.fault_code() {
             Some(FaultCode::ResetRefused) => {
+                assert!(
+                    !estop_ended,
+                    "e-stop ended before the quiet time: {faults:?}"
+                );
                 assert_eq!(a.detail, FaultCode::EStop as u64, "{}", a.describe());
                 // The node's CAN id, not a ServiceId.
                 assert_eq!(
@@ -137,6 +138,15 @@ fn quiet_time_is_measured_on_the_drivers_clock(frame_clock: impl Fn(u64) -> u64)
             Some(FaultCode::Reset) => {
                 assert_eq!(a.detail, FaultCode::EStop as u64, "the cause cleared");
                 assert!(d.latched().is_none());
+                // Every onset gets an end: the reset publishes the end of the e-stop it
+                // cleared, and of the latch.
+                assert!(estop_ended, "no end of the e-stop at the reset: {faults:?}");
+                assert!(
+                    faults
+                        .iter()
+                        .any(|f| f.fault_code() == Some(FaultCode::Latched) && !f.active),
+                    "{faults:?}"
+                );
                 accepted = Some(k);
             }
             other => panic!("not an answer to a reset: {other:?}"),

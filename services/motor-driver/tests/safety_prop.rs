@@ -148,3 +148,109 @@ proptest! {
         }
     }
 }
+
+#[derive(Debug, Clone)]
+enum EventOp {
+    /// Another service's safety fault (index into CODES) starts or ends.
+    Fault(u8, bool),
+    Reset,
+    EStop,
+    EStopFrame,
+    /// A MotorState frame: e-stop latched, watchdog tripped, Duty mode with duty 0.3.
+    Node(bool, bool, bool),
+    Steps(u8),
+}
+
+fn event_op() -> impl Strategy<Value = EventOp> {
+    prop_oneof![
+        2 => (0u8..3, any::<bool>()).prop_map(|(i, on)| EventOp::Fault(i, on)),
+        2 => Just(EventOp::Reset),
+        2 => Just(EventOp::EStop),
+        1 => Just(EventOp::EStopFrame),
+        3 => (any::<bool>(), any::<bool>(), any::<bool>()).prop_map(|(e, w, d)| EventOp::Node(e, w, d)),
+        3 => (1u8..150).prop_map(EventOp::Steps),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+    /// Every fault onset gets at most one end, and no onset repeats while it is active
+    /// (issue #11 item 3): over random sequences of other services' faults, `rig estop`,
+    /// `rig reset`, e-stop frames and MotorState frames (node latches, Duty against the
+    /// host's Disabled). The answers to commands are not onsets: `reset` / `reset-refused`,
+    /// and a `latched` restated while the latch is set (with the command's token).
+    #[test]
+    fn every_onset_has_at_most_one_end_and_never_repeats_while_active(
+        ops in proptest::collection::vec(event_op(), 1..60)
+    ) {
+        let cfg = RigConfig::preset("seed-ch2-assistive").unwrap();
+        let mut d = MotorDriver::new(&cfg);
+        let mut plant = FaultTracker::new(ServiceId::Plant);
+        let mut node_tx = rig_protocol::CounterGen::new();
+        let mut node = rig_protocol::MotorState { bus_voltage_v: 24.0, ..Default::default() };
+        let mut t = 0u64;
+        let mut requests = 0u64;
+        let mut published = Vec::new();
+        for op in ops {
+            match op {
+                EventOp::Fault(i, on) => {
+                    if let Some(f) = plant.update(CODES[i as usize], on, t, 0, 1.0, 0.5) {
+                        d.on_fault(&f);
+                    }
+                }
+                EventOp::Reset | EventOp::EStop => {
+                    requests += 1;
+                    let code = if matches!(op, EventOp::Reset) {
+                        SafetyCommandCode::Reset
+                    } else {
+                        SafetyCommandCode::EStop
+                    };
+                    let c = SafetyCommand {
+                        stamp: Stamp { seq: 0, t_ns: requests },
+                        command: code as u8,
+                        reserved: [0; 7],
+                        requester_pid: 78,
+                    };
+                    d.answer_safety_command(&c, t);
+                }
+                EventOp::EStopFrame => {
+                    d.on_frame(&CanFrame::standard(0x003, &[0; 4]).unwrap().with_timestamp(t));
+                }
+                EventOp::Node(estop, watchdog, duty) => {
+                    node.faults.estop_latched = estop;
+                    node.faults.watchdog_tripped = watchdog;
+                    node.mode = if duty { MotorMode::Duty } else { MotorMode::Disabled };
+                    node.applied_duty = if duty { 0.3 } else { 0.0 };
+                }
+                EventOp::Steps(n) => {
+                    for _ in 0..n {
+                        let raw = node.encode(node_tx.tick());
+                        d.on_frame(
+                            &CanFrame::standard(raw.raw_id(), raw.payload()).unwrap().with_timestamp(t),
+                        );
+                        let _ = d.step(t);
+                        d.drain_faults(|f| published.push(f));
+                        t += MS;
+                    }
+                }
+            }
+            d.drain_faults(|f| published.push(f));
+        }
+        let mut active = std::collections::HashSet::new();
+        for f in &published {
+            let code = f.fault_code().unwrap();
+            if matches!(code, FaultCode::Reset | FaultCode::ResetRefused) {
+                continue;
+            }
+            let key = (f.source, f.code);
+            if code == FaultCode::Latched && f.active && f.limit != 0.0 && active.contains(&key) {
+                continue; // a restated latch: the answer to a repeated rig estop
+            }
+            if f.active {
+                prop_assert!(active.insert(key), "a second onset while active: {}", f.describe());
+            } else {
+                prop_assert!(active.remove(&key), "an end without an onset: {}", f.describe());
+            }
+        }
+    }
+}

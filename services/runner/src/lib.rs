@@ -8,7 +8,7 @@
 //! | 0 | emulated hardware | CAN frames sent in earlier steps | sensor and motor-state frames stamped `t_k` |
 //! | 1 | `sensors` | this step's frames | [`SensorSample`] |
 //! | 2 | `plant` | this step's sample, the newest impedance command and motor status | [`MotorCommandRequest`], [`RigState`] |
-//! | 3 | `motor-driver` | this step's request and frames | MotorCommand frame, [`MotorStatus`] |
+//! | 3 | `motor-driver` | this step's request and frames | EStop_Host (while latched), MotorCommand, Heartbeat_Host (when due) frames, [`MotorStatus`], [`SafetyState`] (when due) |
 //! | 4 | `modulator` | this step's rig state | [`ImpedanceCommand`] when due |
 //!
 //! The multi-process lock-step run (the `rig` supervisor with its processes) runs exactly
@@ -21,7 +21,7 @@ use rig_config::{ConfigError, RigConfig, Scenario};
 use rig_contract::safety::FaultTracker;
 use rig_contract::{
     Fault, ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SafetyCommand,
-    SensorSample, ServiceId,
+    SafetyState, SensorSample, ServiceId,
 };
 use rig_emu::{DriverScenario, EmuError, Hardware, Truth};
 use rig_modulator::{Modulator, ModulatorError};
@@ -85,6 +85,7 @@ struct Seqs {
     motor: u64,
     state: u64,
     impedance: u64,
+    safety_state: u64,
 }
 
 fn next(seq: &mut u64) -> u64 {
@@ -116,6 +117,8 @@ pub struct InProcessRig {
     /// Every fault published so far (with the step it was published in).
     fault_log: Vec<(u64, Fault)>,
     pending_commands: Vec<SafetyCommand>,
+    /// Every SafetyState the motor driver published (with its step).
+    safety_states: Vec<(u64, SafetyState)>,
     tap: Option<FrameTap>,
     /// The hook on the host's own frames (phase 3's MotorCommand), see
     /// [`InProcessRig::set_command_tap`].
@@ -171,6 +174,7 @@ impl InProcessRig {
             fault_queue: Vec::with_capacity(16),
             fault_log: Vec::new(),
             pending_commands: Vec::new(),
+            safety_states: Vec::new(),
             tap: None,
             command_tap: None,
             injected: Vec::new(),
@@ -228,6 +232,13 @@ impl InProcessRig {
         &self.fault_log
     }
 
+    /// Every [`SafetyState`] the motor driver published so far (on a change and every
+    /// `host.motor_driver.safety_state_period_s`), with the step it was published in: what
+    /// the multi-process rig publishes on `rig/motor/safety`.
+    pub fn safety_states(&self) -> &[(u64, SafetyState)] {
+        &self.safety_states
+    }
+
     /// The motor driver (its safe-state latch, counters).
     pub fn motor_driver(&self) -> &MotorDriver {
         &self.motor_driver
@@ -282,24 +293,33 @@ impl InProcessRig {
         for f in carried.iter().chain(faults.iter()) {
             self.motor_driver.on_fault(f);
         }
-        for c in std::mem::take(&mut self.pending_commands) {
-            self.motor_driver.on_safety_command(&c, t);
-        }
-        let _ = self.motor_driver.on_request(&request, t);
+        // As the process does: the frames before the commands (a reset read together with
+        // an e-stop frame is refused), each command answered, then the request.
         for f in &self.frames {
             self.motor_driver.on_frame(f);
         }
+        for c in std::mem::take(&mut self.pending_commands) {
+            self.motor_driver.answer_safety_command(&c, t);
+        }
+        let _ = self.motor_driver.on_request(&request, t);
         let md = self.motor_driver.step(t);
         self.motor_driver.drain_faults(|f| faults.push(f));
         let before_modulator = faults.len();
-        let sent = md.frame.with_timestamp(t);
+        // The driver's frames in the order the process sends them (EStop_Host, MotorCommand,
+        // Heartbeat_Host), so the emulator reads the same sequence in both runs.
         match self.command_tap.as_mut() {
             Some(tap) => {
-                let mut sent = vec![sent];
+                let mut sent: Vec<CanFrame> = md.frames().map(|f| f.with_timestamp(t)).collect();
                 tap(self.step, &mut sent);
                 self.to_emulator.append(&mut sent);
             }
-            None => self.to_emulator.push(sent),
+            None => self
+                .to_emulator
+                .extend(md.frames().map(|f| f.with_timestamp(t))),
+        }
+        if let Some(mut s) = md.safety_state {
+            s.stamp.seq = next(&mut self.seqs.safety_state);
+            self.safety_states.push((self.step, s));
         }
         let mut motor = md.status;
         motor.stamp.seq = next(&mut self.seqs.motor);

@@ -279,13 +279,19 @@ fn an_estop_frame_latches_and_reset_waits_for_100_ms_of_quiet() {
     r.step();
     assert!(r.motor_driver().latched().is_some());
     assert!(first(&r, FaultCode::ResetRefused).is_some());
-    // 100 ms later: accepted; the node gets ClearFaults and the duty comes back (slewed).
+    // 100 ms later: accepted; the host's EStop_Host frames stop, and 110 ms after the last
+    // one the node gets ClearFaults and the duty comes back (slewed).
     run(&mut r, 100);
     r.safety_command(command(SafetyCommandCode::Reset));
     r.step();
     assert!(r.motor_driver().latched().is_none(), "{:?}", r.faults());
     assert!(first(&r, FaultCode::Reset).is_some());
-    run(&mut r, 5);
+    run(&mut r, 100);
+    assert!(
+        r.hardware().motor_node().estop_latched(),
+        "the node's quiet time"
+    );
+    run(&mut r, 15);
     assert!(!r.hardware().motor_node().estop_latched());
     let mut back = false;
     for _ in 0..200 {
@@ -651,9 +657,18 @@ impl Bus {
         e.down
             .iter()
             .map(|h| {
-                assert_eq!(h.sent.len(), 1, "one MotorCommand per step");
-                assert!(h.delivered.len() <= 1);
-                (h.step, h.delivered.first().copied())
+                // Besides the MotorCommand the host sends Heartbeat_Host and, while
+                // latched, EStop_Host.
+                let command = |fs: &[CanFrame]| -> Vec<CanFrame> {
+                    fs.iter()
+                        .filter(|f| f.raw_id() == u32::from(MOTOR_COMMAND))
+                        .copied()
+                        .collect()
+                };
+                assert_eq!(command(&h.sent).len(), 1, "one MotorCommand per step");
+                let delivered = command(&h.delivered);
+                assert!(delivered.len() <= 1);
+                (h.step, delivered.first().copied())
             })
             .collect()
     }
@@ -905,11 +920,21 @@ fn dropped_motor_commands_trip_the_node_watchdog_and_latch_motor_node_fault() {
     assert_eq!(motor_state_fault_bits(&up[trip as usize].2.unwrap()), bits);
     // The first frame after the gap is longer than the node's staleness bound (its checker's
     // max_delta = w): the node restarts its checker and accepts it as `Initial` (no event
-    // bit, nothing rejected); the gap shows as the latched WatchdogTripped alone.
-    assert_eq!(motor_state_fault_bits(&up[UNTIL as usize].2.unwrap()), bits);
+    // bit, nothing rejected); the gap shows as the latched WatchdogTripped, beside the
+    // EStopLatched of the host's EStop_Host frames since its latch (they were not dropped).
+    let estop = 1u8 << 3; // EStopLatched, bit 59
+    assert_eq!(
+        motor_state_fault_bits(&up[trip as usize + 1].2.unwrap()),
+        bits | estop,
+        "the node latched on the host's first EStop_Host"
+    );
+    assert_eq!(
+        motor_state_fault_bits(&up[UNTIL as usize].2.unwrap()),
+        bits | estop
+    );
     assert_eq!(
         motor_state_fault_bits(&up[UNTIL as usize + 1].2.unwrap()),
-        bits
+        bits | estop
     );
     assert_eq!(r.hardware().motor_counters().checker_restarts, 1);
     assert_eq!(r.hardware().motor_counters().rejected, 0);
@@ -963,13 +988,21 @@ fn dropped_motor_commands_trip_the_node_watchdog_and_latch_motor_node_fault() {
     assert_eq!(r.hardware().motor_counters().accepted, accepted + 10);
     assert!(r.motor_driver().latched().is_some());
     assert!(r.hardware().motor_node().watchdog_tripped());
-    // `rig reset`: nothing else is active, so it is accepted; its ClearFaults clears the
-    // node's latch, and the duty slews up again.
+    // `rig reset`: nothing else is active, so it is accepted and ends `motor-node-fault`;
+    // its ClearFaults (110 ms after the host's last EStop_Host) clears the node's latches,
+    // and the duty slews up again.
     r.safety_command(command(SafetyCommandCode::Reset));
     r.step();
     assert!(r.motor_driver().latched().is_none(), "{:?}", r.faults());
-    r.step();
+    assert!(
+        r.faults()
+            .iter()
+            .any(|(_, f)| f.code == FaultCode::MotorNodeFault as u8 && !f.active),
+        "the reset ends what it cleared"
+    );
+    run(&mut r, 111);
     assert!(!r.hardware().motor_node().watchdog_tripped());
+    assert!(!r.hardware().motor_node().estop_latched());
     let mut back = false;
     for _ in 0..200 {
         back |= r.step().truth.bridge.duty() != 0.0;

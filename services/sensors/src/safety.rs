@@ -16,6 +16,11 @@
 //! bound. Error frames (SocketCAN's, or injected on the virtual bus) are decoded
 //! ([`CanFrame::controller_state`]): bus-off raises `bus-off` (SAFETY) until a restart,
 //! error-passive raises `error-passive` (warning) until error-active or a restart.
+//!
+//! Heartbeats: the newest `Heartbeat_<Node>` of the motor, steering and grip nodes
+//! (0x702..0x704, decodable); a node silent for more than `host.safety.heartbeat_missed_max`
+//! periods of `nodes.heartbeat_cycle_s` (300 ms in the presets) raises `node-heartbeat-lost`
+//! (SAFETY, detail = the node id) at the sample's check; it ends when all three are heard.
 
 use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
@@ -88,8 +93,14 @@ pub struct SensorsSafety {
     /// When the next check would raise a stream timeout not active yet (after the last check).
     timeout_due_ns: Option<u64>,
     babble: Vec<BabbleSlot>,
+    /// Newest heartbeat of the motor, steering and grip nodes (frame timestamps).
+    heartbeats: [Option<u64>; 3],
+    heartbeat_lost_after_ns: u64,
     out: Vec<Fault>,
 }
+
+/// The nodes whose heartbeats the sensors watch, in [`SensorsSafety::heartbeats`] order.
+const WATCHED_NODES: [spec::Node; 3] = [spec::Node::Motor, spec::Node::Steering, spec::Node::Grip];
 
 fn ns(s: f64) -> u64 {
     if s.is_finite() && s > 0.0 {
@@ -122,6 +133,9 @@ impl SensorsSafety {
             first_ns: None,
             timeout_due_ns: None,
             babble: babble_slots(cfg),
+            heartbeats: [None; 3],
+            heartbeat_lost_after_ns: ns(cfg.nodes.heartbeat_cycle_s)
+                .saturating_mul(s.heartbeat_missed_max),
             out: Vec::with_capacity(16),
         }
     }
@@ -145,7 +159,11 @@ impl SensorsSafety {
     /// One frame read from the bus (any kind, any id), stamped with its receive time.
     pub fn on_frame(&mut self, f: &CanFrame) {
         match f.kind() {
-            FrameKind::Data | FrameKind::Remote => self.count_frame(f),
+            FrameKind::Data => {
+                self.count_frame(f);
+                self.on_heartbeat(f);
+            }
+            FrameKind::Remote => self.count_frame(f),
             FrameKind::Error(class) => self.on_error_frame(f, class),
         }
     }
@@ -182,6 +200,48 @@ impl SensorsSafety {
                 .update(FaultCode::ErrorPassive, true, t, detail_passive, 0.0, 0.0);
             self.push(e);
         }
+    }
+
+    /// A `Heartbeat_<Node>` of a watched node (decodable: DLC 7, a known NMT state).
+    fn on_heartbeat(&mut self, f: &CanFrame) {
+        if f.is_extended() {
+            return;
+        }
+        let Some(k) = WATCHED_NODES
+            .iter()
+            .position(|n| f.raw_id() == u32::from(spec::ids::HEARTBEAT_BASE + *n as u16))
+        else {
+            return;
+        };
+        if rig_protocol::Heartbeat::decode(f.id(), f.data()).is_ok() {
+            let t = f.timestamp_ns;
+            self.heartbeats[k] = Some(self.heartbeats[k].map_or(t, |h| h.max(t)));
+        }
+    }
+
+    /// `node-heartbeat-lost` at `now`: a watched node's heartbeat silent for more than
+    /// `heartbeat_missed_max` periods (measured from the first check for a node never
+    /// heard). One fault for the three nodes: detail = the lowest id among the lost nodes
+    /// at the onset, value = its silence; it ends when every node is heard again.
+    fn check_heartbeats(&mut self, now: u64, first: u64) {
+        let mut lost: Option<(spec::Node, u64)> = None;
+        for (k, node) in WATCHED_NODES.iter().enumerate() {
+            let since = self.heartbeats[k].map_or(first, |t| t.max(first));
+            let age = now.saturating_sub(since);
+            if age > self.heartbeat_lost_after_ns && lost.is_none() {
+                lost = Some((*node, age));
+            }
+        }
+        let (node, age) = lost.map_or((0, 0), |(n, a)| (u64::from(n as u8), a));
+        let f = self.tracker.update(
+            FaultCode::NodeHeartbeatLost,
+            lost.is_some(),
+            now,
+            node,
+            age as f64 * 1e-9,
+            self.heartbeat_lost_after_ns as f64 * 1e-9,
+        );
+        self.push(f);
     }
 
     fn count_frame(&mut self, f: &CanFrame) {
@@ -235,6 +295,7 @@ impl SensorsSafety {
         let now = s.stamp.t_ns;
         self.check_babble(now);
         let first = *self.first_ns.get_or_insert(now);
+        self.check_heartbeats(now, first);
         let mut due: Option<u64> = None;
         for (code, rx, timeout) in [
             (

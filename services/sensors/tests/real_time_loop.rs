@@ -72,7 +72,9 @@ fn traffic(until_ns: u64, steering_in: impl Fn(u64) -> bool) -> Vec<CanFrame> {
         v.push(other(MOTOR_COMMAND, t + 600 * US));
         if k % 100 == 0 {
             for (i, id) in HEARTBEATS.into_iter().enumerate() {
-                v.push(other(id, t + 700 * US + i as u64 * 10 * US));
+                // A valid heartbeat (DLC 7, Operational): the sensors watch them.
+                let hb = CanFrame::standard(id, &[5, 0, 0, 0, 0, 0, 0]).unwrap();
+                v.push(hb.with_timestamp(t + 700 * US + i as u64 * 10 * US));
             }
         }
     }
