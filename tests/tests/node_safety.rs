@@ -116,7 +116,10 @@ fn a_forged_second_sender_cannot_move_the_wheel_while_the_host_is_latched() {
     let (lo, hi) = theta
         .iter()
         .fold((f64::MAX, f64::MIN), |(lo, hi), t| (lo.min(*t), hi.max(*t)));
-    println!("θ_S range while forging: {} rad (the driver's hand)", hi - lo);
+    println!(
+        "θ_S range while forging: {} rad (the driver's hand)",
+        hi - lo
+    );
     assert!(!theta.is_empty());
 
     let st = run_rig(&["status", "--domain", domain.name()]);
