@@ -124,6 +124,29 @@ fn a_forged_second_sender_cannot_move_the_wheel_while_the_host_is_latched() {
 
     let st = run_rig(&["status", "--domain", domain.name()]);
     assert!(st.status.success());
+    // The status block tells the truth: latched, and the node's rejections of the forged
+    // (or, displaced by them, the host's) commands are counted for this run.
+    let text = String::from_utf8_lossy(&st.stdout);
+    assert!(text.contains("SAFE STATE LATCHED"), "{text}");
+    let counts = text
+        .split("rejected commands this run: ")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no motor-node line in {text}"));
+    let num = |after: &str| -> u64 {
+        counts
+            .split(after)
+            .next()
+            .and_then(|s| s.rsplit(' ').next())
+            .and_then(|n| n.trim().parse().ok())
+            .unwrap_or_else(|| panic!("no count before {after:?} in {counts}"))
+    };
+    let crc = counts
+        .split(" bad CRC")
+        .next()
+        .and_then(|n| n.trim().parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("no CRC count in {counts}"));
+    let seq = num(" out of sequence");
+    assert!(crc + seq > 0, "no rejection counted in {text}");
     let down = run_rig(&["down", "--domain", domain.name()]);
     assert!(down.status.success());
     let status = rig.wait(HANG).expect("rig exits after rig down");

@@ -419,6 +419,9 @@ impl Monitor {
                 if r.motor_stale { " motor-stale" } else { "" },
             ));
         }
+        if let Some((st, _)) = &self.safety_state {
+            out.push_str(&motor_node_line(st));
+        }
         out.push_str(&self.fault_board.report(&self.latch(services, now)));
         out
     }
@@ -637,4 +640,76 @@ pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
     apply_board(&mut monitor, board.as_ref(), &nodes);
     print!("{}", monitor.report(&services));
     Ok(ExitCode::SUCCESS)
+}
+
+/// The status block's line on the motor node as the motor driver sees it (SafetyState):
+/// its NMT state and mode, and the commands it rejected in this run (issue #11: a second
+/// sender on the bus shows here and as `node-rejections`).
+pub fn motor_node_line(st: &SafetyState) -> String {
+    let nmt = match st.node_nmt_state {
+        0 => "Boot".to_string(),
+        4 => "Stopped".to_string(),
+        5 => "Operational".to_string(),
+        127 => "PreOperational".to_string(),
+        n => format!("state {n}"),
+    };
+    let mode = rig_contract::MotorModeCode::from_code(st.node_mode)
+        .map_or_else(|| format!("mode {}", st.node_mode), |m| format!("{m:?}"));
+    format!(
+        "  motor node: {nmt}, {mode}{}{}; rejected commands this run: {} bad CRC, {} out of sequence, error count +{} (now {}); host sent {} EStop_Host, {} Heartbeat_Host\n",
+        if st.node_estop_latched {
+            ", EStopLatched"
+        } else {
+            ""
+        },
+        if st.node_state_fresh {
+            ""
+        } else {
+            " (last known: MotorState stale)"
+        },
+        st.node_crc_error_reports,
+        st.node_sequence_error_reports,
+        st.node_errors_this_run,
+        st.node_error_count,
+        st.estop_frames_sent,
+        st.host_heartbeats_sent,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_motor_node_line_counts_the_nodes_rejections_and_says_when_it_is_stale() {
+        let st = SafetyState {
+            node_nmt_state: 5,
+            node_mode: 0,
+            node_estop_latched: true,
+            node_state_fresh: true,
+            node_crc_error_reports: 50,
+            node_sequence_error_reports: 66,
+            node_errors_this_run: 116,
+            node_error_count: 120,
+            estop_frames_sent: 7,
+            host_heartbeats_sent: 3,
+            ..Default::default()
+        };
+        let line = motor_node_line(&st);
+        assert!(
+            line.contains("Operational, Disabled, EStopLatched"),
+            "{line}"
+        );
+        assert!(
+            line.contains("50 bad CRC, 66 out of sequence, error count +116 (now 120)"),
+            "{line}"
+        );
+        assert!(line.contains("7 EStop_Host, 3 Heartbeat_Host"), "{line}");
+        assert!(!line.contains("stale"), "{line}");
+        let stale = motor_node_line(&SafetyState {
+            node_state_fresh: false,
+            ..st
+        });
+        assert!(stale.contains("last known: MotorState stale"), "{stale}");
+    }
 }
