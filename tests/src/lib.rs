@@ -1,6 +1,6 @@
 //! Helpers shared by the rig's multi-process integration tests: unique iceoryx2 domains that
-//! are cleaned out of /dev/shm afterwards, the workspace's binaries, and child processes
-//! that never outlive their test.
+//! are cleaned out of /dev/shm and /tmp/iceoryx2 afterwards (also when a test panics), the
+//! workspace's binaries, and child processes that never outlive their test (nor do theirs).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -207,7 +207,9 @@ fn start_rig_up(domain: &TestDomain, args: &[&str]) -> (Proc, Vec<(String, i32)>
     (p, pids)
 }
 
-/// A child process that is killed and reaped when dropped.
+/// A child process that is killed, with every process it started, and reaped when dropped
+/// (also while a panicking test unwinds: declare it after the test's [`TestDomain`], so that
+/// it is dropped first and the domain's files are removed after its processes are gone).
 #[derive(Debug)]
 pub struct Proc {
     child: Child,
@@ -297,9 +299,73 @@ impl Proc {
     }
 }
 
+/// The state letter of process `pid` in /proc (`None`: no such process).
+fn proc_state(pid: i32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.get(stat.rfind(')')? + 2..)?.chars().next()
+}
+
+/// Every descendant of `pid` (children, their children, ...), from /proc.
+fn descendants(pid: i32) -> Vec<i32> {
+    let mut parent_of = Vec::new();
+    if let Ok(dir) = std::fs::read_dir("/proc") {
+        for e in dir.filter_map(Result::ok) {
+            let Some(p) = e.file_name().to_str().and_then(|n| n.parse::<i32>().ok()) else {
+                continue;
+            };
+            let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
+                continue;
+            };
+            // "pid (comm) state ppid ...": the comm may hold spaces and parentheses.
+            let ppid = stat
+                .rfind(')')
+                .and_then(|at| stat.get(at + 2..))
+                .and_then(|rest| rest.split_whitespace().nth(1))
+                .and_then(|pp| pp.parse::<i32>().ok());
+            if let Some(pp) = ppid {
+                parent_of.push((p, pp));
+            }
+        }
+    }
+    let mut found = vec![pid];
+    let mut i = 0;
+    while i < found.len() {
+        let parent = found[i];
+        found.extend(
+            parent_of
+                .iter()
+                .filter(|(_, pp)| *pp == parent)
+                .map(|(p, _)| *p),
+        );
+        i += 1;
+    }
+    found.remove(0);
+    found
+}
+
+/// Kills a process that still runs together with every process it started: stopped first
+/// (SIGSTOP, so that it neither reaps a child, whose pid could then be reused, nor starts a
+/// new one), then its descendants are SIGKILLed (a `rig up`'s services, also one that is
+/// stopped or traced, which the parent-death SIGTERM would not end), then the process
+/// itself; it is reaped.
 impl Drop for Proc {
     fn drop(&mut self) {
         if let Ok(None) = self.child.try_wait() {
+            let pid = self.child.id() as libc::pid_t;
+            // SAFETY: kill(2) on our own child, which we have not reaped.
+            unsafe { libc::kill(pid, libc::SIGSTOP) };
+            // Bounded: SIGSTOP takes effect within a scheduling round.
+            let start = Instant::now();
+            while proc_state(pid).is_some_and(|s| s != 'T' && s != 'Z')
+                && start.elapsed() < Duration::from_secs(2)
+            {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            for d in descendants(pid) {
+                // SAFETY: kill(2) on a descendant of our unreaped, stopped child: its pid
+                // cannot have been reused.
+                unsafe { libc::kill(d, libc::SIGKILL) };
+            }
             let _ = self.child.kill();
         }
         let _ = self.child.wait();

@@ -98,8 +98,10 @@ fn rig_inject_hangs_the_main_thread_while_the_heartbeat_beats_and_detaches_on_ct
     let ipc = Domain::open(domain.name(), "inject-test").unwrap();
     let mut beats: Reader<ServiceStatus> = ipc.reader(SERVICE_STATUS).unwrap();
     let of_plant = |s: &ServiceStatus| s.service == ServiceId::Plant as u8;
-    let running = next(&mut beats, 2, of_plant);
-    assert!(running[1].iterations > running[0].iterations, "{running:?}");
+    // The loop runs: a later beat's count moved past an earlier one's (not necessarily the
+    // very next beat's: a loaded host may starve the main thread for a beat period).
+    let first = next(&mut beats, 1, of_plant)[0].iterations;
+    next(&mut beats, 1, |s| of_plant(s) && s.iterations > first);
 
     // 1. A hang without an end: ended by Ctrl-C.
     let mut cmd = Command::new(bin_path("rig"));
@@ -137,7 +139,12 @@ fn rig_inject_hangs_the_main_thread_while_the_heartbeat_beats_and_detaches_on_ct
         "{others:?}"
     );
     // Heartbeats keep coming (the heartbeat thread), the loop's iterations stand still.
-    let hung = next(&mut beats, 3, of_plant);
+    // Only beats stamped after this instant count: the reader may still hold beats sent
+    // before the stop, whose iterations moved. The heartbeat stamps with CLOCK_MONOTONIC
+    // (`rig_can::monotonic_ns`, also in lock-step) and then reads the counter, so a beat
+    // stamped after the stop was observed carries the frozen count.
+    let stopped_ns = rig_can::monotonic_ns();
+    let hung = next(&mut beats, 3, |s| of_plant(s) && s.stamp.t_ns > stopped_ns);
     assert_eq!(thread_state(plant, plant), 't', "still hung after {hung:?}");
     assert!(
         hung.iter().all(|b| b.iterations == hung[0].iterations),
@@ -153,7 +160,8 @@ fn rig_inject_hangs_the_main_thread_while_the_heartbeat_beats_and_detaches_on_ct
         "{out}"
     );
     assert_eq!(tracer_of(plant), 0, "detached");
-    // The loop runs again.
+    // The loop runs again: the count moved past the frozen one (a beat with a larger count
+    // was necessarily taken after the thread went on, whenever it was read).
     let frozen = hung[2].iterations;
     next(&mut beats, 1, |s| of_plant(s) && s.iterations > frozen);
 
@@ -174,7 +182,11 @@ fn rig_inject_hangs_the_main_thread_while_the_heartbeat_beats_and_detaches_on_ct
     assert!(text.contains("PTRACE_EVENT_STOP (128)"), "{text}");
     assert!(text.contains("detached (PTRACE_DETACH)"), "{text}");
     assert_eq!(tracer_of(plant), 0);
-    let last = next(&mut beats, 1, of_plant)[0].iterations;
+    // The loop runs again after the detach: a beat stamped after it, then one whose count
+    // moved past that beat's. (A beat read first may have been sent before the hang, and
+    // a count past it would then not prove anything about the time after the detach.)
+    let detached_ns = rig_can::monotonic_ns();
+    let last = next(&mut beats, 1, |s| of_plant(s) && s.stamp.t_ns > detached_ns)[0].iterations;
     next(&mut beats, 1, |s| of_plant(s) && s.iterations > last);
 
     drop(beats);

@@ -9,7 +9,7 @@
 
 use rig_contract::{FaultCode, ServiceId};
 use rig_tests::{TestDomain, recorded_faults, run_rig, shm_files, start_real_time_rig};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 const HANG: Duration = Duration::from_secs(240);
 
@@ -19,11 +19,32 @@ fn deadline_events(text: &str) -> Vec<&str> {
     text.lines().filter(|l| l.contains(&needle)).collect()
 }
 
+/// `rig status` on `domain` until `done` holds for its text (each one listens 0.65 s),
+/// bounded by [`HANG`] (a hang bound only); returns the last text, for the assertions.
+fn status_until(domain: &TestDomain, done: impl Fn(&str) -> bool) -> String {
+    let start = Instant::now();
+    loop {
+        let st = run_rig(&["status", "--domain", domain.name()]);
+        assert!(st.status.success(), "rig status failed on a running rig");
+        let text = String::from_utf8_lossy(&st.stdout).to_string();
+        if done(&text) || start.elapsed() > HANG {
+            return text;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
 #[test]
 fn a_paused_service_raises_the_topic_deadline_and_it_ends_when_the_service_publishes_again() {
     let domain = TestDomain::new("rt-deadline");
-    let (mut rig, pids) = start_real_time_rig(&domain, &[]);
-    assert_eq!(pids.len(), 5, "{pids:?}");
+    let dir = std::env::temp_dir().join(format!("rig-rt-deadline-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (mut rig, pids) = start_real_time_rig(&domain, &["--record", dir.to_str().unwrap()]);
+    assert_eq!(
+        pids.len(),
+        6,
+        "the five services and the recorder: {pids:?}"
+    );
     // The sensors stop for 1.2 s: more than the deadline (0.5 s in the shipped presets),
     // less than the hang bound (heartbeat silent 2 s), so the rig keeps running.
     let out = run_rig(&[
@@ -38,11 +59,13 @@ fn a_paused_service_raises_the_topic_deadline_and_it_ends_when_the_service_publi
         "1.2",
     ]);
     assert!(out.status.success(), "rig inject failed");
-    // Give the supervisor a few polls after the sensors publish again.
-    std::thread::sleep(Duration::from_millis(600));
-    let st = run_rig(&["status", "--domain", domain.name()]);
-    assert!(st.status.success(), "rig status failed on a running rig");
-    let text = String::from_utf8_lossy(&st.stdout).to_string();
+    // The supervisor sees the sensors publish again within its polls, on a loaded host
+    // later: ask until the deadline's end is there (not a fixed sleep, which a stall outlasts).
+    let text = status_until(&domain, |t| {
+        let ev = deadline_events(t);
+        ev.iter().any(|l| l.contains("(ended)"))
+            && !ev.iter().any(|l| l.trim_start().starts_with("active:"))
+    });
     let events = deadline_events(&text);
     let sensors_bit = 1u64 << (ServiceId::Sensors as u8);
     let onset = events
@@ -61,8 +84,9 @@ fn a_paused_service_raises_the_topic_deadline_and_it_ends_when_the_service_publi
         !events.iter().any(|l| l.trim_start().starts_with("active:")),
         "topic-deadline still active:\n{text}"
     );
-    // The deadline is a safety fault: the motor driver latched.
-    assert!(text.contains("SAFE STATE LATCHED"), "{text}");
+    // (That the motor driver latched is checked in the recording below: `rig status`
+    // rebuilds the latch from the fault topic's history, 8 messages per publisher, and on a
+    // loaded host the driver's own stall timeouts can push its `latched` message out of it.)
     // Every service is still there: a silent topic is not a hang.
     for s in ["rig-emu", "sensors", "plant", "motor-driver", "modulator"] {
         assert!(
@@ -78,6 +102,26 @@ fn a_paused_service_raises_the_topic_deadline_and_it_ends_when_the_service_publi
     print!("{rest}");
     assert!(status.success(), "{status}");
     assert!(rest.contains("safe state: motor output zero"), "{rest}");
+    // The deadline is a safety fault: the motor driver was latched by the time it ended
+    // (by it, or by a stall's timeout before it: this host stalls; never reset meanwhile).
+    let faults = recorded_faults(&dir);
+    let rig_src = ServiceId::Supervisor as u8;
+    let ended = faults
+        .iter()
+        .find(|f| f.source == rig_src && f.code == FaultCode::TopicDeadline as u8 && !f.active)
+        .unwrap_or_else(|| panic!("no end of the topic deadline recorded: {faults:?}"));
+    let latched = faults
+        .iter()
+        .find(|f| f.source == ServiceId::MotorDriver as u8 && f.code == FaultCode::Latched as u8)
+        .unwrap_or_else(|| panic!("the motor driver never latched: {faults:?}"));
+    assert!(latched.t_ns <= ended.t_ns, "{latched:?} {ended:?}");
+    assert!(
+        !faults
+            .iter()
+            .any(|f| f.code == FaultCode::Reset as u8 && f.t_ns >= latched.t_ns),
+        "{faults:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
     assert!(
         shm_files(domain.name()).is_empty(),
         "{:?}",

@@ -15,7 +15,7 @@
 use rig_contract::{FaultCode, ServiceId};
 use rig_tests::{TestDomain, recorded_faults, run_rig, shm_files, start_real_time_rig};
 use std::path::Path;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 const HANG: Duration = Duration::from_secs(240);
 
@@ -82,12 +82,23 @@ fn missing_steering_frames_raise_the_sensors_steering_timeout(name: &str, fault:
     args.extend_from_slice(&["--for", "1"]);
     let out = run_rig(&args);
     assert!(out.status.success(), "rig inject failed");
-    // The frames flow again; give the supervisor a few polls.
-    std::thread::sleep(Duration::from_millis(500));
-    let st = run_rig(&["status", "--domain", domain.name()]);
-    assert!(st.status.success(), "rig status failed on a running rig");
-    let text = String::from_utf8_lossy(&st.stdout).to_string();
+    // The frames flow again: ask `rig status` until the sensors' end of the timeout is there
+    // (a loaded host delays it; a fixed sleep would be a timing assumption), bounded by
+    // HANG (a hang bound only). Each `rig status` listens 0.65 s.
     let needle = format!("SAFETY {} from sensors", FaultCode::SteeringTimeout.name());
+    let start = Instant::now();
+    let text = loop {
+        let st = run_rig(&["status", "--domain", domain.name()]);
+        assert!(st.status.success(), "rig status failed on a running rig");
+        let text = String::from_utf8_lossy(&st.stdout).to_string();
+        let ended = text
+            .lines()
+            .any(|l| l.contains(&needle) && l.contains("(ended)") && status_t_ns(l) >= t0);
+        if ended || start.elapsed() > HANG {
+            break text;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
     let onset = text
         .lines()
         .filter(|l| l.contains(&needle) && !l.contains("(ended)"))

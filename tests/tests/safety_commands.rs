@@ -18,6 +18,7 @@ use std::process::Command;
 use std::time::Duration;
 
 const HANG: Duration = Duration::from_secs(240);
+const SHIPPED: &str = include_str!("../../rig-config/scenarios/uncooperative-assistive.toml");
 /// Resets tried before giving up (a hang bound: each is answered or times out in 2 s).
 const RESET_TRIES: usize = 100;
 
@@ -146,11 +147,44 @@ fn rig_reset_and_rig_estop_print_the_motor_drivers_answer_to_their_own_command()
         "--rate",
         "100",
         "--for",
-        "3",
+        "100000",
     ]);
+    // Until this test ends it (Ctrl-C): a babble of a fixed window could end, on a loaded
+    // host, before the resets below were asked.
     let mut babble = Proc::spawn("rig inject", cmd);
     babble.wait_for_line("rig inject: babble: babbling", HANG);
-    std::thread::sleep(Duration::from_secs(1));
+    // The driver latches on the babbled e-stop frames (the latch was clear): ask resets
+    // until one is refused for them (one asked before the driver read a frame finds the
+    // latch clear and says so), bounded by RESET_TRIES (a hang bound only), rather than
+    // sleeping a while and assuming it.
+    let mut refused = false;
+    for _ in 0..RESET_TRIES {
+        let a = ask(&domain, "reset", &[]);
+        if a.ok {
+            assert!(
+                a.text
+                    .contains("rig reset: the safe-state latch is cleared"),
+                "{}",
+                a.text
+            );
+            asked.push((a, FaultCode::Reset));
+            std::thread::sleep(Duration::from_millis(100));
+            continue;
+        }
+        assert!(
+            a.text
+                .contains("rig reset: refused: e-stop (EStop_Steering frames from node STEERING"),
+            "{}",
+            a.text
+        );
+        asked.push((a, FaultCode::ResetRefused));
+        refused = true;
+        break;
+    }
+    assert!(
+        refused,
+        "no reset was refused during the e-stop babble: {asked:?}"
+    );
     for _ in 0..2 {
         let a = ask(&domain, "reset", &[]);
         assert!(
@@ -169,8 +203,11 @@ fn rig_reset_and_rig_estop_print_the_motor_drivers_answer_to_their_own_command()
     }
     // An e-stop on the latched rig: answered with the latch restated, not an old `latched`.
     estop(&domain, &mut asked);
-    let status = babble.wait(HANG).expect("rig inject ends after its window");
-    assert!(status.success(), "rig inject failed");
+    let status = babble
+        .interrupt(HANG)
+        .expect("rig inject ends the babble on SIGINT");
+    print!("{}", babble.rest_of_stdout());
+    assert!(status.success(), "rig inject failed: {status}");
     finish(domain, rig);
     assert_each_answer_was_recorded(&dir, &asked);
     let _ = std::fs::remove_dir_all(&dir);
@@ -179,13 +216,26 @@ fn rig_reset_and_rig_estop_print_the_motor_drivers_answer_to_their_own_command()
 #[test]
 fn rig_reset_while_the_motor_driver_is_stopped_gets_no_answer_and_fails() {
     let domain = TestDomain::new("rt-safety-stop");
-    let (rig, _) = start_real_time_rig(&domain, &[]);
+    // The supervisor's hang bound (2 s in the presets: it would stop the rig) raised, so that
+    // the pause lasts until this test ends it, however long `rig reset` takes to start on a
+    // loaded host: a pause of a fixed window could end before the reset gave up.
+    let scenario =
+        std::env::temp_dir().join(format!("rig-rt-safety-stop-{}.toml", std::process::id()));
+    std::fs::write(
+        &scenario,
+        SHIPPED.replace(
+            "[driver]",
+            "[config]\nhost.supervisor.heartbeat_silent_after_s = 60.0\n\n[driver]",
+        ),
+    )
+    .unwrap();
+    let (rig, _) = start_real_time_rig(&domain, &["--scenario", scenario.to_str().unwrap()]);
     let mut asked = Vec::new();
     // A `reset` answer in the fault topic's history first.
     estop(&domain, &mut asked);
     std::thread::sleep(Duration::from_millis(300));
     reset_until_cleared(&domain, &mut asked);
-    // The motor driver stopped for 1.5 s (under the 2 s hang bound: the rig keeps running).
+    // The motor driver stopped until this test ends the pause (Ctrl-C to `rig inject`).
     let mut cmd = Command::new(bin_path("rig"));
     cmd.args([
         "inject",
@@ -196,7 +246,7 @@ fn rig_reset_while_the_motor_driver_is_stopped_gets_no_answer_and_fails() {
         "--service",
         "motor-driver",
         "--for",
-        "1.5",
+        "100000",
     ]);
     let mut pause = Proc::spawn("rig inject", cmd);
     pause.wait_for_line("SIGSTOP to motor-driver", HANG);
@@ -209,11 +259,17 @@ fn rig_reset_while_the_motor_driver_is_stopped_gets_no_answer_and_fails() {
         a.text
     );
     assert!(!a.text.contains("cleared"), "{}", a.text);
-    let status = pause.wait(HANG).expect("rig inject ends after its window");
-    assert!(status.success(), "rig inject failed");
+    let status = pause
+        .interrupt(HANG)
+        .expect("rig inject ends the pause on SIGINT");
+    let out = pause.rest_of_stdout();
+    print!("{out}");
+    assert!(status.success(), "rig inject failed: {status}");
+    assert!(out.contains("SIGCONT to pid"), "{out}");
     // Running again: answered (the pause latched the topic deadline).
     reset_until_cleared(&domain, &mut asked);
     finish(domain, rig);
+    let _ = std::fs::remove_file(scenario);
 }
 
 #[test]

@@ -1,7 +1,8 @@
 //! Test support shared by the workspace's tests:
 //! * [`TestDomain`]: a rig domain no other test (in this or another process) uses, whose
-//!   files are removed from /dev/shm when it is dropped, and [`TestDomain::finish`], which
-//!   checks that nothing was left behind;
+//!   files (in /dev/shm and its iceoryx2 root under /tmp/iceoryx2) are removed when it is
+//!   dropped, also when the test panics, and [`TestDomain::finish`], which checks that
+//!   nothing was left behind;
 //! * [`Kid`]: a child process that is the running test binary itself, re-run with only one
 //!   test (the "child" test, which reads its role from the environment), talking line by
 //!   line over its stdin and stdout;
@@ -18,13 +19,28 @@ use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::mpsc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 static NEXT_DOMAIN: AtomicU32 = AtomicU32::new(0);
 
+/// How long dropping a [`TestDomain`] waits for the domain's processes to be gone (it never
+/// removes the files of a live process). It bounds the wait for processes that were just
+/// killed: their iceoryx2 nodes die at once, but a bus participant counts as alive until its
+/// zombie is reaped, which init does only every few seconds on this VM. A hang bound, not a
+/// timing assertion.
+pub const CLEAN_WAIT: Duration = Duration::from_secs(30);
+
 /// A fresh domain for one test: `t<pid hex>-<n hex>-<tag>`, cut to
 /// [`rig_config::MAX_DOMAIN_LEN`] characters of `[a-z0-9_-]` (pid and counter keep it
-/// unique). Dropping it removes the domain's files.
+/// unique).
+///
+/// Dropping it removes the domain's files: the /dev/shm files (`rig.<domain>.…`) and the
+/// iceoryx2 root directory ([`rig_can::vbus::domain_root`], `/tmp/iceoryx2/rig.<domain>`),
+/// once no node and no bus participant of the domain is alive, waiting up to
+/// [`CLEAN_WAIT`] for that. Drop runs while a panicking test unwinds, so a failed test
+/// leaves nothing behind either. Declare it **before** the processes and endpoints of the
+/// domain (`rig_tests::Proc`, readers, writers): locals drop in reverse order, so they are
+/// killed and closed first.
 #[derive(Debug)]
 pub struct TestDomain {
     name: String,
@@ -63,11 +79,39 @@ impl TestDomain {
     }
 }
 
+impl TestDomain {
+    /// Removes the domain's files once nothing of it is alive, waiting up to `wait`; says on
+    /// stderr what it could not remove.
+    fn clean(&self, wait: Duration) {
+        let start = Instant::now();
+        loop {
+            match rig_can::vbus::remove_domain_files(&self.name) {
+                Ok(r) if r.alive_nodes == 0 && r.live_buses == 0 => {
+                    if !r.remaining_shm_files.is_empty() {
+                        eprintln!("cleaning domain {}: left {r:?}", self.name);
+                    }
+                    return;
+                }
+                Ok(r) if start.elapsed() >= wait => {
+                    eprintln!(
+                        "cleaning domain {}: still alive after {wait:?}, files left: {r:?}",
+                        self.name
+                    );
+                    return;
+                }
+                Ok(_) => std::thread::sleep(Duration::from_millis(20)),
+                Err(e) => {
+                    eprintln!("cleaning domain {}: {e}", self.name);
+                    return;
+                }
+            }
+        }
+    }
+}
+
 impl Drop for TestDomain {
     fn drop(&mut self) {
-        if let Err(e) = rig_can::vbus::remove_domain_files(&self.name) {
-            eprintln!("cleaning domain {}: {e}", self.name);
-        }
+        self.clean(CLEAN_WAIT);
     }
 }
 
