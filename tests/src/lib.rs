@@ -346,8 +346,8 @@ fn descendants(pid: i32) -> Vec<i32> {
 /// Kills a process that still runs together with every process it started: stopped first
 /// (SIGSTOP, so that it neither reaps a child, whose pid could then be reused, nor starts a
 /// new one), then its descendants are SIGKILLed (a `rig up`'s services, also one that is
-/// stopped or traced, which the parent-death SIGTERM would not end), then the process
-/// itself; it is reaped.
+/// stopped or traced) and waited for until they have exited, then the process itself; it is
+/// reaped.
 impl Drop for Proc {
     fn drop(&mut self) {
         if let Ok(None) = self.child.try_wait() {
@@ -361,10 +361,22 @@ impl Drop for Proc {
             {
                 std::thread::sleep(Duration::from_millis(1));
             }
-            for d in descendants(pid) {
+            let tree = descendants(pid);
+            for &d in &tree {
                 // SAFETY: kill(2) on a descendant of our unreaped, stopped child: its pid
                 // cannot have been reused.
                 unsafe { libc::kill(d, libc::SIGKILL) };
+            }
+            // A SIGKILL takes effect when its target next runs, which on a loaded host is
+            // not at once: wait (bounded) until each one has exited (a zombie of the stopped
+            // parent, which reaps nothing).
+            let start = Instant::now();
+            while tree
+                .iter()
+                .any(|&d| proc_state(d).is_some_and(|s| s != 'Z' && s != 'X'))
+                && start.elapsed() < Duration::from_secs(10)
+            {
+                std::thread::sleep(Duration::from_millis(1));
             }
             let _ = self.child.kill();
         }

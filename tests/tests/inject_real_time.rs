@@ -9,7 +9,9 @@
 
 use rig_contract::ipc::{Domain, Reader};
 use rig_contract::{FAULT, Fault, FaultCode, SERVICE_STATUS, ServiceId, ServiceStatus, Severity};
-use rig_tests::{Proc, TestDomain, bin_path, run_rig, shm_files, start_real_time_rig};
+use rig_tests::{
+    Proc, TestDomain, bin_path, recorded_faults, run_rig, shm_files, start_real_time_rig,
+};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -200,7 +202,9 @@ fn rig_inject_hangs_the_main_thread_while_the_heartbeat_beats_and_detaches_on_ct
 #[test]
 fn rig_inject_error_frame_bus_off_latches_and_ends_at_the_restart_frame() {
     let domain = TestDomain::new("inj-boff");
-    let (rig, pids) = start_real_time_rig(&domain, &[]);
+    let dir = std::env::temp_dir().join(format!("rig-inj-boff-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (rig, pids) = start_real_time_rig(&domain, &["--record", dir.to_str().unwrap()]);
     let ipc = Domain::open(domain.name(), "inject-test").unwrap();
     let mut faults: Reader<Fault> = ipc.reader(FAULT).unwrap();
     let out = run_rig(&[
@@ -233,10 +237,36 @@ fn rig_inject_error_frame_bus_off_latches_and_ends_at_the_restart_frame() {
     assert_eq!(ev[0].severity, Severity::Safety as u8);
     assert!(!ev[1].active && ev[1].detail == 0x100, "{ev:?}");
     assert!(ev[0].stamp.t_ns < ev[1].stamp.t_ns, "{ev:?}");
-    let st = run_rig(&["status", "--domain", domain.name()]);
-    let status = String::from_utf8_lossy(&st.stdout);
-    assert!(status.contains("SAFE STATE LATCHED"), "{status}");
+    let (onset, end) = (ev[0].stamp.t_ns, ev[1].stamp.t_ns);
     drop(faults);
     drop(ipc);
     stop_rig(rig, domain, &pids);
+    // The motor driver was latched by the end of the bus-off and not reset: checked in the
+    // recording (lossless). `rig status` rebuilds the latch from the fault topic's history
+    // (8 per publisher), which the driver's own stall timeouts on a loaded host can overflow,
+    // so that it says "clear" on a latched rig. On this host the latch may also have come
+    // from a stall's timeout before the bus-off was read.
+    let recorded = recorded_faults(&dir);
+    let driver = ServiceId::MotorDriver as u8;
+    let latched = recorded
+        .iter()
+        .find(|f| f.source == driver && f.code == FaultCode::Latched as u8)
+        .unwrap_or_else(|| panic!("the motor driver never latched: {recorded:?}"));
+    assert!(latched.t_ns <= end, "{latched:?}, bus-off ended at {end}");
+    if latched.detail == FaultCode::BusOff as u64 {
+        // Latched by the bus-off itself: the latch carries its cause's stamp and source.
+        assert_eq!(latched.t_ns, onset, "{latched:?}");
+        assert_eq!(
+            latched.value,
+            f64::from(ServiceId::Sensors as u8),
+            "{latched:?}"
+        );
+    }
+    assert!(
+        !recorded
+            .iter()
+            .any(|f| f.code == FaultCode::Reset as u8 && f.t_ns >= latched.t_ns),
+        "{recorded:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

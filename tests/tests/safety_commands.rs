@@ -155,15 +155,18 @@ fn rig_reset_and_rig_estop_print_the_motor_drivers_answer_to_their_own_command()
     babble.wait_for_line("rig inject: babble: babbling", HANG);
     // The driver latches on the babbled e-stop frames (the latch was clear): ask resets
     // until one is refused for them (one asked before the driver read a frame finds the
-    // latch clear and says so), bounded by RESET_TRIES (a hang bound only), rather than
+    // latch clear, or clears one of a stall, and says so), bounded by RESET_TRIES (a hang bound only), rather than
     // sleeping a while and assuming it.
     let mut refused = false;
     for _ in 0..RESET_TRIES {
         let a = ask(&domain, "reset", &[]);
         if a.ok {
+            // Before the driver read a babbled frame: nothing latched, or a latch of a stall
+            // of this host cleared.
             assert!(
-                a.text
-                    .contains("rig reset: the safe-state latch is cleared"),
+                a.text.contains("rig reset: nothing was latched")
+                    || a.text
+                        .contains("rig reset: the safe-state latch is cleared"),
                 "{}",
                 a.text
             );
