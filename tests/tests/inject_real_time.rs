@@ -238,14 +238,16 @@ fn rig_inject_error_frame_bus_off_latches_and_ends_at_the_restart_frame() {
     assert!(!ev[1].active && ev[1].detail == 0x100, "{ev:?}");
     assert!(ev[0].stamp.t_ns < ev[1].stamp.t_ns, "{ev:?}");
     let (onset, end) = (ev[0].stamp.t_ns, ev[1].stamp.t_ns);
+    // `rig status` says latched: from SafetyState, which cannot age out.
+    let st = run_rig(&["status", "--domain", domain.name()]);
+    let status = String::from_utf8_lossy(&st.stdout);
+    assert!(status.contains("SAFE STATE LATCHED"), "{status}");
     drop(faults);
     drop(ipc);
     stop_rig(rig, domain, &pids);
     // The motor driver was latched by the end of the bus-off and not reset: checked in the
-    // recording (lossless). `rig status` rebuilds the latch from the fault topic's history
-    // (8 per publisher), which the driver's own stall timeouts on a loaded host can overflow,
-    // so that it says "clear" on a latched rig. On this host the latch may also have come
-    // from a stall's timeout before the bus-off was read.
+    // recording (lossless). On this host the latch may also have come from a stall's
+    // timeout before the bus-off was read.
     let recorded = recorded_faults(&dir);
     let driver = ServiceId::MotorDriver as u8;
     let latched = recorded

@@ -84,9 +84,12 @@ fn a_paused_service_raises_the_topic_deadline_and_it_ends_when_the_service_publi
         !events.iter().any(|l| l.trim_start().starts_with("active:")),
         "topic-deadline still active:\n{text}"
     );
-    // (That the motor driver latched is checked in the recording below: `rig status`
-    // rebuilds the latch from the fault topic's history, 8 messages per publisher, and on a
-    // loaded host the driver's own stall timeouts can push its `latched` message out of it.)
+    // The deadline is a safety fault: `rig status` says the rig is latched. Its latch comes
+    // from the motor driver's SafetyState (last value kept), so the driver's own stall
+    // timeouts on a loaded host can no longer push a `latched` message out of a history and
+    // make it say "clear" (issue #11). The recording below checks the cause.
+    assert!(text.contains("SAFE STATE LATCHED"), "{text}");
+    assert!(!text.contains("safe-state latch: clear"), "{text}");
     // Every service is still there: a silent topic is not a hang.
     for s in ["rig-emu", "sensors", "plant", "motor-driver", "modulator"] {
         assert!(
