@@ -8,6 +8,7 @@ motor node accepts, and one with a bad CRC that it rejects. Exit 0 on success.
 usage: emu_motor_check.py HOST PORT CHANNEL DBC
 """
 import sys
+import threading
 import time
 
 import can
@@ -36,13 +37,47 @@ def fail(msg):
     sys.exit(1)
 
 
+HEARTBEAT_HOST = 0x701
+HEARTBEAT_MOTOR = 0x702
+OPERATIONAL = 5
+
+
+class Host:
+    """This script is the host: like real host firmware written to docs/can-protocol.md it
+    sends Heartbeat_Host (0x701, Operational) every 100 ms, without which the motor node
+    stays PreOperational (bridge off). One lock for every send: the heartbeat thread and
+    the main thread share the socketcand connection."""
+
+    def __init__(self, bus, db):
+        self.bus, self.db = bus, db
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.t0 = time.monotonic()
+        self.thread = threading.Thread(target=self._beat, daemon=True)
+
+    def send(self, msg):
+        with self.lock:
+            self.bus.send(msg)
+
+    def _beat(self):
+        while not self.stop.is_set():
+            uptime = int((time.monotonic() - self.t0) * 1000) & 0xFFFFFFFF
+            data = self.db.encode_message("Heartbeat_Host", {"State": OPERATIONAL, "Uptime": uptime, "ErrorCount": 0})
+            self.send(can.Message(arbitration_id=HEARTBEAT_HOST, data=data, is_extended_id=False))
+            self.stop.wait(0.1)
+
+
 def main():
     host, port, channel, dbc_path = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4]
     db = cantools.database.load_file(dbc_path, strict=True)
     bus = can.Bus(interface="socketcand", host=host, port=port, channel=channel)
+    h = Host(bus, db)
+    h.thread.start()
     try:
-        run(bus, db)
+        run(bus, db, h)
     finally:
+        h.stop.set()
+        h.thread.join()
         bus.shutdown()
 
 
@@ -70,7 +105,7 @@ def wait_motor_state(bus, db, pred, timeout, what):
     fail(f"timed out waiting for {what}; last MotorState: {seen[-1] if seen else None}")
 
 
-def run(bus, db):
+def run(bus, db, h):
     # 1. Steering state decodes with the DBC and passes the E2E check.
     steering = []
     end = time.monotonic() + 5.0
@@ -90,8 +125,19 @@ def run(bus, db):
         fail(f"alive counter out of range: {counters}")
     print(f"emu_motor_check: {len(steering)} SteeringState frames decoded, last {steering[-1]}")
 
-    # 2. A valid command is accepted: the motor node applies the duty.
-    bus.send(motor_command(db, 0, 1, 0.05))
+    # 2. The motor node goes Operational on the host's heartbeat (docs/can-protocol.md).
+    end = time.monotonic() + 5.0
+    while True:
+        if time.monotonic() > end:
+            fail("the motor node's heartbeat never said Operational within 5 s of the host's")
+        m = bus.recv(0.5)
+        if m is not None and m.arbitration_id == HEARTBEAT_MOTOR:
+            if db.decode_message("Heartbeat_Motor", m.data, decode_choices=False)["State"] == OPERATIONAL:
+                break
+    print("emu_motor_check: the motor node is Operational with the host's heartbeat")
+
+    # 3. A valid command is accepted: the motor node applies the duty.
+    h.send(motor_command(db, 0, 1, 0.05))
     s, _ = wait_motor_state(bus, db, lambda s: s["Mode"] == 1 and abs(s["AppliedDuty"] - 0.05) < 1e-3, 2.0,
                             "the accepted command's duty in MotorState")
     print(f"emu_motor_check: command accepted: {s}")
@@ -100,12 +146,12 @@ def run(bus, db):
                             "the watchdog trip after the commands stopped")
     print(f"emu_motor_check: watchdog tripped after the commands stopped: {s}")
 
-    # 3. ClearFaults clears the trip.
-    bus.send(motor_command(db, 1, 3, 0.0))
+    # 4. ClearFaults clears the trip.
+    h.send(motor_command(db, 1, 3, 0.0))
     wait_motor_state(bus, db, lambda s: s["WatchdogTripped"] == 0 and s["Mode"] == 0, 2.0, "ClearFaults")
 
-    # 4. A command with a bad CRC is rejected: flag set, no output.
-    bus.send(motor_command(db, 2, 1, 0.5, corrupt=True))
+    # 5. A command with a bad CRC is rejected: flag set, no output.
+    h.send(motor_command(db, 2, 1, 0.5, corrupt=True))
     s, seen = wait_motor_state(bus, db, lambda s: s["CrcErrorSeen"] == 1, 2.0, "CrcErrorSeen after a bad CRC")
     if any(x["AppliedDuty"] != 0 for x in seen):
         fail(f"a command with a bad CRC moved the motor: {seen}")

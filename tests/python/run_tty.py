@@ -8,13 +8,19 @@ Prints `STILL RUNNING after SECONDS s` if the command was still running when its
 up (then stopped), or `EXITED early with STATUS` if it ended by itself; then `SCREEN:` and
 the text it wrote, with terminal control sequences removed. Exit status 0.
 """
+import fcntl
 import os
 import pty
 import re
 import select
 import signal
+import struct
 import sys
+import termios
 import time
+
+ROWS = 200
+COLS = 250
 
 
 def main():
@@ -23,8 +29,12 @@ def main():
     pid, fd = pty.fork()
     if pid == 0:
         os.environ["TERM"] = "xterm"
-        os.environ.setdefault("LINES", "60")
-        os.environ.setdefault("COLUMNS", "200")
+        # Room for every message of the rig's DBC with its signals one per line (cantools
+        # monitor's layout: about 110 lines with the e-stops and all four heartbeats), so
+        # that no message falls off the bottom of the screen.
+        os.environ["LINES"] = str(ROWS)
+        os.environ["COLUMNS"] = str(COLS)
+        fcntl.ioctl(0, termios.TIOCSWINSZ, struct.pack("HHHH", ROWS, COLS, 0, 0))
         os.execvp(argv[0], argv)
     out = bytearray()
     end = time.monotonic() + seconds
