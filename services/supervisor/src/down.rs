@@ -38,9 +38,17 @@ fn signal(pid: i32, sig: i32) {
 fn wait_gone(domain: &str, timeout: Duration) -> Result<Vec<NodeInfo>, SupervisorError> {
     let start = Instant::now();
     loop {
-        let alive = alive_nodes(domain)?;
-        if alive.is_empty() || start.elapsed() >= timeout {
-            return Ok(alive);
+        match alive_nodes(domain) {
+            Ok(alive) if alive.is_empty() || start.elapsed() >= timeout => return Ok(alive),
+            Ok(_) => {}
+            // While the rig stops, its supervisor removes the domain's files: a listing that
+            // meets a node being removed fails (iceoryx2 `InternalError`; seen once in a
+            // soak run, tests/soak). That is transient: list again until the deadline, and
+            // fail only if it still fails then.
+            Err(e) if start.elapsed() < timeout => {
+                tracing::debug!(error = %e, "rig down: listing the domain's nodes failed; again");
+            }
+            Err(e) => return Err(e),
         }
         std::thread::sleep(Duration::from_millis(20));
     }
