@@ -38,10 +38,11 @@
 mod common;
 
 use common::{DomainFiles, Service, Stats, domain, machine, release_bins};
-use rig_can::{AnyBus, CanBus, CanFrame, Clock, MonotonicClock, monotonic_ns};
+use rig_can::{AnyBus, CanBus, CanFrame};
 use rig_config::{BusSection, Scenario};
 use rig_contract::ipc::{Domain, IpcError, Reader};
 use rig_contract::{RIG_STATE, RigState, SAFETY_COMMAND, SafetyCommand, SafetyCommandCode, Stamp};
+use rig_core::{Clock, MonotonicClock, monotonic_ns};
 use rig_protocol::{
     CounterGen, GripForce, Message, MotorFaults, MotorMode, MotorState, RawFrame, SteeringState,
     decode_any,

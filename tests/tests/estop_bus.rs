@@ -6,11 +6,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use rig_can::CanBus;
 use rig_can::vbus::{VbusOptions, VirtualBus};
-use rig_can::{CanBus, MonotonicClock};
 use rig_config::{BusSection, DEFAULT_SCENARIO, Scenario};
 use rig_contract::ipc::Domain;
 use rig_contract::{FAULT, FaultCode, MOTOR_STATUS, ServiceId};
+use rig_core::MonotonicClock;
 use rig_protocol::{Message, decode_any};
 use rig_tests::{Proc, TestDomain, bin_path, run_rig, shm_files, start_real_time_rig};
 use std::path::PathBuf;

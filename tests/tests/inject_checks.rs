@@ -24,13 +24,13 @@ fn text(b: &[u8]) -> String {
 fn assert_nothing_left(domain: &TestDomain) {
     let shm = shm_files(domain.name());
     assert!(shm.is_empty(), "left in /dev/shm: {shm:?}");
-    let root = rig_can::vbus::domain_root(domain.name());
+    let root = rig_core::domain_root(domain.name());
     assert!(!root.exists(), "left: {}", root.display());
 }
 
 /// Whether the lock-step request log exists on the domain (as a publish-subscribe service).
 fn lockstep_topic_exists(domain: &TestDomain) -> bool {
-    let cfg = rig_can::vbus::iceoryx2_config(domain.name()).unwrap();
+    let cfg = rig_core::iceoryx2_config(domain.name()).unwrap();
     let name = ServiceName::new(rig_contract::STEP_REQUEST.spec.name).unwrap();
     ipc_threadsafe::Service::does_exist(&name, &cfg, MessagingPattern::PublishSubscribe).unwrap()
 }

@@ -143,9 +143,9 @@ fn rig_inject_hangs_the_main_thread_while_the_heartbeat_beats_and_detaches_on_ct
     // Heartbeats keep coming (the heartbeat thread), the loop's iterations stand still.
     // Only beats stamped after this instant count: the reader may still hold beats sent
     // before the stop, whose iterations moved. The heartbeat stamps with CLOCK_MONOTONIC
-    // (`rig_can::monotonic_ns`, also in lock-step) and then reads the counter, so a beat
+    // (`rig_core::monotonic_ns`, also in lock-step) and then reads the counter, so a beat
     // stamped after the stop was observed carries the frozen count.
-    let stopped_ns = rig_can::monotonic_ns();
+    let stopped_ns = rig_core::monotonic_ns();
     let hung = next(&mut beats, 3, |s| of_plant(s) && s.stamp.t_ns > stopped_ns);
     assert_eq!(thread_state(plant, plant), 't', "still hung after {hung:?}");
     assert!(
@@ -187,7 +187,7 @@ fn rig_inject_hangs_the_main_thread_while_the_heartbeat_beats_and_detaches_on_ct
     // The loop runs again after the detach: a beat stamped after it, then one whose count
     // moved past that beat's. (A beat read first may have been sent before the hang, and
     // a count past it would then not prove anything about the time after the detach.)
-    let detached_ns = rig_can::monotonic_ns();
+    let detached_ns = rig_core::monotonic_ns();
     let last = next(&mut beats, 1, |s| of_plant(s) && s.stamp.t_ns > detached_ns)[0].iterations;
     next(&mut beats, 1, |s| of_plant(s) && s.iterations > last);
 

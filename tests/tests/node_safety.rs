@@ -68,7 +68,7 @@ fn a_forged_second_sender_cannot_move_the_wheel_while_the_host_is_latched() {
     .unwrap();
     let counts_per_rev =
         (cfg.sensors.encoder_pulses_per_rev * cfg.sensors.encoder_edges_per_pulse) as f64;
-    let t0 = rig_can::monotonic_ns();
+    let t0 = rig_core::monotonic_ns();
     let start = Instant::now();
     let (mut forged, mut states, mut latched_states) = (0u64, 0u64, 0u64);
     let (mut max_duty, mut theta): (f64, Vec<f64>) = (0.0, Vec::new());

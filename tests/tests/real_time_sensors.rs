@@ -74,7 +74,7 @@ fn missing_steering_frames_raise_the_sensors_steering_timeout(name: &str, fault:
     // Whatever the start-up did, the drop begins after this instant (CLOCK_MONOTONIC, the
     // clock every service and the bus stamp with).
     std::thread::sleep(Duration::from_millis(500));
-    let t0 = rig_can::monotonic_ns();
+    let t0 = rig_core::monotonic_ns();
     // 1 s: twice the supervisor's topic deadline (0.5 s), so sensors that went silent
     // meanwhile would be named by it.
     let mut args = vec!["inject", "--domain", domain.name()];

@@ -17,7 +17,7 @@ use std::time::Duration;
 
 /// Everything of `domain` that is left: /dev/shm files and the iceoryx2 root's entries.
 fn left_of(domain: &str) -> (Vec<String>, Vec<String>) {
-    let root = rig_can::vbus::domain_root(domain);
+    let root = rig_core::domain_root(domain);
     let mut in_root = Vec::new();
     collect(&root, &mut in_root);
     if root.exists() {

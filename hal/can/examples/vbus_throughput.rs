@@ -13,7 +13,8 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use rig_can::vbus::{VbusOptions, VirtualBus, remove_domain_files};
-use rig_can::{CanBus, CanFrame, monotonic_ns};
+use rig_can::{CanBus, CanFrame};
+use rig_core::monotonic_ns;
 
 const ROLE_ENV: &str = "VBUS_BENCH_ROLE";
 const END_PHASE: u16 = 0x7FF;

@@ -5,8 +5,9 @@
 use crate::socketcan::{ReceiveClock, SocketCanBus, SocketCanError, SocketCanOptions};
 use crate::socketcand::{SocketcandClient, SocketcandError};
 use crate::vbus::{VbusError, VbusOptions, VirtualBus};
-use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, Clock};
+use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame};
 use rig_config::BusSection;
+use rig_core::Clock;
 use std::sync::Arc;
 use std::time::Duration;
 

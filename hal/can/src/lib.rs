@@ -8,7 +8,6 @@
 
 mod any;
 mod bus;
-mod clock;
 mod frame;
 pub mod socketcan;
 pub mod socketcand;
@@ -16,5 +15,4 @@ pub mod vbus;
 
 pub use any::{AnyBus, AnyBusError};
 pub use bus::{BusError, BusErrorKind, BusStats, CanBus};
-pub use clock::{Clock, MonotonicClock, SimClock, Tick, Ticker, monotonic_ns, sleep_until_ns};
 pub use frame::{CanFrame, ControllerState, FrameKind, error_class};

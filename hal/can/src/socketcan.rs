@@ -12,7 +12,8 @@
 //! the time of the read on that clock. Kernel queue overflows (`SO_RXQ_OVFL`) are counted in [`BusStats::rx_lost`]. Error
 //! frames are enabled (all classes by default) and arrive as [`CanFrame::error_frame`].
 
-use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, Clock, FrameKind, monotonic_ns};
+use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, FrameKind};
+use rig_core::{Clock, monotonic_ns};
 use socketcan::{CanSocket, EmbeddedFrame, Socket, SocketOptions};
 use std::io;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};

@@ -12,7 +12,8 @@ use rig_can::socketcan::{
     probe_socketcan,
 };
 use rig_can::socketcand::{ServerConfig, SocketcandClient, SocketcandServer};
-use rig_can::{BusErrorKind, CanBus, CanFrame, FrameKind, monotonic_ns};
+use rig_can::{BusErrorKind, CanBus, CanFrame, FrameKind};
+use rig_core::monotonic_ns;
 use std::io::{BufRead, BufReader};
 use std::os::fd::AsRawFd;
 use std::process::{Command, Stdio};

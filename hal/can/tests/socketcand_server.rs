@@ -89,7 +89,7 @@ impl CanBus for TestBus {
         match self.rx.recv_timeout(timeout) {
             Ok(f) => {
                 self.stats.rx_frames += 1;
-                Ok(Some(f.with_timestamp(rig_can::monotonic_ns())))
+                Ok(Some(f.with_timestamp(rig_core::monotonic_ns())))
             }
             Err(RecvTimeoutError::Timeout) => Ok(None),
             Err(RecvTimeoutError::Disconnected) => Err(TestBusError(BusErrorKind::Disconnected)),
@@ -374,11 +374,11 @@ fn server_timestamps_option_keeps_the_bus_clock() {
         ..ClientOptions::default()
     };
     let mut c = SocketcandClient::connect_with(server.local_addr(), "vcan0", opts).unwrap();
-    let before = rig_can::monotonic_ns();
+    let before = rig_core::monotonic_ns();
     ctl.inject.send(std_frame(1, &[])).unwrap();
     let f = recv(&mut c);
     // Test bus stamps with CLOCK_MONOTONIC; microsecond resolution on the wire.
-    assert!(f.timestamp_ns + 1_000 >= before && f.timestamp_ns <= rig_can::monotonic_ns());
+    assert!(f.timestamp_ns + 1_000 >= before && f.timestamp_ns <= rig_core::monotonic_ns());
 }
 
 #[test]

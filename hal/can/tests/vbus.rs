@@ -13,7 +13,8 @@ use rig_can::vbus::{
     BabbleConfig, Babbler, BusFaults, FaultConfig, VbusError, VbusOptions, VirtualBus,
     cleanup_domain,
 };
-use rig_can::{BusError, BusErrorKind, CanBus, CanFrame, SimClock};
+use rig_can::{BusError, BusErrorKind, CanBus, CanFrame};
+use rig_core::SimClock;
 use rig_testkit::{Kid, TestDomain};
 
 // ---------------------------------------------------------------- helpers
@@ -294,11 +295,11 @@ fn invalid_names_and_options_are_errors_not_panics() {
 
 #[test]
 fn iceoryx2_config_gives_each_domain_its_own_prefix_and_root() {
-    let a = rig_can::vbus::iceoryx2_config("rig-a").unwrap();
-    let b = rig_can::vbus::iceoryx2_config("rig-b").unwrap();
+    let a = rig_core::iceoryx2_config("rig-a").unwrap();
+    let b = rig_core::iceoryx2_config("rig-b").unwrap();
     assert_ne!(a.global.prefix, b.global.prefix);
     assert_ne!(a.global.root_path(), b.global.root_path());
-    assert!(rig_can::vbus::iceoryx2_config("no.dots").is_err());
+    assert!(rig_core::iceoryx2_config("no.dots").is_err());
 }
 
 // ---------------------------------------------------------------- faults

@@ -6,13 +6,12 @@
 //! studies: there is no second implementation of the hardware's behaviour.
 
 use crate::driver::{DriverError, DriverSample, IntentProfile, SimDriver};
-use crate::nodes::{
-    BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode, secs_to_ns,
-};
+use crate::nodes::{BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode};
 use crate::physics::{BridgeCommand, Plant, PlantError, PlantInputs, PlantOutputs};
 use crate::rng::Rng;
 use rig_can::CanFrame;
 use rig_config::RigConfig;
+use rig_core::secs_to_ns;
 use rig_protocol::RawFrame;
 
 /// Why the emulated hardware could not be built.

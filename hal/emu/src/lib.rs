@@ -19,7 +19,6 @@ pub mod nodes;
 pub mod physics;
 pub mod rng;
 pub mod sensors;
-pub mod shell;
 
 pub use driver::{DriverSample, Impedance, Intent, IntentProfile, SimDriver};
 pub use hardware::{DriverScenario, EmuError, Hardware, Truth};

@@ -6,6 +6,7 @@
 use crate::rng::Rng;
 use crate::sensors::{Encoder, GripAdc, TorqueSensor};
 use rig_config::RigConfig;
+use rig_core::{ns_to_secs, secs_to_ns};
 use rig_protocol::{
     Checker, CounterGen, EStop, GripForce, GripStatus, Heartbeat, MotorCommand, MotorFaults,
     MotorMode, MotorState, NmtState, Node, RawFrame, SteeringState, SteeringStatus, Verdict,
@@ -514,18 +515,4 @@ impl MotorNode {
         }
         .encode(counter.tick())
     }
-}
-
-/// Seconds to ns, saturating; non-finite or negative give 0.
-pub(crate) fn secs_to_ns(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        (s * 1e9).round().min(u64::MAX as f64) as u64
-    } else {
-        0
-    }
-}
-
-/// ns to seconds.
-pub(crate) fn ns_to_secs(ns: u64) -> f64 {
-    ns as f64 * 1e-9
 }

@@ -13,9 +13,9 @@
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use rig_can::monotonic_ns;
 use rig_contract::ipc::{Domain, LockstepClient, LockstepRunner};
 use rig_contract::*;
+use rig_core::monotonic_ns;
 
 const ROLE: &str = "IPC_BENCH_ROLE";
 const DOMAIN: &str = "IPC_BENCH_DOMAIN";

@@ -1,7 +1,7 @@
 //! The one IPC helper of the rig: every process opens its iceoryx2 node ([`Domain`]) and every
 //! topic's writer ([`Writer`]) and reader ([`Reader`]) through this module, so every service is
 //! created with exactly its [`TopicSpec`]'s QoS and under the rig domain's own iceoryx2
-//! configuration ([`rig_can::vbus::iceoryx2_config`]).
+//! configuration ([`rig_core::iceoryx2_config`]).
 //!
 //! # Design
 //! - *Threading.* Nodes and ports are `ipc_threadsafe` (as `rig_can::vbus`): a [`Writer`] or
@@ -277,7 +277,7 @@ pub struct NodeInfo {
 }
 
 fn domain_config(domain: &str) -> Result<iceoryx2::config::Config, IpcError> {
-    rig_can::vbus::iceoryx2_config(domain).map_err(|e| IpcError::Domain {
+    rig_core::iceoryx2_config(domain).map_err(|e| IpcError::Domain {
         domain: domain.into(),
         reason: e.to_string(),
     })
@@ -368,7 +368,7 @@ impl Domain {
             publishers: Vec::new(),
             lost: 0,
             received: 0,
-            last_rx_ns: rig_can::monotonic_ns(),
+            last_rx_ns: rig_core::monotonic_ns(),
             last_stamp: None,
         })
     }
@@ -422,7 +422,7 @@ impl Domain {
     /// [`Self::list_nodes`] without a node of one's own (for `rig status`).
     pub fn list_nodes_in(domain: &str) -> Result<Vec<NodeInfo>, IpcError> {
         let config = domain_config(domain)?;
-        if !rig_can::vbus::domain_root(domain).exists() {
+        if !rig_core::domain_root(domain).exists() {
             return Ok(Vec::new());
         }
         list_nodes_with(domain, &config)
@@ -638,7 +638,7 @@ impl<T: Stamped> Reader<T> {
 
     fn account(&mut self, origin: UniquePublisherId, stamp: Stamp) {
         self.received += 1;
-        self.last_rx_ns = rig_can::monotonic_ns();
+        self.last_rx_ns = rig_core::monotonic_ns();
         self.last_stamp = Some(stamp);
         let next = stamp.seq.saturating_add(1);
         match self.publishers.iter_mut().find(|(id, _)| *id == origin) {
@@ -714,7 +714,7 @@ impl<T: Stamped> Reader<T> {
 
     /// `Some(silence)` if nothing was taken for longer than the topic's deadline
     /// ([`TopicSpec::deadline_ns`]; never for 0), measured from the last receipt (or the
-    /// reader's creation) to `now_ns` (CLOCK_MONOTONIC, [`rig_can::monotonic_ns`]).
+    /// reader's creation) to `now_ns` (CLOCK_MONOTONIC, [`rig_core::monotonic_ns`]).
     pub fn silent_for(&self, now_ns: u64) -> Option<Duration> {
         if self.spec.deadline_ns == 0 {
             return None;
@@ -725,7 +725,7 @@ impl<T: Stamped> Reader<T> {
 
     /// [`Self::silent_for`] now.
     pub fn silent(&self) -> Option<Duration> {
-        self.silent_for(rig_can::monotonic_ns())
+        self.silent_for(rig_core::monotonic_ns())
     }
 
     /// Writers connected to the topic now (all processes).

@@ -119,8 +119,9 @@ impl std::fmt::Debug for Modulator {
     }
 }
 
+/// A configured period or bound in ns, at least 1 (the one conversion, [`rig_core::secs_to_ns`]).
 fn secs_to_ns(s: f64) -> u64 {
-    (s * 1e9).round().max(1.0) as u64
+    rig_core::secs_to_ns(s).max(1)
 }
 
 impl Modulator {

@@ -9,8 +9,8 @@
 //!   to its safe impedance when the commands go stale).
 
 use crate::Modulator;
-use rig_can::Ticker;
 use rig_contract::{IMPEDANCE, RIG_STATE, ServiceId};
+use rig_core::Ticker;
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, secs};
 
 /// The lock-step phase of the modulator (`rig_runner::PHASES`).

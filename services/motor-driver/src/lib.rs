@@ -44,6 +44,7 @@ use rig_contract::{
     Fault, InvalidMessage, MotorCommandRequest, MotorModeCode, MotorStatus, SafetyCommand,
     SafetyCommandCode, SafetyState, Stamp, StreamCounters,
 };
+use rig_core::secs_to_ns;
 use rig_protocol::{
     Checker, CounterGen, EStop, Heartbeat, MotorCommand, MotorFaults, MotorMode, MotorState,
     NmtState, Node, RawFrame, Verdict, spec,
@@ -690,16 +691,6 @@ fn quantize_duty(d: f64) -> f64 {
 
 fn finite_nonneg(x: f64) -> f64 {
     if x.is_finite() && x > 0.0 { x } else { 0.0 }
-}
-
-/// Seconds to ns, rounded; negative or non-finite give 0, huge values saturate.
-fn secs_to_ns(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        // `as` saturates for values beyond u64::MAX.
-        (s * 1e9).round() as u64
-    } else {
-        0
-    }
 }
 
 /// The MotorState input stream (the same receiver as the `sensors` service's streams).

@@ -16,13 +16,14 @@
 //!   (the motor node's bridge goes off), then exit.
 
 use crate::MotorDriver;
-use rig_can::{AnyBus, Ticker};
+use rig_can::AnyBus;
 use rig_contract::MotorStatus;
 use rig_contract::ipc::{Reader, Writer};
 use rig_contract::{
     MOTOR_REQUEST, MOTOR_STATUS, MotorCommandRequest, MotorModeCode, SAFETY_STATE, SafetyState,
     ServiceId, Stamp,
 };
+use rig_core::Ticker;
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus, secs, send_frame};
 
 /// The lock-step phase of the motor driver (`rig_runner::PHASES`).

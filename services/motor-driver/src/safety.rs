@@ -91,11 +91,7 @@ pub struct NodeObservation {
 }
 
 fn secs_ns(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        (s * 1e9).round() as u64
-    } else {
-        0
-    }
+    rig_core::secs_to_ns(s)
 }
 
 impl SafetyLatch {

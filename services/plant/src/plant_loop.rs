@@ -120,7 +120,7 @@ fn non_negative(name: &'static str, value: f64) -> Result<f64, PlantLoopError> {
 /// Seconds → ns for a duration in (0, 1e6] s.
 fn duration_ns(name: &'static str, s: f64) -> Result<u64, PlantLoopError> {
     if s.is_finite() && s > 0.0 && s <= 1e6 {
-        Ok(((s * 1e9).round() as u64).max(1))
+        Ok(rig_core::secs_to_ns(s).max(1))
     } else {
         Err(PlantLoopError::invalid(name, s, "in (0, 1e6] s"))
     }

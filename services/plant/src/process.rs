@@ -12,13 +12,13 @@
 //! * SIGINT/SIGTERM: the safe state first: a zero request (mode Disabled, duty 0), then exit.
 
 use crate::PlantLoop;
-use rig_can::Ticker;
 use rig_contract::ipc::{Reader, Writer};
 use rig_contract::{
     IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming, MOTOR_REQUEST, MOTOR_STATUS,
     MotorCommandRequest, MotorModeCode, MotorStatus, RIG_STATE, RigState, SENSOR_SAMPLE,
     SensorSample, ServiceId, Stamp,
 };
+use rig_core::Ticker;
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, timed};
 use std::time::Duration;
 

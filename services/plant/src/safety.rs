@@ -36,7 +36,7 @@ impl PlantSafety {
             torque_limit_nm: s.sensor_torque_limit_nm,
             overrun_fault_cycles: s.overrun_fault_cycles.max(1),
             stall_fault_after_ns: if stall.is_finite() && stall > 0.0 {
-                (stall * 1e9).round() as u64
+                rig_core::secs_to_ns(stall)
             } else {
                 u64::MAX
             },
@@ -82,7 +82,7 @@ impl PlantSafety {
     }
 
     /// One real-time cycle's timing at `t_ns`: wake-up lateness, compute time, periods
-    /// skipped before this wake-up, as the ticker reports them (`rig_can::Tick`: the
+    /// skipped before this wake-up, as the ticker reports them (`rig_core::Tick`: the
     /// lateness is measured from the deadline that was missed first, so it already holds the
     /// skipped periods, `skipped = ⌊lateness / period⌋`). The stall is the lateness
     /// ([`stall_ns`]); `loop-stall` is raised when it exceeds `stall_fault_after_s` (detail =
@@ -121,7 +121,7 @@ impl PlantSafety {
 /// How long a wake-up stalled, ns, from the ticker's lateness and skipped periods.
 ///
 /// The ticker's lateness already includes the skipped periods (`skipped = ⌊lateness /
-/// period⌋`, `rig_can::Ticker::wait`): then the stall is the lateness, and the skipped
+/// period⌋`, `rig_core::Ticker::wait`): then the stall is the lateness, and the skipped
 /// periods are not added again (adding them counted every stall twice and tripped the
 /// stall bound at half of it). A caller that passes the lateness past the last skipped
 /// deadline instead (less than the skipped periods) has them added.

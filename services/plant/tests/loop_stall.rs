@@ -1,5 +1,5 @@
 //! The real-time loop's stall check (`loop-stall`, docs/safety.md row "1 kHz loop stalls") and
-//! timing statistics with the ticker's own semantics: `rig_can::Ticker::wait` measures the
+//! timing statistics with the ticker's own semantics: `rig_core::Ticker::wait` measures the
 //! lateness from the deadline it missed first, and `skipped = ⌊lateness / period⌋` counts the
 //! periods inside that lateness. So a stall of 120 ms is a Tick of ~120 ms lateness and 120
 //! skipped periods, and it is a 0.12 s stall, not 0.24 s.
@@ -9,9 +9,9 @@
 mod common;
 
 use common::{MS, cfg};
-use rig_can::{Tick, Ticker};
 use rig_config::RigConfig;
 use rig_contract::{Fault, FaultCode, LoopTiming};
+use rig_core::{Tick, Ticker};
 use rig_plant::PlantLoop;
 use rig_plant::safety::stall_ns;
 use std::time::Duration;

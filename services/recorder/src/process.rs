@@ -93,7 +93,7 @@ pub fn header_of(resolved: &rig_service::Resolved) -> Result<Header, String> {
         .into(),
         bus: rig_service::describe_bus(resolved.domain(), &resolved.config.bus),
         bus_name: bus_name(&resolved.config.bus),
-        step_ns: (resolved.config.host.plant.period_s * 1e9).round() as u64,
+        step_ns: rig_core::secs_to_ns(resolved.config.host.plant.period_s),
         scenario_name: resolved.scenario.name.clone(),
         scenario_toml,
         config_toml,
@@ -227,7 +227,7 @@ impl Inputs {
             }
             Err(e) => tracing::debug!("recorder: receive failed: {e}"),
         }
-        let now = rig_can::monotonic_ns();
+        let now = rig_core::monotonic_ns();
         self.record_frames(shell, w, now)?;
         self.drain(shell, w, now)
     }
@@ -351,19 +351,19 @@ pub fn run(shell: Shell, dir: &std::path::Path) -> Result<(), ServiceError> {
             LockstepEvent::Stop { t_ns } => inputs.drain(&shell, &mut w, t_ns),
         })?;
     } else {
-        let mut sched = Schedule::new(&cfg, rig_can::monotonic_ns());
+        let mut sched = Schedule::new(&cfg, rig_core::monotonic_ns());
         shell.running();
         while !shell.stopping() {
             inputs.wait_and_drain(&shell, &mut w, REAL_TIME_WAIT)?;
-            sched.tick(&shell, &inputs, &mut w, rig_can::monotonic_ns())?;
+            sched.tick(&shell, &inputs, &mut w, rig_core::monotonic_ns())?;
             shell.stats().iteration();
         }
         shell.stopping_state();
-        let drain_until = rig_can::monotonic_ns() + secs(cfg.stop_drain_s).as_nanos() as u64;
-        while rig_can::monotonic_ns() < drain_until && !inputs.writers_gone() {
+        let drain_until = rig_core::monotonic_ns() + secs(cfg.stop_drain_s).as_nanos() as u64;
+        while rig_core::monotonic_ns() < drain_until && !inputs.writers_gone() {
             inputs.wait_and_drain(&shell, &mut w, Duration::from_millis(5))?;
         }
-        inputs.drain(&shell, &mut w, rig_can::monotonic_ns())?;
+        inputs.drain(&shell, &mut w, rig_core::monotonic_ns())?;
     }
     let end = inputs.counters(shell.now_ns(), w.records());
     let bytes = w.bytes();

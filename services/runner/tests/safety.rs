@@ -8,11 +8,12 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 
 use rig_can::vbus::{BusFaults, FaultConfig, FaultStats, VbusOptions, VirtualBus};
-use rig_can::{CanBus, CanFrame, SimClock};
+use rig_can::{CanBus, CanFrame};
 use rig_config::{RigConfig, Scenario};
 use rig_contract::{
     Fault, FaultCode, MotorModeCode, SafetyCommand, SafetyCommandCode, ServiceId, Severity, Stamp,
 };
+use rig_core::SimClock;
 use rig_runner::InProcessRig;
 
 const STEERING_STATE: u32 = 0x183;

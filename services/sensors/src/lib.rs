@@ -35,6 +35,7 @@ pub mod safety;
 use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
 use rig_contract::{SensorSample, Stamp, StreamCounters};
+use rig_core::secs_to_ns;
 use rig_protocol::{
     AliveCounter, Checker, DecodeError, GripForce, GripStatus, SteeringState, SteeringStatus,
     Verdict,
@@ -226,16 +227,6 @@ pub fn grip_status_from_bits(bits: u8) -> GripStatus {
         adc_saturated: bits & 1 << 1 != 0,
         not_tared: bits & 1 << 2 != 0,
         sensor_fault: bits & 1 << 3 != 0,
-    }
-}
-
-/// Seconds to ns, rounded; negative or non-finite give 0, huge values saturate.
-fn secs_to_ns(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        // `as` saturates for values beyond u64::MAX.
-        (s * 1e9).round() as u64
-    } else {
-        0
     }
 }
 

@@ -58,12 +58,7 @@ impl RealTimeLoop {
     /// The loop of `cfg`, started at `now_ns` (the first deadline is one staleness bound
     /// after it).
     pub fn new(cfg: &RigConfig, now_ns: u64) -> Self {
-        let s = cfg.host.sensors.steering_stale_after_s;
-        let stale_after_ns = if s.is_finite() && s > 0.0 {
-            (s * 1e9).round() as u64
-        } else {
-            0
-        };
+        let stale_after_ns = rig_core::secs_to_ns(cfg.host.sensors.steering_stale_after_s);
         Self {
             sensors: Sensors::new(cfg),
             safety: SensorsSafety::new(cfg),

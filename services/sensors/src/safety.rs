@@ -103,11 +103,7 @@ pub struct SensorsSafety {
 const WATCHED_NODES: [spec::Node; 3] = [spec::Node::Motor, spec::Node::Steering, spec::Node::Grip];
 
 fn ns(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        (s * 1e9).round() as u64
-    } else {
-        0
-    }
+    rig_core::secs_to_ns(s)
 }
 
 fn errors(c: &StreamCounters) -> u64 {

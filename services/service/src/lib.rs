@@ -31,10 +31,11 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use clap::{Args, Parser, ValueEnum};
-use rig_can::{AnyBus, Clock, MonotonicClock, SimClock};
+use rig_can::AnyBus;
 use rig_config::{BusSection, ClockMode, ConfigError, DEFAULT_SCENARIO, RigConfig, Scenario};
 use rig_contract::ipc::{Domain, IpcError, LockstepClient, Reader, Stamped, Writer};
 use rig_contract::{SERVICE_STATUS, ServiceId, ServiceStateCode, ServiceStatus, Stamp, Topic};
+use rig_core::{Clock, MonotonicClock, SimClock};
 
 /// How often the heartbeat is published.
 pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
@@ -455,7 +456,7 @@ impl LiveStats {
         ServiceStatus {
             stamp: Stamp {
                 seq: 0,
-                t_ns: rig_can::monotonic_ns(),
+                t_ns: rig_core::monotonic_ns(),
             },
             service: service as u8,
             state: self.state.load(Ordering::Relaxed),
@@ -692,7 +693,7 @@ impl Shell {
         if self.lockstep() {
             self.sim.now_ns()
         } else {
-            rig_can::monotonic_ns()
+            rig_core::monotonic_ns()
         }
     }
 
@@ -810,9 +811,9 @@ pub fn secs(s: f64) -> Duration {
 
 /// Real-time loop helper: the wall time a closure took, ns.
 pub fn timed<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    let start = rig_can::monotonic_ns();
+    let start = rig_core::monotonic_ns();
     let r = f();
-    (r, rig_can::monotonic_ns().saturating_sub(start))
+    (r, rig_core::monotonic_ns().saturating_sub(start))
 }
 
 /// Sends a frame; a transient failure is counted (returns `false`), a lost bus is an error.

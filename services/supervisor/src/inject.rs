@@ -80,7 +80,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use rig_can::vbus::{BabbleConfig, Babbler, BusFaults, FaultConfig, VbusOptions, VirtualBus};
-use rig_can::{CanBus, CanFrame, FrameKind, SimClock};
+use rig_can::{CanBus, CanFrame, FrameKind};
 use rig_config::faults::{
     FaultErrorClass, FaultInjection, FaultIssue, FaultKind, FaultNode, FaultProblem, FaultTopic,
     MAX_STANDARD_ID, check_faults,
@@ -88,6 +88,7 @@ use rig_config::faults::{
 use rig_config::{BusSection, Checker, RigConfig};
 use rig_contract::ipc::{Domain, Reader, Writer};
 use rig_contract::{IMPEDANCE, ImpedanceCommand, SENSOR_SAMPLE, SensorSample, ServiceId};
+use rig_core::{SimClock, secs_to_ns};
 
 use crate::{DomainArg, SupervisorError};
 
@@ -227,14 +228,6 @@ impl std::fmt::Debug for Injector {
     }
 }
 
-fn s_to_ns(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        (s * 1e9).round().min(u64::MAX as f64) as u64
-    } else {
-        0
-    }
-}
-
 /// The bus-wide fault configuration of a bus fault, its window on the senders' clocks.
 pub fn bus_config(f: &FaultInjection, seed: u64, origin_ns: u64) -> FaultConfig {
     let mut c = FaultConfig {
@@ -252,7 +245,7 @@ pub fn bus_config(f: &FaultInjection, seed: u64, origin_ns: u64) -> FaultConfig 
             c.target_ids = f.ids.clone();
         }
         FaultKind::Delay => {
-            c.delay = Duration::from_nanos(s_to_ns(f.delay_s.unwrap_or(0.0)));
+            c.delay = Duration::from_nanos(secs_to_ns(f.delay_s.unwrap_or(0.0)));
             c.target_ids = f.ids.clone();
         }
         FaultKind::Silence | FaultKind::BusOff => {
@@ -261,8 +254,8 @@ pub fn bus_config(f: &FaultInjection, seed: u64, origin_ns: u64) -> FaultConfig 
         _ => {}
     }
     c.with_window(
-        origin_ns.saturating_add(s_to_ns(f.from_s)),
-        origin_ns.saturating_add(s_to_ns(f.until_s)),
+        origin_ns.saturating_add(secs_to_ns(f.from_s)),
+        origin_ns.saturating_add(secs_to_ns(f.until_s)),
     )
 }
 
@@ -666,7 +659,11 @@ impl Injector {
                 error_owed: false,
             })
             .collect::<Vec<_>>();
-        let origin_ns = if lockstep { 0 } else { rig_can::monotonic_ns() };
+        let origin_ns = if lockstep {
+            0
+        } else {
+            rig_core::monotonic_ns()
+        };
         let mut inj = Self {
             entries,
             lockstep,
@@ -775,7 +772,7 @@ impl Injector {
             .map_or(0.0, |p| t_ns.saturating_sub(p) as f64 * 1e-9);
         if self.last_t_ns.is_none() && !self.lockstep {
             // Real time: t_ns counts from the run's start, which is now - t_ns.
-            self.origin_ns = rig_can::monotonic_ns().saturating_sub(t_ns);
+            self.origin_ns = rig_core::monotonic_ns().saturating_sub(t_ns);
         }
         self.last_t_ns = Some(t_ns);
         let t_s = t_ns as f64 * 1e-9;

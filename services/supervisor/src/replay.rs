@@ -334,8 +334,9 @@ fn check_modulator_tables(over: &toml::Table) -> Result<(), String> {
     Ok(())
 }
 
+/// A configured period in ns, at least 1 (the one conversion, [`rig_core::secs_to_ns`]).
 fn secs_to_ns(s: f64) -> u64 {
-    (s * 1e9).round().max(1.0) as u64
+    rig_core::secs_to_ns(s).max(1)
 }
 
 /// The modulator's configuration: the recorded one with `file`'s tables merged over it,

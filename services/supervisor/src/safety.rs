@@ -19,12 +19,13 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use rig_can::{AnyBus, CanBus, Clock, MonotonicClock};
+use rig_can::{AnyBus, CanBus};
 use rig_contract::ipc::Domain;
 use rig_contract::{
     FAULT, Fault, FaultCode, HealthCode, LatchCode, SAFETY_COMMAND, SafetyCommand,
     SafetyCommandCode, SafetyState, ServiceId, Stamp, SupervisorBoard,
 };
+use rig_core::{Clock, MonotonicClock};
 use rig_protocol::spec::Node;
 use rig_protocol::{CounterGen, EStopReason};
 
@@ -409,7 +410,7 @@ fn command(code: SafetyCommandCode) -> SafetyCommand {
     SafetyCommand {
         stamp: Stamp {
             seq: 0,
-            t_ns: rig_can::monotonic_ns(),
+            t_ns: rig_core::monotonic_ns(),
         },
         command: code as u8,
         reserved: [0; 7],

@@ -146,7 +146,7 @@ impl Monitor {
             safety_states_seen: 0,
             safety_history_first: false,
             safety_stale_after: HEARTBEAT_SILENT_AFTER,
-            opened_ns: rig_can::monotonic_ns(),
+            opened_ns: rig_core::monotonic_ns(),
             fault_board: crate::safety::FaultBoard::default(),
             beats: BTreeMap::new(),
             state: None,
@@ -172,7 +172,7 @@ impl Monitor {
 
     /// Takes the heartbeats.
     pub fn poll_heartbeats(&mut self) -> Result<(), SupervisorError> {
-        let now = rig_can::monotonic_ns();
+        let now = rig_core::monotonic_ns();
         let beats = &mut self.beats;
         self.status.drain(|s| {
             let Some(id) = ServiceId::from_code(s.service) else {
@@ -290,7 +290,7 @@ impl Monitor {
                 .map_err(SupervisorError::from),
         );
         if let Some(s) = last {
-            self.safety_state = Some((s, rig_can::monotonic_ns()));
+            self.safety_state = Some((s, rig_core::monotonic_ns()));
             self.safety_states_seen += n;
         }
         let board = &mut self.fault_board;
@@ -330,7 +330,7 @@ impl Monitor {
     /// The status block: one line per service, then the loop's timing, E2E counters and
     /// the rig's physical state.
     pub fn report(&self, services: &[ServiceId]) -> String {
-        let now = rig_can::monotonic_ns();
+        let now = rig_core::monotonic_ns();
         let mut out = String::new();
         for &s in services {
             if let Some(how) = self.died.get(&s) {

@@ -30,11 +30,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use rig_can::{AnyBus, CanBus, CanFrame, Clock, MonotonicClock};
+use rig_can::{AnyBus, CanBus, CanFrame};
 use rig_config::host::SupervisorService;
 use rig_config::{ClockMode, RigConfig};
 use rig_contract::ServiceId;
 use rig_contract::ipc::{Domain, LockstepRunner, Participant};
+use rig_core::{Clock, MonotonicClock};
 use rig_protocol::{AliveCounter, EStop, EStopReason, Message, Node, decode_any};
 use rig_service::{CommonArgs, Resolved, secs};
 
@@ -324,7 +325,7 @@ impl Rig {
     /// The first child whose heartbeat is older than `host.supervisor.heartbeat_silent_after_s`,
     /// or whose heartbeats have shown no main-loop iteration for that long.
     fn silent_child(&self) -> Option<EndReason> {
-        let now = rig_can::monotonic_ns();
+        let now = rig_core::monotonic_ns();
         let limit = secs(self.sup().heartbeat_silent_after_s);
         self.children.iter().find_map(|c| {
             let b = self.monitor.beats.get(&c.service)?;
@@ -361,7 +362,7 @@ impl Rig {
         let Some(w) = self.faults.as_mut() else {
             return;
         };
-        if let Some(f) = deadlines.check(rig_can::monotonic_ns(), &receipts)
+        if let Some(f) = deadlines.check(rig_core::monotonic_ns(), &receipts)
             && let Err(e) = w.publish(f)
         {
             tracing::warn!("rig: publishing the topic-deadline fault: {e}");
@@ -399,12 +400,12 @@ impl Rig {
         }
         bw.last_inputs = inputs;
         let services: Vec<ServiceId> = self.children.iter().map(|c| c.service).collect();
-        let mut b = self.monitor.board(&services, rig_can::monotonic_ns());
+        let mut b = self.monitor.board(&services, rig_core::monotonic_ns());
         if !due && bw.last.is_some_and(|l| l == b) {
             return;
         }
         bw.last = Some(b);
-        b.stamp.t_ns = self.sim_t_ns.unwrap_or_else(rig_can::monotonic_ns);
+        b.stamp.t_ns = self.sim_t_ns.unwrap_or_else(rig_core::monotonic_ns);
         if let Err(e) = bw.writer.publish(b) {
             tracing::warn!("rig: publishing the supervisor's board: {e}");
         }
@@ -495,7 +496,7 @@ impl Rig {
         let start = Instant::now();
         let mut deadlines = crate::safety::TopicDeadlines::new(
             secs(self.sup().topic_deadline_s),
-            rig_can::monotonic_ns(),
+            rig_core::monotonic_ns(),
         );
         loop {
             if self.stop.load(Ordering::Acquire) {
@@ -581,7 +582,7 @@ impl Rig {
         } else {
             FaultCode::ServiceDead
         };
-        let t_ns = self.sim_t_ns.unwrap_or_else(rig_can::monotonic_ns);
+        let t_ns = self.sim_t_ns.unwrap_or_else(rig_core::monotonic_ns);
         let f = rig_contract::safety::FaultTracker::new(ServiceId::Supervisor).fault(
             code,
             true,

@@ -35,7 +35,7 @@ pub const CLEAN_WAIT: Duration = Duration::from_secs(30);
 /// unique).
 ///
 /// Dropping it removes the domain's files: the /dev/shm files (`rig.<domain>.…`) and the
-/// iceoryx2 root directory ([`rig_can::vbus::domain_root`], `/tmp/iceoryx2/rig.<domain>`),
+/// iceoryx2 root directory ([`rig_core::domain_root`], `/tmp/iceoryx2/rig.<domain>`),
 /// once no node and no bus participant of the domain is alive, waiting up to
 /// [`CLEAN_WAIT`] for that. Drop runs while a panicking test unwinds, so a failed test
 /// leaves nothing behind either. Declare it **before** the processes and endpoints of the
@@ -72,7 +72,7 @@ impl TestDomain {
         assert_eq!(r.alive_nodes, 0, "{r:?}");
         assert!(r.remaining_shm_files.is_empty(), "left in /dev/shm: {r:?}");
         assert!(
-            !rig_can::vbus::domain_root(&self.name).exists(),
+            !rig_core::domain_root(&self.name).exists(),
             "root dir of {} left",
             self.name
         );

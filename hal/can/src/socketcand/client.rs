@@ -2,7 +2,8 @@
 
 use super::protocol::{Decoder, Element};
 use crate::socketcan::wait_readable;
-use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, FrameKind, monotonic_ns};
+use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, FrameKind};
+use rig_core::monotonic_ns;
 use std::io::{self, Read, Write};
 use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
 use std::os::fd::AsRawFd;

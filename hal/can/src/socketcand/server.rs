@@ -17,7 +17,8 @@
 //! [`SocketcandClient`]: super::SocketcandClient
 
 use super::protocol::{Decoder, Element, OUTSIDE_ELEMENT};
-use crate::{BusError, BusErrorKind, CanBus, CanFrame, FrameKind, monotonic_ns};
+use crate::{BusError, BusErrorKind, CanBus, CanFrame, FrameKind};
+use rig_core::monotonic_ns;
 use std::io::{self, Read, Write};
 use std::net::{IpAddr, Ipv4Addr, Shutdown, SocketAddr, TcpListener, TcpStream, UdpSocket};
 use std::sync::Arc;

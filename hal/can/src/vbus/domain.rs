@@ -1,4 +1,5 @@
-//! Domains: one iceoryx2 configuration per rig domain, names of bus resources, cleanup.
+//! Domains: names of bus resources and cleanup (the naming and the iceoryx2 configuration
+//! itself are rig-core's, [`rig_core::domain`]).
 //!
 //! Every resource of a domain carries the prefix `rig.<domain>.`: iceoryx2's files in
 //! /dev/shm (its global prefix), the bus segments (`/dev/shm/rig.<domain>.vbus.<bus>`), and
@@ -8,14 +9,11 @@
 
 use std::path::{Path as StdPath, PathBuf};
 
-use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
+use rig_core::{domain_prefix, domain_root, iceoryx2_config, shm_files};
 
 use super::VbusError;
 use super::ring::Ring;
-
-/// Where POSIX shared memory lives on Linux.
-pub const SHM_DIR: &str = "/dev/shm";
 
 /// `Ok` if `value` is a valid name of its kind: a domain 1 to [`rig_config::MAX_DOMAIN_LEN`],
 /// a bus 1-32 characters of `[a-z0-9_-]` (rig-config's rules).
@@ -36,62 +34,9 @@ pub(crate) fn check_name(what: &'static str, value: &str) -> Result<(), VbusErro
     }
 }
 
-/// The prefix of every file of `domain`: `rig.<domain>.`.
-pub fn domain_prefix(domain: &str) -> String {
-    format!("rig.{domain}.")
-}
-
-/// The domain's iceoryx2 root directory.
-pub fn domain_root(domain: &str) -> PathBuf {
-    let default = Config::default();
-    let root = String::from_utf8_lossy(default.global.root_path().as_bytes()).into_owned();
-    PathBuf::from(root).join(format!("rig.{domain}"))
-}
-
 /// The shared-memory object name (without the leading slash) of a bus segment.
 pub(crate) fn bus_shm_name(domain: &str, bus: &str) -> String {
     format!("{}vbus.{bus}", domain_prefix(domain))
-}
-
-/// The iceoryx2 configuration of a rig domain: iceoryx2's defaults with the global prefix
-/// `rig.<domain>.`, the root path [`domain_root`] and event ids up to 0 only. Every process and service of the rig
-/// should be built with it (`NodeBuilder::new().config(&cfg)`), so two rigs or two parallel
-/// tests on one host never see each other.
-///
-/// Fails if `domain` is not 1 to [`rig_config::MAX_DOMAIN_LEN`] characters of `[a-z0-9_-]`.
-pub fn iceoryx2_config(domain: &str) -> Result<Config, VbusError> {
-    check_name("domain", domain)?;
-    quiet_iceoryx2_log();
-    let mut cfg = Config::default();
-    let invalid = |e: &dyn std::fmt::Debug| VbusError::Io {
-        domain: domain.to_owned(),
-        bus: String::new(),
-        op: "building the iceoryx2 configuration",
-        reason: format!("{e:?}"),
-    };
-    cfg.global.prefix = FileName::new(domain_prefix(domain).as_bytes()).map_err(|e| invalid(&e))?;
-    let mut root = domain_root(domain).to_string_lossy().into_owned();
-    root.push('/');
-    cfg.global
-        .set_root_path(&Path::new(root.as_bytes()).map_err(|e| invalid(&e))?);
-    // Every notification of the rig carries event id 0 (the notifiers' default), and a
-    // listener's drain sweeps every id up to the maximum with one atomic swap each: with
-    // iceoryx2's default maximum (255) that was 256 swaps, ~1-2 µs, per wake-up.
-    cfg.defaults.event.event_id_max_value = 0;
-    Ok(cfg)
-}
-
-/// iceoryx2 logs to stderr on its own, at `Info` by default; its warnings (e.g. the
-/// cleanup of a dead node's resources when a service is opened after a process died) are
-/// multi-kilobyte dumps of its configuration that drown the rig's own messages, which say
-/// the same with context. So the rig's processes log iceoryx2's errors only, unless
-/// `IOX2_LOG_LEVEL` (trace, debug, info, warn, error, fatal) asks for more. Once per
-/// process.
-fn quiet_iceoryx2_log() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    });
 }
 
 /// What [`cleanup_domain`] / [`remove_domain_files`] found and did.
@@ -109,20 +54,6 @@ pub struct CleanupReport {
     pub removed_files: Vec<PathBuf>,
     /// Files of the domain still in /dev/shm afterwards.
     pub remaining_shm_files: Vec<PathBuf>,
-}
-
-fn shm_files(domain: &str) -> Vec<PathBuf> {
-    let prefix = domain_prefix(domain);
-    let Ok(dir) = std::fs::read_dir(SHM_DIR) else {
-        return Vec::new();
-    };
-    let mut v: Vec<PathBuf> = dir
-        .filter_map(Result::ok)
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-        .map(|e| e.path())
-        .collect();
-    v.sort();
-    v
 }
 
 /// Removes what dead processes of `domain` left behind: the iceoryx2 resources of dead

@@ -57,12 +57,10 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use rig_config::BusSection;
 
-use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame, Clock, MonotonicClock};
+use crate::{BusError, BusErrorKind, BusStats, CanBus, CanFrame};
+use rig_core::{Clock, MonotonicClock, iceoryx2_config};
 
-pub use domain::{
-    CleanupReport, SHM_DIR, cleanup_domain, domain_prefix, domain_root, iceoryx2_config,
-    remove_domain_files,
-};
+pub use domain::{CleanupReport, cleanup_domain, remove_domain_files};
 pub use fault::{BabbleConfig, Babbler, FaultConfig, FaultStats, SplitMix64};
 pub use ring::MAX_PARTICIPANTS;
 pub use wire::{FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, WireFrame};
@@ -84,6 +82,9 @@ type Ipc = ipc_threadsafe::Service;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum VbusError {
+    /// The domain's iceoryx2 configuration cannot be built (rig-core).
+    #[error(transparent)]
+    Domain(#[from] rig_core::DomainError),
     /// A domain or bus name is not 1 to `max` characters of `[a-z0-9_-]`.
     #[error("vbus: invalid {what} name {value:?}: expected 1-{max} characters of [a-z0-9_-]")]
     InvalidName {
@@ -179,7 +180,11 @@ pub enum VbusError {
 impl BusError for VbusError {
     fn kind(&self) -> BusErrorKind {
         match self {
-            VbusError::InvalidName { .. } => BusErrorKind::NotFound,
+            VbusError::InvalidName { .. }
+            | VbusError::Domain(rig_core::DomainError::InvalidName { .. }) => {
+                BusErrorKind::NotFound
+            }
+            VbusError::Domain(_) => BusErrorKind::Io,
             VbusError::InvalidOption { .. } | VbusError::InvalidFault { .. } => {
                 BusErrorKind::Unsupported
             }

@@ -34,7 +34,7 @@ pub struct WireFrame {
     pub reserved: [u8; 6],
     /// Payload; bytes past `dlc` are zero.
     pub data: [u8; 8],
-    /// Send timestamp in ns of the sender's [`crate::Clock`].
+    /// Send timestamp in ns of the sender's [`rig_core::Clock`].
     pub timestamp_ns: u64,
     /// Position of this frame in the bus's total order (0, 1, 2, ... per bus).
     pub bus_seq: u64,

@@ -11,8 +11,8 @@
 use clap::Parser;
 use rig_config::RigConfig;
 use rig_contract::ServiceId;
-use rig_emu::shell::{EmuOptions, run, run_lockstep};
 use rig_emu::{DriverScenario, IntentProfile};
+use rig_emulator::process::{EmuOptions, run, run_lockstep};
 use rig_service::{CommonArgs, Shell, force_virtual};
 use std::process::ExitCode;
 use std::sync::Arc;

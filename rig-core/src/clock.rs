@@ -12,10 +12,14 @@ pub trait Clock: Send + Sync {
 
     /// `true` for simulated time (a lock-step run), which the kernel's own timestamps know
     /// nothing of: a SocketCAN endpoint on such a clock stamps received frames with it
-    /// ([`crate::socketcan::SocketCanOptions::receive_clock`], set by [`crate::AnyBus::open`]).
+    /// (rig-can's `SocketCanOptions::receive_clock`, set by `AnyBus::open`).
     fn is_simulated(&self) -> bool {
         false
     }
+
+    /// Waits until this clock reads `deadline_ns` (returns at once if it does already). On
+    /// CLOCK_MONOTONIC the thread sleeps ([`sleep_until_ns`]); simulated time jumps there.
+    fn sleep_until_ns(&self, deadline_ns: u64);
 }
 
 /// CLOCK_MONOTONIC, the kernel's clock for SocketCAN timestamps and iceoryx2 deadlines.
@@ -25,6 +29,9 @@ pub struct MonotonicClock;
 impl Clock for MonotonicClock {
     fn now_ns(&self) -> u64 {
         monotonic_ns()
+    }
+    fn sleep_until_ns(&self, deadline_ns: u64) {
+        sleep_until_ns(deadline_ns);
     }
 }
 
@@ -39,7 +46,8 @@ pub fn monotonic_ns() -> u64 {
     (ts.tv_sec as u64).saturating_mul(1_000_000_000) + ts.tv_nsec as u64
 }
 
-/// A clock that only moves when told to: simulated time for lock-step runs in one process.
+/// A clock that only moves when told to (set, advanced, or slept on): simulated time for
+/// lock-step runs in one process.
 /// Clones share the same time.
 #[derive(Debug, Clone, Default)]
 pub struct SimClock(Arc<AtomicU64>);
@@ -66,12 +74,16 @@ impl Clock for SimClock {
     fn is_simulated(&self) -> bool {
         true
     }
+    /// Simulated sleep: the clock jumps to `deadline_ns` unless it is past it already.
+    fn sleep_until_ns(&self, deadline_ns: u64) {
+        self.0.fetch_max(deadline_ns, Ordering::AcqRel);
+    }
 }
 
 /// What one [`Ticker::wait`] saw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Tick {
-    /// The deadline this tick was due at (CLOCK_MONOTONIC ns).
+    /// The deadline this tick was due at (ns on the ticker's clock).
     pub deadline_ns: u64,
     /// How late the wake-up was, ns (0 if on time).
     pub lateness_ns: u64,
@@ -79,35 +91,48 @@ pub struct Tick {
     pub skipped: u64,
 }
 
-/// An absolute-deadline periodic timer on CLOCK_MONOTONIC with an explicit missed-tick
-/// policy: **skip and count**. After a stall (this VM pauses for tens of ms now and then)
-/// the next deadline is the first one still in the future; the missed periods are counted,
-/// never delivered as a burst (`next = max(next + P, now)` rounded to the period grid).
+/// An absolute-deadline periodic timer on a [`Clock`] (CLOCK_MONOTONIC unless told otherwise)
+/// with an explicit missed-tick policy: **skip and count**. After a stall (this VM pauses for
+/// tens of ms now and then) the next deadline is the first one still in the future; the
+/// missed periods are counted, never delivered as a burst (`next = max(next + P, now)`
+/// rounded to the period grid).
 #[derive(Debug, Clone)]
-pub struct Ticker {
+pub struct Ticker<C: Clock = MonotonicClock> {
+    clock: C,
     period_ns: u64,
     next_ns: u64,
     skipped_total: u64,
     ticks: u64,
 }
 
-impl Ticker {
-    /// A ticker whose first deadline is one period from now. A zero period is taken as 1 ns.
+impl Ticker<MonotonicClock> {
+    /// A ticker on CLOCK_MONOTONIC whose first deadline is one period from now. A zero
+    /// period is taken as 1 ns.
     pub fn new(period: std::time::Duration) -> Self {
+        Self::on(MonotonicClock, period)
+    }
+}
+
+impl<C: Clock> Ticker<C> {
+    /// A ticker on `clock` whose first deadline is one period from its now. A zero period is
+    /// taken as 1 ns.
+    pub fn on(clock: C, period: std::time::Duration) -> Self {
         let period_ns = u64::try_from(period.as_nanos()).unwrap_or(u64::MAX).max(1);
+        let next_ns = clock.now_ns().saturating_add(period_ns);
         Self {
+            clock,
             period_ns,
-            next_ns: monotonic_ns().saturating_add(period_ns),
+            next_ns,
             skipped_total: 0,
             ticks: 0,
         }
     }
 
-    /// Sleeps until the next deadline (clock_nanosleep with TIMER_ABSTIME, so lateness never
-    /// accumulates) and schedules the one after it.
+    /// Waits until the next deadline (on CLOCK_MONOTONIC: clock_nanosleep with TIMER_ABSTIME,
+    /// so lateness never accumulates) and schedules the one after it.
     pub fn wait(&mut self) -> Tick {
-        sleep_until_ns(self.next_ns);
-        let now = monotonic_ns();
+        self.clock.sleep_until_ns(self.next_ns);
+        let now = self.clock.now_ns();
         let deadline = self.next_ns;
         let lateness = now.saturating_sub(deadline);
         let skipped = lateness / self.period_ns;
@@ -196,5 +221,23 @@ mod tests {
         assert_eq!((next.deadline_ns - tick.deadline_ns) % t.period_ns(), 0);
         assert!(next.deadline_ns > tick.deadline_ns);
         assert_eq!(t.ticks(), 3);
+    }
+
+    #[test]
+    fn a_ticker_on_a_sim_clock_moves_the_simulated_time_and_skips_what_the_clock_jumped_over() {
+        let clock = SimClock::new(1_000);
+        let mut t = Ticker::on(clock.clone(), std::time::Duration::from_micros(1));
+        let a = t.wait();
+        assert_eq!((a.deadline_ns, a.lateness_ns, a.skipped), (2_000, 0, 0));
+        assert_eq!(clock.now_ns(), 2_000);
+        // The clock's owner moves it 3.5 periods on: the ticker skips the two deadlines it
+        // jumped over (4 and 5 µs) and stays on its grid.
+        clock.advance_ns(3_500);
+        let b = t.wait();
+        assert_eq!((b.deadline_ns, b.lateness_ns, b.skipped), (3_000, 2_500, 2));
+        let c = t.wait();
+        assert_eq!((c.deadline_ns, c.lateness_ns, c.skipped), (6_000, 0, 0));
+        assert_eq!(clock.now_ns(), 6_000);
+        assert_eq!((t.ticks(), t.skipped_total()), (3, 2));
     }
 }

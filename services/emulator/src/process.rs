@@ -11,12 +11,13 @@
 //! the wall clock by the skipped cycles); they are never run as a burst, which would flood
 //! the bus with stale frames.
 
-use crate::{DriverScenario, EmuError, Hardware, IntentProfile};
 use rig_can::socketcan::{ReceiveClock, SocketCanBus, SocketCanOptions};
 use rig_can::socketcand::{ServerConfig, ServerError, ServerHandle, SocketcandServer};
 use rig_can::vbus::{VbusOptions, VirtualBus};
-use rig_can::{BusError, CanBus, CanFrame, Ticker};
+use rig_can::{BusError, CanBus, CanFrame};
 use rig_config::{BusSection, ConfigError, RigConfig};
+use rig_core::Ticker;
+use rig_emu::{DriverScenario, EmuError, Hardware, IntentProfile};
 use rig_service::{LiveStats, LockstepEvent, ServiceError, Shell};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

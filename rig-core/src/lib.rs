@@ -1,0 +1,23 @@
+//! The rig's ground floor, below the hardware layer and the services:
+//!
+//! * [`clock`]: where timestamps come from ([`Clock`]: CLOCK_MONOTONIC or a [`SimClock`]) and
+//!   the periodic [`Ticker`] on a clock, with its skip-and-count missed-tick policy;
+//! * [`time`]: the nanosecond time type [`Nanos`] and the one conversion from seconds;
+//! * [`domain`]: domain naming and the iceoryx2 configuration every process of a domain
+//!   shares, with its own error type;
+//! * [`service`]: the ids of the rig's processes ([`ServiceId`]).
+//!
+//! It depends on rig-config (for the naming rules) and iceoryx2 only; every other crate of the
+//! rig may depend on it.
+
+pub mod clock;
+pub mod domain;
+pub mod service;
+pub mod time;
+
+pub use clock::{Clock, MonotonicClock, SimClock, Tick, Ticker, monotonic_ns, sleep_until_ns};
+pub use domain::{
+    DomainError, SHM_DIR, check_domain, domain_prefix, domain_root, iceoryx2_config, shm_files,
+};
+pub use service::ServiceId;
+pub use time::{Nanos, ns_to_secs, secs_to_ns};
