@@ -5,13 +5,15 @@
 //! * [`time`]: the nanosecond time type [`Nanos`] and the one conversion from seconds;
 //! * [`domain`]: domain naming and the iceoryx2 configuration every process of a domain
 //!   shares, with its own error type;
-//! * [`service`]: the ids of the rig's processes ([`ServiceId`]).
+//! * [`service`]: the ids of the rig's processes ([`ServiceId`]);
+//! * [`phase`]: the one table of lock-step phases ([`PHASES`]), which service computes when.
 //!
 //! It depends on rig-config (for the naming rules) and iceoryx2 only; every other crate of the
 //! rig may depend on it.
 
 pub mod clock;
 pub mod domain;
+pub mod phase;
 pub mod service;
 pub mod time;
 
@@ -19,5 +21,6 @@ pub use clock::{Clock, MonotonicClock, SimClock, Tick, Ticker, monotonic_ns, sle
 pub use domain::{
     DomainError, SHM_DIR, check_domain, domain_prefix, domain_root, iceoryx2_config, shm_files,
 };
+pub use phase::{PHASES, Phase, phase_of};
 pub use service::ServiceId;
 pub use time::{Nanos, ns_to_secs, secs_to_ns};

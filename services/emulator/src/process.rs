@@ -324,8 +324,8 @@ fn drive<B: CanBus>(
     result.map(|()| summary)
 }
 
-/// The lock-step phase of the emulated hardware (`rig_runner::PHASES`).
-pub const LOCKSTEP_PHASE: u8 = 0;
+/// The lock-step phase of the emulated hardware ([`rig_core::PHASES`]).
+pub const LOCKSTEP_PHASE: u8 = rig_core::phase::phase_number(rig_contract::ServiceId::Emulator);
 
 /// Phase 0 of the multi-process lock-step run, until the run's finish request or a stop:
 /// on each step request (the shell has set the bus's simulated clock to the step's time)

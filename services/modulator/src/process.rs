@@ -13,8 +13,8 @@ use rig_contract::{IMPEDANCE, RIG_STATE, ServiceId};
 use rig_core::Ticker;
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, secs};
 
-/// The lock-step phase of the modulator (`rig_runner::PHASES`).
-pub const PHASE: u8 = 4;
+/// The lock-step phase of the modulator ([`rig_core::PHASES`]).
+pub const PHASE: u8 = rig_core::phase::phase_number(rig_core::ServiceId::Modulator);
 
 /// The `modulator` binary.
 pub fn main() -> std::process::ExitCode {

@@ -26,8 +26,8 @@ use rig_contract::{
 use rig_core::Ticker;
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus, secs, send_frame};
 
-/// The lock-step phase of the motor driver (`rig_runner::PHASES`).
-pub const PHASE: u8 = 3;
+/// The lock-step phase of the motor driver ([`rig_core::PHASES`]).
+pub const PHASE: u8 = rig_core::phase::phase_number(rig_core::ServiceId::MotorDriver);
 
 /// Disabled frames sent on the way out (one per command period in real time).
 pub const SAFE_STATE_FRAMES: usize = 3;

@@ -22,8 +22,8 @@ use rig_core::Ticker;
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, timed};
 use std::time::Duration;
 
-/// The lock-step phase of the plant (`rig_runner::PHASES`).
-pub const PHASE: u8 = 2;
+/// The lock-step phase of the plant ([`rig_core::PHASES`]).
+pub const PHASE: u8 = rig_core::phase::phase_number(rig_core::ServiceId::Plant);
 
 /// The `plant` binary.
 pub fn main() -> std::process::ExitCode {

@@ -33,8 +33,8 @@ use crate::format::{Counters, Header, RECORDING_FILE, StreamCount};
 use crate::streams::Recorded;
 use crate::writer::{RecordingWriter, WriteError};
 
-/// The recorder's lock-step phase: after the modulator (phase 4), the last.
-pub const PHASE: u8 = 5;
+/// The recorder's lock-step phase ([`rig_core::PHASES`]): after the modulator, the last.
+pub const PHASE: u8 = rig_core::phase::phase_number(rig_core::ServiceId::Recorder);
 
 /// Longest sleep for a CAN frame in real time.
 const REAL_TIME_WAIT: Duration = Duration::from_millis(10);

@@ -35,15 +35,6 @@ use rig_sensors::safety::SensorsSafety;
 /// Arguments: the step index and the frames.
 pub type FrameTap = Box<dyn FnMut(u64, &mut Vec<CanFrame>) + Send>;
 
-/// The lock-step phases, in order. Phase numbers are the index.
-pub const PHASES: [rig_contract::ServiceId; 5] = [
-    rig_contract::ServiceId::Emulator,
-    rig_contract::ServiceId::Sensors,
-    rig_contract::ServiceId::Plant,
-    rig_contract::ServiceId::MotorDriver,
-    rig_contract::ServiceId::Modulator,
-];
-
 /// Why a run could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {

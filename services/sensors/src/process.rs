@@ -21,8 +21,8 @@ use rig_protocol::SteeringState;
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus};
 use std::time::Duration;
 
-/// The lock-step phase of the sensors (`rig_runner::PHASES`).
-pub const PHASE: u8 = 1;
+/// The lock-step phase of the sensors ([`rig_core::PHASES`]).
+pub const PHASE: u8 = rig_core::phase::phase_number(rig_core::ServiceId::Sensors);
 
 /// The `sensors` binary.
 pub fn main() -> std::process::ExitCode {

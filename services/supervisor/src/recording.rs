@@ -15,8 +15,6 @@ use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use rig_contract::ServiceId;
-use rig_contract::ipc::Participant;
 use rig_recorder::export::{
     check_output, check_output_dir, csv_name, export_candump_with, export_csv_with,
 };
@@ -26,11 +24,6 @@ use crate::SupervisorError;
 
 /// File name of the candump export in a run directory.
 pub const CANDUMP_FILE: &str = "can.log";
-
-/// The recorder's lock-step participation.
-pub fn participant() -> Participant {
-    (ServiceId::Recorder, rig_recorder::process::PHASE)
-}
 
 /// The recorder's own arguments.
 pub fn child_args(dir: &Path) -> Vec<OsString> {

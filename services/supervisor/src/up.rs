@@ -142,14 +142,16 @@ fn pin_to_current_cpu() -> Result<usize, String> {
     Ok(cpu)
 }
 
-/// The services of a run, in phase order, with their lock-step phase.
-pub fn services_of(hardware: bool) -> Vec<Participant> {
-    rig_runner::PHASES
-        .iter()
-        .enumerate()
-        .filter(|(_, s)| !(hardware && **s == ServiceId::Emulator))
-        .map(|(i, &s)| (s, i as u8))
-        .collect()
+/// The services of a run with their lock-step phase ([`rig_core::PHASES`]), in phase order
+/// except that the recorder of a recorded run comes first: it runs before anything is
+/// published.
+pub fn services_of(hardware: bool, recorded: bool) -> Vec<Participant> {
+    let mut v = rig_core::phase::participants(hardware, recorded);
+    if let Some(i) = v.iter().position(|&(s, _)| s == ServiceId::Recorder) {
+        let rec = v.remove(i);
+        v.insert(0, rec);
+    }
+    v
 }
 
 /// Removes what a crashed earlier run left in the domain; refuses when something of the
@@ -779,11 +781,7 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
         Some(d) => d.clone(),
         None => bin_dir()?,
     };
-    let mut participants = services_of(resolved.hardware);
-    if args.record.is_some() {
-        // First: the recorder runs before anything is published.
-        participants.insert(0, crate::recording::participant());
-    }
+    let participants = services_of(resolved.hardware, args.record.is_some());
     let binaries: Vec<(ServiceId, PathBuf)> = participants
         .iter()
         .map(|&(s, _)| find_binary(&dir, s).map(|p| (s, p)))

@@ -25,7 +25,7 @@
 use rig_config::{BusSection, IntentProfile, RigConfig, Scenario};
 use rig_contract::ipc::{Domain, LockstepRunner, Participant};
 use rig_contract::{MOTOR_STATUS, RIG_STATE, ServiceId};
-use rig_runner::{InProcessRig, PHASES};
+use rig_runner::InProcessRig;
 use rig_supervisor::record::{
     MOTOR_STATUS_HEADER, RIG_STATE_HEADER, motor_status_row, rig_state_row,
 };
@@ -110,11 +110,7 @@ fn run_processes(bus: BusSection, tag: &str) -> Streams {
     // Readers before any writer, so nothing is missed.
     let mut states = ipc.reader(RIG_STATE).unwrap();
     let mut motor = ipc.reader(MOTOR_STATUS).unwrap();
-    let participants: Vec<Participant> = PHASES
-        .iter()
-        .enumerate()
-        .map(|(i, &s)| (s, i as u8))
-        .collect();
+    let participants: Vec<Participant> = rig_core::phase::participants(false, false);
     let mut runner = LockstepRunner::new(&ipc, &participants).unwrap();
     let mut procs: Vec<(ServiceId, Proc)> = Vec::new();
     for &(service, _) in &participants {
