@@ -38,6 +38,7 @@
 
 pub mod children;
 pub mod down;
+pub mod end;
 pub mod info;
 pub mod inject;
 pub mod record;
@@ -93,12 +94,12 @@ pub enum SupervisorError {
         reason: String,
     },
     /// A service died (or hung) while the rig ran.
-    #[error("rig: service {service} died: {status}")]
+    #[error("rig: service {} died: {end}", service.name())]
     ServiceDied {
         /// The service.
-        service: &'static str,
-        /// Its exit status, or how long its heartbeat was silent.
-        status: String,
+        service: rig_contract::ServiceId,
+        /// How it ended: its exit status, or how it hung.
+        end: crate::end::ServiceEnd,
     },
     /// A rig already runs on the domain.
     #[error(

@@ -286,21 +286,6 @@ impl Latch {
     }
 }
 
-/// `true` for the status of a service that hangs (heartbeat silent, a main loop that makes
-/// no progress, no answer to its lock-step phase), `false` for one that exited.
-pub fn is_hang(status: &str) -> bool {
-    status.starts_with("heartbeat silent")
-        || status.starts_with(LOOP_STUCK)
-        || status.starts_with(LOCKSTEP_NO_ANSWER)
-}
-
-/// How the status of a service that did not answer its lock-step phase begins (stopped,
-/// stuck in its loop, or its main thread hung: lock-step cannot tell them apart).
-pub const LOCKSTEP_NO_ANSWER: &str = "no answer to lock-step step";
-
-/// How the status of a service whose main loop stopped while its heartbeat lives begins.
-pub const LOOP_STUCK: &str = "main loop stuck";
-
 /// The supervisor's deadlines on the topics the services must publish, in real time: one
 /// `topic-deadline` fault (SAFETY) while any of them is silent for longer than the
 /// deadline (detail: the silent services as bits `1 << ServiceId`), a new message when
@@ -925,15 +910,6 @@ mod tests {
             0.0,
             0.0,
         )
-    }
-
-    #[test]
-    fn hangs_and_deaths_are_told_apart_by_their_status() {
-        assert!(is_hang("heartbeat silent for 2.1 s"));
-        assert!(is_hang(&format!("{LOOP_STUCK}: no iteration for 2.1 s")));
-        assert!(is_hang(&format!("{LOCKSTEP_NO_ANSWER} 500 within 2.0 s")));
-        assert!(!is_hang("killed by signal 9 (SIGKILL)"));
-        assert!(!is_hang("exit code 1"));
     }
 
     #[test]

@@ -41,6 +41,7 @@ use rig_service::{CommonArgs, Resolved, secs};
 
 use crate::SupervisorError;
 use crate::children::{ServiceChild, bin_dir, describe_status, find_binary, stop_all};
+use crate::end::ServiceEnd;
 use crate::record::Recorder;
 use crate::status::Monitor;
 
@@ -82,7 +83,7 @@ pub struct UpArgs {
 }
 
 /// Why the run ended.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum EndReason {
     /// SIGINT or SIGTERM to the supervisor.
     Signal,
@@ -92,10 +93,10 @@ pub enum EndReason {
     Completed,
     /// A service exited, or went silent.
     ServiceDied {
-        /// The service.
-        service: &'static str,
-        /// Its exit status, or why it is taken as hung ([`crate::safety::is_hang`]).
-        status: String,
+        /// The service (the supervisor itself when it failed).
+        service: ServiceId,
+        /// How it ended: its exit status, or how it hung.
+        end: ServiceEnd,
     },
 }
 
@@ -318,8 +319,8 @@ impl Rig {
     fn dead_child(&mut self) -> Option<EndReason> {
         self.children.iter_mut().find_map(|c| {
             c.try_wait().map(|s| EndReason::ServiceDied {
-                service: c.service.name(),
-                status: describe_status(&s),
+                service: c.service,
+                end: ServiceEnd::Exited(describe_status(&s)),
             })
         })
     }
@@ -334,19 +335,19 @@ impl Rig {
             let silent = Duration::from_nanos(now.saturating_sub(b.rx_ns));
             if silent > limit {
                 return Some(EndReason::ServiceDied {
-                    service: c.service.name(),
-                    status: format!("heartbeat silent for {:.1} s", silent.as_secs_f64()),
+                    service: c.service,
+                    end: ServiceEnd::HeartbeatSilent {
+                        for_s: silent.as_secs_f64(),
+                    },
                 });
             }
             let stuck = b.stuck_for(now).filter(|d| *d > limit)?;
             Some(EndReason::ServiceDied {
-                service: c.service.name(),
-                status: format!(
-                    "{}: no iteration for {:.1} s (at {} iterations) while its heartbeat lives",
-                    crate::safety::LOOP_STUCK,
-                    stuck.as_secs_f64(),
-                    b.last.iterations
-                ),
+                service: c.service,
+                end: ServiceEnd::LoopStuck {
+                    for_s: stuck.as_secs_f64(),
+                    iterations: b.last.iterations,
+                },
             })
         })
     }
@@ -380,11 +381,9 @@ impl Rig {
     }
 
     /// Books a service that died or hung in the monitor (status block, board).
-    fn mark_ended(&mut self, service: &str, status: &str) {
-        if let Some(id) = ServiceId::ALL.iter().find(|s| s.name() == service) {
-            self.monitor
-                .mark_ended(*id, crate::safety::is_hang(status), status);
-        }
+    fn mark_ended(&mut self, service: ServiceId, end: &ServiceEnd) {
+        self.monitor
+            .mark_ended(service, end.is_hang(), &end.to_string());
     }
 
     /// Publishes the supervisor's board when it changed, and at least every
@@ -453,10 +452,10 @@ impl Rig {
         let timeout = secs(self.sup().start_timeout_s);
         let start = Instant::now();
         loop {
-            if let Some(EndReason::ServiceDied { service, status }) = self.dead_child() {
+            if let Some(EndReason::ServiceDied { service, end }) = self.dead_child() {
                 return Err(SupervisorError::StartUp {
-                    service,
-                    reason: format!("it exited during start-up ({status})"),
+                    service: service.name(),
+                    reason: format!("it exited during start-up ({end})"),
                 });
             }
             self.monitor.poll_heartbeats()?;
@@ -574,12 +573,11 @@ impl Rig {
     }
 
     /// Publishes the supervisor's fault for a service that died (`service-dead`) or hung
-    /// (`service-hung`, [`crate::safety::is_hang`]), stamped with the run's clock (simulated
+    /// (`service-hung`, [`ServiceEnd::is_hang`]), stamped with the run's clock (simulated
     /// time in lock-step); logs it, and a failure to publish.
-    fn publish_service_fault(&mut self, service: &str, status: &str) {
+    fn publish_service_fault(&mut self, service: ServiceId, end: &ServiceEnd) {
         use rig_contract::FaultCode;
-        let id = ServiceId::ALL.iter().find(|s| s.name() == service).copied();
-        let code = if crate::safety::is_hang(status) {
+        let code = if end.is_hang() {
             FaultCode::ServiceHung
         } else {
             FaultCode::ServiceDead
@@ -589,15 +587,16 @@ impl Rig {
             code,
             true,
             t_ns,
-            id.map_or(u64::from(u8::MAX), |s| s as u64),
+            service as u64,
             0.0,
             0.0,
         );
-        tracing::error!(fault = %f.describe(), "rig: service {service}: {status}");
+        let name = service.name();
+        tracing::error!(fault = %f.describe(), "rig: service {name}: {end}");
         if let Some(w) = self.faults.as_mut()
             && let Err(e) = w.publish(f)
         {
-            tracing::warn!("rig: publishing the fault of {service}: {e}");
+            tracing::warn!("rig: publishing the fault of {name}: {e}");
         }
     }
 
@@ -606,8 +605,8 @@ impl Rig {
         // A dying process may need a moment to be reapable.
         let start = Instant::now();
         while start.elapsed() < Duration::from_millis(500) {
-            if let Some(EndReason::ServiceDied { service, status }) = self.dead_child() {
-                return SupervisorError::ServiceDied { service, status };
+            if let Some(EndReason::ServiceDied { service, end }) = self.dead_child() {
+                return SupervisorError::ServiceDied { service, end };
             }
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -618,15 +617,16 @@ impl Rig {
             missing,
             ..
         } = &e
-            && let Some(service) = missing.first()
+            && let Some(service) = missing
+                .first()
+                .and_then(|m| ServiceId::ALL.into_iter().find(|s| s.name() == *m))
         {
             return SupervisorError::ServiceDied {
                 service,
-                status: format!(
-                    "{} {step} within {:.1} s",
-                    crate::safety::LOCKSTEP_NO_ANSWER,
-                    timeout.as_secs_f64()
-                ),
+                end: ServiceEnd::NoLockstepAnswer {
+                    step: *step,
+                    timeout_s: timeout.as_secs_f64(),
+                },
             };
         }
         e.into()
@@ -805,10 +805,11 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
     );
     release_domain(&domain_name);
     match result? {
-        EndReason::ServiceDied { service, status } => {
+        EndReason::ServiceDied { service, end } => {
             eprintln!(
-                "rig: service {service} {} ({status}); the rig was stopped",
-                died_or_hung(&status)
+                "rig: service {} {} ({end}); the rig was stopped",
+                service.name(),
+                end.died_or_hung()
             );
             Ok(ExitCode::FAILURE)
         }
@@ -895,13 +896,13 @@ fn run_on_domain(
     let outcome = start_and_run(&mut rig, args, binaries, runner.as_mut(), plan, duration);
     let end = match &outcome {
         Ok(end) => end.clone(),
-        Err(SupervisorError::ServiceDied { service, status }) => EndReason::ServiceDied {
-            service,
-            status: status.clone(),
+        Err(SupervisorError::ServiceDied { service, end }) => EndReason::ServiceDied {
+            service: *service,
+            end: end.clone(),
         },
         Err(e) => EndReason::ServiceDied {
-            service: "rig",
-            status: e.to_string(),
+            service: ServiceId::Supervisor,
+            end: ServiceEnd::SupervisorFailed(e.to_string()),
         },
     };
     // Faults end with the run (stopped services continued, babblers stopped).
@@ -910,21 +911,15 @@ fn run_on_domain(
     }
     // Publish the fault (the motor driver latches, `rig status` shows it), then the safe
     // state.
-    if let EndReason::ServiceDied { service, status } = &end {
-        rig.publish_service_fault(service, status);
-        rig.mark_ended(service, status);
+    if let EndReason::ServiceDied { service, end } = &end {
+        rig.publish_service_fault(*service, end);
+        rig.mark_ended(*service, end);
         // On the board (`rig status`: the latch is unknown) before the safe state.
         rig.publish_board();
     }
     if let Some(bus) = bus.as_mut() {
         let (reason, detail) = match &end {
-            EndReason::ServiceDied { service, .. } => (
-                EStopReason::HeartbeatLost,
-                rig_contract::ServiceId::ALL
-                    .iter()
-                    .find(|s| s.name() == *service)
-                    .map_or(0, |s| *s as u8),
-            ),
+            EndReason::ServiceDied { service, .. } => (EStopReason::HeartbeatLost, *service as u8),
             _ => (EStopReason::SupervisorCommand, 0),
         };
         let sup = rig.sup().clone();
@@ -1025,18 +1020,9 @@ fn open_bus(cfg: &RigConfig) -> Result<AnyBus, SupervisorError> {
     })
 }
 
-/// "hung" for a service taken as hung ([`crate::safety::is_hang`]), else "died".
-fn died_or_hung(status: &str) -> &'static str {
-    if crate::safety::is_hang(status) {
-        "hung"
-    } else {
-        "died"
-    }
-}
-
 fn print_summary(rig: &mut Rig, end: &EndReason) {
-    if let EndReason::ServiceDied { service, status } = end {
-        rig.mark_ended(service, status);
+    if let EndReason::ServiceDied { service, end } = end {
+        rig.mark_ended(*service, end);
     }
     let m = &rig.monitor;
     let (lost_states, lost_motor) = m.reader_losses();
@@ -1044,8 +1030,8 @@ fn print_summary(rig: &mut Rig, end: &EndReason) {
         EndReason::Signal => "stopped by signal".to_string(),
         EndReason::Duration => "duration elapsed".to_string(),
         EndReason::Completed => "lock-step run completed".to_string(),
-        EndReason::ServiceDied { service, status } => {
-            format!("service {service} {} ({status})", died_or_hung(status))
+        EndReason::ServiceDied { service, end } => {
+            format!("service {} {} ({end})", service.name(), end.died_or_hung())
         }
     };
     print!("rig: final status\n{}", m.report(&rig.services()));
