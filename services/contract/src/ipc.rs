@@ -237,10 +237,9 @@ stamped!(
     SupervisorBoard,
 );
 
-/// The service code a [`LockstepClient`] writes into a [`StepDone`]: `reserved[0]` (the
-/// message has no field for it yet).
+/// The service that answered with a [`StepDone`] (its `service` code), if known.
 pub fn step_done_service(done: &StepDone) -> Option<ServiceId> {
-    ServiceId::from_code(done.reserved[0])
+    ServiceId::from_code(done.service)
 }
 
 // ---------------------------------------------------------------- domain
@@ -1348,8 +1347,6 @@ impl LockstepClient {
     }
 
     fn answer(&mut self, req: &StepRequest) -> Result<(), IpcError> {
-        let mut reserved = [0u8; 7];
-        reserved[0] = self.service as u8;
         self.done
             .publish(StepDone {
                 stamp: Stamp {
@@ -1358,7 +1355,8 @@ impl LockstepClient {
                 },
                 step: req.stamp.seq,
                 phase: req.phase,
-                reserved,
+                service: self.service as u8,
+                reserved: [0; 6],
             })
             .map(|_| ())
     }

@@ -9,5 +9,7 @@ pub mod safety;
 pub mod topics;
 
 pub use messages::*;
-pub use safety::{Fault, FaultCode, SafetyCommand, SafetyCommandCode, Severity};
+pub use safety::{
+    AnswerKind, Fault, FaultCode, SafetyAnswer, SafetyCommand, SafetyCommandCode, Severity,
+};
 pub use topics::*;

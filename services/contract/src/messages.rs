@@ -584,8 +584,10 @@ pub struct StepDone {
     pub step: u64,
     /// The phase answered.
     pub phase: u8,
+    /// The answering service ([`ServiceId`] code), so a barrier can name who answered.
+    pub service: u8,
     /// Padding, zero.
-    pub reserved: [u8; 7],
+    pub reserved: [u8; 6],
 }
 
 /// Every service's heartbeat and counters, for `rig status`.

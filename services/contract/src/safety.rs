@@ -297,24 +297,90 @@ impl SafetyCommand {
         (x % (Self::TOKEN_LIMIT - 1)) + 1
     }
 
-    /// The token as the answer's `limit` carries it.
+    /// The token as the answer's `limit` carries it ([`SafetyAnswer::limit_of`]).
     pub fn token_f64(&self) -> f64 {
-        self.token() as f64
+        SafetyAnswer::limit_of(Some(self.token()))
     }
 
     /// Whether `f` is the motor driver's answer to this command: from the motor driver, an
     /// answer code of this command (`latched` for an e-stop; `reset` or `reset-refused` for
-    /// a reset), and this command's token.
+    /// a reset), and this command's token ([`SafetyAnswer::of`]).
     pub fn is_answered_by(&self, f: &Fault) -> bool {
-        let code = f.fault_code();
-        let code_fits = match SafetyCommandCode::from_code(self.command) {
-            Some(SafetyCommandCode::EStop) => code == Some(FaultCode::Latched),
+        let Some(answer) = SafetyAnswer::of(f) else {
+            return false;
+        };
+        let kind_fits = match SafetyCommandCode::from_code(self.command) {
+            Some(SafetyCommandCode::EStop) => answer.kind == AnswerKind::Latched,
             Some(SafetyCommandCode::Reset) => {
-                matches!(code, Some(FaultCode::Reset | FaultCode::ResetRefused))
+                matches!(answer.kind, AnswerKind::Reset | AnswerKind::ResetRefused)
             }
             None => false,
         };
-        code_fits && f.source == ServiceId::MotorDriver as u8 && f.limit == self.token_f64()
+        kind_fits && answer.token == Some(self.token())
+    }
+}
+
+/// What the motor driver's answer says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AnswerKind {
+    /// The latch is set ([`FaultCode::Latched`]): the answer to an e-stop, or a latch set by
+    /// a fault (then it answers no command).
+    Latched,
+    /// A reset cleared the latch, or found nothing latched ([`FaultCode::Reset`]).
+    Reset,
+    /// A reset was refused: a cause is still active ([`FaultCode::ResetRefused`]).
+    ResetRefused,
+}
+
+/// The motor driver's answer to a [`SafetyCommand`], as a type. On the wire it is a [`Fault`]
+/// on the fault topic (so the fault stream, the recorder's schema and the recordings stay as
+/// they are): the code is the kind, `detail` the cause's code, `value` the cause's source and
+/// `limit` the command's token (0: none). [`SafetyAnswer::of`] reads one, and
+/// [`SafetyAnswer::limit_of`] is the one place that writes a token into a `limit`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyAnswer {
+    /// What it says.
+    pub kind: AnswerKind,
+    /// The token of the command it answers ([`SafetyCommand::token`]); `None` for a latch set
+    /// by a fault.
+    pub token: Option<u64>,
+    /// The cause's code ([`FaultCode`]; for `reset`, the cause cleared, 0 for none).
+    pub cause_code: u64,
+    /// The cause's source: a `ServiceId` code, or for a refused reset by a heard e-stop frame,
+    /// its CAN node id.
+    pub cause_source: f64,
+    /// When (the motor driver's clock; for `latched`, the latch's time).
+    pub t_ns: u64,
+}
+
+impl SafetyAnswer {
+    /// The answer `f` carries, if it is one: from the motor driver, with an answer code.
+    pub fn of(f: &Fault) -> Option<SafetyAnswer> {
+        if f.source != ServiceId::MotorDriver as u8 {
+            return None;
+        }
+        let kind = match f.fault_code()? {
+            FaultCode::Latched => AnswerKind::Latched,
+            FaultCode::Reset => AnswerKind::Reset,
+            FaultCode::ResetRefused => AnswerKind::ResetRefused,
+            _ => return None,
+        };
+        // Tokens are below 2^52, so an f64 holds them exactly; anything else answers none.
+        let l = f.limit;
+        let token = (l >= 1.0 && l < SafetyCommand::TOKEN_LIMIT as f64 && l.fract() == 0.0)
+            .then_some(l as u64);
+        Some(SafetyAnswer {
+            kind,
+            token,
+            cause_code: f.detail,
+            cause_source: f.value,
+            t_ns: f.stamp.t_ns,
+        })
+    }
+
+    /// The `limit` of an answer to the command with `token` (0: an answer to none).
+    pub fn limit_of(token: Option<u64>) -> f64 {
+        token.map_or(0.0, |t| t as f64)
     }
 }
 
@@ -661,6 +727,43 @@ mod tests {
         for c in FaultCode::ALL {
             assert_eq!(FaultCode::from_code(*c as u8), Some(*c));
             assert!((*c as u8) < 64);
+        }
+    }
+
+    #[test]
+    fn a_safety_answer_is_read_as_a_type_only_from_the_motor_drivers_answer_codes() {
+        let cmd = SafetyCommand {
+            command: SafetyCommandCode::Reset as u8,
+            requester_pid: 4242,
+            ..SafetyCommand::default()
+        };
+        let tracker = FaultTracker::new(ServiceId::MotorDriver);
+        let refused = tracker.fault(FaultCode::ResetRefused, true, 7, 15, 3.0, cmd.token_f64());
+        let a = SafetyAnswer::of(&refused).unwrap();
+        assert_eq!(a.kind, AnswerKind::ResetRefused);
+        assert_eq!(a.token, Some(cmd.token()));
+        assert_eq!((a.cause_code, a.cause_source, a.t_ns), (15, 3.0, 7));
+        // A latch set by a fault answers no command.
+        let by_fault = tracker.fault(
+            FaultCode::Latched,
+            true,
+            9,
+            4,
+            1.0,
+            SafetyAnswer::limit_of(None),
+        );
+        assert_eq!(SafetyAnswer::of(&by_fault).unwrap().token, None);
+        // Other codes, other sources and limits no token can be are no answers or no tokens.
+        let other = tracker.fault(FaultCode::EStop, true, 9, 4, 1.0, cmd.token_f64());
+        assert!(SafetyAnswer::of(&other).is_none());
+        let mut forged = refused;
+        forged.source = ServiceId::Plant as u8;
+        assert!(SafetyAnswer::of(&forged).is_none());
+        assert!(!cmd.is_answered_by(&forged));
+        for l in [0.5, -3.0, f64::NAN, (1u64 << 53) as f64, 12.5] {
+            let mut f = refused;
+            f.limit = l;
+            assert_eq!(SafetyAnswer::of(&f).unwrap().token, None, "{l}");
         }
     }
 }

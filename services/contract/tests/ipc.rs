@@ -192,7 +192,8 @@ impl Gen for StepDone {
             },
             step: 900 + i,
             phase: 1,
-            reserved: [0; 7],
+            service: 3,
+            reserved: [0; 6],
         }
     }
 }

@@ -28,7 +28,8 @@ use crate::MotorDriver;
 use rig_config::RigConfig;
 use rig_contract::safety::{FaultTracker, RateWindow, cycles_of};
 use rig_contract::{
-    Fault, FaultCode, SafetyCommand, SafetyCommandCode, ServiceId, Severity, StreamCounters,
+    Fault, FaultCode, SafetyAnswer, SafetyCommand, SafetyCommandCode, ServiceId, Severity,
+    StreamCounters,
 };
 use rig_protocol::{EStopReason, MotorState, spec};
 
@@ -145,7 +146,7 @@ impl SafetyLatch {
     }
 
     fn answer_limit(&self) -> f64 {
-        self.answering as f64
+        SafetyAnswer::limit_of((self.answering != 0).then_some(self.answering))
     }
 
     fn latch(&mut self, cause: Fault) {

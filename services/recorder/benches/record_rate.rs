@@ -154,14 +154,13 @@ fn main() {
                 t,
             )
             .unwrap();
-            let mut reserved = [0u8; 7];
-            reserved[0] = phase;
             w.message(
                 &StepDone {
                     stamp,
                     step: k,
                     phase,
-                    reserved,
+                    service: phase,
+                    reserved: [0; 6],
                 },
                 t,
             )

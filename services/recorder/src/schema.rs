@@ -369,7 +369,7 @@ fields!(StepDone, "StepDone", m, [
     "t_ns": u64 => m.stamp.t_ns,
     "step": u64 => m.step,
     "phase": u8 => m.phase,
-    "service": u8 => m.reserved[0],
+    "service": u8 => m.service,
 ]);
 
 fields!(Fault, "Fault", m, [
@@ -458,7 +458,7 @@ mod tests {
         roundtrip(ServiceStatus::default());
         roundtrip(StepRequest::default());
         let mut d = StepDone::default();
-        d.reserved[0] = 4;
+        d.service = 4;
         roundtrip(d);
         roundtrip(SafetyState {
             latched: true,
