@@ -44,6 +44,23 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 use crate::messages::*;
 use crate::topics::*;
 
+impl IpcError {
+    /// `true` for a failure that the same call may not meet again a moment later: a node
+    /// listing interrupted by a signal, or one that met a node being removed (iceoryx2's
+    /// `InternalError`, seen while a stopping rig removes its files). Callers that poll
+    /// (`rig down` waiting for a rig to go) list again on these and fail on the others.
+    pub fn is_transient(&self) -> bool {
+        use iceoryx2::node::NodeListFailure as F;
+        matches!(
+            self,
+            IpcError::Nodes {
+                source: F::InternalError | F::Interrupt,
+                ..
+            }
+        )
+    }
+}
+
 /// The iceoryx2 service type used for every node and port of the rig.
 pub type Ipc = ipc_threadsafe::Service;
 
@@ -52,12 +69,13 @@ pub type Ipc = ipc_threadsafe::Service;
 #[non_exhaustive]
 pub enum IpcError {
     /// The domain name is invalid or its iceoryx2 configuration could not be built.
-    #[error("ipc {domain}: invalid domain: {reason}")]
+    #[error("ipc {domain}: invalid domain: {source}")]
     Domain {
         /// Domain.
         domain: String,
         /// Cause.
-        reason: String,
+        #[source]
+        source: rig_core::DomainError,
     },
     /// Creating the iceoryx2 node failed.
     #[error("ipc {domain}: creating node {node:?} failed: {reason}")]
@@ -113,13 +131,14 @@ pub enum IpcError {
         /// Cause.
         reason: String,
     },
-    /// Listing or cleaning up the domain's nodes failed.
-    #[error("ipc {domain}: listing nodes failed: {reason}")]
+    /// Listing the domain's nodes failed.
+    #[error("ipc {domain}: listing nodes failed: {source:?}")]
     Nodes {
         /// Domain.
         domain: String,
-        /// Cause.
-        reason: String,
+        /// iceoryx2's cause.
+        #[source]
+        source: iceoryx2::node::NodeListFailure,
     },
     /// [`wait_any`] was given more than [`MAX_WAITABLES`] objects.
     #[error("ipc: wait_any on {count} objects, at most {MAX_WAITABLES} are supported")]
@@ -276,9 +295,9 @@ pub struct NodeInfo {
 }
 
 fn domain_config(domain: &str) -> Result<iceoryx2::config::Config, IpcError> {
-    rig_core::iceoryx2_config(domain).map_err(|e| IpcError::Domain {
+    rig_core::iceoryx2_config(domain).map_err(|source| IpcError::Domain {
         domain: domain.into(),
-        reason: e.to_string(),
+        source,
     })
 }
 
@@ -466,9 +485,9 @@ fn list_nodes_with(
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| IpcError::Nodes {
+    .map_err(|source| IpcError::Nodes {
         domain: domain.into(),
-        reason: dbg(&e),
+        source,
     })?;
     Ok(out)
 }
@@ -1365,5 +1384,39 @@ impl LockstepClient {
     /// [`Self::next_request`] with a zero timeout).
     pub fn waitable(&self) -> &dyn Waitable {
         &self.requests
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use iceoryx2::node::NodeListFailure;
+
+    #[test]
+    fn only_an_interrupted_or_racing_node_listing_is_transient_and_the_cause_stays_a_value() {
+        let nodes = |source| IpcError::Nodes {
+            domain: "d".into(),
+            source,
+        };
+        assert!(nodes(NodeListFailure::InternalError).is_transient());
+        assert!(nodes(NodeListFailure::Interrupt).is_transient());
+        assert!(!nodes(NodeListFailure::InsufficientPermissions).is_transient());
+        let e = nodes(NodeListFailure::InternalError);
+        assert_eq!(e.to_string(), "ipc d: listing nodes failed: InternalError");
+        let source = std::error::Error::source(&e).map(ToString::to_string);
+        assert_eq!(source.as_deref(), Some("NodeListFailure::InternalError"));
+        let bad = domain_config("no.dots").unwrap_err();
+        assert!(!bad.is_transient());
+        assert!(
+            matches!(
+                &bad,
+                IpcError::Domain {
+                    source: rig_core::DomainError::InvalidName { .. },
+                    ..
+                }
+            ),
+            "{bad:?}"
+        );
+        assert!(bad.to_string().contains("invalid domain name"), "{bad}");
     }
 }

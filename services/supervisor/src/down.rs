@@ -44,8 +44,8 @@ fn wait_gone(domain: &str, timeout: Duration) -> Result<Vec<NodeInfo>, Superviso
             // While the rig stops, its supervisor removes the domain's files: a listing that
             // meets a node being removed fails (iceoryx2 `InternalError`; seen once in a
             // soak run, tests/soak). That is transient: list again until the deadline, and
-            // fail only if it still fails then.
-            Err(e) if start.elapsed() < timeout => {
+            // fail only if it still fails then. Any other failure ends `rig down` at once.
+            Err(SupervisorError::Ipc(e)) if e.is_transient() && start.elapsed() < timeout => {
                 tracing::debug!(error = %e, "rig down: listing the domain's nodes failed; again");
             }
             Err(e) => return Err(e),
