@@ -6,6 +6,7 @@
 pub mod ipc;
 pub mod messages;
 pub mod safety;
+pub mod stamp;
 pub mod topics;
 
 pub use messages::*;

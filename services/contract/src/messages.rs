@@ -6,18 +6,9 @@
 //! Booleans are `bool`; enumerations are `u8` codes with a typed accessor, so a message from
 //! a newer or corrupted writer can be checked (`validate`) rather than trusted.
 
+pub use crate::stamp::Stamp;
 use iceoryx2::prelude::ZeroCopySend;
 pub use rig_core::ServiceId;
-
-/// Sequence number and timestamp of a message.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-pub struct Stamp {
-    /// Per-publisher sequence number, from 0, +1 per message.
-    pub seq: u64,
-    /// When the message's content was valid, ns of the rig's clock.
-    pub t_ns: u64,
-}
 
 /// Why a message is rejected on receipt.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]

@@ -4,8 +4,9 @@
 //! function uses to turn a condition into edge-triggered faults ([`FaultTracker`],
 //! [`RateWindow`], [`Persistence`]). Pure: no IPC, no clock. See `docs/safety.md`.
 
-use crate::messages::{ServiceId, Stamp};
+use crate::stamp::Stamp;
 use iceoryx2::prelude::ZeroCopySend;
+use rig_core::ServiceId;
 
 /// How a fault is handled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]

@@ -36,19 +36,14 @@
 //!   domain's files are removed from /dev/shm.
 //! * *Lock-step*: the supervisor is the [`rig_contract::ipc::LockstepRunner`]; see [`up`].
 
-pub mod children;
-pub mod down;
-pub mod end;
 pub mod info;
 pub mod inject;
+pub mod offline;
 pub mod record;
-pub mod recording;
-pub mod replay;
-pub mod report;
-pub mod safety;
-pub mod sim;
-pub mod status;
-pub mod up;
+pub mod run;
+
+use offline::{recording, replay, report, sim};
+use run::{down, safety, status, up};
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -99,7 +94,7 @@ pub enum SupervisorError {
         /// The service.
         service: rig_contract::ServiceId,
         /// How it ended: its exit status, or how it hung.
-        end: crate::end::ServiceEnd,
+        end: crate::run::end::ServiceEnd,
     },
     /// A rig already runs on the domain.
     #[error(

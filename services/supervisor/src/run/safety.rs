@@ -691,7 +691,8 @@ pub fn estop(a: &SafetyArgs) -> Result<ExitCode, SupervisorError> {
     let latched = ask(&domain, cmd, timeout, || {
         // The protocol: at least 3 frames, one per estop_repeat_s.
         for _ in 0..3 {
-            if let Some(f) = crate::up::estop_frame(counter.tick(), EStopReason::OperatorButton, 0)
+            if let Some(f) =
+                crate::run::safe_state::estop_frame(counter.tick(), EStopReason::OperatorButton, 0)
             {
                 bus.send(&f).map_err(|e| SupervisorError::Bus {
                     bus: rig_service::describe_bus(&domain_name, &cfg.bus),
@@ -1172,7 +1173,7 @@ mod tests {
         }
         assert!(late.latched.is_none(), "the old way loses the latch");
         // The supervisor's board has it.
-        let mut m = crate::status::Monitor::board_of(&all, Some(&safety(true)));
+        let mut m = crate::run::status::Monitor::board_of(&all, Some(&safety(true)));
         assert_eq!(m.latch, LatchCode::Latched as u8);
         assert_eq!(m.active_total, 1, "{:?}", m.active_faults());
         assert_eq!(m.active_faults()[0].code, FaultCode::EStop as u8);

@@ -13,7 +13,7 @@ use rig_contract::{
     SupervisorBoard,
 };
 
-use crate::safety::Latch;
+use crate::run::safety::Latch;
 
 use crate::record::Recorder;
 use crate::{DomainArg, SupervisorError};
@@ -60,7 +60,7 @@ impl Beat {
     pub fn stuck_for(&self, now_ns: u64) -> Option<Duration> {
         (self.last.state == ServiceStateCode::Running as u8)
             .then(|| Duration::from_nanos(now_ns.saturating_sub(self.progress_ns)))
-            .filter(|d| *d > crate::status::HEARTBEAT_PERIOD_SLACK)
+            .filter(|d| *d > crate::run::status::HEARTBEAT_PERIOD_SLACK)
     }
 }
 
@@ -91,7 +91,7 @@ pub struct Monitor {
     /// When the readers were opened (CLOCK_MONOTONIC).
     pub opened_ns: u64,
     /// What the fault topic said (active faults, the safe-state latch, last events).
-    pub fault_board: crate::safety::FaultBoard,
+    pub fault_board: crate::run::safety::FaultBoard,
     /// Heartbeats per service.
     pub beats: BTreeMap<ServiceId, Beat>,
     /// The newest rig state.
@@ -147,7 +147,7 @@ impl Monitor {
             safety_history_first: false,
             safety_stale_after: HEARTBEAT_SILENT_AFTER,
             opened_ns: rig_core::monotonic_ns(),
-            fault_board: crate::safety::FaultBoard::default(),
+            fault_board: crate::run::safety::FaultBoard::default(),
             beats: BTreeMap::new(),
             state: None,
             motor_status: None,
@@ -312,7 +312,7 @@ impl Monitor {
     /// When the topic each watched service must publish was last received (CLOCK_MONOTONIC;
     /// the reader's creation before the first message): sensors → `rig/sensors/sample`,
     /// plant → `rig/plant/state`, motor-driver → `rig/motor/status`, modulator →
-    /// `rig/modulator/impedance` ([`crate::safety::TopicDeadlines`]).
+    /// `rig/modulator/impedance` ([`crate::run::safety::TopicDeadlines`]).
     pub fn topic_receipts(&self) -> [(ServiceId, u64); 4] {
         [
             (ServiceId::Sensors, self.samples.last_receive_ns()),
@@ -488,7 +488,7 @@ impl Monitor {
     /// A board from a fault board and a fresh safety state alone (every service "not in
     /// this run"): for tests of what the board and `rig status` make of them.
     pub fn board_of(
-        faults: &crate::safety::FaultBoard,
+        faults: &crate::run::safety::FaultBoard,
         safety: Option<&SafetyState>,
     ) -> SupervisorBoard {
         let latch = Latch::of(safety, true, 0, HealthCode::NotInRun);
@@ -502,7 +502,7 @@ impl Monitor {
 
 /// A board of `faults`, `latch` and the services' health codes.
 fn board_from(
-    faults: &crate::safety::FaultBoard,
+    faults: &crate::run::safety::FaultBoard,
     latch: &Latch,
     services: [u8; rig_contract::BOARD_SERVICES],
 ) -> SupervisorBoard {
@@ -576,7 +576,7 @@ pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
         );
         // Looking at a domain leaves iceoryx2's management file: nothing of the domain
         // runs, so nothing else would remove it (`rig up` does so when it claims one).
-        crate::up::release_domain(&domain_name);
+        crate::run::domain::release_domain(&domain_name);
         return Ok(ExitCode::FAILURE);
     }
     println!("rig status: domain {domain_name}");
@@ -615,7 +615,7 @@ pub fn status(arg: &DomainArg) -> Result<ExitCode, SupervisorError> {
     monitor.safety_history_first = true;
     // Every event the fault topic's history holds (up to 8 per publisher), not only the
     // last few the status block of `rig up` shows.
-    monitor.fault_board = crate::safety::FaultBoard::keeping(
+    monitor.fault_board = crate::run::safety::FaultBoard::keeping(
         rig_contract::FAULT.spec.history * rig_contract::FAULT.spec.max_publishers,
     );
     // Heartbeats come at 10 Hz and have no history: listen for a moment (long enough for

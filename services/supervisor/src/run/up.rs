@@ -30,20 +30,22 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use rig_can::{AnyBus, CanBus, CanFrame};
+use rig_can::AnyBus;
 use rig_config::host::SupervisorService;
 use rig_config::{ClockMode, RigConfig};
 use rig_contract::ServiceId;
 use rig_contract::ipc::{Domain, LockstepRunner, Participant};
 use rig_core::{Clock, MonotonicClock};
-use rig_protocol::{AliveCounter, EStop, EStopReason, Message, Node, decode_any};
+use rig_protocol::EStopReason;
 use rig_service::{CommonArgs, Resolved, secs};
 
 use crate::SupervisorError;
-use crate::children::{ServiceChild, bin_dir, describe_status, find_binary, stop_all};
-use crate::end::ServiceEnd;
 use crate::record::Recorder;
-use crate::status::Monitor;
+use crate::run::children::{ServiceChild, bin_dir, describe_status, find_binary, stop_all};
+use crate::run::domain::{claim_domain, release_domain};
+use crate::run::end::ServiceEnd;
+use crate::run::safe_state::drive_safe_state;
+use crate::run::status::Monitor;
 
 /// The socketcand port `rig-emu` serves the virtual bus on by default.
 pub const DEFAULT_SOCKETCAND_PORT: u16 = 29536;
@@ -100,16 +102,6 @@ pub enum EndReason {
     },
 }
 
-/// How the safe state went.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SafeStateReport {
-    /// `EStop_Host` frames sent.
-    pub estops_sent: u64,
-    /// Time from the first e-stop frame to the motor node's report of zero applied duty
-    /// (`None`: not confirmed within `host.supervisor.safe_state_timeout_s`).
-    pub confirmed_after: Option<Duration>,
-}
-
 fn duration_arg(name: &'static str, v: f64) -> Result<Duration, SupervisorError> {
     if !v.is_finite() || v < 0.0 {
         return Err(SupervisorError::Setup {
@@ -153,123 +145,6 @@ pub fn services_of(hardware: bool, recorded: bool) -> Vec<Participant> {
         v.insert(0, rec);
     }
     v
-}
-
-/// Removes what a crashed earlier run left in the domain; refuses when something of the
-/// domain still runs.
-fn claim_domain(domain: &str) -> Result<(), SupervisorError> {
-    let nodes = Domain::list_nodes_in(domain)?;
-    // A process has a node per iceoryx2 user (its IPC and its virtual-bus endpoint): named once.
-    let mut alive: Vec<String> = nodes
-        .iter()
-        .filter(|n| n.alive)
-        .map(|n| format!("{} (pid {})", n.name, n.pid.unwrap_or(-1)))
-        .collect();
-    alive.sort();
-    alive.dedup();
-    if !alive.is_empty() {
-        return Err(SupervisorError::AlreadyRunning {
-            domain: domain.into(),
-            nodes: alive.join(", "),
-        });
-    }
-    let report =
-        rig_can::vbus::remove_domain_files(domain).map_err(|e| SupervisorError::Setup {
-            what: format!("cleaning domain {domain}"),
-            reason: e.to_string(),
-        })?;
-    if report.alive_nodes > 0 || report.live_buses > 0 {
-        return Err(SupervisorError::AlreadyRunning {
-            domain: domain.into(),
-            nodes: format!(
-                "{} live nodes, {} live buses",
-                report.alive_nodes, report.live_buses
-            ),
-        });
-    }
-    Ok(())
-}
-
-/// Removes the domain's files after a run; says what it could not remove.
-pub fn release_domain(domain: &str) {
-    match rig_can::vbus::remove_domain_files(domain) {
-        Ok(r) if r.alive_nodes > 0 || r.live_buses > 0 => tracing::warn!(
-            "rig: domain {domain} still has {} live nodes and {} live buses; its files stay",
-            r.alive_nodes,
-            r.live_buses
-        ),
-        Ok(_) => {}
-        Err(e) => tracing::warn!("rig: cleaning domain {domain}: {e}"),
-    }
-}
-
-/// One e-stop frame of the supervisor (the host node).
-pub fn estop_frame(counter: AliveCounter, reason: EStopReason, detail: u8) -> Option<CanFrame> {
-    let raw = EStop {
-        source: Node::Host,
-        reason,
-        detail,
-    }
-    .encode(counter);
-    CanFrame::standard(raw.id.as_raw(), raw.payload())
-}
-
-/// Drives the safe state on the bus: an `EStop_Host` frame every
-/// `host.supervisor.estop_repeat_s` (every e-stop id latches the motor node's e-stop) until a
-/// MotorState frame received after the first e-stop reports zero applied duty, bounded by
-/// `host.supervisor.safe_state_timeout_s`. `between` runs after every e-stop frame (the
-/// supervisor keeps reading the rig's topics meanwhile, so its readers lose nothing).
-pub fn drive_safe_state(
-    bus: &mut AnyBus,
-    sup: &SupervisorService,
-    reason: EStopReason,
-    detail: u8,
-    mut between: impl FnMut(),
-) -> SafeStateReport {
-    let repeat = secs(sup.estop_repeat_s);
-    let bound = secs(sup.safe_state_timeout_s);
-    let start = Instant::now();
-    let mut counter = 0u8;
-    let mut report = SafeStateReport {
-        estops_sent: 0,
-        confirmed_after: None,
-    };
-    // Frames already queued were sent before the e-stop: they prove nothing.
-    while let Ok(Some(_)) = bus.try_recv() {}
-    while start.elapsed() < bound {
-        if let Some(f) = estop_frame(AliveCounter::wrapping(counter), reason, detail) {
-            match bus.send(&f) {
-                Ok(()) => report.estops_sent += 1,
-                Err(e) => tracing::warn!("rig: sending EStop_Host: {e}"),
-            }
-        }
-        counter = counter.wrapping_add(1) % AliveCounter::MODULUS;
-        between();
-        let next = Instant::now() + repeat;
-        loop {
-            let now = Instant::now();
-            if now >= next {
-                break;
-            }
-            match bus.recv_timeout(next - now) {
-                Ok(Some(f)) => {
-                    if let Ok((Message::MotorState(m), _)) = decode_any(f.id(), f.data())
-                        && m.applied_duty == 0.0
-                        && report.estops_sent > 0
-                    {
-                        report.confirmed_after = Some(start.elapsed());
-                        return report;
-                    }
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    tracing::warn!("rig: reading the bus while driving the safe state: {e}");
-                    std::thread::sleep(next.saturating_duration_since(Instant::now()));
-                }
-            }
-        }
-    }
-    report
 }
 
 /// A started rig: children, monitor, and what stops it.
@@ -354,7 +229,7 @@ impl Rig {
 
     /// Real time: the topic deadlines' fault, published when the set of silent services
     /// changes.
-    fn check_deadlines(&mut self, deadlines: &mut crate::safety::TopicDeadlines) {
+    fn check_deadlines(&mut self, deadlines: &mut crate::run::safety::TopicDeadlines) {
         let running = self.services();
         let receipts: Vec<_> = self
             .monitor
@@ -495,7 +370,7 @@ impl Rig {
     fn run_real_time(&mut self, duration: Option<Duration>) -> Result<EndReason, SupervisorError> {
         let poll = secs(self.sup().poll_period_s);
         let start = Instant::now();
-        let mut deadlines = crate::safety::TopicDeadlines::new(
+        let mut deadlines = crate::run::safety::TopicDeadlines::new(
             secs(self.sup().topic_deadline_s),
             rig_core::monotonic_ns(),
         );
@@ -682,7 +557,7 @@ fn child_args(args: &UpArgs, resolved: &Resolved, service: ServiceId) -> Vec<OsS
     if service == ServiceId::Recorder
         && let Some(dir) = &args.record
     {
-        v.extend(crate::recording::child_args(dir));
+        v.extend(crate::offline::recording::child_args(dir));
     }
     v
 }
@@ -741,7 +616,7 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
     check_socketcand_port_free(args, &resolved)?;
     // Never over an earlier recording, and never a file: before anything starts.
     if let Some(dir) = &args.record {
-        crate::recording::prepare_record_dir(dir, args.force)?;
+        crate::offline::recording::prepare_record_dir(dir, args.force)?;
     }
     let seconds = args.duration.unwrap_or(resolved.scenario.duration_s);
     let duration = Some(duration_arg("duration", seconds)?).filter(|d| !d.is_zero());
@@ -855,7 +730,7 @@ fn run_on_domain(
         Some(open_bus(&resolved.config)?)
     };
     // `--record`: the recorder process records; DIR's CSV files are exported from its
-    // recording after the run (crate::recording::after_run).
+    // recording after the run (crate::offline::recording::after_run).
     let recorder: Option<Recorder> = None;
     let mut rig = Rig {
         resolved: resolved.clone(),
@@ -970,7 +845,7 @@ fn run_on_domain(
     drop(bus);
     drop(runner);
     if let Some(dir) = &args.record
-        && let Err(e) = crate::recording::after_run(dir)
+        && let Err(e) = crate::offline::recording::after_run(dir)
     {
         if outcome.is_ok() {
             return Err(e);

@@ -45,7 +45,7 @@ use rig_recorder::{
 };
 
 use crate::SupervisorError;
-use crate::recording::recording_path;
+use crate::offline::recording::recording_path;
 
 /// `rig replay`'s options.
 #[derive(Debug, Clone, clap::Args)]

@@ -30,7 +30,7 @@ use rig_recorder::{Header, ReadError, Record, RecordingReader, StreamId, Summary
 use rig_repro::plot::{Anchor, Canvas, find_font, fmt_tick, ticks};
 
 use crate::SupervisorError;
-use crate::recording::recording_path;
+use crate::offline::recording::recording_path;
 
 /// Fault events listed one by one in report.md (the rest are counted).
 pub const MAX_FAULT_ROWS: usize = 200;

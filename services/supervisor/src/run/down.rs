@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use rig_contract::ServiceId;
 use rig_contract::ipc::{Domain, NodeInfo};
 
-use crate::up::release_domain;
+use crate::run::domain::release_domain;
 use crate::{DomainArg, SupervisorError};
 
 /// The live nodes of the domain, each (pid, name) once: a process has a node per iceoryx2
