@@ -457,9 +457,10 @@ mod tests {
         roundtrip(MotorCommandRequest::default());
         roundtrip(ServiceStatus::default());
         roundtrip(StepRequest::default());
-        let mut d = StepDone::default();
-        d.service = 4;
-        roundtrip(d);
+        roundtrip(StepDone {
+            service: 4,
+            ..StepDone::default()
+        });
         roundtrip(SafetyState {
             latched: true,
             cause_code: 7,
