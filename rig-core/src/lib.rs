@@ -6,18 +6,22 @@
 //! * [`domain`]: domain naming and the iceoryx2 configuration every process of a domain
 //!   shares, with its own error type;
 //! * [`service`]: the ids of the rig's processes ([`ServiceId`]);
-//! * [`phase`]: the one table of lock-step phases ([`PHASES`]), which service computes when.
+//! * [`phase`]: the one table of lock-step phases ([`PHASES`]), which service computes when;
+//! * [`cycle`]: the one wiring, a service's work in one cycle ([`Cycle`]), driven by its
+//!   process and by the in-process rig.
 //!
 //! It depends on rig-config (for the naming rules) and iceoryx2 only; every other crate of the
 //! rig may depend on it.
 
 pub mod clock;
+pub mod cycle;
 pub mod domain;
 pub mod phase;
 pub mod service;
 pub mod time;
 
 pub use clock::{Clock, MonotonicClock, SimClock, Tick, Ticker, monotonic_ns, sleep_until_ns};
+pub use cycle::Cycle;
 pub use domain::{
     DomainError, SHM_DIR, check_domain, domain_prefix, domain_root, iceoryx2_config, shm_files,
 };

@@ -13,6 +13,7 @@
 //! Everything here is deterministic: simulated time and dt are inputs, there is no wall
 //! clock, and nothing allocates per step.
 
+pub mod cycle;
 pub mod driver;
 pub mod hardware;
 pub mod nodes;
@@ -20,6 +21,7 @@ pub mod physics;
 pub mod rng;
 pub mod sensors;
 
+pub use cycle::HardwarePorts;
 pub use driver::{DriverSample, Impedance, Intent, IntentProfile, SimDriver};
 pub use hardware::{DriverScenario, EmuError, Hardware, Truth};
 pub use nodes::{BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode};

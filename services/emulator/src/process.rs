@@ -16,8 +16,9 @@ use rig_can::socketcand::{ServerConfig, ServerError, ServerHandle, SocketcandSer
 use rig_can::vbus::{VbusOptions, VirtualBus};
 use rig_can::{BusError, CanBus, CanFrame};
 use rig_config::{BusSection, ConfigError, RigConfig};
+use rig_core::Cycle;
 use rig_core::Ticker;
-use rig_emu::{DriverScenario, EmuError, Hardware, IntentProfile};
+use rig_emu::{DriverScenario, EmuError, Hardware, HardwarePorts, IntentProfile};
 use rig_service::{LiveStats, LockstepEvent, ServiceError, Shell};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -378,6 +379,47 @@ pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, S
     }
 }
 
+/// The emulated hardware's ports on a CAN bus (lock-step): any receive error ends the run, a
+/// send error counts unless the bus is gone.
+struct BusPorts<'a, B: CanBus> {
+    bus: &'a mut B,
+    out: &'a mut Vec<CanFrame>,
+    summary: &'a mut RunSummary,
+    bus_err: &'a dyn Fn(&dyn std::fmt::Display) -> ServiceError,
+}
+
+impl<B: CanBus> HardwarePorts for BusPorts<'_, B> {
+    type Error = ServiceError;
+    fn frames(&mut self, mut f: impl FnMut(&CanFrame)) -> Result<(), ServiceError> {
+        self.out.clear();
+        loop {
+            match self.bus.try_recv() {
+                Ok(Some(frame)) => {
+                    self.summary.frames_received += 1;
+                    f(&frame);
+                }
+                Ok(None) => return Ok(()),
+                Err(e) => return Err((self.bus_err)(&e)),
+            }
+        }
+    }
+    fn emit(&mut self, f: CanFrame) {
+        self.out.push(f);
+    }
+    fn flush(&mut self) -> Result<(), ServiceError> {
+        for f in self.out.iter() {
+            match self.bus.send(f) {
+                Ok(()) => self.summary.frames_sent += 1,
+                Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => {
+                    return Err((self.bus_err)(&e));
+                }
+                Err(_) => self.summary.send_errors += 1,
+            }
+        }
+        Ok(())
+    }
+}
+
 fn lockstep_on<B: CanBus>(
     mut hw: Hardware,
     mut bus: B,
@@ -397,17 +439,12 @@ fn lockstep_on<B: CanBus>(
         message: e.to_string(),
     };
     shell.run_lockstep(LOCKSTEP_PHASE, |ev| {
-        loop {
-            match bus.try_recv() {
-                Ok(Some(f)) => {
-                    summary.frames_received += 1;
-                    hw.receive(&f);
-                }
-                Ok(None) => break,
-                Err(e) => return Err(bus_err(&e)),
-            }
-        }
-        out.clear();
+        let mut ports = BusPorts {
+            bus: &mut bus,
+            out: &mut out,
+            summary: &mut summary,
+            bus_err: &bus_err,
+        };
         match ev {
             LockstepEvent::Step { step, t_ns } => {
                 if hw.time_ns() != t_ns {
@@ -420,18 +457,11 @@ fn lockstep_on<B: CanBus>(
                         ),
                     });
                 }
-                hw.tick(&mut |f| out.push(f));
-                summary.cycles += 1;
+                hw.cycle(t_ns, &mut ports)?;
+                ports.summary.cycles += 1;
             }
             LockstepEvent::Finish { .. } | LockstepEvent::Stop { .. } => {
-                hw.power_down(&mut |f| out.push(f));
-            }
-        }
-        for f in &out {
-            match bus.send(f) {
-                Ok(()) => summary.frames_sent += 1,
-                Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => return Err(bus_err(&e)),
-                Err(_) => summary.send_errors += 1,
+                hw.power_down_cycle(&mut ports)?;
             }
         }
         shell.stats().published(out.len() as u64);

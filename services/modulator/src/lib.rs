@@ -11,6 +11,7 @@
 //! No IPC, no clock, no allocation per step: the process shell feeds [`Modulator::on_rig_state`]
 //! and calls [`Modulator::step`] every cycle of its own timer (or every lock-step step).
 
+pub mod cycle;
 pub mod nmpc;
 /// The process shell (the service binary).
 pub mod process;

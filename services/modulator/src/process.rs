@@ -5,12 +5,16 @@
 //!   solve time in `solve_ns`). The scenario's automation intent starts at the first cycle.
 //! * Lock-step, phase 4: every rig state of this step, then the step at the step's time;
 //!   the intent's time origin is simulated t = 0 (as `rig_runner`).
+//! * Both are the modulator's [`Cycle`] (`crate::cycle`), which the in-process rig drives
+//!   too.
 //! * The modulator drives no actuator: on SIGINT/SIGTERM it just stops (the loop falls back
 //!   to its safe impedance when the commands go stale).
 
 use crate::Modulator;
-use rig_contract::{IMPEDANCE, RIG_STATE, ServiceId};
-use rig_core::Ticker;
+use crate::cycle::{ModulatorCycle, ModulatorPorts};
+use rig_contract::ipc::{Reader, Writer};
+use rig_contract::{Fault, IMPEDANCE, ImpedanceCommand, RIG_STATE, RigState, ServiceId};
+use rig_core::{Cycle, Ticker};
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, secs};
 
 /// The lock-step phase of the modulator ([`rig_core::PHASES`]).
@@ -21,36 +25,70 @@ pub fn main() -> std::process::ExitCode {
     rig_service::main(|cli: ServiceCli| run(Shell::from_args(ServiceId::Modulator, &cli.common)?))
 }
 
+/// The modulator's ports on iceoryx2: every rig state since the last cycle (lock-step) or
+/// only the newest (`newest`, real time).
+struct Io<'a> {
+    shell: &'a Shell,
+    states: Reader<RigState>,
+    commands: Writer<ImpedanceCommand>,
+    faults: Writer<Fault>,
+    newest: bool,
+    published: u64,
+}
+
+impl ModulatorPorts for Io<'_> {
+    type Error = ServiceError;
+    fn states(&mut self, mut f: impl FnMut(&RigState)) -> Result<(), ServiceError> {
+        let e = |e| self.shell.ipc_error(e);
+        if self.newest {
+            if let Some(s) = self.states.latest().map_err(e)? {
+                f(&s);
+            }
+        } else {
+            self.states.drain(|s| f(&s)).map_err(e)?;
+        }
+        Ok(())
+    }
+    fn fault(&mut self, f: Fault) -> Result<(), ServiceError> {
+        self.faults
+            .publish(f)
+            .map(|_| ())
+            .map_err(|e| self.shell.ipc_error(e))
+    }
+    fn command(&mut self, c: ImpedanceCommand) -> Result<(), ServiceError> {
+        self.commands
+            .publish(c)
+            .map_err(|e| self.shell.ipc_error(e))?;
+        self.published += 1;
+        self.shell.stats().published(1);
+        Ok(())
+    }
+}
+
 /// Runs the service until SIGINT/SIGTERM (real time) or the end of the lock-step run.
 pub fn run(shell: Shell) -> Result<(), ServiceError> {
-    let mut modulator = Modulator::for_scenario(shell.config(), shell.scenario()).map_err(|e| {
+    let modulator = Modulator::for_scenario(shell.config(), shell.scenario()).map_err(|e| {
         ServiceError::Build {
             service: shell.name(),
             what: "the modulator",
             reason: e.to_string(),
         }
     })?;
-    let mut states = shell.reader(RIG_STATE)?;
-    let mut commands = shell.writer(IMPEDANCE)?;
-    let mut faults = shell.writer(rig_contract::FAULT)?;
-    let mut tracker = rig_contract::safety::FaultTracker::new(ServiceId::Modulator);
-    let mut published = 0u64;
+    let mut io = Io {
+        shell: &shell,
+        states: shell.reader(RIG_STATE)?,
+        commands: shell.writer(IMPEDANCE)?,
+        faults: shell.writer(rig_contract::FAULT)?,
+        newest: !shell.lockstep(),
+        published: 0,
+    };
+    let mut node = ModulatorCycle::new(modulator);
     if shell.lockstep() {
-        modulator.set_start_ns(0);
+        node.modulator.set_start_ns(0);
         shell.run_lockstep(PHASE, |ev| match ev {
             LockstepEvent::Step { t_ns, .. } => {
-                states
-                    .drain(|s| modulator.on_rig_state(&s, t_ns))
-                    .map_err(|e| shell.ipc_error(e))?;
-                if let Some(c) = modulator.step(t_ns) {
-                    if let Some(f) = crate::fallback_fault(&mut tracker, &c, t_ns) {
-                        faults.publish(f).map_err(|e| shell.ipc_error(e))?;
-                    }
-                    commands.publish(c).map_err(|e| shell.ipc_error(e))?;
-                    published += 1;
-                    shell.stats().published(1);
-                }
-                shell.stats().set_rejected(modulator.rejected());
+                node.cycle(t_ns, &mut io)?;
+                shell.stats().set_rejected(node.modulator.rejected());
                 Ok(())
             }
             LockstepEvent::Finish { .. } | LockstepEvent::Stop { .. } => Ok(()),
@@ -60,28 +98,19 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
         shell.running();
         while !shell.stopping() {
             ticker.wait();
-            let now = shell.now_ns();
-            if let Some(s) = states.latest().map_err(|e| shell.ipc_error(e))? {
-                modulator.on_rig_state(&s, now);
-            }
             // Late readers (`rig status`) get the fault topic's history at once.
-            if let Err(e) = faults.update_connections() {
+            if let Err(e) = io.faults.update_connections() {
                 tracing::debug!("modulator: {e}");
             }
             // The step measures the policy's solve time itself (`solve_ns`).
-            if let Some(c) = modulator.step(now) {
-                if let Some(f) = crate::fallback_fault(&mut tracker, &c, now) {
-                    faults.publish(f).map_err(|e| shell.ipc_error(e))?;
-                }
-                commands.publish(c).map_err(|e| shell.ipc_error(e))?;
-                published += 1;
-                shell.stats().published(1);
-            }
-            shell.stats().set_rejected(modulator.rejected());
+            node.cycle(shell.now_ns(), &mut io)?;
+            shell.stats().set_rejected(node.modulator.rejected());
             shell.stats().iteration();
         }
         shell.stopping_state();
     }
+    let published = io.published;
+    let modulator = node.modulator;
     println!(
         "modulator: stopped; {published} impedance commands published, {} rig states rejected",
         modulator.rejected()

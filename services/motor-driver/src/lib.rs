@@ -33,11 +33,14 @@
 //! assert!(out.status.limited);
 //! ```
 
+/// The driver's cycle, one wiring for its process and the in-process rig.
+pub mod cycle;
 /// The process shell (the service binary).
 pub mod process;
 /// The safe-state latch and the motor driver's own fault detection.
 pub mod safety;
 
+pub use cycle::MotorDriverPorts;
 use rig_can::{CanFrame, FrameKind};
 use rig_config::RigConfig;
 use rig_contract::{

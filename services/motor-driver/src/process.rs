@@ -9,21 +9,22 @@
 //!   [`SafetyState`].
 //! * Lock-step, phase 3: this step's request and this step's frames, then the same frames
 //!   (stamped with the step's time) and messages.
+//! * Every cycle is the driver's [`Cycle`] (`crate::cycle`), which the in-process rig drives
+//!   too.
 //! * Operator commands (`rig reset`, `rig estop`, topic `rig/safety/command`): read each
-//!   cycle before the requests and frames, acted on and answered on the fault topic with
+//!   cycle after the frames and before the requests, acted on and answered on the fault topic with
 //!   the command's token ([`MotorDriver::answer_safety_command`]) in the same cycle.
 //! * SIGINT/SIGTERM: the safe state first: [`SAFE_STATE_FRAMES`] Disabled frames with duty 0
 //!   (the motor node's bridge goes off), then exit.
 
-use crate::MotorDriver;
-use rig_can::AnyBus;
-use rig_contract::MotorStatus;
+use crate::{MotorDriver, MotorDriverOutput, MotorDriverPorts};
+use rig_can::{AnyBus, CanFrame};
 use rig_contract::ipc::{Reader, Writer};
 use rig_contract::{
-    MOTOR_REQUEST, MOTOR_STATUS, MotorCommandRequest, MotorModeCode, SAFETY_STATE, SafetyState,
-    ServiceId, Stamp,
+    Fault, MOTOR_REQUEST, MOTOR_STATUS, MotorCommandRequest, MotorStatus, SAFETY_STATE,
+    SafetyCommand, SafetyState, ServiceId,
 };
-use rig_core::Ticker;
+use rig_core::{Cycle, Ticker};
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus, secs, send_frame};
 
 /// The lock-step phase of the motor driver ([`rig_core::PHASES`]).
@@ -47,83 +48,98 @@ struct Io {
     faults_out: Writer<rig_contract::Fault>,
 }
 
+/// The driver's ports on iceoryx2 and the bus.
+struct IpcPorts<'a> {
+    shell: &'a Shell,
+    io: &'a mut Io,
+}
+
+impl MotorDriverPorts for IpcPorts<'_> {
+    type Error = ServiceError;
+    fn faults(&mut self, mut f: impl FnMut(&Fault)) -> Result<(), ServiceError> {
+        self.io
+            .faults_in
+            .drain(|m| f(&m))
+            .map(|_| ())
+            .map_err(|e| self.shell.ipc_error(e))
+    }
+    fn frames(&mut self, f: impl FnMut(&CanFrame)) -> Result<(), ServiceError> {
+        drain_bus(self.shell, &mut self.io.bus, f).map(|_| ())
+    }
+    fn commands(&mut self, mut f: impl FnMut(&SafetyCommand)) -> Result<(), ServiceError> {
+        self.io
+            .commands
+            .drain(|c| f(&c))
+            .map(|_| ())
+            .map_err(|e| self.shell.ipc_error(e))
+    }
+    fn requests(&mut self, mut f: impl FnMut(&MotorCommandRequest)) -> Result<(), ServiceError> {
+        self.io
+            .requests
+            .drain(|r| f(&r))
+            .map(|_| ())
+            .map_err(|e| self.shell.ipc_error(e))
+    }
+    fn rejected_requests(&mut self, n: u64) {
+        self.shell.stats().rejected(n);
+    }
+    fn send(&mut self, out: &MotorDriverOutput) -> Result<(), ServiceError> {
+        for frame in out.frames() {
+            send_frame(self.shell, &mut self.io.bus, frame)?;
+        }
+        Ok(())
+    }
+    fn status(&mut self, s: MotorStatus) -> Result<(), ServiceError> {
+        self.io
+            .status
+            .publish(s)
+            .map_err(|e| self.shell.ipc_error(e))?;
+        self.shell.stats().published(1);
+        Ok(())
+    }
+    fn safety_state(&mut self, s: SafetyState) -> Result<(), ServiceError> {
+        self.io
+            .safety_state
+            .publish(s)
+            .map_err(|e| self.shell.ipc_error(e))?;
+        self.shell.stats().published(1);
+        Ok(())
+    }
+}
+
 impl Io {
-    /// One command cycle at `now_ns`: faults, frames, operator commands, requests, one
-    /// frame out, the status and the faults (with the commands' answers).
+    /// One command cycle at `now_ns` ([`Cycle`]: faults, frames, operator commands,
+    /// requests, the frames out, the status), then the driver's faults (with the commands'
+    /// answers).
     fn cycle(
         &mut self,
         shell: &Shell,
         driver: &mut MotorDriver,
         now_ns: u64,
     ) -> Result<(), ServiceError> {
-        self.faults_in
-            .drain(|f| driver.on_fault(&f))
-            .map_err(|e| shell.ipc_error(e))?;
-        // The frames before the commands: a reset read in the same cycle as an e-stop frame
-        // (after a stall, the backlog of one) sees it as just heard and is refused.
-        drain_bus(shell, &mut self.bus, |f| driver.on_frame(f))?;
-        // Each command is answered (its token in the answer) on the fault topic at the end
-        // of this cycle.
-        self.commands
-            .drain(|c| driver.answer_safety_command(&c, now_ns))
-            .map_err(|e| shell.ipc_error(e))?;
-        let mut rejected = 0;
-        self.requests
-            .drain(|r| {
-                if driver.on_request(&r, now_ns).is_err() {
-                    rejected += 1;
-                }
-            })
-            .map_err(|e| shell.ipc_error(e))?;
-        shell.stats().rejected(rejected);
-        self.send(shell, driver, now_ns)
+        driver.cycle(now_ns, &mut IpcPorts { shell, io: self })?;
+        self.publish_faults(shell, driver)
     }
 
-    fn send(
-        &mut self,
-        shell: &Shell,
-        driver: &mut MotorDriver,
-        now_ns: u64,
-    ) -> Result<(), ServiceError> {
-        let out = driver.step(now_ns);
-        // The same frames in the same order as the in-process rig (rig_runner).
-        for frame in out.frames() {
-            send_frame(shell, &mut self.bus, frame)?;
-        }
-        self.status
-            .publish(out.status)
-            .map_err(|e| shell.ipc_error(e))?;
-        shell.stats().published(1);
-        if let Some(state) = out.safety_state {
-            self.safety_state
-                .publish(state)
-                .map_err(|e| shell.ipc_error(e))?;
-            shell.stats().published(1);
-        }
-        rig_service::publish_drained(shell, &mut self.faults_out, |sink| {
-            driver.drain_faults(sink)
-        })
-    }
-
-    /// Commands the bridge off: a Disabled request, then a frame.
+    /// The safe state's cycle ([`MotorDriver::safe_cycle`]): a Disabled request, then a frame.
     fn safe_frame(
         &mut self,
         shell: &Shell,
         driver: &mut MotorDriver,
         now_ns: u64,
     ) -> Result<(), ServiceError> {
-        let off = MotorCommandRequest {
-            stamp: Stamp {
-                seq: 0,
-                t_ns: now_ns,
-            },
-            duty: 0.0,
-            column_torque_nm: 0.0,
-            mode: MotorModeCode::Disabled as u8,
-            reserved: [0; 7],
-        };
-        let _ = driver.on_request(&off, now_ns);
-        self.send(shell, driver, now_ns)
+        driver.safe_cycle(now_ns, &mut IpcPorts { shell, io: self })?;
+        self.publish_faults(shell, driver)
+    }
+
+    fn publish_faults(
+        &mut self,
+        shell: &Shell,
+        driver: &mut MotorDriver,
+    ) -> Result<(), ServiceError> {
+        rig_service::publish_drained(shell, &mut self.faults_out, |sink| {
+            driver.drain_faults(sink)
+        })
     }
 }
 

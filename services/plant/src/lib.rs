@@ -54,6 +54,7 @@
 //! older than `host.motor_driver.motor_state_stale_after_s`, or flagged
 //! `motor_state_stale`); the motor driver does its own protection.
 
+pub mod cycle;
 pub mod estimator;
 pub mod grip;
 pub mod impedance;
@@ -63,6 +64,7 @@ pub mod process;
 pub mod safety;
 pub mod vehicle;
 
+pub use cycle::PlantPorts;
 pub use estimator::RateEstimator;
 pub use grip::{GripEstimate, GripLevelGains, GripMap};
 pub use impedance::{ImpedanceInForce, MotorModel};

@@ -8,17 +8,18 @@
 //!   wake-up lateness, compute time and skipped ticks in the loop's timing, which it
 //!   publishes every `host.plant.timing_publish_every_cycles` cycles.
 //! * Lock-step, phase 2: the sample of this step, the impedance command and motor status of
-//!   earlier steps, all received at the step's time; then the step (as `rig_runner`).
+//!   earlier steps, all received at the step's time; then the step: the loop's
+//!   [`Cycle`] (`crate::cycle`), which the in-process rig (`rig_runner`) drives too.
 //! * SIGINT/SIGTERM: the safe state first: a zero request (mode Disabled, duty 0), then exit.
 
-use crate::PlantLoop;
+use crate::{PlantLoop, PlantPorts};
 use rig_contract::ipc::{Reader, Writer};
 use rig_contract::{
     IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming, MOTOR_REQUEST, MOTOR_STATUS,
     MotorCommandRequest, MotorModeCode, MotorStatus, RIG_STATE, RigState, SENSOR_SAMPLE,
     SensorSample, ServiceId, Stamp,
 };
-use rig_core::Ticker;
+use rig_core::{Cycle, Ticker};
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, timed};
 use std::time::Duration;
 
@@ -40,59 +41,76 @@ struct Io {
     faults: Writer<rig_contract::Fault>,
 }
 
+/// The plant's ports on iceoryx2: every message received since the last cycle (lock-step),
+/// or only the newest of each (`newest`, real time).
+struct IpcPorts<'a> {
+    shell: &'a Shell,
+    io: &'a mut Io,
+    newest: bool,
+}
+
+impl IpcPorts<'_> {
+    fn read<T: rig_contract::ipc::Stamped + Copy + std::fmt::Debug>(
+        shell: &Shell,
+        reader: &mut Reader<T>,
+        newest: bool,
+        mut f: impl FnMut(&T),
+    ) -> Result<(), ServiceError> {
+        let e = |e| shell.ipc_error(e);
+        if newest {
+            if let Some(m) = reader.latest().map_err(e)? {
+                f(&m);
+            }
+        } else {
+            reader.drain(|m| f(&m)).map_err(e)?;
+        }
+        Ok(())
+    }
+}
+
+impl PlantPorts for IpcPorts<'_> {
+    type Error = ServiceError;
+    fn samples(&mut self, f: impl FnMut(&SensorSample)) -> Result<(), ServiceError> {
+        Self::read(self.shell, &mut self.io.samples, self.newest, f)
+    }
+    fn impedance(&mut self, f: impl FnMut(&ImpedanceCommand)) -> Result<(), ServiceError> {
+        Self::read(self.shell, &mut self.io.impedance, self.newest, f)
+    }
+    fn motor(&mut self, f: impl FnMut(&MotorStatus)) -> Result<(), ServiceError> {
+        Self::read(self.shell, &mut self.io.motor, self.newest, f)
+    }
+    fn request(&mut self, r: MotorCommandRequest) -> Result<(), ServiceError> {
+        self.io
+            .requests
+            .publish(r)
+            .map(|_| ())
+            .map_err(|e| self.shell.ipc_error(e))
+    }
+    fn state(&mut self, s: RigState) -> Result<(), ServiceError> {
+        self.io
+            .states
+            .publish(s)
+            .map_err(|e| self.shell.ipc_error(e))?;
+        self.shell.stats().published(2);
+        Ok(())
+    }
+}
+
 impl Io {
-    /// Hands every new input to the loop as received at `now_ns`, in the in-process order
-    /// (sample, impedance, motor status); `newest`: only the newest of each.
-    fn inputs(
+    /// One cycle of the loop at `now_ns` ([`Cycle`]), then the heartbeat's reject count.
+    fn cycle(
         &mut self,
         shell: &Shell,
         plant: &mut PlantLoop,
         now_ns: u64,
         newest: bool,
     ) -> Result<(), ServiceError> {
-        let e = |e| shell.ipc_error(e);
-        if newest {
-            if let Some(s) = self.samples.latest().map_err(e)? {
-                let _ = plant.on_sensor_sample(&s, now_ns);
-            }
-            if let Some(c) = self.impedance.latest().map_err(e)? {
-                let _ = plant.on_impedance(&c, now_ns);
-            }
-            if let Some(m) = self.motor.latest().map_err(e)? {
-                plant.on_motor_status(&m, now_ns);
-            }
-        } else {
-            self.samples
-                .drain(|s| {
-                    let _ = plant.on_sensor_sample(&s, now_ns);
-                })
-                .map_err(e)?;
-            self.impedance
-                .drain(|c| {
-                    let _ = plant.on_impedance(&c, now_ns);
-                })
-                .map_err(e)?;
-            self.motor
-                .drain(|m| plant.on_motor_status(&m, now_ns))
-                .map_err(e)?;
-        }
-        Ok(())
-    }
-
-    fn step(
-        &mut self,
-        shell: &Shell,
-        plant: &mut PlantLoop,
-        now_ns: u64,
-    ) -> Result<(), ServiceError> {
-        let out = plant.step(now_ns);
-        self.requests
-            .publish(out.request)
-            .map_err(|e| shell.ipc_error(e))?;
-        self.states
-            .publish(out.state)
-            .map_err(|e| shell.ipc_error(e))?;
-        shell.stats().published(2);
+        let mut ports = IpcPorts {
+            shell,
+            io: self,
+            newest,
+        };
+        plant.cycle(now_ns, &mut ports)?;
         shell.stats().set_rejected(plant.rejected().total());
         Ok(())
     }
@@ -150,10 +168,7 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
     if shell.lockstep() {
         shell.run_lockstep(PHASE, |ev| match ev {
             LockstepEvent::Step { t_ns, .. } => {
-                let (r, compute_ns) = timed(|| {
-                    io.inputs(&shell, &mut plant, t_ns, false)?;
-                    io.step(&shell, &mut plant, t_ns)
-                });
+                let (r, compute_ns) = timed(|| io.cycle(&shell, &mut plant, t_ns, false));
                 r?;
                 // Simulated time is never late; the compute time is the host's.
                 plant.record_timing(0, compute_ns, 0);
@@ -171,10 +186,7 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
         while !shell.stopping() {
             let tick = ticker.wait();
             let now = shell.now_ns();
-            let (r, compute_ns) = timed(|| {
-                io.inputs(&shell, &mut plant, now, true)?;
-                io.step(&shell, &mut plant, now)
-            });
+            let (r, compute_ns) = timed(|| io.cycle(&shell, &mut plant, now, true));
             r?;
             plant.record_timing(tick.lateness_ns, compute_ns, tick.skipped);
             plant.check_timing(now, tick.lateness_ns, compute_ns, tick.skipped);

@@ -18,17 +18,24 @@
 
 use rig_can::CanFrame;
 use rig_config::{ConfigError, RigConfig, Scenario};
-use rig_contract::safety::FaultTracker;
 use rig_contract::{
     Fault, ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SafetyCommand,
     SafetyState, SensorSample, ServiceId,
 };
+use rig_core::Cycle;
 use rig_emu::{DriverScenario, EmuError, Hardware, Truth};
+use rig_modulator::cycle::ModulatorCycle;
 use rig_modulator::{Modulator, ModulatorError};
 use rig_motor_driver::MotorDriver;
 use rig_plant::PlantLoop;
 use rig_sensors::Sensors;
+use rig_sensors::cycle::SensorsCycle;
 use rig_sensors::safety::SensorsSafety;
+
+mod ports;
+use ports::{
+    EmulatorPorts, ModulatorStepPorts, MotorDriverStepPorts, PlantStepPorts, SensorsStepPorts,
+};
 
 /// A hook on the frames the emulated hardware sent in one step (phase 0), before the
 /// sensors and the motor driver read them: drop, change or add frames (fault injection).
@@ -79,20 +86,14 @@ struct Seqs {
     safety_state: u64,
 }
 
-fn next(seq: &mut u64) -> u64 {
-    let s = *seq;
-    *seq += 1;
-    s
-}
-
 /// The rig in one process.
 pub struct InProcessRig {
     cfg: RigConfig,
     hw: Hardware,
-    sensors: Sensors,
+    sensors: SensorsCycle,
     plant: PlantLoop,
     motor_driver: MotorDriver,
-    modulator: Modulator,
+    modulator: ModulatorCycle,
     step_ns: u64,
     step: u64,
     steps_total: u64,
@@ -101,8 +102,6 @@ pub struct InProcessRig {
     pending_impedance: Option<ImpedanceCommand>,
     pending_motor: Option<MotorStatus>,
     seqs: Seqs,
-    sensors_safety: SensorsSafety,
-    modulator_faults: FaultTracker,
     /// Faults published in earlier phases, not yet read by the motor driver.
     fault_queue: Vec<Fault>,
     /// Every fault published so far (with the step it was published in).
@@ -146,10 +145,13 @@ impl InProcessRig {
         let steps_total = (scenario.duration_s * 1e9 / step_ns as f64).round() as u64;
         let cfg_for_safety = cfg.clone();
         Ok(Self {
-            sensors: Sensors::new(&cfg),
+            sensors: SensorsCycle {
+                sensors: Sensors::new(&cfg),
+                safety: SensorsSafety::new(&cfg_for_safety),
+            },
             motor_driver: MotorDriver::new(&cfg),
             plant,
-            modulator,
+            modulator: ModulatorCycle::new(modulator),
             hw,
             cfg,
             step_ns,
@@ -160,8 +162,6 @@ impl InProcessRig {
             pending_impedance: None,
             pending_motor: None,
             seqs: Seqs::default(),
-            sensors_safety: SensorsSafety::new(&cfg_for_safety),
-            modulator_faults: FaultTracker::new(ServiceId::Modulator),
             fault_queue: Vec::with_capacity(16),
             fault_log: Vec::new(),
             pending_commands: Vec::new(),
@@ -240,96 +240,96 @@ impl InProcessRig {
         &mut self.plant
     }
 
-    /// Runs one step (all five phases).
+    /// Runs one step: every service's [`Cycle`] in the order of [`rig_core::PHASES`] (the
+    /// recorder's phase aside), each on the outputs of the phases before it.
     pub fn step(&mut self) -> StepRecord {
         let t = self.time_ns();
-        // Phase 0: emulated hardware.
-        for f in self.to_emulator.drain(..) {
-            self.hw.receive(&f);
-        }
-        self.frames.clear();
-        let frames = &mut self.frames;
-        self.hw.tick(&mut |f| frames.push(f.with_timestamp(t)));
-        self.frames.append(&mut self.injected);
-        if let Some(tap) = self.tap.as_mut() {
-            tap(self.step, &mut self.frames);
-        }
-        // Phase 1: sensors.
-        for f in &self.frames {
-            self.sensors.on_frame(f);
-            self.sensors_safety.on_frame(f);
-        }
-        let mut sample = self.sensors.sample(t);
-        sample.stamp.seq = next(&mut self.seqs.sample);
-        self.sensors_safety.check(&sample);
+        let step = self.step;
+        let mut sample = SensorSample::default();
+        let mut request = MotorCommandRequest::default();
+        let mut state = RigState::default();
+        let mut motor = MotorStatus::default();
+        let mut impedance = None;
+        // The faults the motor driver has not read yet: the modulator's of the previous step.
         let carried = std::mem::take(&mut self.fault_queue);
         let mut faults = Vec::new();
-        self.sensors_safety.drain(|f| faults.push(f));
-        // Phase 2: plant. Rejected inputs are counted by the loop and never used.
-        let _ = self.plant.on_sensor_sample(&sample, t);
-        if let Some(c) = self.pending_impedance.take() {
-            let _ = self.plant.on_impedance(&c, t);
-        }
-        if let Some(m) = self.pending_motor.take() {
-            self.plant.on_motor_status(&m, t);
-        }
-        let out = self.plant.step(t);
-        self.plant.drain_faults(|f| faults.push(f));
-        let mut request = out.request;
-        request.stamp.seq = next(&mut self.seqs.request);
-        let mut state = out.state;
-        state.stamp.seq = next(&mut self.seqs.state);
-        // Phase 3: motor driver: the faults of phases 1-2 of this step and of phase 4 of
-        // the previous one, the operator's commands, then the request and the frames.
-        for f in carried.iter().chain(faults.iter()) {
-            self.motor_driver.on_fault(f);
-        }
-        // As the process does: the frames before the commands (a reset read together with
-        // an e-stop frame is refused), each command answered, then the request.
-        for f in &self.frames {
-            self.motor_driver.on_frame(f);
-        }
-        for c in std::mem::take(&mut self.pending_commands) {
-            self.motor_driver.answer_safety_command(&c, t);
-        }
-        let _ = self.motor_driver.on_request(&request, t);
-        let md = self.motor_driver.step(t);
-        self.motor_driver.drain_faults(|f| faults.push(f));
-        let before_modulator = faults.len();
-        // The driver's frames in the order the process sends them (EStop_Host, MotorCommand,
-        // Heartbeat_Host), so the emulator reads the same sequence in both runs.
-        match self.command_tap.as_mut() {
-            Some(tap) => {
-                let mut sent: Vec<CanFrame> = md.frames().map(|f| f.with_timestamp(t)).collect();
-                tap(self.step, &mut sent);
-                self.to_emulator.append(&mut sent);
+        let mut before_modulator = 0;
+        for service in rig_core::phase::in_process() {
+            match service {
+                ServiceId::Emulator => {
+                    self.frames.clear();
+                    let mut ports = EmulatorPorts {
+                        to_emulator: &mut self.to_emulator,
+                        frames: &mut self.frames,
+                        t_ns: t,
+                    };
+                    let Ok(()) = self.hw.cycle(t, &mut ports);
+                    self.frames.append(&mut self.injected);
+                    if let Some(tap) = self.tap.as_mut() {
+                        tap(step, &mut self.frames);
+                    }
+                }
+                ServiceId::Sensors => {
+                    let mut ports = SensorsStepPorts {
+                        frames: &self.frames,
+                        seq: &mut self.seqs.sample,
+                        sample: &mut sample,
+                    };
+                    let Ok(()) = self.sensors.cycle(t, &mut ports);
+                    self.sensors.safety.drain(|f| faults.push(f));
+                }
+                ServiceId::Plant => {
+                    // Rejected inputs are counted by the loop and never used.
+                    let mut ports = PlantStepPorts {
+                        sample: &sample,
+                        impedance: self.pending_impedance.take(),
+                        motor: self.pending_motor.take(),
+                        request_seq: &mut self.seqs.request,
+                        state_seq: &mut self.seqs.state,
+                        request: &mut request,
+                        state: &mut state,
+                    };
+                    let Ok(()) = self.plant.cycle(t, &mut ports);
+                    self.plant.drain_faults(|f| faults.push(f));
+                }
+                ServiceId::MotorDriver => {
+                    let mut ports = MotorDriverStepPorts {
+                        carried: &carried,
+                        faults: &faults,
+                        frames: &self.frames,
+                        commands: std::mem::take(&mut self.pending_commands),
+                        request: &request,
+                        t_ns: t,
+                        step,
+                        command_tap: &mut self.command_tap,
+                        to_emulator: &mut self.to_emulator,
+                        motor_seq: &mut self.seqs.motor,
+                        motor: &mut motor,
+                        safety_state_seq: &mut self.seqs.safety_state,
+                        safety_states: &mut self.safety_states,
+                    };
+                    let Ok(()) = self.motor_driver.cycle(t, &mut ports);
+                    self.motor_driver.drain_faults(|f| faults.push(f));
+                    before_modulator = faults.len();
+                    self.pending_motor = Some(motor);
+                }
+                ServiceId::Modulator => {
+                    let mut ports = ModulatorStepPorts {
+                        state: &state,
+                        faults: &mut faults,
+                        seq: &mut self.seqs.impedance,
+                        impedance: &mut impedance,
+                    };
+                    let Ok(()) = self.modulator.cycle(t, &mut ports);
+                }
+                // The supervisor and the recorder compute in no in-process phase.
+                ServiceId::Supervisor | ServiceId::Recorder => {}
             }
-            None => self
-                .to_emulator
-                .extend(md.frames().map(|f| f.with_timestamp(t))),
-        }
-        if let Some(mut s) = md.safety_state {
-            s.stamp.seq = next(&mut self.seqs.safety_state);
-            self.safety_states.push((self.step, s));
-        }
-        let mut motor = md.status;
-        motor.stamp.seq = next(&mut self.seqs.motor);
-        self.pending_motor = Some(motor);
-        // Phase 4: modulator.
-        self.modulator.on_rig_state(&state, t);
-        let impedance = self.modulator.step(t).map(|mut c| {
-            c.stamp.seq = next(&mut self.seqs.impedance);
-            c
-        });
-        if let Some(c) = &impedance
-            && let Some(f) = rig_modulator::fallback_fault(&mut self.modulator_faults, c, t)
-        {
-            faults.push(f);
         }
         // Everything published this step goes to the log; the motor driver has read all
         // but the modulator's, which it reads next step (as in the multi-process run).
         for (i, f) in faults.into_iter().enumerate() {
-            self.fault_log.push((self.step, f));
+            self.fault_log.push((step, f));
             if i >= before_modulator {
                 self.fault_queue.push(f);
             }

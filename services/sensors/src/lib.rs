@@ -28,6 +28,7 @@
 //! ```
 
 /// The process shell (the service binary).
+pub mod cycle;
 pub mod process;
 /// Fault detection on the published samples.
 pub mod safety;

@@ -12,11 +12,13 @@
 //!
 //! The sensors have no actuator: on SIGINT/SIGTERM they just stop.
 
+use crate::cycle::{SensorsCycle, SensorsPorts};
 use crate::safety::SensorsSafety;
 use crate::{SensorCounts, Sensors};
 use rig_can::{BusError, BusErrorKind, CanBus, CanFrame, FrameKind};
 use rig_config::RigConfig;
 use rig_contract::{Fault, SENSOR_SAMPLE, SensorSample, ServiceId};
+use rig_core::Cycle;
 use rig_protocol::SteeringState;
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, drain_bus};
 use std::time::Duration;
@@ -115,15 +117,25 @@ impl RealTimeLoop {
     }
 }
 
-/// Checks the sample just published and publishes the faults it raised or ended.
-fn publish_faults(
-    shell: &Shell,
-    safety: &mut SensorsSafety,
-    faults: &mut rig_contract::ipc::Writer<Fault>,
-    sample: &SensorSample,
-) -> Result<(), ServiceError> {
-    safety.check(sample);
-    rig_service::publish_drained(shell, faults, |sink| safety.drain(sink))
+/// The sensors' ports on the bus and iceoryx2 (lock-step).
+struct IpcPorts<'a> {
+    shell: &'a Shell,
+    bus: &'a mut rig_can::AnyBus,
+    writer: &'a mut rig_contract::ipc::Writer<SensorSample>,
+}
+
+impl SensorsPorts for IpcPorts<'_> {
+    type Error = ServiceError;
+    fn frames(&mut self, f: impl FnMut(&rig_can::CanFrame)) -> Result<(), ServiceError> {
+        drain_bus(self.shell, self.bus, f).map(|_| ())
+    }
+    fn sample(&mut self, s: SensorSample) -> Result<SensorSample, ServiceError> {
+        self.writer
+            .publish(s)
+            .map_err(|e| self.shell.ipc_error(e))?;
+        self.shell.stats().published(1);
+        Ok(s)
+    }
 }
 
 /// Runs the service until SIGINT/SIGTERM (real time) or the end of the lock-step run.
@@ -132,22 +144,23 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
     let mut writer = shell.writer(SENSOR_SAMPLE)?;
     let mut faults = shell.writer(rig_contract::FAULT)?;
     let c: SensorCounts = if shell.lockstep() {
-        let mut sensors = Sensors::new(shell.config());
-        let mut safety = SensorsSafety::new(shell.config());
+        let mut node = SensorsCycle {
+            sensors: Sensors::new(shell.config()),
+            safety: SensorsSafety::new(shell.config()),
+        };
         shell.run_lockstep(PHASE, |ev| match ev {
             LockstepEvent::Step { t_ns, .. } => {
-                drain_bus(&shell, &mut bus, |f| {
-                    sensors.on_frame(f);
-                    safety.on_frame(f);
-                })?;
-                let sample = sensors.sample(t_ns);
-                writer.publish(sample).map_err(|e| shell.ipc_error(e))?;
-                shell.stats().published(1);
-                publish_faults(&shell, &mut safety, &mut faults, &sample)
+                let mut ports = IpcPorts {
+                    shell: &shell,
+                    bus: &mut bus,
+                    writer: &mut writer,
+                };
+                node.cycle(t_ns, &mut ports)?;
+                rig_service::publish_drained(&shell, &mut faults, |sink| node.safety.drain(sink))
             }
             LockstepEvent::Finish { .. } | LockstepEvent::Stop { .. } => Ok(()),
         })?;
-        sensors.counts()
+        node.sensors.counts()
     } else {
         let mut rt = RealTimeLoop::new(shell.config(), shell.now_ns());
         shell.running();
