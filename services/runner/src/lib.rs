@@ -11,10 +11,13 @@
 //! | 3 | `motor-driver` | this step's request and frames | EStop_Host (while latched), MotorCommand, Heartbeat_Host (when due) frames, [`MotorStatus`], [`SafetyState`] (when due) |
 //! | 4 | `modulator` | this step's rig state | [`ImpedanceCommand`] when due |
 //!
-//! The multi-process lock-step run (the `rig` supervisor with its processes) runs exactly
-//! these phases, one process each, through the virtual bus and iceoryx2 with a barrier after
-//! every phase; so both produce the same [`RigState`] stream for the same scenario and seed.
-//! Sequence numbers are set here as the IPC writers set them (0, 1, 2, ... per topic).
+//! The phases are [`rig_core::PHASES`] (the recorder's aside), and each is the service's
+//! [`Cycle`], the same code its process runs: here on in-memory ports (`ports.rs`), there on
+//! iceoryx2 and the bus. The multi-process lock-step run (the `rig` supervisor with its
+//! processes) runs exactly these phases, one process each, through the virtual bus and
+//! iceoryx2 with a barrier after every phase; so both produce the same [`RigState`] stream for
+//! the same scenario and seed. Sequence numbers are set here as the IPC writers set them
+//! (0, 1, 2, ... per topic).
 
 use rig_can::CanFrame;
 use rig_config::{ConfigError, RigConfig, Scenario};
