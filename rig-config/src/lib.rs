@@ -162,11 +162,30 @@ impl Validate for RigConfig {
         c.section("host", |c| {
             self.host.validate(c);
             c.section("safety", |c| self.check_safety_bounds(c));
+            c.section("plant", |c| self.check_plant_period(c));
         });
     }
 }
 
 impl RigConfig {
+    /// The plant's loop and a lock-step step are one period: lock-step steps the rig once
+    /// per cycle of the nodes' fast frames (`nodes.fast_cycle_s`, SteeringState and
+    /// MotorState), the plant steps once per step, and the recording's step, the loop's
+    /// timing and its stale bounds count `host.plant.period_s`. A configuration where the two
+    /// differ would make them disagree, so it is refused.
+    fn check_plant_period(&self, c: &mut Checker) {
+        let (p, f) = (self.host.plant.period_s, self.nodes.fast_cycle_s);
+        if (p - f).abs() > 1e-12 * p.abs().max(f.abs()) {
+            c.fail(
+                "period_s",
+                p,
+                format!(
+                    "equal to nodes.fast_cycle_s = {f} (a lock-step step is one cycle of the nodes' fast frames, and the plant's loop runs once per step)"
+                ),
+            );
+        }
+    }
+
     /// Safety thresholds that no run could ever cross are refused: a detector that cannot
     /// fire is a hazard nobody sees.
     fn check_safety_bounds(&self, c: &mut Checker) {

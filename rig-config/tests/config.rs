@@ -278,3 +278,25 @@ fn safety_thresholds_no_run_could_cross_are_refused_naming_the_bound() {
     let ok = "preset = \"seed-ch2-assistive\"\n[host.safety]\nsensor_torque_limit_nm = 49.9\ncurrent_limit_a = 99.9\ne2e_max_errors_per_window = 99\n";
     RigConfig::from_toml_str(ok, "ok.toml").unwrap();
 }
+
+#[test]
+fn a_plant_period_other_than_the_nodes_fast_cycle_is_refused_naming_both() {
+    // Either side changed alone: the lock-step step and the plant's loop would disagree.
+    for (text, value) in [
+        ("[host.plant]\nperiod_s = 0.002\n", "0.002"),
+        ("[nodes]\nfast_cycle_s = 0.0005\n", "0.001"),
+    ] {
+        let text = format!("preset = \"seed-ch2-assistive\"\n{text}");
+        let err = RigConfig::from_toml_str(&text, "tie.toml").unwrap_err();
+        let keys: Vec<_> = err.issues().iter().map(|i| i.key.clone()).collect();
+        assert_eq!(keys, ["host.plant.period_s"], "{err}");
+        let msg = err.to_string();
+        assert!(
+            msg.contains(value) && msg.contains("nodes.fast_cycle_s"),
+            "{msg}"
+        );
+    }
+    // Both changed together (a 2 kHz rig): accepted.
+    let both = "preset = \"seed-ch2-assistive\"\n[host.plant]\nperiod_s = 0.0005\n[nodes]\nfast_cycle_s = 0.0005\n";
+    RigConfig::from_toml_str(both, "fast.toml").unwrap();
+}
