@@ -38,16 +38,8 @@ struct Io<'a> {
 
 impl ModulatorPorts for Io<'_> {
     type Error = ServiceError;
-    fn states(&mut self, mut f: impl FnMut(&RigState)) -> Result<(), ServiceError> {
-        let e = |e| self.shell.ipc_error(e);
-        if self.newest {
-            if let Some(s) = self.states.latest().map_err(e)? {
-                f(&s);
-            }
-        } else {
-            self.states.drain(|s| f(&s)).map_err(e)?;
-        }
-        Ok(())
+    fn states(&mut self, f: impl FnMut(&RigState)) -> Result<(), ServiceError> {
+        rig_service::read_inputs(self.shell, &mut self.states, self.newest, f)
     }
     fn fault(&mut self, f: Fault) -> Result<(), ServiceError> {
         self.faults

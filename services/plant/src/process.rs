@@ -20,7 +20,7 @@ use rig_contract::{
     SensorSample, ServiceId, Stamp,
 };
 use rig_core::{Cycle, Ticker};
-use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, timed};
+use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, read_inputs, timed};
 use std::time::Duration;
 
 /// The lock-step phase of the plant ([`rig_core::PHASES`]).
@@ -49,35 +49,16 @@ struct IpcPorts<'a> {
     newest: bool,
 }
 
-impl IpcPorts<'_> {
-    fn read<T: rig_contract::ipc::Stamped + Copy + std::fmt::Debug>(
-        shell: &Shell,
-        reader: &mut Reader<T>,
-        newest: bool,
-        mut f: impl FnMut(&T),
-    ) -> Result<(), ServiceError> {
-        let e = |e| shell.ipc_error(e);
-        if newest {
-            if let Some(m) = reader.latest().map_err(e)? {
-                f(&m);
-            }
-        } else {
-            reader.drain(|m| f(&m)).map_err(e)?;
-        }
-        Ok(())
-    }
-}
-
 impl PlantPorts for IpcPorts<'_> {
     type Error = ServiceError;
     fn samples(&mut self, f: impl FnMut(&SensorSample)) -> Result<(), ServiceError> {
-        Self::read(self.shell, &mut self.io.samples, self.newest, f)
+        read_inputs(self.shell, &mut self.io.samples, self.newest, f)
     }
     fn impedance(&mut self, f: impl FnMut(&ImpedanceCommand)) -> Result<(), ServiceError> {
-        Self::read(self.shell, &mut self.io.impedance, self.newest, f)
+        read_inputs(self.shell, &mut self.io.impedance, self.newest, f)
     }
     fn motor(&mut self, f: impl FnMut(&MotorStatus)) -> Result<(), ServiceError> {
-        Self::read(self.shell, &mut self.io.motor, self.newest, f)
+        read_inputs(self.shell, &mut self.io.motor, self.newest, f)
     }
     fn request(&mut self, r: MotorCommandRequest) -> Result<(), ServiceError> {
         self.io

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use rig_can::AnyBus;
 use rig_config::BusSection;
-use rig_contract::ipc::{Stamped, Writer};
+use rig_contract::ipc::{Reader, Stamped, Writer};
 
 use crate::{ServiceError, Shell};
 
@@ -102,4 +102,23 @@ pub fn drain_bus(
             }
         }
     }
+}
+
+/// A cycle's input from `reader`: every message received since the last cycle, oldest first
+/// (lock-step), or only the newest (`newest`, real time: the older ones count as received).
+pub fn read_inputs<T: Stamped>(
+    shell: &Shell,
+    reader: &mut Reader<T>,
+    newest: bool,
+    mut f: impl FnMut(&T),
+) -> Result<(), ServiceError> {
+    let e = |e| shell.ipc_error(e);
+    if newest {
+        if let Some(m) = reader.latest().map_err(e)? {
+            f(&m);
+        }
+    } else {
+        reader.drain(|m| f(&m)).map_err(e)?;
+    }
+    Ok(())
 }

@@ -42,7 +42,7 @@ pub use args::{
 };
 pub use error::ServiceError;
 pub use heartbeat::{HEARTBEAT_PERIOD, LiveStats};
-pub use helpers::{describe_bus, drain_bus, publish_drained, secs, send_frame, timed};
+pub use helpers::{describe_bus, drain_bus, publish_drained, read_inputs, secs, send_frame, timed};
 pub use lockstep::LockstepEvent;
 pub use process::{StopFlag, init_tracing, main};
 pub use shell::Shell;
