@@ -1,4 +1,5 @@
-//! `PlantLoop::step` and the `on_*` inputs allocate nothing (counted by a global allocator).
+//! `PlantLoop::step` and the `on_*` inputs allocate nothing (counted per thread by the test
+//! kit's global allocator).
 
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] fns unwrap too
 
@@ -7,28 +8,12 @@ mod common;
 use common::{MS, cfg, command, sample};
 use rig_contract::MotorStatus;
 use rig_plant::PlantLoop;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
+// Counts the calling thread's allocations only: the test harness's other threads (its
+// timer, output capture) allocate now and then on a loaded host, and a process-wide count
+// saw them (tests/soak run 5: 4 allocations that were not the loop's).
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: rig_testkit::alloc::Counting = rig_testkit::alloc::Counting;
 
 #[test]
 fn a_cycle_does_not_allocate() {
@@ -48,7 +33,7 @@ fn a_cycle_does_not_allocate() {
         .map(|k| command(k, k * MS, 0.5, 1.0, -0.2, 0.1))
         .collect();
     let bad = command(0, 0, f64::NAN, 1.0, 0.0, 0.0);
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = rig_testkit::alloc::allocations();
     let mut acc = 0.0;
     for k in 0..2000usize {
         let t = k as u64 * MS;
@@ -66,7 +51,7 @@ fn a_cycle_does_not_allocate() {
         lp.record_timing(1_000, 20_000, 0);
         acc += o.request.duty + lp.timing().max_compute_ns as f64;
     }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = rig_testkit::alloc::allocations();
     assert!(acc.is_finite());
     assert_eq!(after - before, 0, "allocations during 2000 cycles");
 }

@@ -210,8 +210,11 @@ fn reader_says_cannot_open_and_shows_only_the_bytes_a_short_file_has() {
     let msg = e.to_string();
     assert!(msg.contains("68 65 6c 6c 6f 0a (\"hello\\n\")"), "{msg}");
     assert!(msg.contains("only 6 bytes"), "{msg}");
+    // The message names the file (a temp path with the pid, which may hold "00"): look at
+    // the rest.
+    let shown = msg.replace(&text.display().to_string(), "FILE");
     assert!(
-        !msg.contains("00"),
+        !shown.contains("00"),
         "no bytes that are not in the file: {msg}"
     );
     let _ = std::fs::remove_dir_all(&dir);
