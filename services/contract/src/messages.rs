@@ -143,6 +143,24 @@ pub struct SensorSample {
     pub grip: StreamCounters,
 }
 
+fields!(SensorSample {
+    stamp: stamp,
+    steering_rx_ns: u64,
+    column_angle_rad: f64,
+    encoder_count: i64,
+    sensor_torque_nm: f64,
+    steering_status_bits: u8,
+    steering_stale: bool,
+    grip_status_bits: u8,
+    grip_stale: bool,
+    reserved: skip,
+    grip_rx_ns: u64,
+    grip_force_n: f64,
+    grip_raw_count: i64,
+    steering: counters,
+    grip: counters,
+});
+
 impl SensorSample {
     /// Checks that every physical value is finite and in range.
     pub fn validate(&self) -> Result<(), InvalidMessage> {
@@ -198,6 +216,14 @@ pub struct MotorCommandRequest {
     pub reserved: [u8; 7],
 }
 
+fields!(MotorCommandRequest {
+    stamp: stamp,
+    duty: f64,
+    column_torque_nm: f64,
+    mode: u8,
+    reserved: skip,
+});
+
 impl MotorCommandRequest {
     /// Checks duty and torque are finite and in range, and the mode is known.
     pub fn validate(&self) -> Result<(), InvalidMessage> {
@@ -248,6 +274,23 @@ pub struct MotorStatus {
     /// MotorCommand frames sent.
     pub commands_sent: u64,
 }
+
+fields!(MotorStatus {
+    stamp: stamp,
+    motor_rx_ns: u64,
+    applied_duty: f64,
+    current_a: f64,
+    bus_voltage_v: f64,
+    commanded_duty: f64,
+    node_fault_bits: u8,
+    node_mode: u8,
+    request_stale: bool,
+    motor_state_stale: bool,
+    limited: bool,
+    reserved: skip,
+    motor_state: counters,
+    commands_sent: u64,
+});
 
 /// `motor-driver` → supervisor, `rig status`, recorder: the host's safe-state latch and what
 /// the motor driver knows of the motor node's own safety state. Published on every change
@@ -300,6 +343,28 @@ pub struct SafetyState {
     pub host_heartbeats_sent: u64,
 }
 
+fields!(SafetyState {
+    stamp: stamp,
+    latched: bool,
+    node_estop_latched: bool,
+    node_state_fresh: bool,
+    cause_code: u8,
+    cause_source: u8,
+    node_mode: u8,
+    node_fault_bits: u8,
+    // Not recorded (recordings have never carried it; recording it would change their
+    // bytes): `skip` keeps the columns as they are.
+    node_nmt_state: skip,
+    latched_since_ns: u64,
+    latch_count: u64,
+    node_crc_error_reports: u64,
+    node_sequence_error_reports: u64,
+    node_error_count: u64,
+    node_errors_this_run: u64,
+    estop_frames_sent: u64,
+    host_heartbeats_sent: u64,
+});
+
 /// `modulator` → `plant`: the automation's impedance gains Z_A and its intent θ_A.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -332,6 +397,22 @@ pub struct ImpedanceCommand {
     /// Padding, zero.
     pub reserved: [u8; 2],
 }
+
+fields!(ImpedanceCommand {
+    stamp: stamp,
+    damping_nms_per_rad: f64,
+    stiffness_nm_per_rad: f64,
+    intent_rad: f64,
+    intent_rate_rad_per_s: f64,
+    intent_accel_rad_per_s2: f64,
+    gamma: [f64; 0 1],
+    kkt_norm: f64,
+    solve_ns: u64,
+    iterations: u32,
+    policy: u8,
+    fallback: u8,
+    reserved: skip,
+});
 
 /// Which policy produced an [`ImpedanceCommand`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -490,6 +571,35 @@ pub struct RigState {
     pub impedance_seq: u64,
 }
 
+fields!(RigState {
+    stamp: stamp,
+    column_angle_rad: f64,
+    column_rate_rad_per_s: f64,
+    column_accel_rad_per_s2: f64,
+    sensor_torque_nm: f64,
+    grip_normalised: f64,
+    driver_damping_nms_per_rad: f64,
+    driver_stiffness_nm_per_rad: f64,
+    automation_damping_nms_per_rad: f64,
+    automation_stiffness_nm_per_rad: f64,
+    automation_intent_rad: f64,
+    automation_intent_rate_rad_per_s: f64,
+    automation_torque_nm: f64,
+    duty: f64,
+    vehicle_lateral_velocity_m_per_s: f64,
+    vehicle_yaw_rate_rad_per_s: f64,
+    vehicle_lateral_position_m: f64,
+    vehicle_yaw_rad: f64,
+    vehicle_distance_m: f64,
+    grip_level: u8,
+    sensors_stale: bool,
+    impedance_stale: bool,
+    motor_stale: bool,
+    reserved: skip,
+    sensor_seq: u64,
+    impedance_seq: u64,
+});
+
 /// Log2 histogram buckets of a timing quantity: bucket k counts values in [2^k, 2^(k+1)) µs,
 /// bucket 0 also counts values below 1 µs.
 pub const HISTOGRAM_BUCKETS: usize = 24;
@@ -516,6 +626,17 @@ pub struct LoopTiming {
     /// Compute time histogram.
     pub compute_us_log2: [u64; HISTOGRAM_BUCKETS],
 }
+
+fields!(LoopTiming {
+    stamp: stamp,
+    cycles: u64,
+    skipped: u64,
+    overruns: u64,
+    max_lateness_ns: u64,
+    max_compute_ns: u64,
+    lateness_us_log2: [u64; 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23],
+    compute_us_log2: [u64; 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23],
+});
 
 impl LoopTiming {
     /// Adds one value (ns) to a log2-µs histogram.
@@ -564,6 +685,13 @@ pub struct StepRequest {
     pub reserved: [u8; 6],
 }
 
+fields!(StepRequest {
+    stamp: stamp,
+    phase: u8,
+    last: bool,
+    reserved: skip,
+});
+
 /// A service's answer to a [`StepRequest`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
@@ -580,6 +708,14 @@ pub struct StepDone {
     /// Padding, zero.
     pub reserved: [u8; 6],
 }
+
+fields!(StepDone {
+    stamp: stamp,
+    step: u64,
+    phase: u8,
+    service: u8,
+    reserved: skip,
+});
 
 /// Every service's heartbeat and counters, for `rig status`.
 #[repr(C)]
@@ -603,6 +739,17 @@ pub struct ServiceStatus {
     /// Process id.
     pub pid: u64,
 }
+
+fields!(ServiceStatus {
+    stamp: stamp,
+    service: u8,
+    state: u8,
+    reserved: skip,
+    iterations: u64,
+    published: u64,
+    rejected: u64,
+    pid: u64,
+});
 
 /// Lifecycle state of a service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -193,6 +193,18 @@ pub struct Fault {
     pub limit: f64,
 }
 
+fields!(Fault {
+    stamp: stamp,
+    source: u8,
+    code: u8,
+    severity: u8,
+    active: bool,
+    reserved: skip,
+    detail: u64,
+    value: f64,
+    limit: f64,
+});
+
 impl Fault {
     /// The code, if known.
     pub fn fault_code(&self) -> Option<FaultCode> {
@@ -273,6 +285,13 @@ pub struct SafetyCommand {
     /// Process id of the requester (for the log, and part of the token).
     pub requester_pid: u64,
 }
+
+fields!(SafetyCommand {
+    stamp: stamp,
+    command: u8,
+    reserved: skip,
+    requester_pid: u64,
+});
 
 impl SafetyCommand {
     /// Tokens are below this (2^52), so an `f64` (the answer's `limit`) holds them exactly.
