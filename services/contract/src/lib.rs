@@ -8,11 +8,14 @@
 pub mod fields;
 pub mod ipc;
 pub mod messages;
+#[macro_use]
+pub mod registry;
 pub mod safety;
 pub mod stamp;
 pub mod topics;
 
 pub use messages::*;
+pub use registry::{Message, Recorded, StreamRole, StreamVisitor, TopicRole};
 pub use safety::{
     AnswerKind, Fault, FaultCode, SafetyAnswer, SafetyCommand, SafetyCommandCode, Severity,
 };

@@ -1,8 +1,11 @@
-//! The rig's topics: name and QoS of every iceoryx2 service, in one table. The creator of a
-//! service fixes its QoS and openers only state minimums, so every process creates and opens
-//! them through [`crate::ipc`] with these specs and no process can create one differently.
+//! The rig's topics: name and QoS of every iceoryx2 service, in one table: the message
+//! registry ([`registry!`], [`crate::registry`]). One entry per topic: its message type, its
+//! spec, its role and, for a recorded topic, its stream. The creator of a service fixes its
+//! QoS and openers only state minimums, so every process creates and opens them through
+//! [`crate::ipc`] with these specs and no process can create one differently.
 
 use crate::messages::*;
+use crate::registry::{StreamRole, TopicRole};
 use crate::safety::{Fault, SafetyCommand};
 use std::marker::PhantomData;
 
@@ -61,49 +64,189 @@ const fn data(name: &'static str, deadline_ms: u64) -> TopicSpec {
     }
 }
 
-/// `sensors` → `plant`: decoded sensor frames, 1 kHz. Two publishers: the owner and a
-/// fault injector's rogue writer (`[[faults]] kind = "topic-value"`, `rig inject`); readers
-/// count losses per publisher.
-pub const SENSOR_SAMPLE: Topic<SensorSample> = Topic::new(TopicSpec {
-    max_publishers: 2,
-    ..data("rig/sensors/sample", 20)
-});
-/// `plant` → `motor-driver`: the loop's motor request, 1 kHz.
-pub const MOTOR_REQUEST: Topic<MotorCommandRequest> = Topic::new(data("rig/motor/request", 20));
-/// `motor-driver` → `plant`, supervisor: the motor node's state, 1 kHz.
-pub const MOTOR_STATUS: Topic<MotorStatus> = Topic::new(data("rig/motor/status", 20));
-/// `motor-driver` → supervisor, `rig status`, recorder: the safe-state latch and the motor
-/// node's safety state, on change and periodically; the last value is kept for late readers.
-pub const SAFETY_STATE: Topic<SafetyState> = Topic::new(data("rig/motor/safety", 1000));
-/// `plant` → `modulator`, supervisor, recorder: the rig's state, 1 kHz.
-pub const RIG_STATE: Topic<RigState> = Topic::new(data("rig/plant/state", 20));
-/// `plant` → supervisor: loop timing, 10 Hz.
-pub const LOOP_TIMING: Topic<LoopTiming> = Topic::new(data("rig/plant/timing", 1000));
-/// `modulator` → `plant`: impedance gains and intent, at the modulator's rate.
-/// Two publishers, as [`SENSOR_SAMPLE`]: the owner and a fault injector.
-pub const IMPEDANCE: Topic<ImpedanceCommand> = Topic::new(TopicSpec {
-    max_publishers: 2,
-    ..data("rig/modulator/impedance", 100)
-});
-/// Every service → supervisor: heartbeats, 10 Hz; many publishers.
-pub const SERVICE_STATUS: Topic<ServiceStatus> = Topic::new(TopicSpec {
-    name: "rig/service/status",
-    history: 0,
-    subscriber_buffer: 256,
-    max_publishers: 16,
-    max_subscribers: 8,
-    deadline_ns: 0,
-});
-/// Lock-step runner → recorder: every step request of every phase, as a log (published
-/// without waking anyone; the services wait on their phase's [`STEP_REQUEST_BY_PHASE`]).
-pub const STEP_REQUEST: Topic<StepRequest> = Topic::new(TopicSpec {
-    name: "rig/lockstep/request",
-    history: 0,
-    subscriber_buffer: 16,
-    max_publishers: 1,
-    max_subscribers: 16,
-    deadline_ns: 0,
-});
+registry! {
+    /// `sensors` → `plant`: decoded sensor frames, 1 kHz. Two publishers: the owner and a
+    /// fault injector's rogue writer (`[[faults]] kind = "topic-value"`, `rig inject`); readers
+    /// count losses per publisher.
+    SENSOR_SAMPLE: SensorSample {
+        spec: TopicSpec {
+            max_publishers: 2,
+            ..data("rig/sensors/sample", 20)
+        },
+        role: TopicRole {
+            watched_owner: Some(ServiceId::Sensors),
+            inject: Some("sensor-sample"),
+        },
+        check: validate,
+        stream: SensorSample = 0, StreamRole {
+            stop_drain: true,
+            ..StreamRole::named("sensor_sample")
+        },
+    }
+    /// `plant` → `motor-driver`: the loop's motor request, 1 kHz.
+    MOTOR_REQUEST: MotorCommandRequest {
+        spec: data("rig/motor/request", 20),
+        check: validate,
+        stream: MotorRequest = 1, StreamRole {
+            stop_drain: true,
+            ..StreamRole::named("motor_request")
+        },
+    }
+    /// `motor-driver` → `plant`, supervisor: the motor node's state, 1 kHz.
+    MOTOR_STATUS: MotorStatus {
+        spec: data("rig/motor/status", 20),
+        role: TopicRole {
+            watched_owner: Some(ServiceId::MotorDriver),
+            ..TopicRole::NONE
+        },
+        stream: MotorStatus = 2, StreamRole {
+            stop_drain: true,
+            ..StreamRole::named("motor_status")
+        },
+    }
+    /// `plant` → `modulator`, supervisor, recorder: the rig's state, 1 kHz.
+    RIG_STATE: RigState {
+        spec: data("rig/plant/state", 20),
+        role: TopicRole {
+            watched_owner: Some(ServiceId::Plant),
+            ..TopicRole::NONE
+        },
+        stream: RigState = 3, StreamRole {
+            stop_drain: true,
+            ..StreamRole::named("rig_state")
+        },
+    }
+    /// `plant` → supervisor: loop timing, 10 Hz.
+    LOOP_TIMING: LoopTiming {
+        spec: data("rig/plant/timing", 1000),
+        stream: LoopTiming = 4, StreamRole::named("loop_timing"),
+    }
+    /// `modulator` → `plant`: impedance gains and intent, at the modulator's rate.
+    /// Two publishers, as [`SENSOR_SAMPLE`]: the owner and a fault injector.
+    IMPEDANCE: ImpedanceCommand {
+        spec: TopicSpec {
+            max_publishers: 2,
+            ..data("rig/modulator/impedance", 100)
+        },
+        role: TopicRole {
+            watched_owner: Some(ServiceId::Modulator),
+            inject: Some("impedance"),
+        },
+        check: validate,
+        stream: Impedance = 5, StreamRole::named("impedance"),
+    }
+    /// Every service → supervisor: heartbeats, 10 Hz; many publishers.
+    SERVICE_STATUS: ServiceStatus {
+        spec: TopicSpec {
+            name: "rig/service/status",
+            history: 0,
+            subscriber_buffer: 256,
+            max_publishers: 16,
+            max_subscribers: 8,
+            deadline_ns: 0,
+        },
+        stream: ServiceStatus = 6, StreamRole {
+            publisher_field: Some("service"),
+            ..StreamRole::named("service_status")
+        },
+    }
+    /// Lock-step runner → recorder: every step request of every phase, as a log (published
+    /// without waking anyone; the services wait on their phase's [`STEP_REQUEST_BY_PHASE`]).
+    STEP_REQUEST: StepRequest {
+        spec: TopicSpec {
+            name: "rig/lockstep/request",
+            history: 0,
+            subscriber_buffer: 16,
+            max_publishers: 1,
+            max_subscribers: 16,
+            deadline_ns: 0,
+        },
+        stream: StepRequest = 7, StreamRole {
+            seq_counts_messages: false,
+            ..StreamRole::named("step_request")
+        },
+    }
+    /// Every service → lock-step runner: the phase is done; many publishers.
+    STEP_DONE: StepDone {
+        spec: TopicSpec {
+            name: "rig/lockstep/done",
+            history: 0,
+            subscriber_buffer: 64,
+            max_publishers: 16,
+            max_subscribers: 4,
+            deadline_ns: 0,
+        },
+        stream: StepDone = 8, StreamRole {
+            publisher_field: Some("service"),
+            ..StreamRole::named("step_done")
+        },
+    }
+    /// Every service → motor-driver (its safe-state latch), supervisor, `rig status`: detected
+    /// faults, edge-triggered; many publishers. A late joiner gets each publisher's last few.
+    FAULT: Fault {
+        spec: TopicSpec {
+            name: "rig/safety/fault",
+            history: 8,
+            subscriber_buffer: 256,
+            max_publishers: 16,
+            max_subscribers: 8,
+            deadline_ns: 0,
+        },
+        stream: Fault = 9, StreamRole {
+            publisher_field: Some("source"),
+            ..StreamRole::named("fault")
+        },
+    }
+    /// `rig reset` / `rig estop` → motor-driver: the operator's safety commands.
+    SAFETY_COMMAND: SafetyCommand {
+        spec: TopicSpec {
+            name: "rig/safety/command",
+            history: 0,
+            subscriber_buffer: 16,
+            max_publishers: 4,
+            max_subscribers: 4,
+            deadline_ns: 0,
+        },
+        stream: SafetyCommand = 10, StreamRole::named("safety_command"),
+    }
+    /// `motor-driver` → supervisor, `rig status`, recorder: the safe-state latch and the motor
+    /// node's safety state, on change and periodically; the last value is kept for late readers.
+    /// Recorded as stream 11: recordings made before it existed lack it (their header does not
+    /// list it, and every reader goes by the header).
+    SAFETY_STATE: SafetyState {
+        spec: data("rig/motor/safety", 1000),
+        stream: SafetyState = 11, StreamRole::named("safety_state"),
+    }
+    /// `rig up` → `rig estop`, `rig inject`, `rig reset`, `rig status`: what the running rig runs
+    /// on (its bus, configuration, scenario, clock, hardware flag, the supervisor's pid).
+    /// Published once before any service starts; the last one is kept (history 1) for the
+    /// commands that join later. One writer; a small buffer (the message is about 17 KiB).
+    /// Not recorded.
+    RIG_INFO: RigInfo {
+        spec: TopicSpec {
+            name: "rig/supervisor/info",
+            history: 1,
+            subscriber_buffer: 2,
+            max_publishers: 1,
+            max_subscribers: 16,
+            deadline_ns: 0,
+        },
+    }
+    /// `rig up` → `rig status`, monitors: the supervisor's fault board (active faults, the
+    /// latch as the supervisor knows it, every service's health), on change and periodically;
+    /// the last one is kept (history 1). Not recorded.
+    SUPERVISOR_BOARD: SupervisorBoard {
+        spec: TopicSpec {
+            name: "rig/supervisor/board",
+            history: 1,
+            subscriber_buffer: 64,
+            max_publishers: 1,
+            max_subscribers: 16,
+            deadline_ns: 0,
+        },
+    }
+}
+
 /// The most lock-step phases a run can have.
 pub const MAX_LOCKSTEP_PHASES: usize = 8;
 
@@ -132,78 +275,6 @@ pub const STEP_REQUEST_BY_PHASE: [Topic<StepRequest>; MAX_LOCKSTEP_PHASES] = [
     phase_request("rig/lockstep/request/7"),
 ];
 
-/// Every service → lock-step runner: the phase is done; many publishers.
-pub const STEP_DONE: Topic<StepDone> = Topic::new(TopicSpec {
-    name: "rig/lockstep/done",
-    history: 0,
-    subscriber_buffer: 64,
-    max_publishers: 16,
-    max_subscribers: 4,
-    deadline_ns: 0,
-});
-
-/// Every service → motor-driver (its safe-state latch), supervisor, `rig status`: detected
-/// faults, edge-triggered; many publishers. A late joiner gets each publisher's last few.
-pub const FAULT: Topic<Fault> = Topic::new(TopicSpec {
-    name: "rig/safety/fault",
-    history: 8,
-    subscriber_buffer: 256,
-    max_publishers: 16,
-    max_subscribers: 8,
-    deadline_ns: 0,
-});
-/// `rig reset` / `rig estop` → motor-driver: the operator's safety commands.
-pub const SAFETY_COMMAND: Topic<SafetyCommand> = Topic::new(TopicSpec {
-    name: "rig/safety/command",
-    history: 0,
-    subscriber_buffer: 16,
-    max_publishers: 4,
-    max_subscribers: 4,
-    deadline_ns: 0,
-});
-
-/// `rig up` → `rig estop`, `rig inject`, `rig reset`, `rig status`: what the running rig runs
-/// on (its bus, configuration, scenario, clock, hardware flag, the supervisor's pid).
-/// Published once before any service starts; the last one is kept (history 1) for the
-/// commands that join later. One writer; a small buffer (the message is about 17 KiB).
-pub const RIG_INFO: Topic<RigInfo> = Topic::new(TopicSpec {
-    name: "rig/supervisor/info",
-    history: 1,
-    subscriber_buffer: 2,
-    max_publishers: 1,
-    max_subscribers: 16,
-    deadline_ns: 0,
-});
-/// `rig up` → `rig status`, monitors: the supervisor's fault board (active faults, the
-/// latch as the supervisor knows it, every service's health), on change and periodically;
-/// the last one is kept (history 1).
-pub const SUPERVISOR_BOARD: Topic<SupervisorBoard> = Topic::new(TopicSpec {
-    name: "rig/supervisor/board",
-    history: 1,
-    subscriber_buffer: 64,
-    max_publishers: 1,
-    max_subscribers: 16,
-    deadline_ns: 0,
-});
-
-/// Every topic's spec (for `rig status`, the recorder, and the test that names are unique).
-pub const ALL_TOPICS: [TopicSpec; 14] = [
-    SENSOR_SAMPLE.spec,
-    MOTOR_REQUEST.spec,
-    MOTOR_STATUS.spec,
-    SAFETY_STATE.spec,
-    RIG_STATE.spec,
-    LOOP_TIMING.spec,
-    IMPEDANCE.spec,
-    SERVICE_STATUS.spec,
-    STEP_REQUEST.spec,
-    STEP_DONE.spec,
-    FAULT.spec,
-    SAFETY_COMMAND.spec,
-    RIG_INFO.spec,
-    SUPERVISOR_BOARD.spec,
-];
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -220,5 +291,46 @@ mod tests {
         let n = names.len();
         names.dedup();
         assert_eq!(names.len(), n);
+    }
+
+    /// Every recorded type, checked against its registry entry.
+    struct Check(Vec<StreamId>);
+    impl crate::registry::StreamVisitor for Check {
+        fn visit<T: crate::registry::Recorded>(&mut self) {
+            let id = T::STREAM;
+            assert_eq!(id.topic(), T::TOPIC.spec.name);
+            assert_eq!(id.type_name(), T::TYPE_NAME);
+            assert_eq!(id.schema(), T::schema());
+            let names: Vec<_> = T::schema().into_iter().map(|(n, _)| n).collect();
+            if let Some(f) = id.publisher_field() {
+                assert!(names.contains(&f), "{}: {f}", T::TYPE_NAME);
+            }
+            let mut sorted = names.clone();
+            sorted.sort_unstable();
+            sorted.dedup();
+            assert_eq!(
+                sorted.len(),
+                names.len(),
+                "{}: a field name twice",
+                T::TYPE_NAME
+            );
+            assert_eq!(&names[..2], ["seq", "t_ns"], "{}", T::TYPE_NAME);
+            self.0.push(id);
+        }
+    }
+
+    #[test]
+    fn every_stream_is_its_registry_entry_s_type_and_topic_in_id_order() {
+        let mut c = Check(Vec::new());
+        for_each_stream(&mut c);
+        assert_eq!(c.0, StreamId::ALL);
+        for (i, id) in StreamId::ALL.iter().enumerate() {
+            assert_eq!(StreamId::from_id(i as u8), Some(*id));
+        }
+        assert_eq!(StreamId::from_id(StreamId::ALL.len() as u8), None);
+        let mut short: Vec<_> = StreamId::ALL.iter().map(|s| s.short_name()).collect();
+        short.sort_unstable();
+        short.dedup();
+        assert_eq!(short.len(), StreamId::ALL.len());
     }
 }

@@ -24,7 +24,7 @@ pub mod writer;
 pub use format::{CanRecord, Counters, Header, RECORDING_FILE, Record, StreamCount};
 pub use reader::{ReadError, RecordingReader, SeqRun, Summary, Truncation, decode};
 pub use schema::{Fields, Kind, Value};
-pub use streams::{Recorded, StreamId, all_streams};
+pub use streams::{Recorded, StreamId, all_streams, stream_info};
 pub use writer::{RecordingWriter, WriteError};
 
 /// The versions a recording's header carries.
