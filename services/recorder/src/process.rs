@@ -23,14 +23,10 @@ use clap::Parser;
 use rig_can::{AnyBus, BusError, CanBus, CanFrame};
 use rig_config::{BusSection, ClockMode};
 use rig_contract::ipc::Reader;
-use rig_contract::{
-    FAULT, IMPEDANCE, LOOP_TIMING, MOTOR_REQUEST, MOTOR_STATUS, RIG_STATE, SAFETY_COMMAND,
-    SAFETY_STATE, SENSOR_SAMPLE, SERVICE_STATUS, STEP_DONE, STEP_REQUEST, ServiceId,
-};
+use rig_contract::{Recorded, ServiceId, StreamId, StreamVisitor, for_each_stream};
 use rig_service::{CommonArgs, LockstepEvent, ServiceError, Shell, secs};
 
 use crate::format::{Counters, Header, RECORDING_FILE, StreamCount};
-use crate::streams::Recorded;
 use crate::writer::{RecordingWriter, WriteError};
 
 /// The recorder's lock-step phase ([`rig_core::PHASES`]): after the modulator, the last.
@@ -101,60 +97,92 @@ pub fn header_of(resolved: &rig_service::Resolved) -> Result<Header, String> {
     })
 }
 
+/// One recorded topic's reader, whatever its type.
+trait Input {
+    /// Records every message waiting.
+    fn drain_into(
+        &mut self,
+        w: &mut RecordingWriter,
+        rx_ns: u64,
+    ) -> Result<Result<(), WriteError>, rig_contract::ipc::IpcError>;
+    /// Received and lost so far.
+    fn count(&self) -> StreamCount;
+    /// Writers of the topic now.
+    fn writers(&self) -> usize;
+    /// A data topic of the rig's loop ([`rig_contract::StreamRole::stop_drain`]).
+    fn stop_drain(&self) -> bool;
+}
+
+impl<T: Recorded> Input for Reader<T> {
+    fn drain_into(
+        &mut self,
+        w: &mut RecordingWriter,
+        rx_ns: u64,
+    ) -> Result<Result<(), WriteError>, rig_contract::ipc::IpcError> {
+        while let Some(m) = self.try_take()? {
+            if let Err(e) = w.message(&m, rx_ns) {
+                return Ok(Err(e));
+            }
+        }
+        Ok(Ok(()))
+    }
+
+    fn count(&self) -> StreamCount {
+        StreamCount {
+            stream: T::STREAM as u8,
+            received: self.received(),
+            lost: self.lost(),
+        }
+    }
+
+    fn writers(&self) -> usize {
+        Reader::writers(self)
+    }
+
+    fn stop_drain(&self) -> bool {
+        T::STREAM.role().stop_drain
+    }
+}
+
+/// Opens a reader of every recorded topic, in stream-id order.
+struct Opener<'a> {
+    shell: &'a Shell,
+    readers: Vec<Box<dyn Input>>,
+    error: Option<ServiceError>,
+}
+
+impl StreamVisitor for Opener<'_> {
+    fn visit<T: Recorded>(&mut self) {
+        if self.error.is_none() {
+            match self.shell.reader(T::TOPIC) {
+                Ok(r) => self.readers.push(Box::new(r)),
+                Err(e) => self.error = Some(e),
+            }
+        }
+    }
+}
+
 struct Inputs {
-    samples: Reader<rig_contract::SensorSample>,
-    requests: Reader<rig_contract::MotorCommandRequest>,
-    motor: Reader<rig_contract::MotorStatus>,
-    states: Reader<rig_contract::RigState>,
-    timing: Reader<rig_contract::LoopTiming>,
-    impedance: Reader<rig_contract::ImpedanceCommand>,
-    status: Reader<rig_contract::ServiceStatus>,
-    step_requests: Reader<rig_contract::StepRequest>,
-    step_done: Reader<rig_contract::StepDone>,
-    faults: Reader<rig_contract::Fault>,
-    safety_commands: Reader<rig_contract::SafetyCommand>,
-    safety_states: Reader<rig_contract::SafetyState>,
+    /// One per stream, in id order.
+    streams: Vec<Box<dyn Input>>,
     bus: AnyBus,
     frames: Vec<CanFrame>,
     can_received: u64,
 }
 
-fn drain_one<T: Recorded>(
-    r: &mut Reader<T>,
-    w: &mut RecordingWriter,
-    rx_ns: u64,
-) -> Result<Result<(), WriteError>, rig_contract::ipc::IpcError> {
-    while let Some(m) = r.try_take()? {
-        if let Err(e) = w.message(&m, rx_ns) {
-            return Ok(Err(e));
-        }
-    }
-    Ok(Ok(()))
-}
-
-fn count<T: Recorded>(r: &Reader<T>) -> StreamCount {
-    StreamCount {
-        stream: T::STREAM as u8,
-        received: r.received(),
-        lost: r.lost(),
-    }
-}
-
 impl Inputs {
     fn open(shell: &Shell) -> Result<Self, ServiceError> {
+        let mut opener = Opener {
+            shell,
+            readers: Vec::with_capacity(StreamId::ALL.len()),
+            error: None,
+        };
+        for_each_stream(&mut opener);
+        if let Some(e) = opener.error {
+            return Err(e);
+        }
         Ok(Self {
-            samples: shell.reader(SENSOR_SAMPLE)?,
-            requests: shell.reader(MOTOR_REQUEST)?,
-            motor: shell.reader(MOTOR_STATUS)?,
-            states: shell.reader(RIG_STATE)?,
-            timing: shell.reader(LOOP_TIMING)?,
-            impedance: shell.reader(IMPEDANCE)?,
-            status: shell.reader(SERVICE_STATUS)?,
-            step_requests: shell.reader(STEP_REQUEST)?,
-            step_done: shell.reader(STEP_DONE)?,
-            faults: shell.reader(FAULT)?,
-            safety_commands: shell.reader(SAFETY_COMMAND)?,
-            safety_states: shell.reader(SAFETY_STATE)?,
+            streams: opener.readers,
             bus: shell.open_bus()?,
             frames: Vec::with_capacity(256),
             can_received: 0,
@@ -168,27 +196,11 @@ impl Inputs {
         w: &mut RecordingWriter,
         rx_ns: u64,
     ) -> Result<(), ServiceError> {
-        macro_rules! drain {
-            ($($r:ident),*) => {$(
-                drain_one(&mut self.$r, w, rx_ns)
-                    .map_err(|e| shell.ipc_error(e))?
-                    .map_err(|e| write_error(shell, &e))?;
-            )*};
+        for r in &mut self.streams {
+            r.drain_into(w, rx_ns)
+                .map_err(|e| shell.ipc_error(e))?
+                .map_err(|e| write_error(shell, &e))?;
         }
-        drain!(
-            samples,
-            requests,
-            motor,
-            states,
-            timing,
-            impedance,
-            status,
-            step_requests,
-            step_done,
-            faults,
-            safety_commands,
-            safety_states
-        );
         self.frames.clear();
         let frames = &mut self.frames;
         rig_service::drain_bus(shell, &mut self.bus, |f| frames.push(*f))?;
@@ -235,20 +247,7 @@ impl Inputs {
     fn counters(&self, at_ns: u64, records: u64) -> Counters {
         Counters {
             at_ns,
-            streams: vec![
-                count(&self.samples),
-                count(&self.requests),
-                count(&self.motor),
-                count(&self.states),
-                count(&self.timing),
-                count(&self.impedance),
-                count(&self.status),
-                count(&self.step_requests),
-                count(&self.step_done),
-                count(&self.faults),
-                count(&self.safety_commands),
-                count(&self.safety_states),
-            ],
+            streams: self.streams.iter().map(|r| r.count()).collect(),
             can_received: self.can_received,
             can_lost: self.bus.stats().rx_lost,
             records,
@@ -257,10 +256,10 @@ impl Inputs {
 
     /// Every data topic's writer is gone (real-time stop).
     fn writers_gone(&self) -> bool {
-        self.samples.writers() == 0
-            && self.requests.writers() == 0
-            && self.motor.writers() == 0
-            && self.states.writers() == 0
+        self.streams
+            .iter()
+            .filter(|r| r.stop_drain())
+            .all(|r| r.writers() == 0)
     }
 }
 
