@@ -417,6 +417,19 @@ impl<R: Read> RecordingReader<R> {
         }
         decode::<T>(values).map_err(|reason| self.schema_error(stream, reason))
     }
+
+    /// Decodes the values of a message record as `T` if the record is of `T`'s stream
+    /// (`None`: of another stream), so a reader dispatches on types, not on stream ids.
+    pub fn decode_as<T: Recorded>(
+        &self,
+        stream: u8,
+        values: &[Value],
+    ) -> Result<Option<T>, ReadError> {
+        if stream != T::STREAM as u8 {
+            return Ok(None);
+        }
+        self.decode(stream, values).map(Some)
+    }
 }
 
 impl<R: Read> Iterator for RecordingReader<R> {

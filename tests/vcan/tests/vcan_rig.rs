@@ -24,11 +24,9 @@
 
 use rig_config::{BusSection, IntentProfile, RigConfig, Scenario};
 use rig_contract::ipc::{Domain, LockstepRunner, Participant};
-use rig_contract::{MOTOR_STATUS, RIG_STATE, ServiceId};
+use rig_contract::{MOTOR_STATUS, MotorStatus, RIG_STATE, RigState, ServiceId};
 use rig_runner::InProcessRig;
-use rig_supervisor::record::{
-    MOTOR_STATUS_HEADER, RIG_STATE_HEADER, motor_status_row, rig_state_row,
-};
+use rig_supervisor::record::{csv_header, csv_row};
 use rig_tests::{Proc, TestDomain, bin_path, shm_files};
 use rig_vcan_tests::{HANG, vcan};
 use std::path::PathBuf;
@@ -136,12 +134,8 @@ fn run_processes(bus: BusSection, tag: &str) -> Streams {
     };
     let mut out = Streams::default();
     let mut collect = |out: &mut Streams| {
-        states
-            .drain(|s| out.states.push(rig_state_row(&s)))
-            .unwrap();
-        motor
-            .drain(|m| out.motor.push(motor_status_row(&m)))
-            .unwrap();
+        states.drain(|s| out.states.push(csv_row(&s))).unwrap();
+        motor.drain(|m| out.motor.push(csv_row(&m))).unwrap();
     };
     for step in 0..steps {
         if let Err(e) = runner.run_step(step, step * step_ns, false, HANG) {
@@ -199,8 +193,8 @@ fn run_in_process() -> (Streams, Vec<rig_runner::StepRecord>) {
     let mut out = Streams::default();
     let mut records = Vec::new();
     rig.run(|r| {
-        out.states.push(rig_state_row(&r.state));
-        out.motor.push(motor_status_row(&r.motor));
+        out.states.push(csv_row(&r.state));
+        out.motor.push(csv_row(&r.motor));
         records.push(*r);
     });
     (out, records)
@@ -272,7 +266,7 @@ fn rig_on_vcan_in_lock_step_gives_the_in_process_streams_and_physics() {
     let vcan_name = format!("processes on {iface}");
     assert_same_stream(
         "rig state",
-        RIG_STATE_HEADER,
+        &csv_header::<RigState>(),
         &on_vcan.states,
         &vcan_name,
         &in_process.states,
@@ -283,7 +277,7 @@ fn rig_on_vcan_in_lock_step_gives_the_in_process_streams_and_physics() {
     let (last, steps) = on_vcan.motor.split_last().expect("motor status rows");
     assert_same_stream(
         "motor status",
-        MOTOR_STATUS_HEADER,
+        &csv_header::<MotorStatus>(),
         steps,
         &vcan_name,
         &in_process.motor,
@@ -291,7 +285,7 @@ fn rig_on_vcan_in_lock_step_gives_the_in_process_streams_and_physics() {
     );
     let off = column(
         std::slice::from_ref(last),
-        MOTOR_STATUS_HEADER,
+        &csv_header::<MotorStatus>(),
         "commanded_duty",
     );
     assert_eq!(
@@ -300,7 +294,7 @@ fn rig_on_vcan_in_lock_step_gives_the_in_process_streams_and_physics() {
         "the finish step's motor status commands duty 0: {last}"
     );
     // No lost rig-state sample: sequence numbers 0..N-1, one per step.
-    let seq = column(&on_vcan.states, RIG_STATE_HEADER, "seq");
+    let seq = column(&on_vcan.states, &csv_header::<RigState>(), "seq");
     assert_eq!(seq.len(), records.len(), "one rig state per step");
     assert!(
         seq.iter().enumerate().all(|(i, s)| *s == i as f64),
@@ -309,7 +303,11 @@ fn rig_on_vcan_in_lock_step_gives_the_in_process_streams_and_physics() {
     // Motor commands within the configured limit, and the motor was driven.
     let s = scenario();
     let limit = s.rig_config(&s.name).unwrap().host.motor_driver.duty_limit;
-    let duty = column(&on_vcan.motor, MOTOR_STATUS_HEADER, "commanded_duty");
+    let duty = column(
+        &on_vcan.motor,
+        &csv_header::<MotorStatus>(),
+        "commanded_duty",
+    );
     assert!(
         duty.iter().all(|d| d.abs() <= limit),
         "a commanded duty beyond the limit {limit}"
@@ -321,9 +319,21 @@ fn rig_on_vcan_in_lock_step_gives_the_in_process_streams_and_physics() {
     // The non-adaptive uncooperative baseline (seed Fig. 2.5), as in rig_up.rs: the
     // automation's torque cancels the driver's, so θ_S stays near zero while θ_H swings. τ_H
     // and θ_H are the emulator's truth, from the in-process run (which the vcan run equals).
-    let theta = column(&on_vcan.states, RIG_STATE_HEADER, "column_angle_rad");
-    let torque = column(&on_vcan.states, RIG_STATE_HEADER, "sensor_torque_nm");
-    let tau_a = column(&on_vcan.states, RIG_STATE_HEADER, "automation_torque_nm");
+    let theta = column(
+        &on_vcan.states,
+        &csv_header::<RigState>(),
+        "column_angle_rad",
+    );
+    let torque = column(
+        &on_vcan.states,
+        &csv_header::<RigState>(),
+        "sensor_torque_nm",
+    );
+    let tau_a = column(
+        &on_vcan.states,
+        &csv_header::<RigState>(),
+        "automation_torque_nm",
+    );
     let (mut max_theta_h, mut max_theta_s, mut sum_h2, mut sum_res2) = (0.0f64, 0.0f64, 0.0, 0.0);
     for (i, r) in records.iter().enumerate() {
         max_theta_h = max_theta_h.max(r.truth.driver.intent.angle_rad.abs());

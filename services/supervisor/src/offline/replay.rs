@@ -36,11 +36,13 @@ use std::path::{Component, Path, PathBuf};
 use std::process::ExitCode;
 
 use rig_config::{RigConfig, Scenario};
-use rig_contract::{ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SensorSample};
+use rig_contract::{
+    ImpedanceCommand, MotorCommandRequest, MotorStatus, Recorded, RigState, SensorSample,
+};
 use rig_modulator::Modulator;
 use rig_plant::PlantLoop;
 use rig_recorder::{
-    Counters, Fields, Header, RECORDING_FILE, ReadError, Record, RecordingReader, RecordingWriter,
+    Counters, Header, RECORDING_FILE, ReadError, Record, RecordingReader, RecordingWriter,
     StreamCount, StreamId, Value, WriteError,
 };
 
@@ -187,12 +189,12 @@ pub struct ReplayReport {
 /// Fields never compared: host timing, not a function of the inputs.
 const NOT_COMPARED: &[(&str, &str)] = &[("ImpedanceCommand", "solve_ns")];
 
-fn compare<T: Fields>(
-    topic: &'static str,
+fn compare<T: Recorded>(
     step: u64,
     recorded: Option<&T>,
     replayed: Option<&T>,
 ) -> Option<Divergence> {
+    let topic = T::TOPIC.spec.name;
     let seq_of = |m: &T| {
         let mut v = Vec::new();
         m.values(&mut v);
@@ -230,6 +232,50 @@ fn compare<T: Fields>(
                     replayed: Some(*y),
                 })
         }
+    }
+}
+
+/// The messages a replay writes, per stream: the streams of [`StepIn`], each listed in the
+/// end record (also when none was written), in id order.
+struct Written(Vec<(StreamId, u64)>);
+
+impl Written {
+    fn new() -> Self {
+        let mut ids = [
+            SensorSample::STREAM,
+            MotorCommandRequest::STREAM,
+            MotorStatus::STREAM,
+            RigState::STREAM,
+            ImpedanceCommand::STREAM,
+        ];
+        ids.sort_unstable();
+        Self(ids.into_iter().map(|s| (s, 0)).collect())
+    }
+
+    /// Writes `m` and counts it.
+    fn write<T: Recorded>(
+        &mut self,
+        w: &mut RecordingWriter,
+        m: &T,
+        rx_ns: u64,
+    ) -> Result<(), WriteError> {
+        w.message(m, rx_ns)?;
+        if let Some((_, n)) = self.0.iter_mut().find(|(s, _)| *s == T::STREAM) {
+            *n += 1;
+        }
+        Ok(())
+    }
+
+    /// The end record's counters.
+    fn streams(&self) -> Vec<StreamCount> {
+        self.0
+            .iter()
+            .map(|(s, n)| StreamCount {
+                stream: *s as u8,
+                received: *n,
+                lost: 0,
+            })
+            .collect()
     }
 }
 
@@ -585,7 +631,7 @@ pub fn run(
     let mut cur: Option<StepIn> = None;
     let mut finish: Option<(u64, u64)> = None;
     let mut ended = false;
-    let mut counts = [0u64; 5];
+    let mut counts = Written::new();
     let mut stopped = false;
     while let Some(rec) = r.next_record()? {
         match rec {
@@ -598,47 +644,25 @@ pub fn run(
                     report.steps += 1;
                     report.last_t_ns = Some(s.t_ns);
                     if verify && report.divergence.is_none() {
-                        report.divergence = compare(
-                            StreamId::MotorRequest.topic(),
-                            s.step,
-                            s.request.as_ref(),
-                            Some(&o.request),
-                        )
-                        .or_else(|| {
-                            compare(
-                                StreamId::RigState.topic(),
-                                s.step,
-                                s.state.as_ref(),
-                                Some(&o.state),
-                            )
-                        })
-                        .or_else(|| {
-                            compare(
-                                StreamId::Impedance.topic(),
-                                s.step,
-                                s.impedance.as_ref(),
-                                o.impedance.as_ref(),
-                            )
-                        });
+                        report.divergence = compare(s.step, s.request.as_ref(), Some(&o.request))
+                            .or_else(|| compare(s.step, s.state.as_ref(), Some(&o.state)))
+                            .or_else(|| {
+                                compare(s.step, s.impedance.as_ref(), o.impedance.as_ref())
+                            });
                         report.compared += 2 + u64::from(s.impedance.is_some());
                     }
                     if let Some(w) = writer.as_mut() {
                         w.step(s.step, s.t_ns, false)?;
                         if let Some(x) = &s.sample {
-                            w.message(x, s.t_ns)?;
-                            counts[0] += 1;
+                            counts.write(w, x, s.t_ns)?;
                         }
-                        w.message(&o.request, s.t_ns)?;
-                        counts[1] += 1;
+                        counts.write(w, &o.request, s.t_ns)?;
                         if let Some(x) = &s.motor {
-                            w.message(x, s.t_ns)?;
-                            counts[2] += 1;
+                            counts.write(w, x, s.t_ns)?;
                         }
-                        w.message(&o.state, s.t_ns)?;
-                        counts[3] += 1;
+                        counts.write(w, &o.state, s.t_ns)?;
                         if let Some(c) = &o.impedance {
-                            w.message(c, s.t_ns)?;
-                            counts[4] += 1;
+                            counts.write(w, c, s.t_ns)?;
                         }
                     }
                 }
@@ -659,10 +683,7 @@ pub fn run(
             }
             Record::Message { stream, values, .. } => {
                 let Some(s) = cur.as_mut() else {
-                    if matches!(
-                        StreamId::from_id(stream),
-                        Some(StreamId::SensorSample | StreamId::RigState)
-                    ) {
+                    if stream == SensorSample::STREAM as u8 || stream == RigState::STREAM as u8 {
                         return Err(ReplayError::Inconsistent {
                             path: recording.into(),
                             record: r.records().saturating_sub(1),
@@ -674,13 +695,16 @@ pub fn run(
                     continue;
                 };
                 s.records += 1;
-                match StreamId::from_id(stream) {
-                    Some(StreamId::SensorSample) => s.sample = Some(r.decode(stream, &values)?),
-                    Some(StreamId::MotorRequest) => s.request = Some(r.decode(stream, &values)?),
-                    Some(StreamId::MotorStatus) => s.motor = Some(r.decode(stream, &values)?),
-                    Some(StreamId::RigState) => s.state = Some(r.decode(stream, &values)?),
-                    Some(StreamId::Impedance) => s.impedance = Some(r.decode(stream, &values)?),
-                    _ => {}
+                if let Some(m) = r.decode_as(stream, &values)? {
+                    s.sample = Some(m);
+                } else if let Some(m) = r.decode_as(stream, &values)? {
+                    s.request = Some(m);
+                } else if let Some(m) = r.decode_as(stream, &values)? {
+                    s.motor = Some(m);
+                } else if let Some(m) = r.decode_as(stream, &values)? {
+                    s.state = Some(m);
+                } else if let Some(m) = r.decode_as(stream, &values)? {
+                    s.impedance = Some(m);
                 }
             }
             Record::Can { .. } => {
@@ -703,25 +727,10 @@ pub fn run(
         if let Some((step, t_ns)) = close.filter(|_| report.steps > 0) {
             w.step(step, t_ns, true)?;
         }
-        let ids = [
-            StreamId::SensorSample,
-            StreamId::MotorRequest,
-            StreamId::MotorStatus,
-            StreamId::RigState,
-            StreamId::Impedance,
-        ];
         let records = w.records();
         w.finish(&Counters {
             at_ns: finish.map_or(report.last_t_ns.unwrap_or(0), |f| f.1),
-            streams: ids
-                .iter()
-                .zip(counts)
-                .map(|(s, n)| StreamCount {
-                    stream: *s as u8,
-                    received: n,
-                    lost: 0,
-                })
-                .collect(),
+            streams: counts.streams(),
             can_received: 0,
             can_lost: 0,
             records,

@@ -25,7 +25,7 @@ use std::process::ExitCode;
 
 use plotters::prelude::*;
 use rig_config::{IntentProfile, Scenario};
-use rig_contract::{Fault, FaultCode, LoopTiming, RigState, ServiceId, Severity};
+use rig_contract::{Fault, FaultCode, LoopTiming, Recorded, RigState, ServiceId, Severity};
 use rig_recorder::{Header, ReadError, Record, RecordingReader, StreamId, Summary};
 use rig_repro::plot::{Anchor, Canvas, find_font, fmt_tick, ticks};
 
@@ -345,7 +345,7 @@ fn read_data(
     max_points: u64,
     driver_intent: Option<&IntentProfile>,
 ) -> Result<Data, ReportError> {
-    let n_state = stream_messages(summary, StreamId::RigState as u8);
+    let n_state = stream_messages(summary, RigState::STREAM as u8);
     let per_bucket = n_state.div_ceil(max_points.max(1)).max(1);
     let mut d = Data {
         t0_ns: None,
@@ -379,9 +379,8 @@ fn read_data(
             d.t0_ns = Some(*t);
         }
         match record {
-            Record::Message { stream, values, .. } => match StreamId::from_id(stream) {
-                Some(StreamId::RigState) => {
-                    let s: RigState = r.decode(stream, &values)?;
+            Record::Message { stream, values, .. } => {
+                if let Some(s) = r.decode_as::<RigState>(stream, &values)? {
                     let t0 = *d.t0_ns.get_or_insert(s.stamp.t_ns);
                     d.t_last_ns = s.stamp.t_ns;
                     let t = s.stamp.t_ns.saturating_sub(t0) as f64 * 1e-9;
@@ -392,13 +391,10 @@ fn read_data(
                         };
                         d.series[i].push(t, v);
                     }
-                }
-                Some(StreamId::LoopTiming) => {
-                    d.timing = Some(r.decode(stream, &values)?);
+                } else if let Some(t) = r.decode_as::<LoopTiming>(stream, &values)? {
+                    d.timing = Some(t);
                     d.timing_messages += 1;
-                }
-                Some(StreamId::Fault) => {
-                    let f: Fault = r.decode(stream, &values)?;
+                } else if let Some(f) = r.decode_as::<Fault>(stream, &values)? {
                     d.fault_events += 1;
                     *d.fault_by_code
                         .entry((f.source, f.code, f.active))
@@ -408,8 +404,7 @@ fn read_data(
                         d.faults.push((t, f));
                     }
                 }
-                _ => {}
-            },
+            }
             Record::Step { t_ns, .. } => d.last_step_ns = Some(t_ns),
             _ => {}
         }
@@ -924,7 +919,7 @@ pub fn make_report(rec: &Path, out: &Path, max_points: u64) -> Result<ReportFile
         drawn.push(fig);
         figures.push(path);
     }
-    let n_state = stream_messages(&summary, StreamId::RigState as u8);
+    let n_state = stream_messages(&summary, RigState::STREAM as u8);
     let per_bucket = n_state.div_ceil(max_points.max(1)).max(1);
     let md = markdown(rec, &header, &summary, &data, &preset, &drawn, per_bucket);
     let md_path = out.join(REPORT_FILE);
