@@ -486,7 +486,10 @@ impl FaultInjection {
             "error" => "one of bus-off, error-passive".into(),
             "service" if self.kind == FaultKind::Stall => "plant (the 1 kHz loop)".into(),
             "service" => format!("one of {}", FAULT_SERVICES.join(", ")),
-            "topic" => "one of sensor-sample, impedance".into(),
+            "topic" => format!(
+                "one of {}",
+                FaultTopic::ALL.map(FaultTopic::name).join(", ")
+            ),
             "field" => match self.topic {
                 Some(t) => format!("one of {}", t.fields().join(", ")),
                 None => "a field of the topic".into(),

@@ -333,4 +333,41 @@ mod tests {
         short.dedup();
         assert_eq!(short.len(), StreamId::ALL.len());
     }
+
+    /// The injectable topics (`rig_config::faults::FaultTopic`, which cannot see the
+    /// contract) against the registry's `TopicRole::inject`.
+    type Schema = Vec<(&'static str, crate::fields::Kind)>;
+    struct Injectable(Vec<(&'static str, &'static str, Schema)>);
+    impl crate::registry::StreamVisitor for Injectable {
+        fn visit<T: crate::registry::Recorded>(&mut self) {
+            if let Some(name) = T::ROLE.inject {
+                self.0.push((name, T::TOPIC.spec.name, T::schema()));
+            }
+        }
+    }
+
+    #[test]
+    fn every_fault_topic_is_one_injectable_registry_entry_with_its_f64_fields() {
+        use rig_config::faults::FaultTopic;
+        let mut inj = Injectable(Vec::new());
+        for_each_stream(&mut inj);
+        for ft in FaultTopic::ALL {
+            let entries: Vec<_> = inj.0.iter().filter(|(n, _, _)| *n == ft.name()).collect();
+            assert_eq!(entries.len(), 1, "{}: one registry entry", ft.name());
+            let (_, topic, schema) = entries[0];
+            for field in ft.fields() {
+                assert!(
+                    schema.contains(&(*field, crate::fields::Kind::F64)),
+                    "{}: {field} is no f64 field of {topic}",
+                    ft.name()
+                );
+            }
+        }
+        for (name, topic, _) in &inj.0 {
+            assert!(
+                FaultTopic::ALL.iter().any(|t| t.name() == *name),
+                "{topic}: inject {name:?} is no FaultTopic"
+            );
+        }
+    }
 }

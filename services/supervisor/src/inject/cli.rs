@@ -119,7 +119,10 @@ pub(super) fn parse_topic(s: &str) -> Result<FaultTopic, String> {
     FaultTopic::ALL
         .into_iter()
         .find(|t| t.name() == s)
-        .ok_or_else(|| format!("{s:?} is not a topic (sensor-sample, impedance)"))
+        .ok_or_else(|| {
+            let all = FaultTopic::ALL.map(FaultTopic::name).join(", ");
+            format!("{s:?} is not a topic ({all})")
+        })
 }
 
 /// A CAN id, hex with `0x` or decimal; the range is the fault check's

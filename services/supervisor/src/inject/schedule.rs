@@ -8,15 +8,15 @@ use rig_can::vbus::{BabbleConfig, Babbler, BusFaults, VbusOptions, VirtualBus};
 use rig_can::{CanBus, CanFrame};
 use rig_config::faults::{FaultErrorClass, FaultInjection, FaultKind, FaultTopic, check_faults};
 use rig_config::{BusSection, Checker, RigConfig};
-use rig_contract::ipc::{Domain, Reader, Writer};
-use rig_contract::{IMPEDANCE, ImpedanceCommand, SENSOR_SAMPLE, SensorSample, ServiceId};
+use rig_contract::ServiceId;
+use rig_contract::ipc::Domain;
 use rig_core::SimClock;
 
 use super::InjectError;
 use super::bus::{babble_frame, bus_config, error_class_of, error_frames};
 use super::checks::{RunInfo, refuse_ineffective, refuse_unsupported};
 use super::ptrace::Traced;
-use super::topic::{set_field_impedance, set_field_sample};
+use super::topic::Rogue;
 use crate::SupervisorError;
 
 /// Where a fault is in its life.
@@ -59,12 +59,8 @@ pub struct Injector {
     endpoint: Option<VirtualBus>,
     /// Its clock in lock-step (set to each step's time); real time: CLOCK_MONOTONIC.
     sim_clock: Option<SimClock>,
-    samples: Option<(Reader<SensorSample>, Writer<SensorSample>, SensorSample)>,
-    impedance: Option<(
-        Reader<ImpedanceCommand>,
-        Writer<ImpedanceCommand>,
-        ImpedanceCommand,
-    )>,
+    /// topic-value: one rogue writer per topic.
+    rogues: Vec<(FaultTopic, Box<dyn Rogue>)>,
     last_t_ns: Option<u64>,
     /// What was done: (fault name, action) for the report and tests.
     pub log: Vec<(String, String)>,
@@ -139,8 +135,7 @@ impl Injector {
             bus_current: None,
             endpoint: None,
             sim_clock: None,
-            samples: None,
-            impedance: None,
+            rogues: Vec::new(),
             last_t_ns: None,
             log: Vec::new(),
         };
@@ -174,25 +169,14 @@ impl Injector {
                     .map_err(|e| inj.bus_error(f, &e))?;
                 inj.endpoint = Some(ep);
             }
-            if f.kind == FaultKind::TopicValue {
-                match f.topic {
-                    Some(FaultTopic::SensorSample) if inj.samples.is_none() => {
-                        let t = SENSOR_SAMPLE.spec.name;
-                        let r = domain
-                            .reader(SENSOR_SAMPLE)
-                            .map_err(|e| topic_err(f, t, &e))?;
-                        let w = domain
-                            .writer(SENSOR_SAMPLE)
-                            .map_err(|e| topic_err(f, t, &e))?;
-                        inj.samples = Some((r, w, SensorSample::default()));
-                    }
-                    Some(FaultTopic::Impedance) if inj.impedance.is_none() => {
-                        let t = IMPEDANCE.spec.name;
-                        let r = domain.reader(IMPEDANCE).map_err(|e| topic_err(f, t, &e))?;
-                        let w = domain.writer(IMPEDANCE).map_err(|e| topic_err(f, t, &e))?;
-                        inj.impedance = Some((r, w, ImpedanceCommand::default()));
-                    }
-                    _ => {}
+            if f.kind == FaultKind::TopicValue
+                && let Some(topic) = f.topic
+                && !inj.rogues.iter().any(|(t, _)| *t == topic)
+            {
+                match super::topic::open(domain, topic) {
+                    Some(Ok(rogue)) => inj.rogues.push((topic, rogue)),
+                    Some(Err((t, e))) => return Err(topic_err(f, t, &e).into()),
+                    None => {}
                 }
             }
         }
@@ -441,43 +425,13 @@ impl Injector {
                     topic,
                     reason: e.to_string(),
                 };
-                match f.topic {
-                    Some(FaultTopic::SensorSample) => {
-                        if let Some((r, w, tmpl)) = self.samples.as_mut() {
-                            let t = SENSOR_SAMPLE.spec.name;
-                            // The newest sample of the real writer (ours are skipped).
-                            r.drain(|s| {
-                                if s.validate().is_ok() {
-                                    *tmpl = s;
-                                }
-                            })
-                            .map_err(|e| err(t, &e))?;
-                            for _ in 0..n {
-                                let mut s = *tmpl;
-                                set_field_sample(&mut s, &field, v);
-                                s.stamp.t_ns = self.origin_ns + t_ns;
-                                w.publish(s).map_err(|e| err(t, &e))?;
-                            }
-                        }
-                    }
-                    Some(FaultTopic::Impedance) => {
-                        if let Some((r, w, tmpl)) = self.impedance.as_mut() {
-                            let t = IMPEDANCE.spec.name;
-                            r.drain(|c| {
-                                if c.validate().is_ok() {
-                                    *tmpl = c;
-                                }
-                            })
-                            .map_err(|e| err(t, &e))?;
-                            for _ in 0..n {
-                                let mut c = *tmpl;
-                                set_field_impedance(&mut c, &field, v);
-                                c.stamp.t_ns = self.origin_ns + t_ns;
-                                w.publish(c).map_err(|e| err(t, &e))?;
-                            }
-                        }
-                    }
-                    None => {}
+                let stamp_ns = self.origin_ns + t_ns;
+                if let Some(topic) = f.topic
+                    && let Some((_, rogue)) = self.rogues.iter_mut().find(|(t, _)| *t == topic)
+                {
+                    rogue
+                        .inject(&field, v, n, stamp_ns)
+                        .map_err(|e| err(rogue.topic(), &e))?;
                 }
             }
             _ => {}
