@@ -765,6 +765,31 @@ pub enum ServiceStateCode {
     Stopping = 3,
 }
 
+impl ServiceStateCode {
+    /// Every state.
+    pub const ALL: [ServiceStateCode; 4] = [
+        ServiceStateCode::Starting,
+        ServiceStateCode::Running,
+        ServiceStateCode::Degraded,
+        ServiceStateCode::Stopping,
+    ];
+
+    /// From a code; `None` if unknown.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| *s as u8 == c)
+    }
+
+    /// In words, for the status block.
+    pub fn name(self) -> &'static str {
+        match self {
+            ServiceStateCode::Starting => "starting",
+            ServiceStateCode::Running => "running",
+            ServiceStateCode::Degraded => "degraded",
+            ServiceStateCode::Stopping => "stopping",
+        }
+    }
+}
+
 // ---------------------------------------------------------------- the supervisor's topics
 
 /// Bytes of [`RigInfo::config_toml`]: the resolved configuration as TOML. The largest
@@ -1184,6 +1209,11 @@ mod supervisor_topic_tests {
         for c in HealthCode::ALL {
             assert_eq!(HealthCode::from_code(c as u8), Some(c));
         }
+        for (i, c) in ServiceStateCode::ALL.into_iter().enumerate() {
+            assert_eq!(c as usize, i);
+            assert_eq!(ServiceStateCode::from_code(c as u8), Some(c));
+        }
+        assert_eq!(ServiceStateCode::from_code(4), None);
         assert_eq!(LatchCode::from_code(200), None);
         let b = SupervisorBoard {
             active_len: u64::MAX,

@@ -74,6 +74,14 @@ impl StreamRole {
     }
 }
 
+/// The topics a service must publish while the rig runs ([`TopicRole::watched_owner`]):
+/// (owner, topic name), in the registry's order.
+pub fn watched_topics() -> impl Iterator<Item = (ServiceId, &'static str)> {
+    crate::topics::TOPIC_ROLES
+        .iter()
+        .filter_map(|(spec, role)| role.watched_owner.map(|owner| (owner, spec.name)))
+}
+
 /// A message type published on a topic of the registry.
 pub trait Message: Stamped {
     /// Its topic.
@@ -162,6 +170,10 @@ macro_rules! registry {
         /// and the test that names are unique).
         pub const ALL_TOPICS: [TopicSpec; { [$(stringify!($name)),*].len() }] =
             [$($name.spec),*];
+
+        /// Every topic's spec and role, in the registry's order.
+        pub const TOPIC_ROLES: [(TopicSpec, $crate::registry::TopicRole); ALL_TOPICS.len()] =
+            [$(($name.spec, <$ty as $crate::registry::Message>::ROLE)),*];
 
         /// A stream's id in a recording: every recorded topic of the registry.
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]

@@ -41,13 +41,7 @@ pub struct Beat {
 impl Beat {
     /// The service's state code.
     pub fn state(&self) -> &'static str {
-        match self.last.state {
-            s if s == ServiceStateCode::Starting as u8 => "starting",
-            s if s == ServiceStateCode::Running as u8 => "running",
-            s if s == ServiceStateCode::Degraded as u8 => "degraded",
-            s if s == ServiceStateCode::Stopping as u8 => "stopping",
-            _ => "unknown",
-        }
+        ServiceStateCode::from_code(self.last.state).map_or("unknown", ServiceStateCode::name)
     }
     /// Heard from within [`HEARTBEAT_SILENT_AFTER`].
     pub fn alive(&self, now_ns: u64) -> bool {
@@ -309,17 +303,31 @@ impl Monitor {
         }
     }
 
-    /// When the topic each watched service must publish was last received (CLOCK_MONOTONIC;
-    /// the reader's creation before the first message): sensors → `rig/sensors/sample`,
-    /// plant → `rig/plant/state`, motor-driver → `rig/motor/status`, modulator →
-    /// `rig/modulator/impedance` ([`crate::run::safety::TopicDeadlines`]).
-    pub fn topic_receipts(&self) -> [(ServiceId, u64); 4] {
+    /// Every reader's topic and the CLOCK_MONOTONIC of its last receipt (of the reader's
+    /// creation before the first).
+    fn receipts(&self) -> [(&'static str, u64); 8] {
+        fn rx<T: rig_contract::ipc::Stamped>(r: &Reader<T>) -> (&'static str, u64) {
+            (r.spec().name, r.last_receive_ns())
+        }
         [
-            (ServiceId::Sensors, self.samples.last_receive_ns()),
-            (ServiceId::Plant, self.states.last_receive_ns()),
-            (ServiceId::MotorDriver, self.motor.last_receive_ns()),
-            (ServiceId::Modulator, self.impedance.last_receive_ns()),
+            rx(&self.status),
+            rx(&self.states),
+            rx(&self.motor),
+            rx(&self.timing),
+            rx(&self.samples),
+            rx(&self.impedance),
+            rx(&self.faults),
+            rx(&self.safety),
         ]
+    }
+
+    /// The receipt time (CLOCK_MONOTONIC of the last message taken; the reader's creation
+    /// before the first message) of every topic the registry watches ([`rig_contract::TopicRole::watched_owner`]), with the
+    /// service that must publish it: sensors → `rig/sensors/sample`, motor-driver →
+    /// `rig/motor/status`, plant → `rig/plant/state`, modulator → `rig/modulator/impedance`
+    /// ([`crate::run::safety::TopicDeadlines`]).
+    pub fn topic_receipts(&self) -> Vec<(ServiceId, u64)> {
+        receipts_of(&self.receipts())
     }
 
     /// Readers' own loss counts (the topics' buffers overflowed): rig state, motor status.
@@ -676,9 +684,82 @@ pub fn motor_node_line(st: &SafetyState) -> String {
     )
 }
 
+/// `(owner, receipt)` of every watched topic of the registry, from the monitor's readers'
+/// `(topic, receipt)`. A watched topic the monitor does not read counts as never received
+/// (0: silent once the deadline has passed since the start), so a missing reader shows as a
+/// `topic-deadline` fault, never as a topic nobody watches.
+fn receipts_of(readers: &[(&'static str, u64)]) -> Vec<(ServiceId, u64)> {
+    rig_contract::watched_topics()
+        .map(|(owner, topic)| {
+            let rx = readers.iter().find(|(t, _)| *t == topic).map_or(0, |r| r.1);
+            (owner, rx)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_watched_topics_are_the_registry_s_and_their_receipts_are_the_readers_ones() {
+        use rig_contract::{
+            FAULT, IMPEDANCE, LOOP_TIMING, MOTOR_STATUS, RIG_STATE, SAFETY_STATE, SENSOR_SAMPLE,
+            SERVICE_STATUS,
+        };
+        // The topics the monitor reads (Monitor::open), with distinct receipt times.
+        let readers: Vec<(&'static str, u64)> = [
+            SERVICE_STATUS.spec,
+            RIG_STATE.spec,
+            MOTOR_STATUS.spec,
+            LOOP_TIMING.spec,
+            SENSOR_SAMPLE.spec,
+            IMPEDANCE.spec,
+            FAULT.spec,
+            SAFETY_STATE.spec,
+        ]
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (s.name, 100 + i as u64))
+        .collect();
+        let mut got = receipts_of(&readers);
+        got.sort();
+        assert_eq!(
+            got,
+            [
+                (ServiceId::Sensors, 104),
+                (ServiceId::MotorDriver, 102),
+                (ServiceId::Plant, 101),
+                (ServiceId::Modulator, 105),
+            ]
+        );
+        // A watched topic without a reader is never received.
+        assert!(
+            receipts_of(&readers[..2])
+                .iter()
+                .any(|(s, rx)| *s == ServiceId::Sensors && *rx == 0)
+        );
+    }
+
+    #[test]
+    fn a_heartbeat_s_state_is_named_by_its_code() {
+        let beat = |state| Beat {
+            last: ServiceStatus {
+                state,
+                ..ServiceStatus::default()
+            },
+            rx_ns: 0,
+            count: 1,
+            rate_hz: 0.0,
+            progress_ns: 0,
+            window: (0, 0),
+        };
+        let names: Vec<_> = (0..5).map(|c| beat(c).state()).collect();
+        assert_eq!(
+            names,
+            ["starting", "running", "degraded", "stopping", "unknown"]
+        );
+    }
 
     #[test]
     fn the_motor_node_line_counts_the_nodes_rejections_and_says_when_it_is_stale() {
