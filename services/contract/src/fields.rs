@@ -3,7 +3,7 @@
 //! need no Rust types, a divergence names its field, and a fault injector can set a field by
 //! name ([`Fields::set_value`]).
 //!
-//! Each message type states its fields once, right after its struct, with [`fields!`]:
+//! Each message type states its fields once, right after its struct, with `fields!`:
 //!
 //! ```ignore
 //! fields!(RigState {
@@ -155,7 +155,7 @@ field_value!(u8, U8, |x| x, |y| y);
 field_value!(bool, Bool, |x| x, |y| y);
 field_value!(f64, F64, |x| x.to_bits(), |y| f64::from_bits(y));
 
-/// A message recorded field by field ([`fields!`] implements it).
+/// A message recorded field by field (`fields!` implements it).
 pub trait Fields: Sized + Copy + Default {
     /// The message type's name (`RigState`).
     const TYPE_NAME: &'static str;
@@ -335,11 +335,10 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
     use crate::messages::*;
-    use crate::safety::{Fault, SafetyCommand};
 
     /// Every field of `T` can be set by its schema name, lands at its place in
     /// [`Fields::values`] and changes nothing else; a value of another kind changes nothing.
-    fn every_field_is_set_in_place<T: Fields + PartialEq + std::fmt::Debug>() {
+    fn every_field_is_set_in_place<T: Fields>() {
         let schema = T::schema();
         for (j, (name, kind)) in schema.iter().enumerate() {
             let v = match kind {
@@ -365,28 +364,35 @@ mod tests {
             };
             let mut m = T::default();
             assert!(!m.set_value(name, other), "{}.{name}", T::TYPE_NAME);
-            assert_eq!(m, T::default());
+            let mut values = Vec::new();
+            m.values(&mut values);
+            let mut untouched = Vec::new();
+            T::default().values(&mut untouched);
+            assert_eq!(values, untouched, "{}.{name}", T::TYPE_NAME);
         }
         let mut m = T::default();
         assert!(!m.set_value("no_such_field", Value::U64(1)));
         assert!(!m.set_value("reserved", Value::U64(1)));
-        assert_eq!(m, T::default());
+        let mut values = Vec::new();
+        m.values(&mut values);
+        let mut untouched = Vec::new();
+        T::default().values(&mut untouched);
+        assert_eq!(values, untouched);
+    }
+
+    struct SetInPlace(usize);
+    impl crate::registry::StreamVisitor for SetInPlace {
+        fn visit<T: crate::registry::Recorded>(&mut self) {
+            every_field_is_set_in_place::<T>();
+            self.0 += 1;
+        }
     }
 
     #[test]
-    fn every_field_of_every_message_is_set_by_name_in_place() {
-        every_field_is_set_in_place::<SensorSample>();
-        every_field_is_set_in_place::<MotorCommandRequest>();
-        every_field_is_set_in_place::<MotorStatus>();
-        every_field_is_set_in_place::<RigState>();
-        every_field_is_set_in_place::<LoopTiming>();
-        every_field_is_set_in_place::<ImpedanceCommand>();
-        every_field_is_set_in_place::<ServiceStatus>();
-        every_field_is_set_in_place::<StepRequest>();
-        every_field_is_set_in_place::<StepDone>();
-        every_field_is_set_in_place::<Fault>();
-        every_field_is_set_in_place::<SafetyCommand>();
-        every_field_is_set_in_place::<SafetyState>();
+    fn every_field_of_every_recorded_message_is_set_by_name_in_place() {
+        let mut v = SetInPlace(0);
+        crate::topics::for_each_stream(&mut v);
+        assert_eq!(v.0, crate::topics::StreamId::ALL.len());
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! The message registry: one list (the [`registry!`] invocation in [`crate::topics`]) names
+//! The message registry: one list (the `registry!` invocation in [`crate::topics`]) names
 //! every topic with its message type, its QoS, what the rig does with it ([`TopicRole`]) and,
 //! for a recorded topic, its stream in a recording ([`StreamRole`]). Everything that used to
 //! be listed by hand per topic is generated from it or reads it:
@@ -6,13 +6,13 @@
 //! * the topic constants (`SENSOR_SAMPLE`, ...) and [`ALL_TOPICS`](crate::topics::ALL_TOPICS);
 //! * [`Stamped`] (the IPC's access to the stamp) and [`Message`] (the topic of a type, its
 //!   role, its check on receipt) of every message type;
-//! * [`StreamId`](crate::topics::StreamId), its ids, names and schemas, and [`Recorded`] of
+//! * [`StreamId`], its ids, names and schemas, and [`Recorded`] of
 //!   every recorded type; [`for_each_stream`](crate::topics::for_each_stream) visits every
 //!   recorded type in id order (the recorder's readers and counters, the header's schemas);
 //! * a fault injector's rogue writers ([`TopicRole::inject`]) and the supervisor's topic
 //!   deadlines ([`TopicRole::watched_owner`]).
 //!
-//! A message type's fields come from its own [`fields!`](crate::fields) list next to its
+//! A message type's fields come from its own `fields!` list ([`crate::fields`]) next to its
 //! struct. Adding a recorded topic therefore touches two files: the struct with its
 //! `fields!` list (`messages.rs` or `safety.rs`) and one entry here (`topics.rs`); see
 //! `docs/architecture.md`, "The message registry".

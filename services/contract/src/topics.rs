@@ -1,5 +1,5 @@
 //! The rig's topics: name and QoS of every iceoryx2 service, in one table: the message
-//! registry ([`registry!`], [`crate::registry`]). One entry per topic: its message type, its
+//! registry (`registry!`, [`crate::registry`]). One entry per topic: its message type, its
 //! spec, its role and, for a recorded topic, its stream. The creator of a service fixes its
 //! QoS and openers only state minimums, so every process creates and opens them through
 //! [`crate::ipc`] with these specs and no process can create one differently.

@@ -73,21 +73,25 @@ mod tests {
         });
     }
 
+    struct RoundTrip(usize);
+    impl rig_contract::StreamVisitor for RoundTrip {
+        fn visit<T: rig_contract::Recorded>(&mut self) {
+            roundtrip(T::default());
+            self.0 += 1;
+        }
+    }
+
     #[test]
-    fn field_names_are_unique_per_type() {
-        for schema in [
-            RigState::schema(),
-            SensorSample::schema(),
-            MotorStatus::schema(),
-            LoopTiming::schema(),
-            ImpedanceCommand::schema(),
-            SafetyState::schema(),
-        ] {
-            let mut names: Vec<_> = schema.iter().map(|(n, _)| *n).collect();
+    fn every_recorded_message_round_trips_and_its_field_names_are_unique() {
+        let mut v = RoundTrip(0);
+        rig_contract::for_each_stream(&mut v);
+        assert_eq!(v.0, crate::StreamId::ALL.len());
+        for id in crate::StreamId::ALL {
+            let mut names: Vec<_> = id.schema().iter().map(|(n, _)| *n).collect();
             let n = names.len();
             names.sort_unstable();
             names.dedup();
-            assert_eq!(names.len(), n);
+            assert_eq!(names.len(), n, "{}", id.type_name());
         }
     }
 }

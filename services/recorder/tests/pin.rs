@@ -5,6 +5,10 @@
 //! of its MCAP export. `tests/data/pin.txt` holds the expected text; it was written by the
 //! code before the message registry (`PIN_BLESS=1 cargo test -p rig-recorder --test pin`
 //! rewrites it) and must not change when the registry moves code around.
+//!
+//! It pins the streams and topics that existed then (ids below [`PINNED_STREAMS`], the
+//! topics of [`PINNED_TOPICS`]): a topic added to the registry later adds a stream, it must
+//! not change these bytes, and it needs no change here.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -24,6 +28,41 @@ use rig_recorder::{
 
 mod common;
 use common::temp_dir;
+
+/// The streams pinned: ids 0..12.
+const PINNED_STREAMS: u8 = 12;
+
+/// The topics pinned.
+const PINNED_TOPICS: [&str; 14] = [
+    "rig/sensors/sample",
+    "rig/motor/request",
+    "rig/motor/status",
+    "rig/motor/safety",
+    "rig/plant/state",
+    "rig/plant/timing",
+    "rig/modulator/impedance",
+    "rig/service/status",
+    "rig/lockstep/request",
+    "rig/lockstep/done",
+    "rig/safety/fault",
+    "rig/safety/command",
+    "rig/supervisor/info",
+    "rig/supervisor/board",
+];
+
+/// The pinned streams' schemas, as a header carries them.
+fn pinned_streams() -> Vec<rig_recorder::format::StreamInfo> {
+    all_streams()
+        .into_iter()
+        .filter(|s| s.id < PINNED_STREAMS)
+        .collect()
+}
+
+fn pinned_ids() -> impl Iterator<Item = StreamId> {
+    StreamId::ALL
+        .into_iter()
+        .filter(|s| (*s as u8) < PINNED_STREAMS)
+}
 
 /// A distinct value per stream, field and kind: signed zeros, a NaN payload, a subnormal,
 /// the extremes.
@@ -78,7 +117,7 @@ fn header() -> Header {
         scenario_name: "pin".into(),
         scenario_toml: "name = \"pin\"\n".into(),
         config_toml: "[rig]\nname = \"pin\"\n".into(),
-        streams: all_streams(),
+        streams: pinned_streams(),
     }
 }
 
@@ -104,7 +143,8 @@ macro_rules! every_type {
 fn dump(dir: &Path) -> String {
     let mut out = String::new();
     // (a) The header's stream table.
-    let streams = all_streams();
+    let streams = pinned_streams();
+    assert_eq!(streams.len(), usize::from(PINNED_STREAMS));
     for s in &streams {
         let fields: Vec<String> = s
             .fields
@@ -128,7 +168,7 @@ fn dump(dir: &Path) -> String {
         crc(&bytes)
     );
     // (b) CSV names, and the per-stream flags.
-    for id in StreamId::ALL {
+    for id in pinned_ids() {
         let _ = writeln!(
             out,
             "csv {} {} {:?} {} {}",
@@ -153,7 +193,12 @@ fn dump(dir: &Path) -> String {
     }
     every_type!(values);
     // (e) Every topic's QoS.
-    let mut topics: Vec<String> = ALL_TOPICS.iter().map(|t| format!("{t:?}")).collect();
+    let mut topics: Vec<String> = ALL_TOPICS
+        .iter()
+        .filter(|t| PINNED_TOPICS.contains(&t.name))
+        .map(|t| format!("{t:?}"))
+        .collect();
+    assert_eq!(topics.len(), PINNED_TOPICS.len());
     topics.sort();
     for t in topics {
         let _ = writeln!(out, "topic {t}");
@@ -183,12 +228,11 @@ fn dump(dir: &Path) -> String {
     .unwrap();
     let counters = Counters {
         at_ns: 9,
-        streams: StreamId::ALL
-            .iter()
+        streams: pinned_ids()
             .map(|s| StreamCount {
-                stream: *s as u8,
+                stream: s as u8,
                 received: 1,
-                lost: *s as u64,
+                lost: s as u64,
             })
             .collect(),
         can_received: 1,
