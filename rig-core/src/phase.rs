@@ -66,8 +66,10 @@ pub const fn phase_of(service: ServiceId) -> Option<u8> {
     None
 }
 
-/// The phase number of a service that has one; a compile error (in a `const`) for one that
-/// has none.
+/// The phase number of a service that has one, for `const` items (each process's `PHASE`):
+/// evaluated by the compiler, so a service without a phase is a compile error, never a panic
+/// of a running process. At run time use [`phase_of`].
+#[allow(clippy::panic)] // const evaluation only, see above
 pub const fn phase_number(service: ServiceId) -> u8 {
     match phase_of(service) {
         Some(p) => p,

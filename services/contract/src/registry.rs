@@ -18,8 +18,8 @@
 //! `docs/architecture.md`, "The message registry".
 
 use crate::fields::Fields;
-use crate::ipc::Stamped;
 use crate::messages::InvalidMessage;
+use crate::stamp::Stamped;
 use crate::topics::{StreamId, Topic};
 use rig_core::ServiceId;
 
@@ -136,7 +136,7 @@ macro_rules! registry {
             $(#[$doc])*
             pub const $name: Topic<$ty> = Topic::new($spec);
 
-            impl $crate::ipc::Stamped for $ty {
+            impl $crate::stamp::Stamped for $ty {
                 fn stamp_mut(&mut self) -> &mut $crate::stamp::Stamp {
                     &mut self.stamp
                 }

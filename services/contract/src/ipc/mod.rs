@@ -31,7 +31,6 @@ mod domain;
 mod error;
 mod lockstep;
 mod reader;
-mod stamped;
 mod wait;
 mod writer;
 
@@ -42,11 +41,11 @@ use iceoryx2::prelude::*;
 #[cfg(doc)]
 use crate::topics::{STEP_DONE, STEP_REQUEST, TopicSpec};
 
+pub use crate::stamp::Stamped;
 pub use domain::{Domain, NodeInfo};
 pub use error::IpcError;
 pub use lockstep::{LockstepClient, LockstepRunner, LockstepWatch, Participant, step_done_service};
 pub use reader::Reader;
-pub use stamped::Stamped;
 pub use wait::{FdWaitable, MAX_WAITABLES, ReadySet, Waitable, wait_any};
 pub use writer::Writer;
 
