@@ -110,10 +110,8 @@ fn violations(layers: &BTreeMap<String, u32>, members: &[Member]) -> Vec<String>
     v
 }
 
-#[test]
-fn every_crate_depends_only_on_its_own_or_lower_layers_as_docs_architecture_lists_them() {
-    let doc = std::fs::read_to_string(root().join("docs/architecture.md")).unwrap();
-    let layers = layers_of(&doc).unwrap();
+/// The workspace's `cargo metadata` (its own packages only).
+fn metadata() -> serde_json::Value {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
         .args([
@@ -131,8 +129,14 @@ fn every_crate_depends_only_on_its_own_or_lower_layers_as_docs_architecture_list
         "cargo metadata: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let metadata: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let members = members(&metadata);
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn every_crate_depends_only_on_its_own_or_lower_layers_as_docs_architecture_lists_them() {
+    let doc = std::fs::read_to_string(root().join("docs/architecture.md")).unwrap();
+    let layers = layers_of(&doc).unwrap();
+    let members = members(&metadata());
     assert!(members.len() >= 20, "{} workspace crates?", members.len());
     let v = violations(&layers, &members);
     assert!(v.is_empty(), "the layering is broken:\n{}", v.join("\n"));
@@ -185,4 +189,29 @@ fn the_check_finds_an_upward_dependency_an_unlisted_crate_and_a_stale_row() {
     assert_eq!(v.len(), 3, "{v:?}");
     assert!(layers_of("## Layers and folders\n| 1 | `x/` | no crate | y |\n").is_err());
     assert!(layers_of("# nothing\n").is_err());
+}
+
+#[test]
+fn every_service_binary_is_built_by_the_package_rig_up_names_for_it() {
+    // `rig up` tells a user with a missing binary `cargo build -p PACKAGE --bin NAME`.
+    let metadata = metadata();
+    let packages = metadata["packages"].as_array().cloned().unwrap_or_default();
+    for service in rig_core::ServiceId::ALL {
+        let package = rig_supervisor::run::children::package_of(service);
+        let p = packages
+            .iter()
+            .find(|p| p["name"] == package)
+            .unwrap_or_else(|| panic!("{service:?}: no package {package}"));
+        let has_bin = p["targets"].as_array().into_iter().flatten().any(|t| {
+            t["name"] == service.name()
+                && t["kind"]
+                    .as_array()
+                    .is_some_and(|k| k.iter().any(|k| k == "bin"))
+        });
+        assert!(
+            has_bin,
+            "{service:?}: package {package} builds no binary {}",
+            service.name()
+        );
+    }
 }

@@ -13,7 +13,7 @@ use crate::SupervisorError;
 /// The cargo package that builds a service's binary.
 pub fn package_of(service: ServiceId) -> &'static str {
     match service {
-        ServiceId::Emulator => "rig-emu",
+        ServiceId::Emulator => "rig-emulator",
         ServiceId::Sensors => "rig-sensors",
         ServiceId::MotorDriver => "rig-motor-driver",
         ServiceId::Plant => "rig-plant",
