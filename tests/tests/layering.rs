@@ -4,6 +4,8 @@
 //! layer (a test of a low crate may use the test kit). The table is read from the docs, the
 //! dependencies from `cargo metadata`, so the docs cannot drift from the code.
 
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns unwrap too
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
