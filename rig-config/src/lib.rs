@@ -22,6 +22,7 @@ pub mod host;
 mod nmpc;
 pub mod presets;
 mod profile;
+pub mod reference;
 mod scenario;
 mod sections;
 mod validate;
@@ -32,8 +33,9 @@ pub use nmpc::*;
 pub use profile::{Intent, IntentProfile, IntentSegment};
 pub use scenario::*;
 pub use sections::*;
-pub use validate::{Checker, Validate};
+pub use validate::{Checked, Checker, Validate, fmt_num};
 
+use host::ModulatorPolicy;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -164,6 +166,7 @@ impl Validate for RigConfig {
             c.section("safety", |c| self.check_safety_bounds(c));
             c.section("plant", |c| self.check_plant_period(c));
         });
+        self.check_cross_keys(c);
     }
 }
 
@@ -184,6 +187,170 @@ impl RigConfig {
                 ),
             );
         }
+    }
+
+    /// Rules between keys of different sections: a limit on the host is never looser than
+    /// the node's own, every period is a whole number of the cycle it runs on, and a stale
+    /// bound is at least one period of what it watches.
+    fn check_cross_keys(&self, c: &mut Checker) {
+        let (h, n) = (&self.host, &self.nodes);
+        let plant_period = h.plant.period_s;
+        let at_least = |c: &mut Checker, key: &str, v: f64, min: f64, what: &str| {
+            c.require(
+                v >= min * (1.0 - 1e-9),
+                key,
+                fmt_num(v),
+                &format!("at least {what} = {} s", fmt_num(min)),
+            );
+        };
+        c.section("host", |c| {
+            c.section("motor_driver", |c| {
+                let d = &h.motor_driver;
+                c.require(
+                    d.duty_limit <= n.motor_duty_limit,
+                    "duty_limit",
+                    fmt_num(d.duty_limit),
+                    &format!(
+                        "at most nodes.motor_duty_limit = {} (the host's limit is never looser than the motor node's)",
+                        fmt_num(n.motor_duty_limit)
+                    ),
+                );
+                c.require(
+                    d.duty_rate_limit_per_s <= n.motor_duty_rate_limit_per_s,
+                    "duty_rate_limit_per_s",
+                    fmt_num(d.duty_rate_limit_per_s),
+                    &format!(
+                        "at most nodes.motor_duty_rate_limit_per_s = {} (the host's limit is never looser than the motor node's)",
+                        fmt_num(n.motor_duty_rate_limit_per_s)
+                    ),
+                );
+                c.multiple_of(
+                    "command_period_s",
+                    d.command_period_s,
+                    n.fast_cycle_s,
+                    "nodes.fast_cycle_s",
+                );
+                c.multiple_of(
+                    "safety_state_period_s",
+                    d.safety_state_period_s,
+                    plant_period,
+                    "host.plant.period_s",
+                );
+                at_least(
+                    c,
+                    "request_stale_after_s",
+                    d.request_stale_after_s,
+                    plant_period,
+                    "one period of host.plant.period_s",
+                );
+                at_least(
+                    c,
+                    "motor_state_stale_after_s",
+                    d.motor_state_stale_after_s,
+                    n.fast_cycle_s,
+                    "one MotorState period, nodes.fast_cycle_s",
+                );
+            });
+            c.section("modulator", |c| {
+                let m = &h.modulator;
+                c.multiple_of("period_s", m.period_s, plant_period, "host.plant.period_s");
+                if m.policy == ModulatorPolicy::Nmpc {
+                    c.require(
+                        (m.period_s - self.nmpc.sample_time_s).abs() <= 1e-9 * m.period_s,
+                        "period_s",
+                        fmt_num(m.period_s),
+                        &format!(
+                            "equal to nmpc.sample_time_s = {} with policy = \"nmpc\" (the prediction step is the update period)",
+                            fmt_num(self.nmpc.sample_time_s)
+                        ),
+                    );
+                }
+                at_least(
+                    c,
+                    "rig_state_stale_after_s",
+                    m.rig_state_stale_after_s,
+                    plant_period,
+                    "one period of host.plant.period_s",
+                );
+            });
+            c.section("plant", |c| {
+                let p = &h.plant;
+                at_least(
+                    c,
+                    "impedance_stale_after_s",
+                    p.impedance_stale_after_s,
+                    h.modulator.period_s,
+                    "one modulator period, host.modulator.period_s",
+                );
+                at_least(
+                    c,
+                    "sensors_stale_after_s",
+                    p.sensors_stale_after_s,
+                    n.fast_cycle_s,
+                    "one SteeringState period, nodes.fast_cycle_s",
+                );
+            });
+            c.section("sensors", |c| {
+                let s = &h.sensors;
+                at_least(
+                    c,
+                    "steering_stale_after_s",
+                    s.steering_stale_after_s,
+                    n.fast_cycle_s,
+                    "one SteeringState period, nodes.fast_cycle_s",
+                );
+                at_least(
+                    c,
+                    "grip_stale_after_s",
+                    s.grip_stale_after_s,
+                    1.0 / self.sensors.grip_rate_hz,
+                    "one grip period, 1 / sensors.grip_rate_hz",
+                );
+            });
+            c.section("safety", |c| {
+                let s = &h.safety;
+                at_least(
+                    c,
+                    "steering_timeout_s",
+                    s.steering_timeout_s,
+                    h.sensors.steering_stale_after_s,
+                    "host.sensors.steering_stale_after_s",
+                );
+                at_least(
+                    c,
+                    "motor_state_timeout_s",
+                    s.motor_state_timeout_s,
+                    h.motor_driver.motor_state_stale_after_s,
+                    "host.motor_driver.motor_state_stale_after_s",
+                );
+                at_least(
+                    c,
+                    "grip_timeout_s",
+                    s.grip_timeout_s,
+                    h.sensors.grip_stale_after_s,
+                    "host.sensors.grip_stale_after_s",
+                );
+            });
+        });
+        c.section("driver", |c| {
+            c.require(
+                self.driver.intent_amplitude_rad.abs() <= self.mechanics.wheel_angle_limit_rad,
+                "intent_amplitude_rad",
+                fmt_num(self.driver.intent_amplitude_rad),
+                &format!(
+                    "within ±mechanics.wheel_angle_limit_rad = {} (the wheel cannot follow an intent beyond its stops)",
+                    fmt_num(self.mechanics.wheel_angle_limit_rad)
+                ),
+            );
+        });
+        c.section("nodes", |c| {
+            c.multiple_of(
+                "heartbeat_cycle_s",
+                n.heartbeat_cycle_s,
+                n.fast_cycle_s,
+                "nodes.fast_cycle_s",
+            );
+        });
     }
 
     /// Safety thresholds that no run could ever cross are refused: a detector that cannot

@@ -42,9 +42,10 @@ pub struct SchemeWeights {
 
 impl Validate for SchemeWeights {
     fn validate(&self, c: &mut Checker) {
-        c.range("track_driver", self.track_driver, 0.0, 1e6);
-        c.range("track_automation", self.track_automation, 0.0, 1e6);
-        c.range("differential_torque", self.differential_torque, 0.0, 1e6);
+        const W: &str = "§2.4: weights in [0, 1] that sum to 1; up to 1000 for other scalings of Eq. 2.7";
+        c.range("track_driver", self.track_driver, 0.0, 1e3, W);
+        c.range("track_automation", self.track_automation, 0.0, 1e3, W);
+        c.range("differential_torque", self.differential_torque, 0.0, 1e3, W);
     }
 }
 
@@ -135,43 +136,121 @@ impl Nmpc {
 
 impl Validate for Nmpc {
     fn validate(&self, c: &mut Checker) {
-        c.int_range("horizon_steps", self.horizon_steps, 1, 1000);
+        c.int_range(
+            "horizon_steps",
+            self.horizon_steps,
+            1,
+            1000,
+            "Table 2.1: 10; Table 2.2 up to 30",
+        );
         c.int_range(
             "control_horizon_steps",
             self.control_horizon_steps,
             1,
             self.horizon_steps.max(1),
+            "Table 4.1: 2; at most horizon_steps",
         );
-        c.range("sample_time_s", self.sample_time_s, 1e-4, 1.0);
-        c.int_range("max_iterations", self.max_iterations, 1, 200);
-        c.positive("kkt_tolerance", self.kkt_tolerance);
-        c.int_range("pc_order", self.pc_order, 2, 3);
+        c.range(
+            "sample_time_s",
+            self.sample_time_s,
+            1e-4,
+            1.0,
+            "Table 2.1: 10 ms, Table 4.1: 2 ms",
+        );
+        c.int_range(
+            "max_iterations",
+            self.max_iterations,
+            1,
+            200,
+            "Table 2.1: 12; Table 2.2 up to 20",
+        );
+        c.range(
+            "kkt_tolerance",
+            self.kkt_tolerance,
+            1e-12,
+            10.0,
+            "Table 2.1: 0.05, Table 4.1: 0.01",
+        );
+        c.int_range(
+            "pc_order",
+            self.pc_order,
+            2,
+            3,
+            "Hermite total degree 2 (6 terms) or 3 (10 terms), docs/nmpc.md",
+        );
         c.section("schemes", |c| {
             c.section("assistive", |c| self.schemes.assistive.validate(c));
             c.section("active-safety", |c| self.schemes.active_safety.validate(c));
         });
-        c.range("input_penalty", self.input_penalty, 1e-9, 1e6);
-        c.range("slack_penalty", self.slack_penalty, 1e-9, 1e6);
-        c.require(
-            self.chance_probability.is_finite()
-                && self.chance_probability > 0.0
-                && self.chance_probability < 1.0,
+        c.range(
+            "input_penalty",
+            self.input_penalty,
+            1e-9,
+            1e3,
+            "not in the seed (1e-3): > 0 keeps F_U non-singular (docs/nmpc.md)",
+        );
+        c.range(
+            "slack_penalty",
+            self.slack_penalty,
+            1e-9,
+            1e3,
+            "not in the seed (1e-3): > 0 keeps F_U non-singular (docs/nmpc.md)",
+        );
+        c.range(
             "chance_probability",
             self.chance_probability,
-            "in (0, 1)",
+            0.5,
+            0.9999,
+            "not in the seed (0.95, Cantelli κ = 4.36); 0.5 gives κ = 1, 0.9999 κ = 100",
         );
-        c.range("chance_epsilon", self.chance_epsilon, 1e-9, 1.0);
-        c.range("fd_step", self.fd_step, 1e-12, 1e-2);
-        c.range("zeta_per_s", self.zeta_per_s, 1e-3, 1e6);
-        c.int_range("init_max_newton", self.init_max_newton, 1, 1000);
-        c.positive("divergence_kkt_norm", self.divergence_kkt_norm);
-        c.non_negative(
+        c.range(
+            "chance_epsilon",
+            self.chance_epsilon,
+            1e-9,
+            1.0,
+            "not in the seed (1e-3), in the unit of B_A / K_A",
+        );
+        c.range(
+            "fd_step",
+            self.fd_step,
+            1e-12,
+            1e-2,
+            "Eq. 2.23c: 1e-8, about the square root of f64's epsilon",
+        );
+        c.range(
+            "zeta_per_s",
+            self.zeta_per_s,
+            1e-3,
+            1e6,
+            "Eq. 2.20: 1/T_s (100 /s at 10 ms, 500 /s at 2 ms)",
+        );
+        c.int_range(
+            "init_max_newton",
+            self.init_max_newton,
+            1,
+            1000,
+            "Alg. 2, line 3: 50",
+        );
+        c.range(
+            "divergence_kkt_norm",
+            self.divergence_kkt_norm,
+            1e-9,
+            1e6,
+            "not in the seed (1e3): ‖F‖ above it is a diverging update",
+        );
+        c.range(
             "fallback_damping_nms_per_rad",
             self.fallback_damping_nms_per_rad,
+            0.0,
+            crate::DAMPING_MAX_NMS_PER_RAD,
+            crate::IMPEDANCE_SOURCE,
         );
-        c.non_negative(
+        c.range(
             "fallback_stiffness_nm_per_rad",
             self.fallback_stiffness_nm_per_rad,
+            0.0,
+            crate::STIFFNESS_MAX_NM_PER_RAD,
+            crate::IMPEDANCE_SOURCE,
         );
     }
 }

@@ -22,8 +22,11 @@ pub struct Intent {
 /// intent = { kind = "step", at_s = 1.0, before_rad = 0.0, after_rad = 0.5 }
 /// intent = { kind = "piecewise-linear", points = [[0.0, 0.0], [1.0, 0.5], [3.0, 0.5]] }
 /// ```
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+///
+/// Read by hand (its `Deserialize`) so that a mistyped value names its key: serde's
+/// internally tagged enums report only the table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum IntentProfile {
     /// Seed Eq. 2.24: 0 until T_1, a half-cosine rise to W over T_2, hold W for T_3, a
     /// half-cosine return to 0 over T_2, then 0. A negative W turns the other way.
@@ -65,6 +68,103 @@ pub enum IntentProfile {
         /// Segments, ascending in `start_s`.
         segments: Vec<IntentSegment>,
     },
+}
+
+const KINDS: &[&str] = &["eq2-24", "constant", "step", "piecewise-linear", "sequence"];
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Eq2_24Raw {
+    delay_s: f64,
+    transition_s: f64,
+    hold_s: f64,
+    amplitude_rad: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConstantRaw {
+    angle_rad: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StepRaw {
+    at_s: f64,
+    before_rad: f64,
+    after_rad: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PiecewiseLinearRaw {
+    points: Vec<[f64; 2]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SequenceRaw {
+    segments: Vec<IntentSegment>,
+}
+
+impl<'de> Deserialize<'de> for IntentProfile {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let mut t = toml::Table::deserialize(d)?;
+        let kind = match t.remove("kind") {
+            Some(toml::Value::String(k)) => k,
+            Some(other) => {
+                return Err(D::Error::custom(format!(
+                    "key `kind` = {other}: expected one of {KINDS:?}"
+                )));
+            }
+            None => return Err(D::Error::missing_field("kind")),
+        };
+        fn raw<T: serde::de::DeserializeOwned, E: Error>(kind: &str, t: toml::Table) -> Result<T, E> {
+            T::deserialize(toml::Value::Table(t)).map_err(|e: toml::de::Error| {
+                E::custom(format!(
+                    "intent kind = {kind:?}: {}",
+                    e.to_string().trim_end().replace('\n', " ")
+                ))
+            })
+        }
+        Ok(match kind.as_str() {
+            "eq2-24" => {
+                let r: Eq2_24Raw = raw(&kind, t)?;
+                IntentProfile::Eq2_24 {
+                    delay_s: r.delay_s,
+                    transition_s: r.transition_s,
+                    hold_s: r.hold_s,
+                    amplitude_rad: r.amplitude_rad,
+                }
+            }
+            "constant" => {
+                let r: ConstantRaw = raw(&kind, t)?;
+                IntentProfile::Constant {
+                    angle_rad: r.angle_rad,
+                }
+            }
+            "step" => {
+                let r: StepRaw = raw(&kind, t)?;
+                IntentProfile::Step {
+                    at_s: r.at_s,
+                    before_rad: r.before_rad,
+                    after_rad: r.after_rad,
+                }
+            }
+            "piecewise-linear" => {
+                let r: PiecewiseLinearRaw = raw(&kind, t)?;
+                IntentProfile::PiecewiseLinear { points: r.points }
+            }
+            "sequence" => {
+                let r: SequenceRaw = raw(&kind, t)?;
+                IntentProfile::Sequence {
+                    segments: r.segments,
+                }
+            }
+            other => return Err(D::Error::unknown_variant(other, KINDS)),
+        })
+    }
 }
 
 /// One segment of [`IntentProfile::Sequence`].
@@ -232,6 +332,7 @@ fn piecewise(points: &[[f64; 2]], t: f64) -> Intent {
 
 impl Validate for IntentProfile {
     fn validate(&self, c: &mut Checker) {
+        use crate::{ANGLE_SOURCE, MAX_RUN_S, RUN_TIME_SOURCE, WHEEL_ANGLE_MAX_RAD as A};
         match self {
             IntentProfile::Eq2_24 {
                 delay_s,
@@ -239,42 +340,74 @@ impl Validate for IntentProfile {
                 hold_s,
                 amplitude_rad,
             } => {
-                c.non_negative("delay_s", *delay_s);
-                c.positive("transition_s", *transition_s);
-                c.non_negative("hold_s", *hold_s);
-                c.finite("amplitude_rad", *amplitude_rad);
+                c.range("delay_s", *delay_s, 0.0, MAX_RUN_S, RUN_TIME_SOURCE);
+                c.range(
+                    "transition_s",
+                    *transition_s,
+                    1e-3,
+                    MAX_RUN_S,
+                    "§2.4: 5 s; at least one 1 kHz cycle, at most a run",
+                );
+                c.range("hold_s", *hold_s, 0.0, MAX_RUN_S, RUN_TIME_SOURCE);
+                c.range("amplitude_rad", *amplitude_rad, -A, A, ANGLE_SOURCE);
             }
-            IntentProfile::Constant { angle_rad } => c.finite("angle_rad", *angle_rad),
+            IntentProfile::Constant { angle_rad } => {
+                c.range("angle_rad", *angle_rad, -A, A, ANGLE_SOURCE)
+            }
             IntentProfile::Step {
                 at_s,
                 before_rad,
                 after_rad,
             } => {
-                c.finite("at_s", *at_s);
-                c.finite("before_rad", *before_rad);
-                c.finite("after_rad", *after_rad);
+                c.range("at_s", *at_s, 0.0, MAX_RUN_S, RUN_TIME_SOURCE);
+                c.range("before_rad", *before_rad, -A, A, ANGLE_SOURCE);
+                c.range("after_rad", *after_rad, -A, A, ANGLE_SOURCE);
             }
             IntentProfile::PiecewiseLinear { points } => {
                 let ok = !points.is_empty()
-                    && points.iter().all(|p| p[0].is_finite() && p[1].is_finite())
+                    && points.iter().all(|p| {
+                        (0.0..=MAX_RUN_S).contains(&p[0]) && (-A..=A).contains(&p[1])
+                    })
                     && points.windows(2).all(|w| w[1][0] > w[0][0]);
-                c.require(
+                let bad = points
+                    .iter()
+                    .position(|p| !((0.0..=MAX_RUN_S).contains(&p[0]) && (-A..=A).contains(&p[1])));
+                let value = match bad {
+                    Some(i) => format!(
+                        "point {i} = [{}, {}]",
+                        crate::fmt_num(points[i][0]),
+                        crate::fmt_num(points[i][1])
+                    ),
+                    None => format!("{} point(s)", points.len()),
+                };
+                c.rule(
                     ok,
                     "points",
-                    format!("{} point(s)", points.len()),
-                    "at least one finite [t_s, angle_rad] point, strictly ascending in t_s",
+                    value,
+                    &format!(
+                        "at least one [t_s, angle_rad] point, t_s in [0, {}] strictly ascending, angle_rad in [-{A}, {A}]",
+                        crate::fmt_num(MAX_RUN_S)
+                    ),
+                    "a run and two turns of the wheel each way",
                 );
             }
             IntentProfile::Sequence { segments } => {
-                c.require(!segments.is_empty(), "segments", 0, "at least one segment");
+                c.rule(
+                    !segments.is_empty(),
+                    "segments",
+                    0,
+                    "at least one segment",
+                    "a sequence of profiles",
+                );
                 let mut prev = f64::NEG_INFINITY;
                 for (i, seg) in segments.iter().enumerate() {
                     c.section(&format!("segments[{i}]"), |c| {
+                        c.range("start_s", seg.start_s, 0.0, MAX_RUN_S, RUN_TIME_SOURCE);
                         c.require(
-                            seg.start_s.is_finite() && seg.start_s > prev,
+                            seg.start_s > prev,
                             "start_s",
-                            seg.start_s,
-                            "finite and ascending",
+                            crate::fmt_num(seg.start_s),
+                            "ascending",
                         );
                         c.section("profile", |c| seg.profile.validate(c));
                     });

@@ -237,32 +237,55 @@ impl Scenario {
 fn ascending(c: &mut Checker, key: &str, times: impl Iterator<Item = f64>) {
     let mut prev = f64::NEG_INFINITY;
     for (i, t) in times.enumerate() {
-        c.require(
-            t.is_finite() && t >= 0.0 && t > prev,
-            &format!("{key}[{i}].at_s"),
-            t,
-            "finite, >= 0 and ascending",
-        );
+        let key = format!("{key}[{i}].at_s");
+        c.range(&key, t, 0.0, crate::MAX_RUN_S, crate::RUN_TIME_SOURCE);
+        c.require(t > prev, &key, crate::fmt_num(t), "ascending");
         prev = t;
     }
 }
 
 impl Validate for Scenario {
     fn validate(&self, c: &mut Checker) {
-        c.require(
+        c.rule(
             crate::is_identifier(&self.name, 64),
             "name",
             &self.name,
             "1-64 characters of [a-z0-9_-]",
+            "names the run's files",
         );
-        c.range("duration_s", self.duration_s, 1e-3, 86_400.0);
+        c.int_range(
+            "seed",
+            self.seed,
+            0,
+            u64::MAX,
+            "any: the seed of every random stream of the run",
+        );
+        c.range(
+            "duration_s",
+            self.duration_s,
+            1e-3,
+            crate::MAX_RUN_S,
+            "the §2.4 runs are 15-30 s; at most a day",
+        );
         c.section("driver", |c| {
             c.section("intent", |c| self.driver.intent.validate(c));
             ascending(c, "impedance", self.driver.impedance.iter().map(|s| s.at_s));
             for (i, s) in self.driver.impedance.iter().enumerate() {
                 c.section(&format!("impedance[{i}]"), |c| {
-                    c.non_negative("damping_nms_per_rad", s.damping_nms_per_rad);
-                    c.non_negative("stiffness_nm_per_rad", s.stiffness_nm_per_rad);
+                    c.range(
+                        "damping_nms_per_rad",
+                        s.damping_nms_per_rad,
+                        0.0,
+                        crate::DAMPING_MAX_NMS_PER_RAD,
+                        crate::IMPEDANCE_SOURCE,
+                    );
+                    c.range(
+                        "stiffness_nm_per_rad",
+                        s.stiffness_nm_per_rad,
+                        0.0,
+                        crate::STIFFNESS_MAX_NM_PER_RAD,
+                        crate::IMPEDANCE_SOURCE,
+                    );
                 });
             }
         });

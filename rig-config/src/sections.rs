@@ -2,6 +2,7 @@
 //! rad, s, N·m, kg·m², A, V, Ω, H). Where a value is not in the seed (motor electrics,
 //! sensor noise), the preset says where it came from.
 
+use crate::validate::fmt_num;
 use crate::{Checker, Validate};
 use serde::{Deserialize, Serialize};
 
@@ -19,17 +20,19 @@ pub struct RigSection {
 
 impl Validate for RigSection {
     fn validate(&self, c: &mut Checker) {
-        c.require(
+        c.rule(
             !self.name.is_empty(),
             "name",
             &self.name,
             "a non-empty string",
+            "names the run in headers and logs",
         );
-        c.require(
+        c.rule(
             is_identifier(&self.domain, MAX_DOMAIN_LEN),
             "domain",
             &self.domain,
             DOMAIN_RULE,
+            "every shared-memory file of the rig carries it",
         );
     }
 }
@@ -52,9 +55,37 @@ pub fn is_identifier(s: &str, max: usize) -> bool {
             .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-')
 }
 
-/// Which CAN bus the rig's processes attach to.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "backend", rename_all = "kebab-case", deny_unknown_fields)]
+/// Largest damping any impedance key accepts (Z_A, Z_H, grip levels, the column's load).
+pub const DAMPING_MAX_NMS_PER_RAD: f64 = 100.0;
+/// Largest stiffness any impedance key accepts.
+pub const STIFFNESS_MAX_NM_PER_RAD: f64 = 1000.0;
+/// Why the impedance keys are bounded there.
+pub const IMPEDANCE_SOURCE: &str = "Tables 2.1 and 4.1: 0.1-3; the TAT200 measures ±50 N·m (Table 3.1), which 100 N·m·s/rad reaches at 0.5 rad/s and 1000 N·m/rad at 0.05 rad";
+/// Longest run (and so the latest time any scenario key may name), one day.
+pub const MAX_RUN_S: f64 = 86_400.0;
+/// Why times are bounded by a run.
+pub const RUN_TIME_SOURCE: &str = "at most one run: a day (86 400 s)";
+/// Largest wheel angle any key accepts: two turns each way.
+pub const WHEEL_ANGLE_MAX_RAD: f64 = 12.6;
+/// Why angles are bounded there.
+pub const ANGLE_SOURCE: &str = "§2.4: 1 rad; within two turns of the wheel each way (12.6 rad)";
+/// Largest grip force any key accepts.
+pub const GRIP_FORCE_MAX_N: f64 = 500.0;
+const GRIP_SOURCE: &str = "a hand's grip on a wheel rim stays below 500 N; the TAL220 reads 98 N (Table 3.1)";
+/// Memory coefficients α of Eq. 2.3 are negative, with a time constant from 1 ms to 1000 s.
+pub const ALPHA_MIN_PER_S: f64 = 1e-3;
+/// See [`ALPHA_MIN_PER_S`].
+pub const ALPHA_MAX_PER_S: f64 = 1e3;
+const ALPHA_SOURCE: &str = "Table 2.1: -1 /s; stable (< 0) with a time constant from 1 ms (the loop) to 1000 s";
+/// Activation coefficients β of Eq. 2.3, either sign.
+pub const BETA_MAX: f64 = 1e3;
+const BETA_SOURCE: &str = "Tables 2.1 and 4.1: 0.1 and 1";
+
+/// Which CAN bus the rig's processes attach to. Read by hand (see its `Deserialize`) so
+/// that a mistyped value names its key: serde's internally tagged enums report only the
+/// section.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "backend", rename_all = "kebab-case")]
 pub enum BusSection {
     /// The shared-memory virtual bus (iceoryx2), named within the rig's domain.
     Virtual {
@@ -79,6 +110,57 @@ pub enum BusSection {
     },
 }
 
+const BACKENDS: &[&str] = &["virtual", "socketcan", "socketcand"];
+
+impl<'de> Deserialize<'de> for BusSection {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let mut t = toml::Table::deserialize(d)?;
+        let backend = match t.remove("backend") {
+            Some(toml::Value::String(b)) => b,
+            Some(other) => {
+                return Err(D::Error::custom(format!(
+                    "key `bus.backend` = {other}: expected one of {BACKENDS:?}"
+                )));
+            }
+            None => return Err(D::Error::missing_field("backend")),
+        };
+        let mut field = |key: &'static str| -> Result<toml::Value, D::Error> {
+            t.remove(key).ok_or_else(|| D::Error::missing_field(key))
+        };
+        fn typed<T: serde::de::DeserializeOwned, E: Error>(key: &str, v: toml::Value) -> Result<T, E> {
+            let shown = v.to_string();
+            T::deserialize(v).map_err(|e: toml::de::Error| {
+                E::custom(format!(
+                    "key `bus.{key}` = {shown}: {}",
+                    e.message().trim_end()
+                ))
+            })
+        }
+        let bus = match backend.as_str() {
+            "virtual" => BusSection::Virtual {
+                name: typed("name", field("name")?)?,
+                reader_queue_frames: typed("reader_queue_frames", field("reader_queue_frames")?)?,
+            },
+            "socketcan" => BusSection::Socketcan {
+                interface: typed("interface", field("interface")?)?,
+            },
+            "socketcand" => BusSection::Socketcand {
+                host: typed("host", field("host")?)?,
+                port: typed("port", field("port")?)?,
+                bus: typed("bus", field("bus")?)?,
+            },
+            other => return Err(D::Error::unknown_variant(other, BACKENDS)),
+        };
+        if let Some(k) = t.keys().next() {
+            return Err(D::Error::custom(format!(
+                "unknown key `bus.{k}` for backend = {backend:?}"
+            )));
+        }
+        Ok(bus)
+    }
+}
+
 impl Validate for BusSection {
     fn validate(&self, c: &mut Checker) {
         match self {
@@ -86,30 +168,45 @@ impl Validate for BusSection {
                 name,
                 reader_queue_frames,
             } => {
-                c.require(
+                c.rule(
                     is_identifier(name, 32),
                     "name",
                     name,
                     "1-32 characters of [a-z0-9_-]",
+                    "like a network interface name: vbus0",
                 );
-                c.int_range("reader_queue_frames", *reader_queue_frames, 16, 1 << 20);
+                c.int_range(
+                    "reader_queue_frames",
+                    *reader_queue_frames,
+                    16,
+                    1 << 20,
+                    "16 frames is 16 ms of the 1 kHz frames; 2^20 frames of 64 B is 64 MiB of shared memory per reader",
+                );
             }
             BusSection::Socketcan { interface } => {
-                c.require(
+                c.rule(
                     !interface.is_empty() && interface.len() < 16,
                     "interface",
                     interface,
                     "a network interface name of 1-15 characters",
+                    "Linux's IFNAMSIZ is 16 bytes with the NUL",
                 );
             }
             BusSection::Socketcand { host, port, bus } => {
-                c.require(!host.is_empty(), "host", host, "a host name or address");
-                c.require(*port != 0, "port", port, "1-65535");
-                c.require(
+                c.rule(
+                    !host.is_empty(),
+                    "host",
+                    host,
+                    "a host name or address",
+                    "the socketcand server",
+                );
+                c.rule(*port != 0, "port", port, "1-65535", "a TCP port");
+                c.rule(
                     !bus.is_empty() && bus.len() < 16,
                     "bus",
                     bus,
                     "a bus name of 1-15 characters",
+                    "the server's interface name (IFNAMSIZ)",
                 );
             }
         }
@@ -150,45 +247,82 @@ pub struct Mechanics {
 
 impl Validate for Mechanics {
     fn validate(&self, c: &mut Checker) {
-        c.positive("wheel_inertia_kg_m2", self.wheel_inertia_kg_m2);
-        c.positive("column_inertia_kg_m2", self.column_inertia_kg_m2);
-        c.positive("motor_inertia_kg_m2", self.motor_inertia_kg_m2);
+        c.range(
+            "wheel_inertia_kg_m2",
+            self.wheel_inertia_kg_m2,
+            1e-4,
+            1.0,
+            "Table 2.1: 0.01; a hand wheel with its hub is 0.01-0.1 kg·m²",
+        );
+        c.range(
+            "column_inertia_kg_m2",
+            self.column_inertia_kg_m2,
+            1e-5,
+            1.0,
+            "Table 2.1: 0.01; a steering column with its pulley is 1e-4-0.1 kg·m²",
+        );
+        c.range(
+            "motor_inertia_kg_m2",
+            self.motor_inertia_kg_m2,
+            1e-6,
+            0.1,
+            "Table 2.1: 1e-3; rotors of 0.1-1 kW DC motors are 1e-5-1e-2 kg·m²",
+        );
         c.range(
             "torque_sensor_stiffness_nm_per_rad",
             self.torque_sensor_stiffness_nm_per_rad,
-            1e-3,
-            1e7,
+            1.0,
+            1e5,
+            "Table 2.1: 1000; torsion-bar torque sensors are 1e2-1e4 N·m/rad",
         );
-        c.non_negative(
+        c.range(
             "torque_sensor_damping_nms_per_rad",
             self.torque_sensor_damping_nms_per_rad,
+            0.0,
+            10.0,
+            "not in the seed (0); a torsion bar's structural damping is far below its critical 2·sqrt(K_T·J) ≈ 6 N·m·s/rad",
         );
-        c.non_negative(
+        c.range(
             "column_damping_nms_per_rad",
             self.column_damping_nms_per_rad,
+            0.0,
+            DAMPING_MAX_NMS_PER_RAD,
+            IMPEDANCE_SOURCE,
         );
-        c.non_negative(
+        c.range(
             "column_stiffness_nm_per_rad",
             self.column_stiffness_nm_per_rad,
+            0.0,
+            STIFFNESS_MAX_NM_PER_RAD,
+            IMPEDANCE_SOURCE,
         );
-        c.range("belt_ratio", self.belt_ratio, 0.01, 100.0);
+        c.range(
+            "belt_ratio",
+            self.belt_ratio,
+            0.1,
+            20.0,
+            "Table 2.1: 1; the rig's 72:15 belt is 4.8 (Table 3.1)",
+        );
         c.range(
             "wheel_angle_limit_rad",
             self.wheel_angle_limit_rad,
-            0.1,
-            50.0,
+            0.5,
+            WHEEL_ANGLE_MAX_RAD,
+            "±450° = 7.85 rad is a typical lock to lock; at most two turns each way",
         );
         c.range(
             "end_stop_stiffness_nm_per_rad",
             self.end_stop_stiffness_nm_per_rad,
             0.0,
-            1e7,
+            1e5,
+            "not in the seed; a rubber-buffered stop is 5000 (50 N·m at 10 mrad); 0 disables the stops",
         );
         c.range(
             "end_stop_damping_nms_per_rad",
             self.end_stop_damping_nms_per_rad,
             0.0,
-            1e5,
+            1e3,
+            "not in the seed; 5 gives ζ ≈ 0.3 against J_SW + J_H",
         );
     }
 }
@@ -219,17 +353,62 @@ pub struct Motor {
 
 impl Validate for Motor {
     fn validate(&self, c: &mut Checker) {
-        c.positive("resistance_ohm", self.resistance_ohm);
-        c.positive("inductance_h", self.inductance_h);
-        c.positive("torque_constant_nm_per_a", self.torque_constant_nm_per_a);
-        c.positive("back_emf_v_s_per_rad", self.back_emf_v_s_per_rad);
-        c.non_negative(
+        c.range(
+            "resistance_ohm",
+            self.resistance_ohm,
+            1e-3,
+            100.0,
+            "AmpFlow A28-150 (Table 3.1): about 0.07 Ω; small DC motors up to tens of Ω",
+        );
+        c.range(
+            "inductance_h",
+            self.inductance_h,
+            1e-6,
+            0.1,
+            "DC motors of this class: 1e-5-1e-3 H",
+        );
+        c.range(
+            "torque_constant_nm_per_a",
+            self.torque_constant_nm_per_a,
+            1e-3,
+            10.0,
+            "A28-150: about 0.04 N·m/A; k_I = k_b in SI units",
+        );
+        c.range(
+            "back_emf_v_s_per_rad",
+            self.back_emf_v_s_per_rad,
+            1e-3,
+            10.0,
+            "A28-150: about 0.04 V·s/rad; k_b = k_I in SI units",
+        );
+        c.range(
             "viscous_friction_nms_per_rad",
             self.viscous_friction_nms_per_rad,
+            0.0,
+            0.1,
+            "a motor's bearings and brushes: 1e-5-1e-3 N·m·s/rad",
         );
-        c.range("supply_voltage_v", self.supply_voltage_v, 1.0, 60.0);
-        c.range("pwm_frequency_hz", self.pwm_frequency_hz, 100.0, 100_000.0);
-        c.range("current_limit_a", self.current_limit_a, 0.1, 200.0);
+        c.range(
+            "supply_voltage_v",
+            self.supply_voltage_v,
+            1.0,
+            60.0,
+            "Table 3.1: 24 V; the rig's bridges are safety extra-low voltage (≤ 60 V DC)",
+        );
+        c.range(
+            "pwm_frequency_hz",
+            self.pwm_frequency_hz,
+            100.0,
+            100_000.0,
+            "§3.2.2: 3 kHz; H-bridges switch at 1-100 kHz",
+        );
+        c.range(
+            "current_limit_a",
+            self.current_limit_a,
+            0.1,
+            200.0,
+            "the BTN7960 board: 15 A (Table 3.1); the ideal-actuator presets: 100 A",
+        );
     }
 }
 
@@ -276,39 +455,124 @@ pub struct Driver {
 
 impl Validate for Driver {
     fn validate(&self, c: &mut Checker) {
-        c.positive("arm_inertia_kg_m2", self.arm_inertia_kg_m2);
-        c.non_negative("mean_damping_nms_per_rad", self.mean_damping_nms_per_rad);
-        c.non_negative("mean_stiffness_nm_per_rad", self.mean_stiffness_nm_per_rad);
-        c.non_negative("damping_sigma_nms_per_rad", self.damping_sigma_nms_per_rad);
-        c.non_negative(
+        c.range(
+            "arm_inertia_kg_m2",
+            self.arm_inertia_kg_m2,
+            1e-4,
+            1.0,
+            "Table 2.1: 1e-3; a forearm's inertia about the wheel's axis is below 0.5 kg·m²",
+        );
+        c.range(
+            "mean_damping_nms_per_rad",
+            self.mean_damping_nms_per_rad,
+            0.0,
+            DAMPING_MAX_NMS_PER_RAD,
+            IMPEDANCE_SOURCE,
+        );
+        c.range(
+            "mean_stiffness_nm_per_rad",
+            self.mean_stiffness_nm_per_rad,
+            0.0,
+            STIFFNESS_MAX_NM_PER_RAD,
+            IMPEDANCE_SOURCE,
+        );
+        c.range(
+            "damping_sigma_nms_per_rad",
+            self.damping_sigma_nms_per_rad,
+            0.0,
+            DAMPING_MAX_NMS_PER_RAD / 10.0,
+            "§2.4: at most 0.05; a tenth of the damping range",
+        );
+        c.range(
             "stiffness_sigma_nm_per_rad",
             self.stiffness_sigma_nm_per_rad,
+            0.0,
+            STIFFNESS_MAX_NM_PER_RAD / 10.0,
+            "§2.4: at most 0.1; a tenth of the stiffness range",
         );
-        c.negative("alpha_damping_per_s", self.alpha_damping_per_s);
-        c.negative("alpha_stiffness_per_s", self.alpha_stiffness_per_s);
-        c.finite("beta_damping", self.beta_damping);
-        c.finite("beta_stiffness", self.beta_stiffness);
-        c.non_negative("damping_noise_per_sqrt_s", self.damping_noise_per_sqrt_s);
-        c.non_negative(
+        c.range(
+            "alpha_damping_per_s",
+            self.alpha_damping_per_s,
+            -ALPHA_MAX_PER_S,
+            -ALPHA_MIN_PER_S,
+            ALPHA_SOURCE,
+        );
+        c.range(
+            "alpha_stiffness_per_s",
+            self.alpha_stiffness_per_s,
+            -ALPHA_MAX_PER_S,
+            -ALPHA_MIN_PER_S,
+            ALPHA_SOURCE,
+        );
+        c.range(
+            "beta_damping",
+            self.beta_damping,
+            -BETA_MAX,
+            BETA_MAX,
+            BETA_SOURCE,
+        );
+        c.range(
+            "beta_stiffness",
+            self.beta_stiffness,
+            -BETA_MAX,
+            BETA_MAX,
+            BETA_SOURCE,
+        );
+        c.range(
+            "damping_noise_per_sqrt_s",
+            self.damping_noise_per_sqrt_s,
+            0.0,
+            10.0,
+            "not in the seed (0.01); noise beyond 10/√s swamps the damping range in a second",
+        );
+        c.range(
             "stiffness_noise_per_sqrt_s",
             self.stiffness_noise_per_sqrt_s,
+            0.0,
+            100.0,
+            "not in the seed (0.02); noise beyond 100/√s swamps the stiffness range in a second",
         );
-        c.non_negative(
+        c.range(
             "grip_force_at_zero_stiffness_n",
             self.grip_force_at_zero_stiffness_n,
+            0.0,
+            GRIP_FORCE_MAX_N,
+            GRIP_SOURCE,
         );
-        c.non_negative(
+        c.range(
             "grip_force_per_stiffness_n_rad_per_nm",
             self.grip_force_per_stiffness_n_rad_per_nm,
+            0.0,
+            GRIP_FORCE_MAX_N,
+            "the emulator's grip-impedance relation (40): a grip force per N·m/rad, at most the largest grip",
         );
-        c.range("intent_delay_s", self.intent_delay_s, 0.0, 1e6);
-        c.range("intent_transition_s", self.intent_transition_s, 1e-3, 1e6);
-        c.range("intent_hold_s", self.intent_hold_s, 0.0, 1e6);
+        c.range(
+            "intent_delay_s",
+            self.intent_delay_s,
+            0.0,
+            MAX_RUN_S,
+            RUN_TIME_SOURCE,
+        );
+        c.range(
+            "intent_transition_s",
+            self.intent_transition_s,
+            1e-3,
+            MAX_RUN_S,
+            "§2.4: 5 s; at least one 1 kHz cycle, at most a run",
+        );
+        c.range(
+            "intent_hold_s",
+            self.intent_hold_s,
+            0.0,
+            MAX_RUN_S,
+            RUN_TIME_SOURCE,
+        );
         c.range(
             "intent_amplitude_rad",
             self.intent_amplitude_rad,
-            -50.0,
-            50.0,
+            -WHEEL_ANGLE_MAX_RAD,
+            WHEEL_ANGLE_MAX_RAD,
+            ANGLE_SOURCE,
         );
     }
 }
@@ -335,19 +599,55 @@ pub struct Automation {
 
 impl Validate for Automation {
     fn validate(&self, c: &mut Checker) {
-        c.non_negative(
+        c.range(
             "initial_damping_nms_per_rad",
             self.initial_damping_nms_per_rad,
+            0.0,
+            DAMPING_MAX_NMS_PER_RAD,
+            IMPEDANCE_SOURCE,
         );
-        c.non_negative(
+        c.range(
             "initial_stiffness_nm_per_rad",
             self.initial_stiffness_nm_per_rad,
+            0.0,
+            STIFFNESS_MAX_NM_PER_RAD,
+            IMPEDANCE_SOURCE,
         );
-        c.negative("alpha_damping_per_s", self.alpha_damping_per_s);
-        c.negative("alpha_stiffness_per_s", self.alpha_stiffness_per_s);
-        c.finite("beta_damping", self.beta_damping);
-        c.finite("beta_stiffness", self.beta_stiffness);
-        c.non_negative("voltage_feedback_inertia", self.voltage_feedback_inertia);
+        c.range(
+            "alpha_damping_per_s",
+            self.alpha_damping_per_s,
+            -ALPHA_MAX_PER_S,
+            -ALPHA_MIN_PER_S,
+            ALPHA_SOURCE,
+        );
+        c.range(
+            "alpha_stiffness_per_s",
+            self.alpha_stiffness_per_s,
+            -ALPHA_MAX_PER_S,
+            -ALPHA_MIN_PER_S,
+            ALPHA_SOURCE,
+        );
+        c.range(
+            "beta_damping",
+            self.beta_damping,
+            -BETA_MAX,
+            BETA_MAX,
+            BETA_SOURCE,
+        );
+        c.range(
+            "beta_stiffness",
+            self.beta_stiffness,
+            -BETA_MAX,
+            BETA_MAX,
+            BETA_SOURCE,
+        );
+        c.range(
+            "voltage_feedback_inertia",
+            self.voltage_feedback_inertia,
+            0.0,
+            1.0,
+            "Eq. 3.6: J_A = 1e-6 V·s²/rad, a small acceleration gain",
+        );
     }
 }
 
@@ -382,20 +682,70 @@ impl Validate for Sensors {
             self.encoder_pulses_per_rev,
             1,
             1 << 20,
+            "US Digital HB6M (Table 3.1): 4096; optical encoders up to 2^20",
         );
         c.int_range(
             "encoder_edges_per_pulse",
             self.encoder_edges_per_pulse,
             1,
             4,
+            "quadrature decoding counts at most 4 edges per pulse",
         );
-        c.range("torque_range_nm", self.torque_range_nm, 0.1, 1000.0);
-        c.positive("torque_resolution_nm", self.torque_resolution_nm);
-        c.non_negative("torque_noise_nm", self.torque_noise_nm);
-        c.positive("grip_capacity_n", self.grip_capacity_n);
-        c.int_range("grip_adc_bits", self.grip_adc_bits, 8, 24);
-        c.range("grip_rate_hz", self.grip_rate_hz, 1.0, 1000.0);
-        c.non_negative("grip_noise_n", self.grip_noise_n);
+        c.range(
+            "torque_range_nm",
+            self.torque_range_nm,
+            0.1,
+            1000.0,
+            "TAT200 (Table 3.1): ±50 N·m; steering torque sensors 5-200 N·m",
+        );
+        c.range(
+            "torque_resolution_nm",
+            self.torque_resolution_nm,
+            1e-6,
+            1.0,
+            "not in the seed: a 16-bit conversion of ±50 N·m is 0.0015 N·m",
+        );
+        c.range(
+            "torque_noise_nm",
+            self.torque_noise_nm,
+            0.0,
+            1.0,
+            "not in the seed (0.005); 1 N·m of noise is 2 % of the TAT200's range",
+        );
+        c.range(
+            "grip_capacity_n",
+            self.grip_capacity_n,
+            1.0,
+            GRIP_FORCE_MAX_N * 10.0,
+            "TAL220 (Table 3.1): 10 kg = 98 N; load cells for hand grips up to 5 kN",
+        );
+        c.int_range(
+            "grip_adc_bits",
+            self.grip_adc_bits,
+            8,
+            24,
+            "HX711 (Table 3.1): 24 bits",
+        );
+        c.range(
+            "grip_rate_hz",
+            self.grip_rate_hz,
+            1.0,
+            1000.0,
+            "HX711: 10 or 80 Hz; at most the 1 kHz loop",
+        );
+        c.range(
+            "grip_noise_n",
+            self.grip_noise_n,
+            0.0,
+            100.0,
+            "not in the seed (0.05)",
+        );
+        c.require(
+            self.torque_resolution_nm < self.torque_range_nm,
+            "torque_resolution_nm",
+            fmt_num(self.torque_resolution_nm),
+            "below torque_range_nm (one LSB of the reading)",
+        );
     }
 }
 
@@ -424,20 +774,63 @@ pub struct Nodes {
 
 impl Validate for Nodes {
     fn validate(&self, c: &mut Checker) {
-        c.range("fast_cycle_s", self.fast_cycle_s, 1e-4, 0.1);
-        c.range("heartbeat_cycle_s", self.heartbeat_cycle_s, 0.01, 10.0);
-        c.int_range("motor_watchdog_cycles", self.motor_watchdog_cycles, 1, 1000);
-        c.range("motor_duty_limit", self.motor_duty_limit, 0.0, 1.0);
-        c.positive(
+        c.range(
+            "fast_cycle_s",
+            self.fast_cycle_s,
+            1e-4,
+            0.1,
+            "docs/can-protocol.md: 1 ms; a CAN bus carries the rig's frames at 10 kHz at most",
+        );
+        c.range(
+            "heartbeat_cycle_s",
+            self.heartbeat_cycle_s,
+            0.01,
+            10.0,
+            "docs/can-protocol.md: 100 ms",
+        );
+        c.int_range(
+            "motor_watchdog_cycles",
+            self.motor_watchdog_cycles,
+            1,
+            1000,
+            "5 cycles (5 ms); at most 1 s of the 1 kHz command without the output zeroed",
+        );
+        c.range(
+            "motor_duty_limit",
+            self.motor_duty_limit,
+            0.0,
+            1.0,
+            "a PWM duty is a fraction",
+        );
+        c.range(
             "motor_duty_rate_limit_per_s",
             self.motor_duty_rate_limit_per_s,
+            1e-3,
+            1e4,
+            "200 /s; see the cross-key rule against fast_cycle_s",
         );
-        c.int_range("emulator_substeps", self.emulator_substeps, 1, 1000);
+        c.require(
+            self.motor_duty_rate_limit_per_s * self.fast_cycle_s <= 1.0,
+            "motor_duty_rate_limit_per_s",
+            fmt_num(self.motor_duty_rate_limit_per_s),
+            &format!(
+                "at most 1 / nodes.fast_cycle_s = {} per s (a slew limit that lets the duty swing full scale within one cycle limits nothing)",
+                fmt_num(1.0 / self.fast_cycle_s)
+            ),
+        );
+        c.int_range(
+            "emulator_substeps",
+            self.emulator_substeps,
+            1,
+            1000,
+            "20 (a 50 µs physics step in a 1 ms cycle)",
+        );
         c.int_range(
             "host_heartbeat_missed_max",
             self.host_heartbeat_missed_max,
             1,
             100,
+            "3 periods (300 ms) before the motor node declares the host lost",
         );
     }
 }
@@ -466,20 +859,62 @@ pub struct Vehicle {
 
 impl Validate for Vehicle {
     fn validate(&self, c: &mut Checker) {
-        c.positive("mass_kg", self.mass_kg);
-        c.positive("yaw_inertia_kg_m2", self.yaw_inertia_kg_m2);
-        c.positive("cg_to_front_axle_m", self.cg_to_front_axle_m);
-        c.positive("cg_to_rear_axle_m", self.cg_to_rear_axle_m);
-        c.range("steering_ratio", self.steering_ratio, 1.0, 100.0);
-        c.positive(
+        c.range(
+            "mass_kg",
+            self.mass_kg,
+            100.0,
+            50_000.0,
+            "Table 4.1: 1385 kg; from a light quadricycle to a loaded truck",
+        );
+        c.range(
+            "yaw_inertia_kg_m2",
+            self.yaw_inertia_kg_m2,
+            10.0,
+            500_000.0,
+            "Table 4.1: 2065 kg·m²",
+        );
+        c.range(
+            "cg_to_front_axle_m",
+            self.cg_to_front_axle_m,
+            0.1,
+            10.0,
+            "Table 4.1: 1.114 m",
+        );
+        c.range(
+            "cg_to_rear_axle_m",
+            self.cg_to_rear_axle_m,
+            0.1,
+            10.0,
+            "Table 4.1: 1.436 m",
+        );
+        c.range(
+            "steering_ratio",
+            self.steering_ratio,
+            1.0,
+            100.0,
+            "Table 4.1: 15; cars are 10-20",
+        );
+        c.range(
             "front_cornering_stiffness_n_per_rad",
             self.front_cornering_stiffness_n_per_rad,
+            1e3,
+            1e7,
+            "Table 4.1: 85 000 N/rad",
         );
-        c.positive(
+        c.range(
             "rear_cornering_stiffness_n_per_rad",
             self.rear_cornering_stiffness_n_per_rad,
+            1e3,
+            1e7,
+            "Table 4.1: 123 000 N/rad",
         );
-        c.range("speed_m_per_s", self.speed_m_per_s, 0.5, 60.0);
+        c.range(
+            "speed_m_per_s",
+            self.speed_m_per_s,
+            0.5,
+            60.0,
+            "Table 4.1: 20 m/s; §3.2.1: 13 m/s; the linear bicycle model is for steady speeds up to ~200 km/h",
+        );
     }
 }
 
@@ -511,30 +946,64 @@ pub struct Grip {
 
 impl Validate for Grip {
     fn validate(&self, c: &mut Checker) {
-        c.non_negative("calibration_min_n", self.calibration_min_n);
-        c.require(
-            self.calibration_max_n.is_finite() && self.calibration_max_n > self.calibration_min_n,
+        c.range(
+            "calibration_min_n",
+            self.calibration_min_n,
+            0.0,
+            GRIP_FORCE_MAX_N,
+            GRIP_SOURCE,
+        );
+        c.range(
             "calibration_max_n",
             self.calibration_max_n,
-            "finite and > calibration_min_n",
+            0.0,
+            GRIP_FORCE_MAX_N,
+            GRIP_SOURCE,
         );
         c.require(
+            self.calibration_max_n > self.calibration_min_n,
+            "calibration_max_n",
+            fmt_num(self.calibration_max_n),
+            "above calibration_min_n (Eq. 3.3 divides by their difference)",
+        );
+        c.rule(
             !self.levels.is_empty(),
             "levels",
             self.levels.len(),
             "at least one level",
+            "§3.2.3 has five",
         );
         let mut prev = 0.0;
         for (i, l) in self.levels.iter().enumerate() {
             c.section(&format!("levels[{i}]"), |c| {
-                c.require(
-                    l.upper.is_finite() && l.upper > prev && l.upper <= 1.0,
-                    "upper",
-                    l.upper,
-                    &format!("in ({prev}, 1], ascending"),
+                c.rule(
+                    !l.name.is_empty(),
+                    "name",
+                    &l.name,
+                    "a non-empty string",
+                    "names the level in the report",
                 );
-                c.non_negative("damping_nms_per_rad", l.damping_nms_per_rad);
-                c.non_negative("stiffness_nm_per_rad", l.stiffness_nm_per_rad);
+                c.range("upper", l.upper, 0.0, 1.0, "a normalised grip G_f,n (Eq. 3.3)");
+                c.require(
+                    l.upper > prev,
+                    "upper",
+                    fmt_num(l.upper),
+                    &format!("above the previous level's {} (ascending)", fmt_num(prev)),
+                );
+                c.range(
+                    "damping_nms_per_rad",
+                    l.damping_nms_per_rad,
+                    0.0,
+                    DAMPING_MAX_NMS_PER_RAD,
+                    IMPEDANCE_SOURCE,
+                );
+                c.range(
+                    "stiffness_nm_per_rad",
+                    l.stiffness_nm_per_rad,
+                    0.0,
+                    STIFFNESS_MAX_NM_PER_RAD,
+                    IMPEDANCE_SOURCE,
+                );
             });
             prev = l.upper;
         }
@@ -542,7 +1011,7 @@ impl Validate for Grip {
             c.require(
                 last.upper == 1.0,
                 "levels",
-                last.upper,
+                fmt_num(last.upper),
                 "the last level's upper bound = 1",
             );
         }

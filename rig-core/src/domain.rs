@@ -15,7 +15,7 @@ use iceoryx2::prelude::*;
 pub const SHM_DIR: &str = "/dev/shm";
 
 /// Why a domain's iceoryx2 configuration cannot be built.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum DomainError {
     /// The domain name is not 1 to `max` characters of `[a-z0-9_-]`.
@@ -27,12 +27,15 @@ pub enum DomainError {
         value: String,
     },
     /// iceoryx2 refused the prefix or root path made from the name.
-    #[error("vbus {domain}/: building the iceoryx2 configuration failed: {reason}")]
+    #[error("vbus {domain}/: building the iceoryx2 configuration failed while {stage}: {source}")]
     Config {
         /// The domain.
         domain: String,
+        /// What was being set.
+        stage: &'static str,
         /// iceoryx2's error.
-        reason: String,
+        #[source]
+        source: crate::Cause,
     },
 }
 
@@ -87,15 +90,17 @@ pub fn iceoryx2_config(domain: &str) -> Result<Config, DomainError> {
     check_domain(domain)?;
     quiet_iceoryx2_log();
     let mut cfg = Config::default();
-    let invalid = |e: &dyn std::fmt::Debug| DomainError::Config {
+    let invalid = |stage, e| DomainError::Config {
         domain: domain.to_owned(),
-        reason: format!("{e:?}"),
+        stage,
+        source: crate::cause(e),
     };
-    cfg.global.prefix = FileName::new(domain_prefix(domain).as_bytes()).map_err(|e| invalid(&e))?;
+    cfg.global.prefix =
+        FileName::new(domain_prefix(domain).as_bytes()).map_err(|e| invalid("naming the prefix", e))?;
     let mut root = domain_root(domain).to_string_lossy().into_owned();
     root.push('/');
     cfg.global
-        .set_root_path(&Path::new(root.as_bytes()).map_err(|e| invalid(&e))?);
+        .set_root_path(&Path::new(root.as_bytes()).map_err(|e| invalid("setting the root path", e))?);
     // Every notification of the rig carries event id 0 (the notifiers' default), and a
     // listener's drain sweeps every id up to the maximum with one atomic swap each: with
     // iceoryx2's default maximum (255) that was 256 swaps, ~1-2 µs, per wake-up.

@@ -5,6 +5,7 @@
 //! * [`time`]: the nanosecond time type [`Nanos`] and the one conversion from seconds;
 //! * [`domain`]: domain naming and the iceoryx2 configuration every process of a domain
 //!   shares, with its own error type;
+//! * [`error`]: [`Cause`], an underlying error kept as a value in the rig's error enums;
 //! * [`service`]: the ids of the rig's processes ([`ServiceId`]);
 //! * [`phase`]: the one table of lock-step phases ([`PHASES`]), which service computes when;
 //! * [`cycle`]: the one wiring, a service's work in one cycle ([`Cycle`]), driven by its
@@ -16,12 +17,14 @@
 pub mod clock;
 pub mod cycle;
 pub mod domain;
+pub mod error;
 pub mod phase;
 pub mod service;
 pub mod time;
 
 pub use clock::{Clock, MonotonicClock, SimClock, Tick, Ticker, monotonic_ns, sleep_until_ns};
 pub use cycle::Cycle;
+pub use error::{Cause, cause};
 pub use domain::{
     DomainError, SHM_DIR, check_domain, domain_prefix, domain_root, iceoryx2_config, shm_files,
 };

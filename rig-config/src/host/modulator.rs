@@ -49,18 +49,26 @@ pub struct ModulatorService {
 
 impl Validate for ModulatorService {
     fn validate(&self, c: &mut Checker) {
-        c.range("period_s", self.period_s, 1e-4, 1.0);
+        c.range(
+            "period_s",
+            self.period_s,
+            1e-4,
+            1.0,
+            "Table 2.1: 10 ms, Table 4.1: 2 ms; a whole number of host.plant.period_s",
+        );
         c.range(
             "rig_state_stale_after_s",
             self.rig_state_stale_after_s,
             1e-4,
             10.0,
+            "one modulator period (10 ms); at least one loop period",
         );
         c.range(
             "intent_estimate_min_stiffness_nm_per_rad",
             self.intent_estimate_min_stiffness_nm_per_rad,
             1e-3,
-            1e4,
+            crate::STIFFNESS_MAX_NM_PER_RAD,
+            "0.05: a floor on K̂_H (the lowest grip level's 0.02 turns noise into large intents)",
         );
     }
 }

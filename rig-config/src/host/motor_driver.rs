@@ -23,26 +23,47 @@ pub struct MotorDriverService {
 
 impl Validate for MotorDriverService {
     fn validate(&self, c: &mut Checker) {
-        c.range("duty_limit", self.duty_limit, 0.0, 1.0);
-        c.positive("duty_rate_limit_per_s", self.duty_rate_limit_per_s);
+        c.range(
+            "duty_limit",
+            self.duty_limit,
+            0.0,
+            1.0,
+            "a PWM duty is a fraction; at most nodes.motor_duty_limit",
+        );
+        c.range(
+            "duty_rate_limit_per_s",
+            self.duty_rate_limit_per_s,
+            1e-3,
+            1e4,
+            "100 /s; at most nodes.motor_duty_rate_limit_per_s",
+        );
         c.range(
             "request_stale_after_s",
             self.request_stale_after_s,
             1e-4,
             1.0,
+            "3 ms: three loop cycles; at least one",
         );
         c.range(
             "motor_state_stale_after_s",
             self.motor_state_stale_after_s,
             1e-4,
             1.0,
+            "5 ms: five MotorState frames",
         );
-        c.range("command_period_s", self.command_period_s, 1e-4, 0.1);
+        c.range(
+            "command_period_s",
+            self.command_period_s,
+            1e-4,
+            0.1,
+            "1 ms (docs/can-protocol.md); a whole number of nodes.fast_cycle_s",
+        );
         c.range(
             "safety_state_period_s",
             self.safety_state_period_s,
             1e-3,
             10.0,
+            "100 ms; a whole number of host.plant.period_s",
         );
     }
 }

@@ -38,38 +38,54 @@ pub struct PlantService {
 
 impl Validate for PlantService {
     fn validate(&self, c: &mut Checker) {
-        c.range("period_s", self.period_s, 1e-4, 0.1);
+        c.range(
+            "period_s",
+            self.period_s,
+            1e-4,
+            0.1,
+            "1 ms, the 1 kHz loop; equal to nodes.fast_cycle_s",
+        );
         c.range(
             "rate_filter_cutoff_hz",
             self.rate_filter_cutoff_hz,
             0.1,
             10_000.0,
+            "50 Hz; below the loop's Nyquist frequency (500 Hz at 1 kHz)",
         );
         c.range(
             "impedance_stale_after_s",
             self.impedance_stale_after_s,
             1e-3,
             10.0,
+            "50 ms: five periods of the chapter-2 modulator",
         );
         c.range(
             "sensors_stale_after_s",
             self.sensors_stale_after_s,
             1e-4,
             1.0,
+            "3 ms: three SteeringState frames",
         );
-        c.non_negative(
+        c.range(
             "fallback_damping_nms_per_rad",
             self.fallback_damping_nms_per_rad,
+            0.0,
+            crate::DAMPING_MAX_NMS_PER_RAD,
+            crate::IMPEDANCE_SOURCE,
         );
-        c.non_negative(
+        c.range(
             "fallback_stiffness_nm_per_rad",
             self.fallback_stiffness_nm_per_rad,
+            0.0,
+            crate::STIFFNESS_MAX_NM_PER_RAD,
+            crate::IMPEDANCE_SOURCE,
         );
         c.int_range(
             "timing_publish_every_cycles",
             self.timing_publish_every_cycles,
             1,
             1_000_000,
+            "100 cycles (10 Hz); at most once per 1000 s at 1 kHz",
         );
     }
 }

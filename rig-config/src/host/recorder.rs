@@ -37,14 +37,33 @@ impl Default for RecorderService {
 
 impl Validate for RecorderService {
     fn validate(&self, c: &mut Checker) {
-        c.range(
+        c.int_range(
             "buffer_bytes",
-            self.buffer_bytes as f64,
-            4096.0,
-            (1u64 << 30) as f64,
+            self.buffer_bytes,
+            4096,
+            1 << 30,
+            "1 MiB; from one page to 1 GiB of memory",
         );
-        c.range("flush_period_s", self.flush_period_s, 1e-3, 60.0);
-        c.range("stats_period_s", self.stats_period_s, 1e-3, 3600.0);
-        c.range("stop_drain_s", self.stop_drain_s, 0.0, 60.0);
+        c.range(
+            "flush_period_s",
+            self.flush_period_s,
+            1e-3,
+            60.0,
+            "0.1 s: what a crash of the recorder may lose",
+        );
+        c.range(
+            "stats_period_s",
+            self.stats_period_s,
+            1e-3,
+            3600.0,
+            "1 s",
+        );
+        c.range(
+            "stop_drain_s",
+            self.stop_drain_s,
+            0.0,
+            60.0,
+            "1 s: the services' safe state and exit after SIGTERM",
+        );
     }
 }

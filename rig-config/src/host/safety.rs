@@ -62,53 +62,136 @@ pub struct SafetyService {
 
 impl Validate for SafetyService {
     fn validate(&self, c: &mut Checker) {
-        c.range("steering_timeout_s", self.steering_timeout_s, 1e-3, 1.0);
-        c.range("grip_timeout_s", self.grip_timeout_s, 1e-2, 10.0);
+        c.range(
+            "steering_timeout_s",
+            self.steering_timeout_s,
+            1e-3,
+            1.0,
+            "10 ms: ten cycles of the 1 kHz SteeringState (docs/safety.md)",
+        );
+        c.range(
+            "grip_timeout_s",
+            self.grip_timeout_s,
+            1e-2,
+            10.0,
+            "0.2 s: 16 periods of the 80 Hz HX711",
+        );
         c.range(
             "motor_state_timeout_s",
             self.motor_state_timeout_s,
             1e-3,
             1.0,
+            "10 ms: ten cycles of the 1 kHz MotorState",
         );
-        c.range("e2e_window_s", self.e2e_window_s, 1e-3, 10.0);
+        c.range(
+            "e2e_window_s",
+            self.e2e_window_s,
+            1e-3,
+            10.0,
+            "0.1 s: a 100-cycle window",
+        );
         c.int_range(
             "e2e_max_errors_per_window",
             self.e2e_max_errors_per_window,
             0,
             1_000_000,
+            "10 (10 % of a 100-frame window); below the window's frame count",
         );
         c.int_range(
             "overrun_fault_cycles",
             self.overrun_fault_cycles,
             1,
             1_000_000,
+            "5 overrunning cycles in a row",
         );
-        c.range("stall_fault_after_s", self.stall_fault_after_s, 1e-3, 60.0);
-        c.range("angle_limit_rad", self.angle_limit_rad, 1e-3, 100.0);
-        c.range("rate_limit_rad_per_s", self.rate_limit_rad_per_s, 1e-3, 1e4);
+        c.range(
+            "stall_fault_after_s",
+            self.stall_fault_after_s,
+            1e-3,
+            60.0,
+            "0.2 s on this VM (stalls of 20-130 ms), 5 ms on the rig (the motor node's watchdog)",
+        );
+        c.range(
+            "angle_limit_rad",
+            self.angle_limit_rad,
+            1e-3,
+            crate::WHEEL_ANGLE_MAX_RAD + 1.0,
+            "8 rad: just beyond the ±7.85 rad lock; at most a radian beyond two turns",
+        );
+        c.range(
+            "rate_limit_rad_per_s",
+            self.rate_limit_rad_per_s,
+            1e-3,
+            100.0,
+            "25 rad/s: faster than a driver turns a wheel (~15 rad/s at most)",
+        );
         c.range(
             "sensor_torque_limit_nm",
             self.sensor_torque_limit_nm,
             1e-3,
             1e3,
+            "40 N·m: below the TAT200's 50 N·m range, so it is seen",
         );
-        c.range("current_limit_a", self.current_limit_a, 1e-3, 1e4);
-        c.range("bus_voltage_min_v", self.bus_voltage_min_v, 0.0, 1e3);
-        c.range("bus_voltage_max_v", self.bus_voltage_max_v, 0.0, 1e3);
-        c.range("babble_window_s", self.babble_window_s, 1e-3, 10.0);
-        c.range("babble_rate_factor", self.babble_rate_factor, 1.5, 1e3);
+        c.range(
+            "current_limit_a",
+            self.current_limit_a,
+            1e-3,
+            200.0,
+            "90 A (ideal actuator), 14 A on the rig: below motor.current_limit_a",
+        );
+        c.range(
+            "bus_voltage_min_v",
+            self.bus_voltage_min_v,
+            0.0,
+            60.0,
+            "18 V: the 24 V supply −25 %; within the bridge's ≤ 60 V",
+        );
+        c.range(
+            "bus_voltage_max_v",
+            self.bus_voltage_max_v,
+            0.0,
+            60.0,
+            "30 V: the 24 V supply +25 %; within the bridge's ≤ 60 V",
+        );
+        c.range(
+            "babble_window_s",
+            self.babble_window_s,
+            1e-3,
+            10.0,
+            "0.1 s: 100 cycles, above this VM's 20-130 ms stalls",
+        );
+        c.range(
+            "babble_rate_factor",
+            self.babble_rate_factor,
+            1.5,
+            1e3,
+            "3× an id's nominal frames per window",
+        );
         c.int_range(
             "node_rejections_max_per_window",
             self.node_rejections_max_per_window,
             0,
             1_000_000,
+            "10 rejected commands per e2e_window_s",
         );
-        c.int_range("heartbeat_missed_max", self.heartbeat_missed_max, 1, 100);
-        c.int_range("node_mismatch_cycles", self.node_mismatch_cycles, 2, 1000);
+        c.int_range(
+            "heartbeat_missed_max",
+            self.heartbeat_missed_max,
+            1,
+            100,
+            "3 periods of nodes.heartbeat_cycle_s (300 ms)",
+        );
+        c.int_range(
+            "node_mismatch_cycles",
+            self.node_mismatch_cycles,
+            2,
+            1000,
+            "3: the node reports a command one or two cycles late",
+        );
         c.require(
             self.bus_voltage_min_v < self.bus_voltage_max_v,
             "bus_voltage_min_v",
-            self.bus_voltage_min_v,
+            crate::validate::fmt_num(self.bus_voltage_min_v),
             "below host.safety.bus_voltage_max_v",
         );
     }

@@ -21,8 +21,21 @@ impl Validate for SensorsService {
             self.steering_stale_after_s,
             1e-4,
             1.0,
+            "3 ms: three cycles of the 1 kHz SteeringState",
         );
-        c.range("grip_stale_after_s", self.grip_stale_after_s, 1e-3, 10.0);
-        c.int_range("max_counter_delta", self.max_counter_delta, 1, 14);
+        c.range(
+            "grip_stale_after_s",
+            self.grip_stale_after_s,
+            1e-3,
+            10.0,
+            "50 ms: four periods of the 80 Hz HX711; at least one period of sensors.grip_rate_hz",
+        );
+        c.int_range(
+            "max_counter_delta",
+            self.max_counter_delta,
+            1,
+            14,
+            "5; the E2E counter is 4 bits (docs/can-protocol.md), a delta of 15 would wrap",
+        );
     }
 }

@@ -1,3 +1,4 @@
+use crate::validate::fmt_num;
 use crate::{Checker, Validate};
 use serde::{Deserialize, Serialize};
 
@@ -47,39 +48,78 @@ fn default_true() -> bool {
 
 impl Validate for SupervisorService {
     fn validate(&self, c: &mut Checker) {
-        c.range("start_timeout_s", self.start_timeout_s, 0.1, 600.0);
-        c.range("poll_period_s", self.poll_period_s, 1e-3, 1.0);
+        c.range(
+            "start_timeout_s",
+            self.start_timeout_s,
+            0.1,
+            600.0,
+            "20 s: a cold debug build's first iceoryx2 node takes seconds",
+        );
+        c.range(
+            "poll_period_s",
+            self.poll_period_s,
+            1e-3,
+            1.0,
+            "0.1 s: children and topics checked at 10 Hz",
+        );
         c.range(
             "heartbeat_silent_after_s",
             self.heartbeat_silent_after_s,
             0.3,
             60.0,
+            "2 s: 20 missed heartbeats of the 10 Hz service heartbeat; at least 3",
         );
-        c.range("topic_deadline_s", self.topic_deadline_s, 0.005, 10.0);
+        c.range(
+            "topic_deadline_s",
+            self.topic_deadline_s,
+            0.005,
+            10.0,
+            "0.5 s on this VM (stalls up to 130 ms), 50 ms on the rig",
+        );
         if self.topic_deadline_s >= self.heartbeat_silent_after_s {
             c.fail(
                 "topic_deadline_s",
-                self.topic_deadline_s,
+                fmt_num(self.topic_deadline_s),
                 format!(
                     "below heartbeat_silent_after_s = {} (a silent topic is a fault before its service is declared hung)",
-                    self.heartbeat_silent_after_s
+                    fmt_num(self.heartbeat_silent_after_s)
                 ),
             );
         }
-        c.range("status_period_s", self.status_period_s, 0.0, 3600.0);
-        c.range("estop_repeat_s", self.estop_repeat_s, 1e-3, 0.1);
+        c.range(
+            "status_period_s",
+            self.status_period_s,
+            0.0,
+            3600.0,
+            "1 s; 0 prints no status block",
+        );
+        c.range(
+            "estop_repeat_s",
+            self.estop_repeat_s,
+            1e-3,
+            0.1,
+            "10 ms: EStop_Host repeated while the safe state is driven, well inside the motor node's watchdog",
+        );
         c.range(
             "safe_state_timeout_s",
             self.safe_state_timeout_s,
             0.01,
             10.0,
+            "2 s: zero applied duty must be reported within this (docs/safety.md)",
         );
-        c.range("stop_grace_s", self.stop_grace_s, 0.1, 60.0);
+        c.range(
+            "stop_grace_s",
+            self.stop_grace_s,
+            0.1,
+            60.0,
+            "3 s between SIGTERM and SIGKILL",
+        );
         c.range(
             "lockstep_phase_timeout_s",
             self.lockstep_phase_timeout_s,
             0.1,
             600.0,
+            "10 s: a lock-step phase longer than this is a stuck run",
         );
     }
 }

@@ -381,8 +381,8 @@ mod tests {
     }
 
     struct SetInPlace(usize);
-    impl crate::registry::StreamVisitor for SetInPlace {
-        fn visit<T: crate::registry::Recorded>(&mut self) {
+    impl crate::topics::StreamVisitor for SetInPlace {
+        fn visit<T: crate::topics::Recorded>(&mut self) {
             every_field_is_set_in_place::<T>();
             self.0 += 1;
         }

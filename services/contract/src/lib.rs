@@ -15,7 +15,7 @@ pub mod stamp;
 pub mod topics;
 
 pub use messages::*;
-pub use registry::{Message, Recorded, StreamRole, StreamVisitor, TopicRole, watched_topics};
+pub use registry::{StreamRole, TopicRole};
 pub use safety::{
     AnswerKind, Fault, FaultCode, SafetyAnswer, SafetyCommand, SafetyCommandCode, Severity,
 };

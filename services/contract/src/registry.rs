@@ -4,9 +4,11 @@
 //! be listed by hand per topic is generated from it or reads it:
 //!
 //! * the topic constants (`SENSOR_SAMPLE`, ...) and [`ALL_TOPICS`](crate::topics::ALL_TOPICS);
-//! * [`Stamped`] (the IPC's access to the stamp) and [`Message`] (the topic of a type, its
+//! * [`Stamped`](crate::stamp::Stamped) (the IPC's access to the stamp) and
+//!   [`Message`](crate::topics::Message) (the topic of a type, its
 //!   role, its check on receipt) of every message type;
-//! * [`StreamId`], its ids, names and schemas, and [`Recorded`] of
+//! * [`StreamId`](crate::topics::StreamId), its ids, names and schemas, and
+//!   [`Recorded`](crate::topics::Recorded) of
 //!   every recorded type; [`for_each_stream`](crate::topics::for_each_stream) visits every
 //!   recorded type in id order (the recorder's readers and counters, the header's schemas);
 //! * a fault injector's rogue writers ([`TopicRole::inject`]) and the supervisor's topic
@@ -17,10 +19,6 @@
 //! `fields!` list (`messages.rs` or `safety.rs`) and one entry here (`topics.rs`); see
 //! `docs/architecture.md`, "The message registry".
 
-use crate::fields::Fields;
-use crate::messages::InvalidMessage;
-use crate::stamp::Stamped;
-use crate::topics::{StreamId, Topic};
 use rig_core::ServiceId;
 
 /// What the rig does with a topic besides publishing and reading it.
@@ -74,38 +72,11 @@ impl StreamRole {
     }
 }
 
-/// The topics a service must publish while the rig runs ([`TopicRole::watched_owner`]):
-/// (owner, topic name), in the registry's order.
-pub fn watched_topics() -> impl Iterator<Item = (ServiceId, &'static str)> {
-    crate::topics::TOPIC_ROLES
-        .iter()
-        .filter_map(|(spec, role)| role.watched_owner.map(|owner| (owner, spec.name)))
-}
-
-/// A message type published on a topic of the registry.
-pub trait Message: Stamped {
-    /// Its topic.
-    const TOPIC: Topic<Self>;
-    /// What the rig does with the topic.
-    const ROLE: TopicRole;
-    /// The check on receipt (the type's `validate`; `Ok` for types without one).
-    fn check(&self) -> Result<(), InvalidMessage>;
-}
-
-/// A message type that is recorded: its stream, and its fields.
-pub trait Recorded: Message + Fields {
-    /// The stream.
-    const STREAM: StreamId;
-}
-
-/// Something done once per recorded type ([`for_each_stream`](crate::topics::for_each_stream)).
-pub trait StreamVisitor {
-    /// Called with every recorded type, in stream-id order.
-    fn visit<T: Recorded>(&mut self);
-}
-
 /// The registry: one entry per topic. See [`crate::topics`] for the entries and the
-/// module documentation for what it generates.
+/// module documentation for what it generates. It is invoked once, in `topics.rs`, where the
+/// traits it implements ([`Message`](crate::topics::Message),
+/// [`Recorded`](crate::topics::Recorded)) and the types it names (`Topic`, `TopicSpec`) are in
+/// scope: this module imports nothing of the topics.
 ///
 /// ```ignore
 /// /// Doc comment of the topic constant.
@@ -145,7 +116,7 @@ macro_rules! registry {
                 }
             }
 
-            impl $crate::registry::Message for $ty {
+            impl Message for $ty {
                 const TOPIC: Topic<Self> = $name;
                 const ROLE: $crate::registry::TopicRole = registry!(@role $($role)?);
                 fn check(&self) -> Result<(), $crate::messages::InvalidMessage> {
@@ -154,13 +125,13 @@ macro_rules! registry {
             }
 
             const _: () = assert!(
-                <$ty as $crate::registry::Message>::ROLE.inject.is_none()
+                <$ty as Message>::ROLE.inject.is_none()
                     || $name.spec.max_publishers >= 2,
                 concat!(stringify!($name), ": an injectable topic needs a second publisher")
             );
 
             $(
-                impl $crate::registry::Recorded for $ty {
+                impl Recorded for $ty {
                     const STREAM: StreamId = StreamId::$sid;
                 }
             )?
@@ -173,7 +144,7 @@ macro_rules! registry {
 
         /// Every topic's spec and role, in the registry's order.
         pub const TOPIC_ROLES: [(TopicSpec, $crate::registry::TopicRole); ALL_TOPICS.len()] =
-            [$(($name.spec, <$ty as $crate::registry::Message>::ROLE)),*];
+            [$(($name.spec, <$ty as Message>::ROLE)),*];
 
         /// A stream's id in a recording: every recorded topic of the registry.
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -256,7 +227,7 @@ macro_rules! registry {
         };
 
         /// Calls `v` with every recorded type, in stream-id order.
-        pub fn for_each_stream<V: $crate::registry::StreamVisitor>(v: &mut V) {
+        pub fn for_each_stream<V: StreamVisitor>(v: &mut V) {
             $($(
                 let _ = StreamId::$sid;
                 v.visit::<$ty>();

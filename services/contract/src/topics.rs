@@ -4,10 +4,44 @@
 //! QoS and openers only state minimums, so every process creates and opens them through
 //! [`crate::ipc`] with these specs and no process can create one differently.
 
+use crate::fields::Fields;
 use crate::messages::*;
 use crate::registry::{StreamRole, TopicRole};
 use crate::safety::{Fault, SafetyCommand};
+use crate::stamp::Stamped;
+use rig_core::ServiceId;
 use std::marker::PhantomData;
+
+/// The topics a service must publish while the rig runs ([`TopicRole::watched_owner`]):
+/// (owner, topic name), in the registry's order.
+pub fn watched_topics() -> impl Iterator<Item = (ServiceId, &'static str)> {
+    TOPIC_ROLES
+        .iter()
+        .filter_map(|(spec, role)| role.watched_owner.map(|owner| (owner, spec.name)))
+}
+
+/// A message type published on a topic of the registry.
+pub trait Message: Stamped {
+    /// Its topic.
+    const TOPIC: Topic<Self>;
+    /// What the rig does with the topic.
+    const ROLE: TopicRole;
+    /// The check on receipt (the type's `validate`; `Ok` for types without one).
+    fn check(&self) -> Result<(), InvalidMessage>;
+}
+
+/// A message type that is recorded: its stream, and its fields.
+pub trait Recorded: Message + Fields {
+    /// The stream.
+    const STREAM: StreamId;
+}
+
+/// Something done once per recorded type ([`for_each_stream`](for_each_stream)).
+pub trait StreamVisitor {
+    /// Called with every recorded type, in stream-id order.
+    fn visit<T: Recorded>(&mut self);
+}
+
 
 /// Name and QoS of one publish-subscribe topic (and of the event service paired with it,
 /// which wakes the topic's readers).
@@ -295,8 +329,8 @@ mod tests {
 
     /// Every recorded type, checked against its registry entry.
     struct Check(Vec<StreamId>);
-    impl crate::registry::StreamVisitor for Check {
-        fn visit<T: crate::registry::Recorded>(&mut self) {
+    impl crate::topics::StreamVisitor for Check {
+        fn visit<T: crate::topics::Recorded>(&mut self) {
             let id = T::STREAM;
             assert_eq!(id.topic(), T::TOPIC.spec.name);
             assert_eq!(id.type_name(), T::TYPE_NAME);
@@ -338,8 +372,8 @@ mod tests {
     /// contract) against the registry's `TopicRole::inject`.
     type Schema = Vec<(&'static str, crate::fields::Kind)>;
     struct Injectable(Vec<(&'static str, &'static str, Schema)>);
-    impl crate::registry::StreamVisitor for Injectable {
-        fn visit<T: crate::registry::Recorded>(&mut self) {
+    impl crate::topics::StreamVisitor for Injectable {
+        fn visit<T: crate::topics::Recorded>(&mut self) {
             if let Some(name) = T::ROLE.inject {
                 self.0.push((name, T::TOPIC.spec.name, T::schema()));
             }

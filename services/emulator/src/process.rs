@@ -72,12 +72,13 @@ pub enum ShellError {
     #[error(transparent)]
     Emu(#[from] EmuError),
     /// The bus could not be opened or failed during the run.
-    #[error("CAN bus {bus}: {message}")]
+    #[error("CAN bus {bus}: {source}")]
     Bus {
         /// Which bus.
         bus: String,
-        /// What went wrong.
-        message: String,
+        /// The backend's error.
+        #[source]
+        source: rig_core::Cause,
     },
     /// The socketcand server failed.
     #[error("socketcand server: {0}")]
@@ -126,11 +127,11 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
     match &cfg.bus {
         BusSection::Virtual { name, .. } => {
             let domain = cfg.rig.domain.clone();
-            let bus_err = |e: &dyn std::fmt::Display| ShellError::Bus {
+            let bus_err = |source: rig_core::Cause| ShellError::Bus {
                 bus: format!("virtual:{domain}/{name}"),
-                message: e.to_string(),
+                source,
             };
-            let report = rig_can::vbus::cleanup_domain(&domain).map_err(|e| bus_err(&e))?;
+            let report = rig_can::vbus::cleanup_domain(&domain).map_err(|e| bus_err(rig_core::cause(e)))?;
             if report.dead_nodes_removed > 0 || report.stale_buses_removed > 0 {
                 tracing::info!(
                     dead_nodes = report.dead_nodes_removed,
@@ -148,7 +149,7 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
                 &cfg.bus,
                 VbusOptions::default().node_name("rig-emu"),
             )
-            .map_err(|e| bus_err(&e))?;
+            .map_err(|e| bus_err(rig_core::cause(e)))?;
             let server = match options.socketcand_port {
                 Some(port) => {
                     let (d, n, q) = (domain.clone(), name.clone(), cfg.bus.clone());
@@ -172,7 +173,7 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
         BusSection::Socketcan { interface } => {
             let bus = SocketCanBus::open(interface).map_err(|e| ShellError::Bus {
                 bus: format!("socketcan:{interface}"),
-                message: e.to_string(),
+                source: rig_core::cause(e),
             })?;
             let server = match options.socketcand_port {
                 Some(port) => {
@@ -234,9 +235,9 @@ fn drive<B: CanBus>(
     let start = Instant::now();
     let mut next_status = options.status_every.map(|d| start + d);
     let mut out: Vec<CanFrame> = Vec::with_capacity(16);
-    let bus_failure = |e: &dyn std::fmt::Display| ShellError::Bus {
+    let bus_failure = |source: rig_core::Cause| ShellError::Bus {
         bus: "emulator bus".into(),
-        message: e.to_string(),
+        source,
     };
     let result = loop {
         if stop.load(Ordering::Acquire) || options.duration.is_some_and(|d| start.elapsed() >= d) {
@@ -272,13 +273,13 @@ fn drive<B: CanBus>(
                 Err(e) => {
                     summary.send_errors += 1;
                     if e.kind() == rig_can::BusErrorKind::Disconnected {
-                        failed = Some(e.to_string());
+                        failed = Some(rig_core::cause(e));
                     }
                 }
             }
         }
         if let Some(msg) = failed {
-            break Err(bus_failure(&msg));
+            break Err(bus_failure(msg));
         }
         // The socketcand server only watches the bus: if it ends, say so, and go on.
         if server.as_ref().is_some_and(ServerHandle::is_finished)
@@ -349,9 +350,9 @@ pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, S
     let cfg = &options.config;
     let hw = Hardware::new(cfg, &options.driver_scenario())?;
     let bus_name = rig_service::describe_bus(&cfg.rig.domain, &cfg.bus);
-    let open_err = |e: &dyn std::fmt::Display| ShellError::Bus {
+    let open_err = |source: rig_core::Cause| ShellError::Bus {
         bus: bus_name.clone(),
-        message: e.to_string(),
+        source,
     };
     match &cfg.bus {
         BusSection::Virtual { .. } => {
@@ -362,7 +363,7 @@ pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, S
                     .node_name("rig-emu")
                     .clock(shell.clock()),
             )
-            .map_err(|e| open_err(&e))?;
+            .map_err(|e| open_err(rig_core::cause(e)))?;
             lockstep_on(hw, bus, &bus_name, cfg, shell)
         }
         BusSection::Socketcan { interface } => {
@@ -370,7 +371,7 @@ pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, S
                 receive_clock: Some(ReceiveClock(shell.clock())),
                 ..SocketCanOptions::default()
             };
-            let bus = SocketCanBus::open_with(interface, &options).map_err(|e| open_err(&e))?;
+            let bus = SocketCanBus::open_with(interface, &options).map_err(|e| open_err(rig_core::cause(e)))?;
             lockstep_on(hw, bus, &bus_name, cfg, shell)
         }
         BusSection::Socketcand { .. } => Err(ShellError::Backend(format!(
@@ -385,7 +386,7 @@ struct BusPorts<'a, B: CanBus> {
     bus: &'a mut B,
     out: &'a mut Vec<CanFrame>,
     summary: &'a mut RunSummary,
-    bus_err: &'a dyn Fn(&dyn std::fmt::Display) -> ServiceError,
+    bus_err: &'a dyn Fn(rig_core::Cause) -> ServiceError,
 }
 
 impl<B: CanBus> HardwarePorts for BusPorts<'_, B> {
@@ -399,7 +400,7 @@ impl<B: CanBus> HardwarePorts for BusPorts<'_, B> {
                     f(&frame);
                 }
                 Ok(None) => return Ok(()),
-                Err(e) => return Err((self.bus_err)(&e)),
+                Err(e) => return Err((self.bus_err)(rig_core::cause(e))),
             }
         }
     }
@@ -411,7 +412,7 @@ impl<B: CanBus> HardwarePorts for BusPorts<'_, B> {
             match self.bus.send(f) {
                 Ok(()) => self.summary.frames_sent += 1,
                 Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => {
-                    return Err((self.bus_err)(&e));
+                    return Err((self.bus_err)(rig_core::cause(e)));
                 }
                 Err(_) => self.summary.send_errors += 1,
             }
@@ -433,10 +434,10 @@ fn lockstep_on<B: CanBus>(
     );
     let mut summary = RunSummary::default();
     let mut out: Vec<CanFrame> = Vec::with_capacity(16);
-    let bus_err = |e: &dyn std::fmt::Display| ServiceError::Bus {
+    let bus_err = |source: rig_core::Cause| ServiceError::Bus {
         service: "rig-emu",
         bus: bus_name.to_string(),
-        message: e.to_string(),
+        source,
     };
     shell.run_lockstep(LOCKSTEP_PHASE, |ev| {
         let mut ports = BusPorts {

@@ -63,7 +63,7 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
         ServiceError::Build {
             service: shell.name(),
             what: "the modulator",
-            reason: e.to_string(),
+            source: rig_core::cause(e),
         }
     })?;
     let mut io = Io {

@@ -135,7 +135,7 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
     let mut plant = PlantLoop::new(shell.config()).map_err(|e| ServiceError::Build {
         service: shell.name(),
         what: "the 1 kHz loop",
-        reason: e.to_string(),
+        source: rig_core::cause(e),
     })?;
     let mut io = Io {
         samples: shell.reader(SENSOR_SAMPLE)?,

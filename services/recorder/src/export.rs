@@ -55,7 +55,8 @@ pub struct ExportReport {
     /// Files written, with the rows (CSV, without the header) or lines (candump) in each.
     pub files: Vec<(PathBuf, u64)>,
     /// Where the recording was cut (the export holds every complete record before it).
-    pub truncation: Option<Truncation>,
+    pub truncation: Option<Truncation>,    /// Damaged byte ranges skipped (the export holds every valid record around them).
+    pub damages: Vec<crate::reader::Damage>,
 }
 
 /// Why an output cannot be written. Names the output.
@@ -353,6 +354,7 @@ pub fn export_csv_with(
     }
     let mut report = ExportReport {
         truncation: r.truncation(),
+        damages: r.damages().to_vec(),
         ..ExportReport::default()
     };
     for o in outs.into_iter().flatten() {
@@ -419,6 +421,7 @@ pub fn export_candump_with(
     }
     Ok(ExportReport {
         truncation: r.truncation(),
+        damages: r.damages().to_vec(),
         files: vec![o.finish()?],
     })
 }

@@ -156,6 +156,41 @@ pub enum Record {
     Counters(Counters),
     /// The recording's clean end, with the final counters.
     End(Counters),
+    /// How the run ended, appended by `rig up` after every service stopped (after
+    /// [`Record::End`]); a recording without it was not ended by its supervisor.
+    RunEnd(RunEnd),
+}
+
+/// How a run ended, as its supervisor saw it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunEnd {
+    /// The kind of end.
+    pub how: EndHow,
+    /// In words: `duration elapsed`, `service rig-plant died (exit code 1)`.
+    pub detail: String,
+}
+
+/// The kinds of end of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EndHow {
+    /// The planned duration was reached (real time) or the lock-step run completed.
+    Planned,
+    /// An operator stopped it: SIGINT/SIGTERM to the supervisor (Ctrl-C, `rig down`).
+    Stopped,
+    /// A service died or hung, and the supervisor stopped the rig.
+    ServiceEnded,
+    /// The supervisor itself failed while the rig ran.
+    SupervisorFailed,
+    /// The run went its length but could not do its job: a service published nothing, or
+    /// the plant used none of the modulator's commands.
+    JobFailed,
+}
+
+impl EndHow {
+    /// A planned end or an operator's stop: the run did what it was started for.
+    pub fn is_normal(self) -> bool {
+        matches!(self, EndHow::Planned | EndHow::Stopped)
+    }
 }
 
 /// The borrowed twin of [`Record`] for writing without copying (same variants, same order,
@@ -193,6 +228,8 @@ pub enum RecordRef<'a> {
     Counters(&'a Counters),
     /// [`Record::End`].
     End(&'a Counters),
+    /// [`Record::RunEnd`].
+    RunEnd(&'a RunEnd),
 }
 
 impl Record {
@@ -220,6 +257,7 @@ impl Record {
             },
             Record::Counters(c) => RecordRef::Counters(c),
             Record::End(c) => RecordRef::End(c),
+            Record::RunEnd(e) => RecordRef::RunEnd(e),
         }
     }
 }

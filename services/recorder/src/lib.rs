@@ -21,8 +21,12 @@ pub mod schema;
 pub mod streams;
 pub mod writer;
 
-pub use format::{CanRecord, Counters, Header, RECORDING_FILE, Record, StreamCount};
-pub use reader::{ReadError, RecordingReader, SeqRun, Summary, Truncation, decode};
+pub use format::{
+    CanRecord, Counters, EndHow, Header, RECORDING_FILE, Record, RunEnd, StreamCount,
+};
+pub use reader::{
+    Damage, DamageCost, ReadError, RecordingReader, SeqRun, Summary, Truncation, decode,
+};
 pub use schema::{Fields, Kind, Value};
 pub use streams::{Recorded, StreamId, all_streams, stream_info};
 pub use writer::{RecordingWriter, WriteError};

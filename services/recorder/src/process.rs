@@ -199,7 +199,7 @@ impl Inputs {
         for r in &mut self.streams {
             r.drain_into(w, rx_ns)
                 .map_err(|e| shell.ipc_error(e))?
-                .map_err(|e| write_error(shell, &e))?;
+                .map_err(|e| write_error(shell, e))?;
         }
         self.frames.clear();
         let frames = &mut self.frames;
@@ -216,7 +216,7 @@ impl Inputs {
         for f in &self.frames {
             // Error frames keep their error class in `id`.
             let rec = crate::candump::record_of(f);
-            w.can(&rec, rx_ns).map_err(|e| write_error(shell, &e))?;
+            w.can(&rec, rx_ns).map_err(|e| write_error(shell, e))?;
             self.can_received += 1;
         }
         shell.stats().published(self.frames.len() as u64);
@@ -235,7 +235,7 @@ impl Inputs {
             Ok(Some(f)) => self.frames.push(f),
             Ok(None) => {}
             Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => {
-                return Err(shell.bus_error(&self.bus, &e));
+                return Err(shell.bus_error(&self.bus, e));
             }
             Err(e) => tracing::debug!("recorder: receive failed: {e}"),
         }
@@ -263,11 +263,11 @@ impl Inputs {
     }
 }
 
-fn write_error(shell: &Shell, e: &WriteError) -> ServiceError {
+fn write_error(shell: &Shell, e: WriteError) -> ServiceError {
     ServiceError::Build {
         service: shell.name(),
         what: "the recording",
-        reason: e.to_string(),
+        source: rig_core::cause(e),
     }
 }
 
@@ -301,11 +301,11 @@ impl Schedule {
         if now >= self.next_stats {
             self.next_stats = now + self.stats_ns;
             w.counters(&inputs.counters(now, w.records()))
-                .map_err(|e| write_error(shell, &e))?;
+                .map_err(|e| write_error(shell, e))?;
         }
         if now >= self.next_flush {
             self.next_flush = now + self.flush_ns;
-            w.flush().map_err(|e| write_error(shell, &e))?;
+            w.flush().map_err(|e| write_error(shell, e))?;
         }
         Ok(())
     }
@@ -324,11 +324,11 @@ pub fn run(shell: Shell, dir: &std::path::Path) -> Result<(), ServiceError> {
     let header = header_of(shell.resolved()).map_err(|reason| ServiceError::Build {
         service: shell.name(),
         what: "the recording's header",
-        reason,
+        source: reason.into(),
     })?;
     let buffer = usize::try_from(cfg.buffer_bytes).unwrap_or(usize::MAX);
     let mut w = RecordingWriter::create(&path, &header, buffer, cfg.fsync)
-        .map_err(|e| write_error(&shell, &e))?;
+        .map_err(|e| write_error(&shell, e))?;
     let mut inputs = Inputs::open(&shell)?;
     tracing::info!("recorder: writing {}", path.display());
     if shell.lockstep() {
@@ -338,13 +338,13 @@ pub fn run(shell: Shell, dir: &std::path::Path) -> Result<(), ServiceError> {
             LockstepEvent::Step { step, t_ns } => {
                 next_step = step + 1;
                 w.step(step, t_ns, false)
-                    .map_err(|e| write_error(&shell, &e))?;
+                    .map_err(|e| write_error(&shell, e))?;
                 inputs.drain(&shell, &mut w, t_ns)?;
                 sched.tick(&shell, &inputs, &mut w, t_ns)
             }
             LockstepEvent::Finish { t_ns } => {
                 w.step(next_step, t_ns, true)
-                    .map_err(|e| write_error(&shell, &e))?;
+                    .map_err(|e| write_error(&shell, e))?;
                 inputs.drain(&shell, &mut w, t_ns)
             }
             LockstepEvent::Stop { t_ns } => inputs.drain(&shell, &mut w, t_ns),
@@ -366,7 +366,7 @@ pub fn run(shell: Shell, dir: &std::path::Path) -> Result<(), ServiceError> {
     }
     let end = inputs.counters(shell.now_ns(), w.records());
     let bytes = w.bytes();
-    let records = w.finish(&end).map_err(|e| write_error(&shell, &e))?;
+    let records = w.finish(&end).map_err(|e| write_error(&shell, e))?;
     let lost: u64 = end.can_lost + end.streams.iter().map(|s| s.lost).sum::<u64>();
     println!(
         "recorder: {} records ({bytes} bytes) in {}; {} CAN frames; lost {lost}",

@@ -58,18 +58,6 @@ pub enum ReadError {
         /// Its version.
         version: u16,
     },
-    /// A complete record is damaged: bad length, checksum or encoding.
-    #[error("recording {path}: record {record} at byte {offset} is corrupt: {reason}")]
-    Corrupt {
-        /// The file.
-        path: PathBuf,
-        /// Record index (0 = header).
-        record: u64,
-        /// Byte offset of its frame.
-        offset: u64,
-        /// What is wrong.
-        reason: String,
-    },
     /// The first record is not a header (or the file ends before it is complete).
     #[error("recording {path}: no complete header record{}", truncation.map_or(String::new(), |t| format!(" ({t})")))]
     NoHeader {
@@ -173,17 +161,75 @@ impl std::fmt::Display for Truncation {
     }
 }
 
-/// Reads records one at a time.
+/// A damaged byte range the reader skipped: it found no valid record from `offset` on until
+/// `offset + len`, where the next record whose length, CRC-32 and encoding are all valid
+/// starts (or the file ends).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    /// First damaged byte (where a record should have started).
+    pub offset: u64,
+    /// Bytes skipped.
+    pub len: u64,
+    /// Complete records read before it (the header included).
+    pub records_before: u64,
+    /// What was wrong with the record at `offset`.
+    pub reason: String,
+    /// The damage runs to the end of the file (no valid record after it).
+    pub to_end: bool,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "bytes {}..{} ({} bytes) are damaged after record {}: {}",
+            self.offset,
+            self.offset + self.len,
+            self.len,
+            self.records_before.saturating_sub(1),
+            self.reason
+        )?;
+        if self.to_end {
+            write!(f, "; no valid record follows")
+        } else {
+            write!(f, "; reading resumed at the next valid record")
+        }
+    }
+}
+
+/// Bytes read from the source at a time.
+const CHUNK: usize = 1 << 16;
+
+/// While looking for the next valid record after damage, a candidate longer than this (or
+/// than 4× the largest record so far) is not taken: a random length field is almost never
+/// that short, so the scan does not read megabytes per candidate.
+const RESYNC_MIN_LIMIT: u64 = 4096;
+
+/// Reads records one at a time, in constant memory (a window of at most the largest record
+/// plus 64 KiB). A damaged record does not end the reading: the reader looks for the next
+/// byte at which a record with a valid length, CRC-32 and encoding starts, goes on from
+/// there, and lists the skipped range ([`Self::damages`]). A file that ends inside a record
+/// with nothing valid after it is a cut ([`Self::truncation`]).
 pub struct RecordingReader<R: Read = BufReader<File>> {
     src: R,
     path: PathBuf,
+    /// File offset of `win[start]`.
     offset: u64,
+    win: Vec<u8>,
+    start: usize,
+    end: usize,
+    eof: bool,
     record: u64,
     record_offset: u64,
     truncation: Option<Truncation>,
     done: bool,
-    buf: Vec<u8>,
     largest: u64,
+    damages: Vec<Damage>,
+    /// Damage being skipped: where it started and why.
+    open_damage: Option<(u64, String)>,
+    /// The first failure of the open damage was a record running past the end: if nothing
+    /// valid follows, the file was cut there.
+    cut_at_start: Option<Truncation>,
 }
 
 impl<R: Read> std::fmt::Debug for RecordingReader<R> {
@@ -223,15 +269,23 @@ impl<R: Read> RecordingReader<R> {
             src,
             path: path.into(),
             offset: 0,
+            win: Vec::new(),
+            start: 0,
+            end: 0,
+            eof: false,
             record: 0,
             record_offset: 0,
             truncation: None,
             done: false,
-            buf: Vec::new(),
             largest: 0,
+            damages: Vec::new(),
+            open_damage: None,
+            cut_at_start: None,
         };
+        let n = r.want(PREAMBLE_LEN)?;
         let mut pre = [0u8; PREAMBLE_LEN];
-        let n = r.fill(&mut pre)?;
+        pre[..n].copy_from_slice(&r.win[r.start..r.start + n]);
+        r.consume(n);
         if n >= 8 && pre[..8] != MAGIC {
             return Err(ReadError::BadMagic {
                 path: r.path,
@@ -267,102 +321,174 @@ impl<R: Read> RecordingReader<R> {
         Ok(r)
     }
 
-    /// Reads until `buf` is full or the end; returns the bytes read.
-    fn fill(&mut self, buf: &mut [u8]) -> Result<usize, ReadError> {
-        let mut n = 0;
-        while n < buf.len() {
-            match self.src.read(&mut buf[n..]) {
-                Ok(0) => break,
-                Ok(k) => n += k,
+    /// Makes up to `n` bytes available from the current offset (fewer at the end of the
+    /// file); returns how many are.
+    fn want(&mut self, n: usize) -> Result<usize, ReadError> {
+        while self.end - self.start < n && !self.eof {
+            if self.start > 0 {
+                self.win.copy_within(self.start..self.end, 0);
+                self.end -= self.start;
+                self.start = 0;
+            }
+            let size = n.max(CHUNK);
+            if self.win.len() < size {
+                self.win.resize(size, 0);
+            }
+            match self.src.read(&mut self.win[self.end..]) {
+                Ok(0) => self.eof = true,
+                Ok(k) => self.end += k,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(source) => {
                     return Err(ReadError::Io {
                         path: self.path.clone(),
-                        offset: self.offset + n as u64,
+                        offset: self.offset + (self.end - self.start) as u64,
                         source,
                     });
                 }
             }
         }
-        self.offset += n as u64;
-        Ok(n)
+        Ok((self.end - self.start).min(n))
     }
 
-    fn corrupt(&self, reason: String) -> ReadError {
-        ReadError::Corrupt {
-            path: self.path.clone(),
-            record: self.record,
-            offset: self.record_offset,
-            reason,
+    fn consume(&mut self, n: usize) {
+        self.start += n;
+        self.offset += n as u64;
+    }
+
+    /// The record at the current offset is not valid: note the damage (if this is its
+    /// first byte) and move on by one byte.
+    fn skip(&mut self, reason: impl FnOnce() -> String) {
+        if self.open_damage.is_none() {
+            self.open_damage = Some((self.offset, reason()));
         }
+        self.consume(1);
+    }
+
+    fn close_damage(&mut self, to_end: bool) {
+        if let Some((offset, reason)) = self.open_damage.take() {
+            let d = Damage {
+                offset,
+                len: self.offset - offset,
+                records_before: self.record,
+                reason,
+                to_end,
+            };
+            tracing::warn!("recording {}: {d}", self.path.display());
+            self.damages.push(d);
+        }
+        self.cut_at_start = None;
     }
 
     /// The next complete record; `Ok(None)` at the end of the file or at an incomplete
-    /// last record ([`Self::truncation`] says which).
+    /// last record ([`Self::truncation`] says which). Damaged bytes before it are skipped
+    /// and listed in [`Self::damages`].
     pub fn next_record(&mut self) -> Result<Option<Record>, ReadError> {
         if self.done {
             return Ok(None);
         }
-        self.record_offset = self.offset;
-        let mut head = [0u8; FRAME_HEADER_LEN];
-        let n = self.fill(&mut head)?;
-        if n == 0 {
-            self.done = true;
-            return Ok(None);
-        }
-        if n < FRAME_HEADER_LEN {
-            self.truncated(n as u64, FRAME_HEADER_LEN as u64);
-            return Ok(None);
-        }
-        let len = u32::from_le_bytes([head[0], head[1], head[2], head[3]]);
-        let crc = u32::from_le_bytes([head[4], head[5], head[6], head[7]]);
-        if len > MAX_RECORD_LEN {
-            self.done = true;
-            return Err(self.corrupt(format!(
-                "length field {len} is larger than the largest record ({MAX_RECORD_LEN})"
-            )));
-        }
-        let mut buf = std::mem::take(&mut self.buf);
-        buf.resize(len as usize, 0);
-        let got = self.fill(&mut buf)?;
-        if got < buf.len() {
-            self.buf = buf;
-            self.truncated((FRAME_HEADER_LEN + got) as u64, u64::from(len) + 8);
-            return Ok(None);
-        }
-        let computed = frame_crc(len, &buf);
-        if computed != crc {
-            self.buf = buf;
-            self.done = true;
-            return Err(self.corrupt(format!(
-                "CRC-32 is {computed:08x}, the frame says {crc:08x}"
-            )));
-        }
-        let rec = postcard::from_bytes::<Record>(&buf);
-        self.buf = buf;
-        match rec {
-            Ok(r) => {
-                self.record += 1;
-                self.largest = self.largest.max(u64::from(len) + FRAME_HEADER_LEN as u64);
-                Ok(Some(r))
+        loop {
+            let at = self.offset;
+            let scanning = self.open_damage.is_some();
+            let n = self.want(FRAME_HEADER_LEN)?;
+            if n == 0 {
+                self.finish();
+                return Ok(None);
             }
-            Err(e) => {
-                self.done = true;
-                Err(self.corrupt(format!("undecodable body: {e}")))
+            if n < FRAME_HEADER_LEN {
+                if scanning {
+                    self.skip(String::new);
+                    continue;
+                }
+                self.truncated(n as u64, FRAME_HEADER_LEN as u64);
+                return Ok(None);
             }
+            let w = &self.win[self.start..self.start + FRAME_HEADER_LEN];
+            let len = u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
+            let crc = u32::from_le_bytes([w[4], w[5], w[6], w[7]]);
+            let limit = if scanning {
+                (4 * self.largest).max(RESYNC_MIN_LIMIT)
+            } else {
+                u64::from(MAX_RECORD_LEN)
+            };
+            if u64::from(len) > limit {
+                self.skip(|| {
+                    format!("length field {len} is larger than the largest record ({MAX_RECORD_LEN})")
+                });
+                continue;
+            }
+            let total = FRAME_HEADER_LEN + len as usize;
+            let got = self.want(total)?;
+            if got < total {
+                if !scanning {
+                    // A cut, or a damaged length field: look for a valid record after it.
+                    self.cut_at_start = Some(Truncation {
+                        offset: at,
+                        present: got as u64,
+                        needed: total as u64,
+                        largest_before: self.largest,
+                    });
+                }
+                self.skip(|| {
+                    format!("the record claims {total} bytes, the file ends {got} bytes later")
+                });
+                continue;
+            }
+            let body = &self.win[self.start + FRAME_HEADER_LEN..self.start + total];
+            let computed = frame_crc(len, body);
+            if computed != crc {
+                self.skip(|| format!("CRC-32 is {computed:08x}, the frame says {crc:08x}"));
+                continue;
+            }
+            match postcard::from_bytes::<Record>(body) {
+                Ok(r) => {
+                    self.close_damage(false);
+                    self.record_offset = at;
+                    self.consume(total);
+                    self.record += 1;
+                    self.largest = self.largest.max(total as u64);
+                    return Ok(Some(r));
+                }
+                Err(e) => {
+                    self.skip(|| format!("undecodable body: {e}"));
+                    continue;
+                }
+            }
+        }
+    }
+
+    /// The end of the file: an open damage runs to it, or was a plain cut.
+    fn finish(&mut self) {
+        self.done = true;
+        if self.open_damage.is_none() {
+            return;
+        }
+        match self.cut_at_start.take() {
+            Some(t) if self.open_damage.as_ref().is_some_and(|(o, _)| *o == t.offset) => {
+                self.open_damage = None;
+                self.record_offset = t.offset;
+                self.truncation = Some(t);
+                tracing::warn!("recording {}: {t}", self.path.display());
+            }
+            _ => self.close_damage(true),
         }
     }
 
     fn truncated(&mut self, present: u64, needed: u64) {
         self.done = true;
         let t = Truncation {
-            offset: self.record_offset,
+            offset: self.offset,
             present,
             needed,
             largest_before: self.largest,
         };
+        self.record_offset = self.offset;
         self.truncation = Some(t);
         tracing::warn!("recording {}: {t}", self.path.display());
+    }
+
+    /// The damaged byte ranges skipped so far, in file order.
+    pub fn damages(&self) -> &[Damage] {
+        &self.damages
     }
 
     /// Where the file was cut, once the reader got there (`None`: not cut, or not there yet).
@@ -476,6 +602,21 @@ pub struct SeqRun {
     pub restarts: u64,
 }
 
+/// A damaged byte range of a recording and what it cost.
+#[derive(Debug, Clone)]
+pub struct DamageCost {
+    /// The range.
+    pub damage: Damage,
+    /// The last step marker before it: (step, simulated time ns).
+    pub step_before: Option<(u64, u64)>,
+    /// The first step marker after it.
+    pub step_after: Option<(u64, u64)>,
+    /// Messages missing across it, per (stream, writer), by the sequence numbers.
+    pub missing: BTreeMap<(u8, u64), u64>,
+    /// Streams not seen since the damage (their first message after it settles the gap).
+    pending: std::collections::BTreeSet<(u8, u64)>,
+}
+
 /// What a pass over a recording found: per stream and writer, the sequence numbers; the
 /// CAN frames; the recorder's own counters; the end and the truncation.
 #[derive(Debug, Clone, Default)]
@@ -508,6 +649,10 @@ pub struct Summary {
     /// The end record's counters are [`Self::counters`]; otherwise they are the last
     /// periodic counters record (older than the file's end), if any.
     pub counters_are_final: bool,
+    /// Damaged byte ranges the reader skipped, with what each cost.
+    pub damages: Vec<DamageCost>,
+    /// How the run ended ([`Record::RunEnd`], appended by `rig up`); `None`: not recorded.
+    pub run_end: Option<crate::format::RunEnd>,
 }
 
 impl Summary {
@@ -531,6 +676,7 @@ impl Summary {
             .collect();
         while let Some(rec) = r.next_record()? {
             s.records += 1;
+            s.note_damages(&r);
             if let Record::Message { rx_ns, .. } | Record::Can { rx_ns, .. } = &rec {
                 s.first_rx_ns.get_or_insert(*rx_ns);
                 s.last_rx_ns = Some(*rx_ns);
@@ -547,18 +693,32 @@ impl Summary {
                     };
                     let counts = StreamId::from_id(stream).is_none_or(|s| s.seq_counts_messages());
                     let run = s.seqs.entry((stream, writer)).or_default();
+                    let mut gap = 0;
                     if run.messages == 0 {
                         run.first = seq;
                     } else if seq < run.last || (seq == run.last && counts) {
                         run.restarts += 1;
                     } else if counts && seq > run.last + 1 {
-                        run.missing += seq - run.last - 1;
+                        gap = seq - run.last - 1;
+                        run.missing += gap;
                     }
                     run.last = seq;
                     run.messages += 1;
+                    let key = (stream, writer);
+                    if let Some(d) = s.damages.iter_mut().rev().find(|d| d.pending.contains(&key)) {
+                        if gap > 0 {
+                            *d.missing.entry(key).or_default() += gap;
+                        }
+                    }
+                    for d in &mut s.damages {
+                        d.pending.remove(&key);
+                    }
                 }
                 Record::Can { .. } => s.can_frames += 1,
                 Record::Step { step, t_ns, .. } => {
+                    for d in s.damages.iter_mut().filter(|d| d.step_after.is_none()) {
+                        d.step_after = Some((step, t_ns));
+                    }
                     s.steps += 1;
                     s.complete_step = s.last_step;
                     s.last_step = Some((step, t_ns));
@@ -573,11 +733,26 @@ impl Summary {
                     s.ended = true;
                     s.complete_step = s.last_step;
                 }
+                Record::RunEnd(e) => s.run_end = Some(e),
                 Record::Header(_) => {}
             }
         }
         s.truncation = r.truncation();
+        s.note_damages(&r);
         Ok((header, s))
+    }
+
+    /// Takes in the damages `r` found since the last call.
+    fn note_damages<R: Read>(&mut self, r: &RecordingReader<R>) {
+        for d in &r.damages()[self.damages.len()..] {
+            self.damages.push(DamageCost {
+                damage: d.clone(),
+                step_before: self.last_step,
+                step_after: None,
+                missing: BTreeMap::new(),
+                pending: self.seqs.keys().copied().collect(),
+            });
+        }
     }
 
     /// Messages of `stream` in the file.
@@ -619,13 +794,39 @@ impl Summary {
     /// What keeps the recording from being proven complete, one sentence each: the cut or
     /// the missing end record and the last complete step (or record) with its time, the
     /// streams with sequence gaps and how many messages, the recorder's losses, and files
-    /// holding other numbers than the recorder's counters. Empty when [`Self::lossless`].
+    /// holding other numbers than the recorder's counters, and a run that did not end
+    /// normally. Empty when [`Self::complete`].
     pub fn problems(&self, header: &Header) -> Vec<String> {
         let mut v = Vec::new();
         let topic =
             |id: u8| StreamId::from_id(id).map_or(format!("stream #{id}"), |s| s.topic().into());
+        if let Some(p) = self.end_problem() {
+            v.push(p);
+        }
         if let Some(t) = self.truncation {
             v.push(format!("the file is cut: {t}"));
+        }
+        for d in &self.damages {
+            let when = |k: Option<(u64, u64)>, none: &str| match k {
+                Some((step, t)) => format!("step {step} ({})", self.time_in_words(header, t)),
+                None => none.to_string(),
+            };
+            let lost: Vec<String> = d
+                .missing
+                .iter()
+                .map(|((stream, _), n)| format!("{} {n}", topic(*stream)))
+                .collect();
+            v.push(format!(
+                "{}; lost between {} and {}: {}",
+                d.damage,
+                when(d.step_before, "the start"),
+                when(d.step_after, "the end"),
+                if lost.is_empty() {
+                    "no message by the sequence numbers (CAN frames and markers have none)".into()
+                } else {
+                    format!("messages {}", lost.join(", "))
+                }
+            ));
         }
         if !self.ended {
             v.push(
@@ -745,6 +946,33 @@ impl Summary {
         v
     }
 
+    /// Why the run's end was not normal, in words; `None` for a planned end or an
+    /// operator's stop.
+    pub fn end_problem(&self) -> Option<String> {
+        match &self.run_end {
+            None => Some(
+                "no run-end record: `rig up` did not end the run (its supervisor was killed or \
+                 crashed, or it is still running), so how the run ended is unknown"
+                    .into(),
+            ),
+            Some(e) if e.how.is_normal() => None,
+            Some(e) => Some(format!("the run did not end normally: {}", e.detail)),
+        }
+    }
+
+    /// How the run ended, in words (`unknown` without a run-end record).
+    pub fn end_in_words(&self) -> String {
+        self.run_end
+            .as_ref()
+            .map_or("unknown (no run-end record)".into(), |e| e.detail.clone())
+    }
+
+    /// The recording is complete ([`Self::lossless`]) and its run ended normally: a
+    /// planned end or an operator's stop.
+    pub fn complete(&self) -> bool {
+        self.lossless() && self.end_problem().is_none()
+    }
+
     /// Messages missing in the file by the sequence numbers, summed over every writer.
     pub fn missing(&self) -> u64 {
         self.seqs.values().map(|r| r.missing).sum()
@@ -773,6 +1001,7 @@ impl Summary {
         };
         self.ended
             && self.truncation.is_none()
+            && self.damages.is_empty()
             && self.lost() == 0
             && self.missing() == 0
             && c.can_received == self.can_frames

@@ -5,7 +5,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::format::{
-    CanRecord, Counters, FORMAT_VERSION, Header, MAGIC, MAX_RECORD_LEN, RecordRef, frame_crc,
+    CanRecord, Counters, FORMAT_VERSION, Header, MAGIC, MAX_RECORD_LEN, RecordRef, RunEnd,
+    frame_crc,
 };
 use crate::schema::{Fields, Value};
 use crate::streams::Recorded;
@@ -28,14 +29,25 @@ pub enum WriteError {
         source: std::io::Error,
     },
     /// A record could not be encoded.
-    #[error("recording {path}: record {record} could not be encoded: {reason}")]
+    #[error("recording {path}: record {record} could not be encoded: {source}")]
     Encode {
         /// The file.
         path: PathBuf,
         /// Index of the record.
         record: u64,
-        /// The cause.
-        reason: String,
+        /// postcard's error.
+        #[source]
+        source: postcard::Error,
+    },
+    /// An encoded record is longer than the format allows.
+    #[error("recording {path}: record {record} is {bytes} bytes, more than {MAX_RECORD_LEN}")]
+    TooLong {
+        /// The file.
+        path: PathBuf,
+        /// Index of the record.
+        record: u64,
+        /// Its encoded length.
+        bytes: usize,
     },
 }
 
@@ -117,7 +129,7 @@ impl RecordingWriter {
                 return Err(WriteError::Encode {
                     path: self.path.clone(),
                     record: self.records,
-                    reason: e.to_string(),
+                    source: e,
                 });
             }
         };
@@ -125,10 +137,10 @@ impl RecordingWriter {
         let len = match u32::try_from(body_len) {
             Ok(l) if l <= MAX_RECORD_LEN => l,
             _ => {
-                return Err(WriteError::Encode {
+                return Err(WriteError::TooLong {
                     path: self.path.clone(),
                     record: self.records,
-                    reason: format!("{body_len} bytes, more than {MAX_RECORD_LEN}"),
+                    bytes: body_len,
                 });
             }
         };
@@ -177,6 +189,32 @@ impl RecordingWriter {
         self.fsync = true;
         self.flush()?;
         Ok(self.records)
+    }
+
+    /// Appends how the run ended to the finished recording at `path` (`rig up`, once every
+    /// service stopped), and syncs it.
+    pub fn append_run_end(path: &Path, end: &RunEnd) -> Result<(), WriteError> {
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(|source| WriteError::Io {
+                path: path.into(),
+                what: "opening the recording to append the run's end",
+                offset: 0,
+                source,
+            })?;
+        let offset = file.metadata().map_or(0, |m| m.len());
+        let mut w = Self {
+            out: BufWriter::with_capacity(4096, file),
+            path: path.into(),
+            scratch: Vec::with_capacity(256),
+            values: Vec::new(),
+            offset,
+            records: 0,
+            fsync: true,
+        };
+        w.write(RecordRef::RunEnd(end))?;
+        w.flush()
     }
 
     /// Hands the buffer to the file system (and syncs if asked to at creation).

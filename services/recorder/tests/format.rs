@@ -241,30 +241,37 @@ fn candump_export_has_one_line_per_frame_in_candump_l_format() {
 }
 
 #[test]
-fn a_damaged_record_is_named_with_its_offset() {
+fn a_damaged_record_is_skipped_and_named_with_its_offset() {
     let dir = temp_dir("corrupt");
     let path = dir.join("run.rigrec");
     let ends = write_run(&path, 5);
-    let mut bytes = std::fs::read(&path).unwrap();
-    // A byte inside the third record after the header.
+    let clean = std::fs::read(&path).unwrap();
+    let mut bytes = clean.clone();
+    // A byte inside the fourth record after the header.
     let at = ends[3] as usize + 10;
     bytes[at] ^= 0x40;
-    let mut r = RecordingReader::new(&bytes[..], &path).unwrap();
-    r.header().unwrap();
-    let mut n = 0;
-    let err = loop {
-        match r.next_record() {
-            Ok(Some(_)) => n += 1,
-            Ok(None) => panic!("the damage was not found"),
-            Err(e) => break e,
+    let read = |b: &[u8]| {
+        let mut r = RecordingReader::new(b, &path).unwrap();
+        r.header().unwrap();
+        let mut recs = Vec::new();
+        while let Some(rec) = r.next_record().unwrap() {
+            recs.push(rec);
         }
+        (recs, r.damages().to_vec(), r.truncation())
     };
-    assert_eq!(n, 3);
-    let text = err.to_string();
-    assert!(
-        text.contains(&format!("at byte {}", ends[3])) && text.contains("CRC-32"),
-        "{text}"
-    );
+    let (all, none, _) = read(&clean);
+    assert!(none.is_empty());
+    let (recs, damages, cut) = read(&bytes);
+    assert_eq!(cut, None);
+    assert_eq!(damages.len(), 1, "{damages:?}");
+    let d = &damages[0];
+    assert_eq!(d.offset, ends[3]);
+    assert_eq!(d.offset + d.len, ends[4], "the next record is found at once");
+    assert!(d.to_string().contains("CRC-32"), "{d}");
+    // Every record but the damaged one, bit for bit.
+    let mut want = all.clone();
+    want.remove(3);
+    assert_eq!(recs, want);
 }
 
 #[test]

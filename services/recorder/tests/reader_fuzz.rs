@@ -4,7 +4,7 @@
 //! and header record, frames with a valid length and CRC around arbitrary bodies (so the
 //! body decoder sees garbage too), and typed decoding of arbitrary field values. Properties:
 //! nothing panics, reading ends (no endless loop, no allocation beyond the largest record),
-//! and a file that is not complete records reports an error or a truncation. Rerun with
+//! and a file that is not complete records reports damaged ranges or a truncation. Rerun with
 //! `PROPTEST_CASES=N cargo test -p rig-recorder --test reader_fuzz`.
 
 use std::path::{Path, PathBuf};
@@ -64,7 +64,9 @@ enum Outcome {
     Clean(u64),
     /// Cut inside a record.
     Truncated,
-    /// A corrupt record (or no valid preamble).
+    /// Damaged bytes were skipped (every record around them was read).
+    Damaged,
+    /// No valid preamble, or a read error.
     Error,
 }
 
@@ -78,19 +80,25 @@ fn read_all(bytes: &[u8]) -> Outcome {
         match r.next_record() {
             Ok(Some(rec)) => decode_any(&rec),
             Ok(None) => {
-                return match r.truncation() {
-                    Some(t) => {
+                // The damaged ranges lie in the file, in order, without overlap.
+                let mut prev = 0;
+                for d in r.damages() {
+                    assert!(d.len > 0 && d.offset >= prev, "{:?}", r.damages());
+                    prev = d.offset + d.len;
+                    assert!(prev as usize <= bytes.len());
+                }
+                return match (r.truncation(), r.damages().is_empty()) {
+                    (Some(t), _) => {
                         assert!(t.present < t.needed, "{t:?}");
                         assert_eq!((t.offset + t.present) as usize, bytes.len());
                         Outcome::Truncated
                     }
-                    None => Outcome::Clean(r.records()),
+                    (None, false) => Outcome::Damaged,
+                    (None, true) => Outcome::Clean(r.records()),
                 };
             }
             Err(e) => {
                 assert!(!e.to_string().is_empty());
-                // After an error the reader stops.
-                assert!(matches!(r.next_record(), Ok(None)));
                 return Outcome::Error;
             }
         }
@@ -167,19 +175,19 @@ proptest! {
     }
 
     #[test]
-    fn arbitrary_bytes_after_a_valid_header_are_an_error_or_a_truncation(
+    fn arbitrary_bytes_after_a_valid_header_are_damage_or_a_truncation(
         tail in proptest::collection::vec(any::<u8>(), 1..2048),
     ) {
         let mut data = valid_head().to_vec();
         data.extend_from_slice(&tail);
         let out = read_all(&data);
-        prop_assert!(matches!(out, Outcome::Error | Outcome::Truncated), "{:?}", out);
+        prop_assert!(matches!(out, Outcome::Damaged | Outcome::Truncated), "{:?}", out);
         let mut r = RecordingReader::new(&data[..], Path::new("fuzz.rigrec")).unwrap();
         prop_assert!(r.header().is_ok());
     }
 
     #[test]
-    fn frames_with_a_valid_crc_around_arbitrary_bodies_decode_or_are_corrupt(
+    fn frames_with_a_valid_crc_around_arbitrary_bodies_decode_or_are_skipped(
         bodies in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..256), 1..8),
     ) {
         let mut data = valid_head().to_vec();

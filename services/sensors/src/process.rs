@@ -168,7 +168,7 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
             let frame = match bus.recv_timeout(rt.wait(shell.now_ns())) {
                 Ok(f) => f,
                 Err(e) if e.kind() == BusErrorKind::Disconnected => {
-                    return Err(shell.bus_error(&bus, &e));
+                    return Err(shell.bus_error(&bus, e));
                 }
                 Err(e) => {
                     tracing::debug!("sensors: receive failed: {e}");

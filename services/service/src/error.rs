@@ -38,32 +38,35 @@ pub enum ServiceError {
         source: IpcError,
     },
     /// The CAN bus could not be opened or failed.
-    #[error("{service}: CAN bus {bus}: {message}")]
+    #[error("{service}: CAN bus {bus}: {source}")]
     Bus {
         /// The service.
         service: &'static str,
         /// The bus (`virtual:<domain>/<bus>`, `socketcan:<if>`, ...).
         bus: String,
-        /// What went wrong.
-        message: String,
+        /// The backend's error.
+        #[source]
+        source: rig_core::Cause,
     },
     /// The SIGINT/SIGTERM handler could not be installed.
-    #[error("{service}: cannot install the SIGINT/SIGTERM handler: {reason}")]
+    #[error("{service}: cannot install the SIGINT/SIGTERM handler: {source}")]
     Signal {
         /// The service.
         service: &'static str,
-        /// The cause.
-        reason: String,
+        /// ctrlc's error.
+        #[source]
+        source: ctrlc::Error,
     },
     /// The step function could not be built from the configuration.
-    #[error("{service}: cannot build {what}: {reason}")]
+    #[error("{service}: cannot build {what}: {source}")]
     Build {
         /// The service.
         service: &'static str,
         /// What.
         what: &'static str,
-        /// The cause.
-        reason: String,
+        /// The cause (the step's own error type).
+        #[source]
+        source: rig_core::Cause,
     },
     /// The lock-step protocol was violated (e.g. a step at an unexpected time).
     #[error("{service}: lock-step: {reason}")]

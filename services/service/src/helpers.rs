@@ -46,7 +46,7 @@ pub fn send_frame(
     use rig_can::{BusError, CanBus};
     match bus.send(frame) {
         Ok(()) => Ok(true),
-        Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => Err(shell.bus_error(bus, &e)),
+        Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => Err(shell.bus_error(bus, e)),
         Err(e) => {
             tracing::debug!("{}: send failed: {e}", shell.name());
             Ok(false)
@@ -94,7 +94,7 @@ pub fn drain_bus(
             }
             Ok(None) => return Ok(n),
             Err(e) if e.kind() == rig_can::BusErrorKind::Disconnected => {
-                return Err(shell.bus_error(bus, &e));
+                return Err(shell.bus_error(bus, e));
             }
             Err(e) => {
                 tracing::debug!("{}: receive failed: {e}", shell.name());

@@ -12,9 +12,12 @@ use crate::ServiceError;
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // Colours only on a terminal: `rig up 2> run.log` gets plain text.
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(ansi)
         .try_init();
 }
 
@@ -28,10 +31,7 @@ impl StopFlag {
         let flag = Self::default();
         let f = flag.0.clone();
         ctrlc::set_handler(move || f.store(true, Ordering::Release)).map_err(|e| {
-            ServiceError::Signal {
-                service,
-                reason: e.to_string(),
-            }
+            ServiceError::Signal { service, source: e }
         })?;
         Ok(flag)
     }

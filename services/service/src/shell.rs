@@ -175,16 +175,20 @@ impl Shell {
         .map_err(|e| ServiceError::Bus {
             service: self.name(),
             bus: describe_bus(self.resolved.domain(), &self.resolved.config.bus),
-            message: e.to_string(),
+            source: rig_core::cause(e),
         })
     }
 
     /// A bus error of this service.
-    pub fn bus_error(&self, bus: &AnyBus, e: &dyn std::fmt::Display) -> ServiceError {
+    pub fn bus_error(
+        &self,
+        bus: &AnyBus,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> ServiceError {
         ServiceError::Bus {
             service: self.name(),
             bus: bus.describe(),
-            message: e.to_string(),
+            source: rig_core::cause(e),
         }
     }
 

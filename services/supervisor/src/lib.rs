@@ -7,6 +7,7 @@
 //! * `rig status`: one look at a running rig ([`status`]).
 //! * `rig down`: stops a running rig ([`down`]).
 //! * `rig sim`: the scenario in one process, written as CSV ([`sim`], [`record`]).
+//! * `rig config`: checks a configuration or scenario file, prints the reference ([`config`]).
 //!
 //! # How the supervisor and the services talk
 //! * *Start-up*: every service publishes a [`rig_contract::ServiceStatus`] heartbeat at
@@ -36,6 +37,7 @@
 //!   domain's files are removed from /dev/shm.
 //! * *Lock-step*: the supervisor is the [`rig_contract::ipc::LockstepRunner`]; see [`up`].
 
+pub mod config;
 pub mod info;
 pub mod inject;
 pub mod offline;
@@ -175,6 +177,9 @@ pub enum Command {
     /// babble, bus-off, a controller error frame (bus-off, error-passive), kill/pause/stall a
     /// service or hang its main thread, a rogue value on a topic.
     Inject(inject::InjectArgs),
+    /// Check a configuration or scenario file without running it (`rig config check FILE`),
+    /// or print the configuration reference (`rig config reference`).
+    Config(config::ConfigArgs),
 }
 
 /// `--domain` of `rig status` and `rig down`.
@@ -233,6 +238,7 @@ pub fn main() -> ExitCode {
         Command::Estop(a) => safety::estop(&a),
         Command::Reset(a) => safety::reset(&a),
         Command::Inject(a) => inject::inject(&a),
+        Command::Config(a) => config::config(&a),
     };
     match result {
         Ok(code) => code,

@@ -82,7 +82,8 @@ pub fn cleanup_domain(domain: &str) -> Result<CleanupReport, VbusError> {
         if let Err(e) = listed {
             return Err(VbusError::Cleanup {
                 domain: domain.to_owned(),
-                reason: format!("listing nodes: {e:?}"),
+                stage: "listing nodes".into(),
+                source: rig_core::cause(e),
             });
         }
         if let Some(reason) = failure {
@@ -109,7 +110,8 @@ pub fn cleanup_domain(domain: &str) -> Result<CleanupReport, VbusError> {
             Err(e) => {
                 return Err(VbusError::Cleanup {
                     domain: domain.to_owned(),
-                    reason: format!("bus segment {name}: {e}"),
+                    stage: format!("opening bus segment {name}"),
+                    source: rig_core::cause(e),
                 });
             }
         }

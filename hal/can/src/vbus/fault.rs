@@ -433,7 +433,7 @@ impl Babbler {
                 domain: String::new(),
                 bus: String::new(),
                 op: "spawning the babbler thread",
-                reason: e.to_string(),
+                source: e,
             })?;
         Ok(Self {
             stop,
@@ -456,11 +456,8 @@ impl Babbler {
         self.stop.store(true, Ordering::Relaxed);
         match self.thread.take() {
             Some(t) => t.join().unwrap_or_else(|_| {
-                Err(VbusError::Io {
-                    domain: String::new(),
-                    bus: String::new(),
+                Err(VbusError::Panicked {
                     op: "joining the babbler thread",
-                    reason: "the thread panicked".into(),
                 })
             }),
             None => Ok(0),

@@ -116,7 +116,7 @@ pub enum VbusError {
         reason: String,
     },
     /// Opening the endpoint failed (iceoryx2 node or event service, bus segment).
-    #[error("vbus {domain}/{bus}: open failed while {stage}: {reason}")]
+    #[error("vbus {domain}/{bus}: open failed while {stage}: {source}")]
     Open {
         /// Domain.
         domain: String,
@@ -124,8 +124,9 @@ pub enum VbusError {
         bus: String,
         /// What was being done.
         stage: &'static str,
-        /// Cause.
-        reason: String,
+        /// iceoryx2's or the operating system's error.
+        #[source]
+        source: rig_core::Cause,
     },
     /// The bus already has [`MAX_PARTICIPANTS`] participants.
     #[error("vbus {domain}/{bus}: all {MAX_PARTICIPANTS} participant slots are taken")]
@@ -146,17 +147,20 @@ pub enum VbusError {
         reason: String,
     },
     /// Waiting for frames failed.
-    #[error("vbus {domain}/{bus}: receive failed: {reason}")]
+    #[error("vbus {domain}/{bus}: receive failed while {stage}: {source}")]
     Recv {
         /// Domain.
         domain: String,
         /// Bus name.
         bus: String,
-        /// Cause.
-        reason: String,
+        /// `"ppoll"` or `"draining the listener"`.
+        stage: &'static str,
+        /// The operating system's or iceoryx2's error.
+        #[source]
+        source: rig_core::Cause,
     },
     /// Another operating-system or IPC failure.
-    #[error("vbus {domain}/{bus}: {op}: {reason}")]
+    #[error("vbus {domain}/{bus}: {op}: {source}")]
     Io {
         /// Domain (empty if none applies).
         domain: String,
@@ -164,16 +168,26 @@ pub enum VbusError {
         bus: String,
         /// What was being done.
         op: &'static str,
-        /// Cause.
-        reason: String,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A helper thread of the bus (the babbler) panicked.
+    #[error("vbus: {op}: the thread panicked")]
+    Panicked {
+        /// What was being done.
+        op: &'static str,
     },
     /// Cleaning up a domain failed.
-    #[error("vbus {domain}: cleanup failed: {reason}")]
+    #[error("vbus {domain}: cleanup failed while {stage}: {source}")]
     Cleanup {
         /// Domain.
         domain: String,
-        /// Cause.
-        reason: String,
+        /// What was being done (`"listing nodes"`, `"opening bus segment <name>"`).
+        stage: String,
+        /// iceoryx2's or the operating system's error.
+        #[source]
+        source: rig_core::Cause,
     },
 }
 
@@ -193,6 +207,7 @@ impl BusError for VbusError {
             | VbusError::Full { .. }
             | VbusError::Recv { .. }
             | VbusError::Io { .. }
+            | VbusError::Panicked { .. }
             | VbusError::Cleanup { .. } => BusErrorKind::Io,
         }
     }
@@ -285,11 +300,17 @@ fn ring_error(domain: &str, bus: &str, e: ring::RingError) -> VbusError {
             bus: bus.into(),
             reason,
         },
-        other => VbusError::Open {
+        ring::RingError::Os(stage, source) => VbusError::Open {
+            domain: domain.into(),
+            bus: bus.into(),
+            stage,
+            source: rig_core::cause(source),
+        },
+        other @ ring::RingError::Timeout(_) => VbusError::Open {
             domain: domain.into(),
             bus: bus.into(),
             stage: "opening the bus segment",
-            reason: other.to_string(),
+            source: rig_core::cause(other),
         },
     }
 }
@@ -356,23 +377,23 @@ impl VirtualBus {
         check_name("domain", domain)?;
         check_name("bus", bus)?;
         check_queue(domain, bus, options.reader_queue_frames)?;
-        let open_err = |stage: &'static str, e: &dyn std::fmt::Debug| VbusError::Open {
+        let open_err = |stage: &'static str, source: rig_core::Cause| VbusError::Open {
             domain: domain.into(),
             bus: bus.into(),
             stage,
-            reason: format!("{e:?}"),
+            source,
         };
         let cfg = iceoryx2_config(domain)?;
         let node_name =
-            NodeName::new(&options.node_name).map_err(|e| open_err("naming the node", &e))?;
+            NodeName::new(&options.node_name).map_err(|e| open_err("naming the node", rig_core::cause(e)))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| open_err("creating the iceoryx2 node", &e))?;
+            .map_err(|e| open_err("creating the iceoryx2 node", rig_core::cause(e)))?;
         let service_name = ServiceName::new(&format!("can/{bus}/wake"))
-            .map_err(|e| open_err("naming the event service", &e))?;
+            .map_err(|e| open_err("naming the event service", rig_core::cause(e)))?;
         let max = MAX_PARTICIPANTS;
         let event = node
             .service_builder(&service_name)
@@ -383,15 +404,15 @@ impl VirtualBus {
             .disable_notifier_created_event()
             .disable_notifier_dropped_event()
             .open_or_create()
-            .map_err(|e| open_err("opening the event service", &e))?;
+            .map_err(|e| open_err("opening the event service", rig_core::cause(e)))?;
         let listener = event
             .listener_builder()
             .create()
-            .map_err(|e| open_err("creating the listener", &e))?;
+            .map_err(|e| open_err("creating the listener", rig_core::cause(e)))?;
         let notifier = event
             .notifier_builder()
             .create()
-            .map_err(|e| open_err("creating the notifier", &e))?;
+            .map_err(|e| open_err("creating the notifier", rig_core::cause(e)))?;
         let ring = Ring::attach(
             &bus_shm_name(domain, bus),
             options.reader_queue_frames,
@@ -621,7 +642,8 @@ impl Inner {
                 return Err(VbusError::Recv {
                     domain: self.domain.clone(),
                     bus: self.bus.clone(),
-                    reason: format!("ppoll: {e}"),
+                    stage: "ppoll",
+                    source: rig_core::cause(e),
                 });
             }
         }
@@ -631,7 +653,8 @@ impl Inner {
                 .map_err(|e| VbusError::Recv {
                     domain: self.domain.clone(),
                     bus: self.bus.clone(),
-                    reason: format!("draining the listener: {e:?}"),
+                    stage: "draining the listener",
+                    source: rig_core::cause(e),
                 })?;
         }
         Ok(())

@@ -85,6 +85,15 @@ impl std::fmt::Display for RingError {
     }
 }
 
+impl std::error::Error for RingError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            RingError::Os(_, e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
 /// Role of a participant in the table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Role {

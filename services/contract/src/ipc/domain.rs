@@ -7,7 +7,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
-use super::{Ipc, IpcError, Reader, Stamped, Writer, dbg};
+use super::{Ipc, IpcError, Reader, Stamped, Writer};
 use crate::topics::Topic;
 
 /// An iceoryx2 node of one process in one rig domain, with the domain's own configuration.
@@ -54,18 +54,18 @@ impl Domain {
     /// handle SIGINT/SIGTERM themselves.
     pub fn open(domain: &str, node_name: &str) -> Result<Domain, IpcError> {
         let config = domain_config(domain)?;
-        let node_err = |e: &dyn Debug| IpcError::Node {
+        let node_err = |source: rig_core::Cause| IpcError::Node {
             domain: domain.into(),
             node: node_name.into(),
-            reason: dbg(e),
+            source,
         };
-        let name = NodeName::new(node_name).map_err(|e| node_err(&e))?;
+        let name = NodeName::new(node_name).map_err(|e| node_err(rig_core::cause(e)))?;
         let node = NodeBuilder::new()
             .name(&name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| node_err(&e))?;
+            .map_err(|e| node_err(rig_core::cause(e)))?;
         Ok(Domain {
             node,
             config,
@@ -87,15 +87,15 @@ impl Domain {
     /// Opens (creating if needed) the topic and its event service and a writer on it.
     pub fn writer<T: Stamped>(&self, topic: Topic<T>) -> Result<Writer<T>, IpcError> {
         let (service, event) = self.services(topic)?;
-        let open_err = |stage, e: &dyn Debug| self.open_err(topic.spec.name, stage, e);
+        let topic_name = topic.spec.name;
         let publisher = service
             .publisher_builder()
             .create()
-            .map_err(|e| open_err("creating the publisher", &e))?;
+            .map_err(|e| self.open_err(topic_name, "creating the publisher", e))?;
         let notifier = event
             .notifier_builder()
             .create()
-            .map_err(|e| open_err("creating the notifier", &e))?;
+            .map_err(|e| self.open_err(topic_name, "creating the notifier", e))?;
         Ok(Writer {
             publisher,
             notifier,
@@ -112,17 +112,17 @@ impl Domain {
     /// reader receives what is published after it opened, plus the topic's history.
     pub fn reader<T: Stamped>(&self, topic: Topic<T>) -> Result<Reader<T>, IpcError> {
         let (service, event) = self.services(topic)?;
-        let open_err = |stage, e: &dyn Debug| self.open_err(topic.spec.name, stage, e);
+        let topic_name = topic.spec.name;
         // The listener first: a notification for any sample after the subscriber exists
         // reaches it.
         let listener = event
             .listener_builder()
             .create()
-            .map_err(|e| open_err("creating the listener", &e))?;
+            .map_err(|e| self.open_err(topic_name, "creating the listener", e))?;
         let subscriber = service
             .subscriber_builder()
             .create()
-            .map_err(|e| open_err("creating the subscriber", &e))?;
+            .map_err(|e| self.open_err(topic_name, "creating the subscriber", e))?;
         Ok(Reader {
             subscriber,
             listener,
@@ -138,20 +138,25 @@ impl Domain {
         })
     }
 
-    fn open_err(&self, topic: &'static str, stage: &'static str, e: &dyn Debug) -> IpcError {
+    fn open_err(
+        &self,
+        topic: &'static str,
+        stage: &'static str,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> IpcError {
         IpcError::Open {
             domain: self.name.clone(),
             topic,
             stage,
-            reason: dbg(e),
+            source: rig_core::cause(e),
         }
     }
 
     /// The pub/sub service with exactly the spec's QoS and its paired event service.
     fn services<T: Stamped>(&self, topic: Topic<T>) -> Result<ServicePair<T>, IpcError> {
         let spec = topic.spec;
-        let open_err = |stage, e: &dyn Debug| self.open_err(spec.name, stage, e);
-        let name = ServiceName::new(spec.name).map_err(|e| open_err("naming the service", &e))?;
+        let topic_name = spec.name;
+        let name = ServiceName::new(spec.name).map_err(|e| self.open_err(topic_name, "naming the service", e))?;
         let max_nodes = spec.max_publishers + spec.max_subscribers;
         let service = self
             .node
@@ -164,7 +169,7 @@ impl Domain {
             .max_subscribers(spec.max_subscribers)
             .max_nodes(max_nodes)
             .open_or_create()
-            .map_err(|e| open_err("opening the publish-subscribe service", &e))?;
+            .map_err(|e| self.open_err(topic_name, "opening the publish-subscribe service", e))?;
         let event = self
             .node
             .service_builder(&name)
@@ -175,7 +180,7 @@ impl Domain {
             .disable_notifier_created_event()
             .disable_notifier_dropped_event()
             .open_or_create()
-            .map_err(|e| open_err("opening the event service", &e))?;
+            .map_err(|e| self.open_err(topic_name, "opening the event service", e))?;
         Ok((service, event))
     }
 

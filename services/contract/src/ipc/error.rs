@@ -26,7 +26,7 @@ impl IpcError {
 }
 
 /// Errors of the IPC layer. Every variant names the domain, and the topic where one applies.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum IpcError {
     /// The domain name is invalid or its iceoryx2 configuration could not be built.
@@ -39,17 +39,18 @@ pub enum IpcError {
         source: rig_core::DomainError,
     },
     /// Creating the iceoryx2 node failed.
-    #[error("ipc {domain}: creating node {node:?} failed: {reason}")]
+    #[error("ipc {domain}: creating node {node:?} failed: {source}")]
     Node {
         /// Domain.
         domain: String,
         /// Node name.
         node: String,
-        /// Cause.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: rig_core::Cause,
     },
     /// Opening (or creating) a service or one of its ports failed.
-    #[error("ipc {domain}/{topic}: open failed while {stage}: {reason}")]
+    #[error("ipc {domain}/{topic}: open failed while {stage}: {source}")]
     Open {
         /// Domain.
         domain: String,
@@ -57,40 +58,54 @@ pub enum IpcError {
         topic: &'static str,
         /// What was being done.
         stage: &'static str,
-        /// Cause.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: rig_core::Cause,
     },
     /// Publishing a sample failed (nothing was sent; the sequence number is not used up).
-    #[error("ipc {domain}/{topic}: publish failed while {stage}: {reason}")]
+    #[error("ipc {domain}/{topic}: publish failed while {stage}: {source}")]
     Publish {
         /// Domain.
         domain: String,
         /// Topic.
         topic: &'static str,
-        /// `"loan"` or `"send"`.
+        /// `"loan"`, `"send"` or `"update connections"`.
         stage: &'static str,
-        /// Cause.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: rig_core::Cause,
     },
     /// Receiving a sample failed.
-    #[error("ipc {domain}/{topic}: receive failed: {reason}")]
+    #[error("ipc {domain}/{topic}: receive failed: {source}")]
     Receive {
         /// Domain.
         domain: String,
         /// Topic.
         topic: &'static str,
-        /// Cause.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: rig_core::Cause,
     },
     /// Waiting for a sample failed (`ppoll` or draining the listener).
-    #[error("ipc {domain}/{topic}: wait failed: {reason}")]
+    #[error("ipc {domain}/{topic}: wait failed while {stage}: {source}")]
     Wait {
         /// Domain (empty for a plain file descriptor in [`wait_any`]).
         domain: String,
         /// Topic (empty for a plain file descriptor).
         topic: &'static str,
-        /// Cause.
-        reason: String,
+        /// `"ppoll"` or `"draining the listener"`.
+        stage: &'static str,
+        /// The operating system's or iceoryx2's error.
+        #[source]
+        source: rig_core::Cause,
+    },
+    /// [`wait_any`] was given a file descriptor that is not open.
+    #[error("ipc: wait on descriptor {fd} (object {index}) that is not open")]
+    NotOpen {
+        /// The descriptor.
+        fd: i32,
+        /// Its position among the waited-on objects.
+        index: usize,
     },
     /// Listing the domain's nodes failed.
     #[error("ipc {domain}: listing nodes failed: {source:?}")]
@@ -140,14 +155,21 @@ pub enum IpcError {
         reason: String,
     },
     /// The lock-step runner did not see its participants connect in time.
-    #[error("ipc {domain}: lock-step participants not connected within {timeout:?}: {reason}")]
+    #[error(
+        "ipc {domain}: lock-step participants not connected within {timeout:?}: \
+         {readers} request readers and {writers} done writers of {participants} participants"
+    )]
     LockstepNotConnected {
         /// Domain.
         domain: String,
         /// The timeout that passed.
         timeout: Duration,
-        /// What is missing.
-        reason: String,
+        /// Request readers connected (summed over the phases' topics).
+        readers: usize,
+        /// Done writers connected.
+        writers: usize,
+        /// Participants expected.
+        participants: usize,
     },
     /// A lock-step phase beyond the topics there are.
     #[error("lock-step phase {phase} of {service}: phases are 0..{max}")]

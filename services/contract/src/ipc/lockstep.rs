@@ -151,9 +151,9 @@ impl LockstepRunner {
                 return Err(IpcError::LockstepNotConnected {
                     domain: self.domain.clone(),
                     timeout,
-                    reason: format!(
-                        "{readers} request readers and {writers} done writers of {n} participants"
-                    ),
+                    readers,
+                    writers,
+                    participants: n,
                 });
             }
             std::thread::sleep(Duration::from_millis(1));

@@ -34,7 +34,6 @@ mod reader;
 mod wait;
 mod writer;
 
-use std::fmt::Debug;
 
 use iceoryx2::prelude::*;
 
@@ -51,7 +50,3 @@ pub use writer::Writer;
 
 /// The iceoryx2 service type used for every node and port of the rig.
 pub type Ipc = ipc_threadsafe::Service;
-
-fn dbg(e: &dyn Debug) -> String {
-    format!("{e:?}")
-}

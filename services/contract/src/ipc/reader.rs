@@ -12,7 +12,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
-use super::{Ipc, IpcError, Stamped, Waitable, dbg, wait_any};
+use super::{Ipc, IpcError, Stamped, Waitable, wait_any};
 use crate::messages::Stamp;
 use crate::topics::TopicSpec;
 
@@ -54,7 +54,7 @@ impl<T: Stamped> Reader<T> {
         let sample = self.subscriber.receive().map_err(|e| IpcError::Receive {
             domain: self.domain.clone(),
             topic: self.spec.name,
-            reason: dbg(&e),
+            source: rig_core::cause(e),
         })?;
         let Some(sample) = sample else {
             return Ok(None);
@@ -115,7 +115,7 @@ impl<T: Stamped> Reader<T> {
             .map_err(|e| IpcError::Receive {
                 domain: self.domain.clone(),
                 topic: self.spec.name,
-                reason: dbg(&e),
+                source: rig_core::cause(e),
             })
     }
 
@@ -184,7 +184,8 @@ impl<T: Stamped> Reader<T> {
             .map_err(|e| IpcError::Wait {
                 domain: self.domain.clone(),
                 topic: self.spec.name,
-                reason: format!("draining the listener: {e:?}"),
+                stage: "draining the listener",
+                source: rig_core::cause(e),
             })
     }
 

@@ -124,16 +124,16 @@ fn poll_fds(fds: &mut [libc::pollfd], timeout: Duration) -> Result<Option<u64>, 
         return Err(IpcError::Wait {
             domain: String::new(),
             topic: "",
-            reason: format!("ppoll: {e}"),
+            stage: "ppoll",
+            source: rig_core::cause(e),
         });
     }
     let mut readable = 0u64;
     for (i, pfd) in fds.iter().enumerate() {
         if pfd.revents & libc::POLLNVAL != 0 {
-            return Err(IpcError::Wait {
-                domain: String::new(),
-                topic: "",
-                reason: format!("descriptor {} of object {i} is not open", pfd.fd),
+            return Err(IpcError::NotOpen {
+                fd: pfd.fd,
+                index: i,
             });
         }
         if pfd.revents & (libc::POLLIN | libc::POLLERR | libc::POLLHUP) != 0 {

@@ -9,7 +9,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
-use super::{Ipc, IpcError, Stamped, dbg};
+use super::{Ipc, IpcError, Stamped};
 use crate::topics::TopicSpec;
 
 /// The writer of one topic: a publisher plus the notifier of the paired event service.
@@ -59,17 +59,20 @@ impl<T: Stamped> Writer<T> {
     }
 
     fn send(&mut self, msg: T, wake: bool) -> Result<(), IpcError> {
-        let err = |stage, e: &dyn Debug| IpcError::Publish {
+        let err = |stage, source| IpcError::Publish {
             domain: self.domain.clone(),
             topic: self.spec.name,
             stage,
-            reason: dbg(e),
+            source,
         };
-        let sample = self.publisher.loan_uninit().map_err(|e| err("loan", &e))?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| err("loan", rig_core::cause(e)))?;
         sample
             .write_payload(msg)
             .send()
-            .map_err(|e| err("send", &e))?;
+            .map_err(|e| err("send", rig_core::cause(e)))?;
         if !wake {
             return Ok(());
         }
@@ -95,7 +98,7 @@ impl<T: Stamped> Writer<T> {
                 domain: self.domain.clone(),
                 topic: self.spec.name,
                 stage: "update connections",
-                reason: dbg(&e),
+                source: rig_core::cause(e),
             })
     }
 

@@ -101,17 +101,26 @@ pub fn check(recording: &Path) -> Result<Summary, SupervisorError> {
         s.records,
         s.steps,
         s.can_frames,
-        if s.lossless() {
-            "complete: no sample or frame lost (sequence numbers and counters agree)".to_string()
+        if s.complete() {
+            format!(
+                "complete: no sample or frame lost (sequence numbers and counters agree); run ended: {}",
+                s.end_in_words()
+            )
         } else {
             format!(
-                "NOT proven complete: {}, {}, recorder lost {} (CAN {}), sequence gaps {}",
+                "NOT proven complete: run ended: {}; {}, {}, recorder lost {} (CAN {}), sequence gaps {}",
+                s.end_in_words(),
                 if s.ended {
                     "ended cleanly"
                 } else {
                     "no end record"
                 },
-                s.truncation.map_or("not cut".into(), |t| t.to_string()),
+                match (s.truncation, s.damages.len()) {
+                    (Some(t), 0) => t.to_string(),
+                    (None, 0) => "not cut".into(),
+                    (Some(t), n) => format!("{t}, {n} damaged byte range(s)"),
+                    (None, n) => format!("{n} damaged byte range(s) skipped"),
+                },
                 s.lost(),
                 c.can_lost,
                 s.missing()
@@ -125,9 +134,10 @@ pub fn check(recording: &Path) -> Result<Summary, SupervisorError> {
 }
 
 /// The exit code of a command that wrote what it could of a recording: 2 unless it is
-/// proven complete (cut, no end record, sequence gaps, losses).
+/// proven complete (cut, damaged, no end record, sequence gaps, losses, a run that did not
+/// end normally).
 pub fn exit_code(s: &Summary) -> ExitCode {
-    if s.lossless() {
+    if s.complete() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(2)

@@ -631,6 +631,7 @@ pub fn run(
     let mut cur: Option<StepIn> = None;
     let mut finish: Option<(u64, u64)> = None;
     let mut ended = false;
+    let mut source_end: Option<rig_recorder::RunEnd> = None;
     let mut counts = Written::new();
     let mut stopped = false;
     while let Some(rec) = r.next_record()? {
@@ -713,6 +714,7 @@ pub fn run(
                 }
             }
             Record::End(_) => ended = true,
+            Record::RunEnd(e) => source_end = Some(e),
             Record::Header(_) | Record::Counters(_) => {}
         }
     }
@@ -735,6 +737,15 @@ pub fn run(
             can_lost: 0,
             records,
         })?;
+        // The replayed run ended as its source did (a source without a run-end record gives a
+        // replay without one: how that run ended is not known).
+        if let Some(e) = &source_end {
+            let end = rig_recorder::RunEnd {
+                how: e.how,
+                detail: format!("replay of {}: {}", recording.display(), e.detail),
+            };
+            RecordingWriter::append_run_end(&o.tmp, &end)?;
+        }
         std::fs::rename(&o.tmp, &o.file).map_err(|e| ReplayError::Output {
             dir: o.dir.clone(),
             reason: format!(
@@ -764,6 +775,11 @@ fn incompleteness(
     let mut why = Vec::new();
     if let Some(t) = r.truncation() {
         why.push(format!("the file is cut ({t})"));
+    }
+    for d in r.damages() {
+        why.push(format!(
+            "the file is damaged ({d}): the steps around it are not complete"
+        ));
     }
     if finish.is_none() {
         let rest = match cur {

@@ -247,6 +247,8 @@ impl Sig {
 struct Figure {
     file: &'static str,
     title: &'static str,
+    /// The y axis's quantity and unit, drawn above its tick labels.
+    y_label: &'static str,
     lines: &'static [(Sig, RGBColor)],
 }
 
@@ -254,6 +256,7 @@ const FIGURES: [Figure; 6] = [
     Figure {
         file: "intents.png",
         title: "Intents θ_H (red, scenario), θ_A (blue) and steering angle θ_S (black) [rad]",
+        y_label: "θ [rad]",
         lines: &[
             (Sig::ThetaH, RED),
             (Sig::ThetaA, BLUE),
@@ -263,26 +266,31 @@ const FIGURES: [Figure; 6] = [
     Figure {
         file: "torques.png",
         title: "Torques τ_T (black, torque sensor) and τ_A (blue, automation) [N·m]",
+        y_label: "τ [N·m]",
         lines: &[(Sig::TauT, BLACK), (Sig::TauA, BLUE)],
     },
     Figure {
         file: "damping.png",
         title: "Damping B_H (red, the plant's estimate of the driver's) and B_A (blue, automation) [N·m·s/rad]",
+        y_label: "B [N·m·s/rad]",
         lines: &[(Sig::BH, RED), (Sig::BA, BLUE)],
     },
     Figure {
         file: "stiffness.png",
         title: "Stiffness K_H (red, the plant's estimate of the driver's) and K_A (blue, automation) [N·m/rad]",
+        y_label: "K [N·m/rad]",
         lines: &[(Sig::KH, RED), (Sig::KA, BLUE)],
     },
     Figure {
         file: "duty.png",
         title: "Motor duty requested by the plant [-1, 1]",
+        y_label: "duty [1]",
         lines: &[(Sig::Duty, BLACK)],
     },
     Figure {
         file: "lateral.png",
         title: "Vehicle lateral position y [m]",
+        y_label: "y [m]",
         lines: &[(Sig::Lateral, BLACK)],
     },
 ];
@@ -455,7 +463,7 @@ fn draw_figure(
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         let mut chart = ChartBuilder::on(&root)
-            .margin_top(40)
+            .margin_top(56)
             .margin_bottom(40)
             .margin_left(70)
             .margin_right(20)
@@ -507,11 +515,13 @@ fn draw_figure(
         let (x, y) = at(t_end / 2.0, lo);
         texts.push(("t [s]".into(), x, y + 30.0, Anchor::Center, [0, 0, 0]));
         let (x0, y0) = at(0.0, hi);
-        texts.push((fig.title.into(), x0, y0 - 20.0, Anchor::Left, [0, 0, 0]));
+        texts.push((fig.title.into(), x0, y0 - 34.0, Anchor::Left, [0, 0, 0]));
+        // The y axis's quantity and unit, over its tick labels (left margin).
+        texts.push((fig.y_label.into(), x0 - 64.0, y0 - 12.0, Anchor::Left, [0, 0, 0]));
         let (mut xr, yr) = at(t_end, hi);
         for (sig, c, _) in lines.iter().rev() {
             let label = sig.short();
-            texts.push((label.into(), xr, yr - 20.0, Anchor::Right, [c.0, c.1, c.2]));
+            texts.push((label.into(), xr, yr - 12.0, Anchor::Right, [c.0, c.1, c.2]));
             xr -= 9.0 * label.chars().count() as f32 + 18.0;
         }
         root.present().map_err(|e| err(e.to_string()))?;
@@ -621,12 +631,13 @@ fn markdown(
     let _ = writeln!(
         m,
         "**{}**\n",
-        if summary.lossless() {
+        if summary.complete() {
             "complete: no sample or frame lost (sequence numbers and counters agree)".to_string()
         } else {
             "NOT proven complete".to_string()
         }
     );
+    let _ = writeln!(m, "Run ended: {}.\n", summary.end_in_words());
     let problems = summary.problems(header);
     if !problems.is_empty() {
         let _ = writeln!(m, "What is missing:\n");
@@ -644,7 +655,7 @@ fn markdown(
     let _ = writeln!(
         m,
         "records {}, steps {}, CAN frames {} (recorder received {}, lost {}), sequence gaps {}, \
-         recorder lost {}, ended cleanly: {}, cut: {}\n",
+         recorder lost {}, ended cleanly: {}, cut: {}, damaged ranges: {}\n",
         summary.records,
         summary.steps,
         summary.can_frames,
@@ -655,7 +666,8 @@ fn markdown(
         if summary.ended { "yes" } else { "no" },
         summary
             .truncation
-            .map_or("no".to_string(), |t| t.to_string())
+            .map_or("no".to_string(), |t| t.to_string()),
+        summary.damages.len()
     );
     let _ = writeln!(
         m,
@@ -859,8 +871,8 @@ pub struct ReportFiles {
     pub markdown: PathBuf,
     /// The figures.
     pub figures: Vec<PathBuf>,
-    /// The recording proved itself complete.
-    pub lossless: bool,
+    /// The recording proved itself complete and its run ended normally.
+    pub complete: bool,
     /// The recording was cut.
     pub truncated: bool,
     /// What keeps it from being proven complete ([`Summary::problems`]).
@@ -930,7 +942,7 @@ pub fn make_report(rec: &Path, out: &Path, max_points: u64) -> Result<ReportFile
     Ok(ReportFiles {
         markdown: md_path,
         figures,
-        lossless: summary.lossless(),
+        complete: summary.complete(),
         truncated: summary.truncation.is_some(),
         problems: summary.problems(&header),
     })
@@ -955,7 +967,7 @@ pub fn report(args: &ReportArgs) -> Result<ExitCode, SupervisorError> {
         r.markdown.display(),
         r.figures.len(),
         out.display(),
-        if r.lossless {
+        if r.complete {
             "complete: no sample or frame lost"
         } else {
             "NOT proven complete"
@@ -965,7 +977,7 @@ pub fn report(args: &ReportArgs) -> Result<ExitCode, SupervisorError> {
         println!("rig report: missing: {p}");
     }
     // The report covers what could be read; the exit code says whether that is all.
-    Ok(if r.lossless {
+    Ok(if r.complete {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(2)
@@ -975,6 +987,19 @@ pub fn report(args: &ReportArgs) -> Result<ExitCode, SupervisorError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_figure_labels_its_y_axis_with_a_unit() {
+        for f in &FIGURES {
+            let (q, unit) = f.y_label.split_once(' ').unwrap_or_default();
+            assert!(
+                !q.is_empty() && unit.starts_with('[') && unit.ends_with(']'),
+                "{}: {:?}",
+                f.file,
+                f.y_label
+            );
+        }
+    }
 
     #[test]
     fn utc_formats_unix_time() {

@@ -104,6 +104,8 @@ pub struct Monitor {
     pub state_gaps: u64,
     /// The first rig state's sequence number.
     pub first_state_seq: Option<u64>,
+    /// Rig states in which the plant used a fresh impedance command (not its fallback).
+    pub states_with_impedance: u64,
     next_state_seq: Option<u64>,
     /// Services known to have died or hung: "DIED  killed by signal 9 (SIGKILL)", "HUNG  …"
     /// (the status block says so instead of what their last heartbeat said).
@@ -151,6 +153,7 @@ impl Monitor {
             states_seen: 0,
             state_gaps: 0,
             first_state_seq: None,
+            states_with_impedance: 0,
             next_state_seq: None,
             died: BTreeMap::new(),
             ended: BTreeMap::new(),
@@ -210,17 +213,19 @@ impl Monitor {
         };
         keep(self.poll_heartbeats());
         let mut record_err = None;
-        let (seen, gaps, first, next) = (
+        let (seen, gaps, first, next, fresh) = (
             &mut self.states_seen,
             &mut self.state_gaps,
             &mut self.first_state_seq,
             &mut self.next_state_seq,
+            &mut self.states_with_impedance,
         );
         let mut last = None;
         keep(
             self.states
                 .drain(|s| {
                     *seen += 1;
+                    *fresh += u64::from(!s.impedance_stale);
                     first.get_or_insert(s.stamp.seq);
                     if let Some(n) = *next
                         && s.stamp.seq > n
@@ -328,6 +333,36 @@ impl Monitor {
     /// ([`crate::run::safety::TopicDeadlines`]).
     pub fn topic_receipts(&self) -> Vec<(ServiceId, u64)> {
         receipts_of(&self.receipts())
+    }
+
+    /// Why the run could not do its job, one sentence each (empty: it could), of the
+    /// services `running` ([`job_failures_of`]).
+    pub fn job_failures(&self, running: &[ServiceId]) -> Vec<String> {
+        let counts = [
+            (self.states.spec().name, self.states.received()),
+            (self.motor.spec().name, self.motor.received()),
+            (self.samples.spec().name, self.samples.received()),
+            (self.impedance.spec().name, self.impedance.received()),
+        ];
+        let published: Vec<(ServiceId, &'static str, u64)> = rig_contract::watched_topics()
+            .filter(|(owner, _)| running.contains(owner))
+            .filter_map(|(owner, topic)| {
+                let n = counts.iter().find(|(t, _)| *t == topic).map(|c| c.1)?;
+                Some((owner, topic, n))
+            })
+            .collect();
+        job_failures_of(
+            &published,
+            JobCounts {
+                commands: self.impedance.received(),
+                states: self.states_seen,
+                states_with_impedance: self.states_with_impedance,
+                plant_rejected: self
+                    .beats
+                    .get(&ServiceId::Plant)
+                    .map_or(0, |b| b.last.rejected),
+            },
+        )
     }
 
     /// Readers' own loss counts (the topics' buffers overflowed): rig state, motor status.
@@ -688,6 +723,43 @@ pub fn motor_node_line(st: &SafetyState) -> String {
 /// `(topic, receipt)`. A watched topic the monitor does not read counts as never received
 /// (0: silent once the deadline has passed since the start), so a missing reader shows as a
 /// `topic-deadline` fault, never as a topic nobody watches.
+/// What a run's end check counts ([`job_failures_of`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct JobCounts {
+    /// Impedance commands the supervisor received from the modulator.
+    pub commands: u64,
+    /// Rig states it received from the plant.
+    pub states: u64,
+    /// Of them, states in which the plant used a fresh command (not its fallback).
+    pub states_with_impedance: u64,
+    /// Inputs the plant says it rejected (its last heartbeat).
+    pub plant_rejected: u64,
+}
+
+/// Why a run could not do its job, one sentence each: a watched service that published
+/// nothing on its topic (`published`: owner, topic, messages received), and a plant that
+/// used none of the modulator's impedance commands (it rejected them all, or they were all
+/// stale), so Z_A was its fallback throughout.
+pub fn job_failures_of(published: &[(ServiceId, &'static str, u64)], c: JobCounts) -> Vec<String> {
+    let mut v: Vec<String> = published
+        .iter()
+        .filter(|(_, _, n)| *n == 0)
+        .map(|(owner, topic, _)| {
+            format!(
+                "{} published nothing on {topic} for the whole run",
+                owner.name()
+            )
+        })
+        .collect();
+    if c.commands > 0 && c.states > 0 && c.states_with_impedance == 0 {
+        v.push(format!(
+            "the plant used none of the modulator's {} impedance commands in {} rig states ({} inputs rejected): Z_A was the plant's fallback for the whole run",
+            c.commands, c.states, c.plant_rejected
+        ));
+    }
+    v
+}
+
 fn receipts_of(readers: &[(&'static str, u64)]) -> Vec<(ServiceId, u64)> {
     rig_contract::watched_topics()
         .map(|(owner, topic)| {
@@ -700,6 +772,41 @@ fn receipts_of(readers: &[(&'static str, u64)]) -> Vec<(ServiceId, u64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_that_did_not_do_its_job_is_named() {
+        let ok = JobCounts {
+            commands: 100,
+            states: 1000,
+            states_with_impedance: 990,
+            plant_rejected: 0,
+        };
+        let all = [
+            (ServiceId::Plant, "rig/plant/state", 1000),
+            (ServiceId::Modulator, "rig/modulator/impedance", 100),
+        ];
+        assert!(job_failures_of(&all, ok).is_empty());
+        // The modulator silent for the whole run.
+        let silent = [
+            (ServiceId::Plant, "rig/plant/state", 1000),
+            (ServiceId::Modulator, "rig/modulator/impedance", 0),
+        ];
+        let f = job_failures_of(&silent, JobCounts { commands: 0, ..ok });
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(f[0].contains("modulator published nothing on rig/modulator/impedance"));
+        // Every command rejected: the plant never left its fallback.
+        let f = job_failures_of(
+            &all,
+            JobCounts {
+                states_with_impedance: 0,
+                plant_rejected: 100,
+                ..ok
+            },
+        );
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(f[0].contains("used none of the modulator's 100 impedance commands"));
+        assert!(f[0].contains("100 inputs rejected"));
+    }
 
     #[test]
     fn the_watched_topics_are_the_registry_s_and_their_receipts_are_the_readers_ones() {

@@ -100,17 +100,61 @@ pub enum EndReason {
         /// How it ended: its exit status, or how it hung.
         end: ServiceEnd,
     },
+    /// The run went its length but could not do its job ([`Monitor::job_failures`]).
+    JobFailed {
+        /// What failed, one sentence each.
+        failures: Vec<String>,
+    },
+}
+
+impl EndReason {
+    /// How the run ended, as the recording states it ([`rig_recorder::RunEnd`]).
+    pub fn run_end(&self) -> rig_recorder::RunEnd {
+        use rig_recorder::EndHow;
+        let (how, detail) = match self {
+            EndReason::Signal => (
+                EndHow::Stopped,
+                "stopped by SIGINT/SIGTERM (Ctrl-C or rig down)".to_string(),
+            ),
+            EndReason::Duration => (EndHow::Planned, "duration elapsed".to_string()),
+            EndReason::Completed => (EndHow::Planned, "lock-step run completed".to_string()),
+            EndReason::ServiceDied {
+                service: ServiceId::Supervisor,
+                end,
+            } => (EndHow::SupervisorFailed, format!("the supervisor failed: {end}")),
+            EndReason::ServiceDied { service, end } => (
+                EndHow::ServiceEnded,
+                format!("service {} {} ({end})", service.name(), end.died_or_hung()),
+            ),
+            EndReason::JobFailed { failures } => (
+                EndHow::JobFailed,
+                format!("the run could not do its job: {}", failures.join("; ")),
+            ),
+        };
+        rig_recorder::RunEnd { how, detail }
+    }
 }
 
 fn duration_arg(name: &'static str, v: f64) -> Result<Duration, SupervisorError> {
+    let shown = rig_config::fmt_num(v);
     if !v.is_finite() || v < 0.0 {
         return Err(SupervisorError::Setup {
-            what: format!("--{name} {v}"),
+            what: format!("--{name} {shown}"),
             reason: "expected a non-negative, finite number of seconds".into(),
         });
     }
+    if v > rig_config::MAX_RUN_S {
+        return Err(SupervisorError::Setup {
+            what: format!("--{name} {shown}"),
+            reason: format!(
+                "at most {} s (a day): {}",
+                rig_config::fmt_num(rig_config::MAX_RUN_S),
+                rig_config::RUN_TIME_SOURCE
+            ),
+        });
+    }
     Duration::try_from_secs_f64(v).map_err(|e| SupervisorError::Setup {
-        what: format!("--{name} {v}"),
+        what: format!("--{name} {shown}"),
         reason: e.to_string(),
     })
 }
@@ -201,9 +245,10 @@ impl Rig {
     }
 
     /// The first child whose heartbeat is older than `host.supervisor.heartbeat_silent_after_s`,
-    /// or whose heartbeats have shown no main-loop iteration for that long.
-    fn silent_child(&self) -> Option<EndReason> {
-        let now = rig_core::monotonic_ns();
+    /// or whose heartbeats have shown no main-loop iteration for that long, both at `now`:
+    /// the start of the poll that just read the heartbeats (never a later time, so that a
+    /// stall of the supervisor itself after that poll does not age its children).
+    fn silent_child(&self, now: u64) -> Option<EndReason> {
         let limit = secs(self.sup().heartbeat_silent_after_s);
         self.children.iter().find_map(|c| {
             let b = self.monitor.beats.get(&c.service)?;
@@ -229,7 +274,7 @@ impl Rig {
 
     /// Real time: the topic deadlines' fault, published when the set of silent services
     /// changes.
-    fn check_deadlines(&mut self, deadlines: &mut crate::run::safety::TopicDeadlines) {
+    fn check_deadlines(&mut self, deadlines: &mut crate::run::safety::TopicDeadlines, now: u64) {
         let running = self.services();
         let receipts: Vec<_> = self
             .monitor
@@ -240,7 +285,7 @@ impl Rig {
         let Some(w) = self.faults.as_mut() else {
             return;
         };
-        if let Some(f) = deadlines.check(rig_core::monotonic_ns(), &receipts)
+        if let Some(f) = deadlines.check(now, &receipts)
             && let Err(e) = w.publish(f)
         {
             tracing::warn!("rig: publishing the topic-deadline fault: {e}");
@@ -387,11 +432,19 @@ impl Rig {
                 return Ok(dead);
             }
             self.inject(u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX))?;
+            // Silence is judged at the poll's start, and only after a poll that did not
+            // stall: a supervisor stopped or descheduled during its poll (SIGSTOP, a VM stall)
+            // would otherwise take its own pause for its children's silence. The next,
+            // prompt poll judges.
+            let polled = rig_core::monotonic_ns();
             self.poll()?;
-            if let Some(silent) = self.silent_child() {
-                return Ok(silent);
+            let prompt = rig_core::monotonic_ns().saturating_sub(polled) < poll.as_nanos() as u64;
+            if prompt {
+                if let Some(silent) = self.silent_child(polled) {
+                    return Ok(silent);
+                }
+                self.check_deadlines(&mut deadlines, polled);
             }
-            self.check_deadlines(&mut deadlines);
             self.publish_board();
             self.maybe_status();
             std::thread::sleep(poll);
@@ -574,6 +627,15 @@ fn lockstep_plan(resolved: &Resolved, seconds: f64) -> Result<(u64, u64), Superv
     })?;
     let step_ns = hw.cycle_ns();
     let steps = (seconds * 1e9 / step_ns as f64).round() as u64;
+    if steps == 0 {
+        return Err(SupervisorError::Setup {
+            what: format!("--duration {}", rig_config::fmt_num(seconds)),
+            reason: format!(
+                "shorter than one lock-step cycle (nodes.fast_cycle_s = {} s): the run would have no step",
+                rig_config::fmt_num(rig_core::ns_to_secs(step_ns))
+            ),
+        });
+    }
     Ok((steps, step_ns))
 }
 
@@ -688,6 +750,13 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
             );
             Ok(ExitCode::FAILURE)
         }
+        EndReason::JobFailed { failures } => {
+            eprintln!(
+                "rig: the run could not do its job: {}",
+                failures.join("; ")
+            );
+            Ok(ExitCode::FAILURE)
+        }
         _ => Ok(ExitCode::SUCCESS),
     }
 }
@@ -768,8 +837,13 @@ fn run_on_domain(
         if lockstep { "lock-step" } else { "real time" },
         resolved.scenario.name
     );
+    let started = Instant::now();
     let outcome = start_and_run(&mut rig, args, binaries, runner.as_mut(), plan, duration);
-    let end = match &outcome {
+    let ran_s = match rig.sim_t_ns {
+        Some(t) => rig_core::ns_to_secs(t),
+        None => started.elapsed().as_secs_f64(),
+    };
+    let mut end = match &outcome {
         Ok(end) => end.clone(),
         Err(SupervisorError::ServiceDied { service, end }) => EndReason::ServiceDied {
             service: *service,
@@ -841,7 +915,31 @@ fn run_on_domain(
     if let Some(r) = rig.recorder.as_mut() {
         r.flush()?;
     }
+    // A run that went its length must have done its job: every service published, and the
+    // plant used the modulator's commands. Too short a run proves nothing either way.
+    let min_s = rig
+        .sup()
+        .topic_deadline_s
+        .max(2.0 * resolved.config.host.plant.impedance_stale_after_s);
+    if matches!(
+        end,
+        EndReason::Duration | EndReason::Completed | EndReason::Signal
+    ) && ran_s >= min_s
+    {
+        let failures = rig.monitor.job_failures(&rig.services());
+        if !failures.is_empty() {
+            end = EndReason::JobFailed { failures };
+        }
+    }
     print_summary(&mut rig, &end);
+    if let Some(dir) = &args.record {
+        let file = dir.join(rig_recorder::RECORDING_FILE);
+        if file.exists()
+            && let Err(e) = rig_recorder::RecordingWriter::append_run_end(&file, &end.run_end())
+        {
+            eprintln!("rig: the recording does not say how the run ended: {e}");
+        }
+    }
     drop(bus);
     drop(runner);
     if let Some(dir) = &args.record
@@ -907,6 +1005,12 @@ fn print_summary(rig: &mut Rig, end: &EndReason) {
         EndReason::Completed => "lock-step run completed".to_string(),
         EndReason::ServiceDied { service, end } => {
             format!("service {} {} ({end})", service.name(), end.died_or_hung())
+        }
+        EndReason::JobFailed { failures } => {
+            for f in failures {
+                println!("rig: fault: the run could not do its job: {f}");
+            }
+            "the run could not do its job".to_string()
         }
     };
     print!("rig: final status\n{}", m.report(&rig.services()));
