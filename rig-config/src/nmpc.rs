@@ -42,7 +42,8 @@ pub struct SchemeWeights {
 
 impl Validate for SchemeWeights {
     fn validate(&self, c: &mut Checker) {
-        const W: &str = "§2.4: weights in [0, 1] that sum to 1; up to 1000 for other scalings of Eq. 2.7";
+        const W: &str =
+            "§2.4: weights in [0, 1] that sum to 1; up to 1000 for other scalings of Eq. 2.7";
         c.range("track_driver", self.track_driver, 0.0, 1e3, W);
         c.range("track_automation", self.track_automation, 0.0, 1e3, W);
         c.range("differential_torque", self.differential_torque, 0.0, 1e3, W);
@@ -234,9 +235,9 @@ impl Validate for Nmpc {
         c.range(
             "divergence_kkt_norm",
             self.divergence_kkt_norm,
-            1e-9,
+            1e-15,
             1e6,
-            "not in the seed (1e3): ‖F‖ above it is a diverging update",
+            "not in the seed (1e3): ‖F‖ above it is a diverging update; below any reachable ‖F‖ every update falls back (a test's way to force it)",
         );
         c.range(
             "fallback_damping_nms_per_rad",

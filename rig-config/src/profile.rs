@@ -120,7 +120,10 @@ impl<'de> Deserialize<'de> for IntentProfile {
             }
             None => return Err(D::Error::missing_field("kind")),
         };
-        fn raw<T: serde::de::DeserializeOwned, E: Error>(kind: &str, t: toml::Table) -> Result<T, E> {
+        fn raw<T: serde::de::DeserializeOwned, E: Error>(
+            kind: &str,
+            t: toml::Table,
+        ) -> Result<T, E> {
             T::deserialize(toml::Value::Table(t)).map_err(|e: toml::de::Error| {
                 E::custom(format!(
                     "intent kind = {kind:?}: {}",
@@ -365,9 +368,9 @@ impl Validate for IntentProfile {
             }
             IntentProfile::PiecewiseLinear { points } => {
                 let ok = !points.is_empty()
-                    && points.iter().all(|p| {
-                        (0.0..=MAX_RUN_S).contains(&p[0]) && (-A..=A).contains(&p[1])
-                    })
+                    && points
+                        .iter()
+                        .all(|p| (0.0..=MAX_RUN_S).contains(&p[0]) && (-A..=A).contains(&p[1]))
                     && points.windows(2).all(|w| w[1][0] > w[0][0]);
                 let bad = points
                     .iter()

@@ -67,12 +67,7 @@ pub fn reference_markdown() -> Result<String, ConfigError> {
         if !seen.insert(generic(&k.key)) {
             continue;
         }
-        let top = k
-            .key
-            .split('.')
-            .next()
-            .unwrap_or_default()
-            .to_string();
+        let top = k.key.split('.').next().unwrap_or_default().to_string();
         let top = if top == "host" {
             k.key.split('.').take(2).collect::<Vec<_>>().join(".")
         } else {

@@ -71,12 +71,14 @@ pub const WHEEL_ANGLE_MAX_RAD: f64 = 12.6;
 pub const ANGLE_SOURCE: &str = "§2.4: 1 rad; within two turns of the wheel each way (12.6 rad)";
 /// Largest grip force any key accepts.
 pub const GRIP_FORCE_MAX_N: f64 = 500.0;
-const GRIP_SOURCE: &str = "a hand's grip on a wheel rim stays below 500 N; the TAL220 reads 98 N (Table 3.1)";
+const GRIP_SOURCE: &str =
+    "a hand's grip on a wheel rim stays below 500 N; the TAL220 reads 98 N (Table 3.1)";
 /// Memory coefficients α of Eq. 2.3 are negative, with a time constant from 1 ms to 1000 s.
 pub const ALPHA_MIN_PER_S: f64 = 1e-3;
 /// See [`ALPHA_MIN_PER_S`].
 pub const ALPHA_MAX_PER_S: f64 = 1e3;
-const ALPHA_SOURCE: &str = "Table 2.1: -1 /s; stable (< 0) with a time constant from 1 ms (the loop) to 1000 s";
+const ALPHA_SOURCE: &str =
+    "Table 2.1: -1 /s; stable (< 0) with a time constant from 1 ms (the loop) to 1000 s";
 /// Activation coefficients β of Eq. 2.3, either sign.
 pub const BETA_MAX: f64 = 1e3;
 const BETA_SOURCE: &str = "Tables 2.1 and 4.1: 0.1 and 1";
@@ -128,7 +130,10 @@ impl<'de> Deserialize<'de> for BusSection {
         let mut field = |key: &'static str| -> Result<toml::Value, D::Error> {
             t.remove(key).ok_or_else(|| D::Error::missing_field(key))
         };
-        fn typed<T: serde::de::DeserializeOwned, E: Error>(key: &str, v: toml::Value) -> Result<T, E> {
+        fn typed<T: serde::de::DeserializeOwned, E: Error>(
+            key: &str,
+            v: toml::Value,
+        ) -> Result<T, E> {
             let shown = v.to_string();
             T::deserialize(v).map_err(|e: toml::de::Error| {
                 E::custom(format!(
@@ -983,7 +988,13 @@ impl Validate for Grip {
                     "a non-empty string",
                     "names the level in the report",
                 );
-                c.range("upper", l.upper, 0.0, 1.0, "a normalised grip G_f,n (Eq. 3.3)");
+                c.range(
+                    "upper",
+                    l.upper,
+                    0.0,
+                    1.0,
+                    "a normalised grip G_f,n (Eq. 3.3)",
+                );
                 c.require(
                     l.upper > prev,
                     "upper",

@@ -152,9 +152,7 @@ fn bounds(allowed: &str) -> Option<(f64, f64)> {
 }
 
 fn registry(keys: &[Checked]) -> BTreeMap<String, Checked> {
-    keys.iter()
-        .map(|k| (generic(&k.key), k.clone()))
-        .collect()
+    keys.iter().map(|k| (generic(&k.key), k.clone())).collect()
 }
 
 /// Checks one corrupted load's outcome; returns a description of what is wrong, if anything.
@@ -192,7 +190,14 @@ fn judge(
             match &e {
                 ConfigError::Invalid { issues, .. } => {
                     let issue = issues.iter().find(|i| i.key == key || i.key.ends_with(key));
+                    // A cross-key rule may report the other key, naming this one and its
+                    // value in what it allows (`at most nodes.motor_duty_limit = 0`).
+                    let named = issues.iter().any(|i| {
+                        i.allowed
+                            .contains(&format!("{key} = {}", rig_config::fmt_num(c.number())))
+                    });
                     match issue {
+                        None if named => {}
                         None => {
                             return Some(format!(
                                 "{origin}: {key} = {c:?} refused, but no issue names the key: {msg}"
@@ -241,7 +246,11 @@ fn every_numeric_key_of_every_preset_refuses_corrupt_values() {
         let root: toml::Value = toml::Value::Table(cfg.to_toml_string().unwrap().parse().unwrap());
         let mut found = Vec::new();
         leaves(&root, "", &mut Vec::new(), &mut found);
-        assert!(found.len() > 100, "{name}: only {} numeric keys", found.len());
+        assert!(
+            found.len() > 100,
+            "{name}: only {} numeric keys",
+            found.len()
+        );
         for leaf in &found {
             match reg.get(&generic(&leaf.path)).map(|e| bounds(&e.allowed)) {
                 None => problems.push(format!("{name}: {} has no check", leaf.path)),
@@ -316,11 +325,15 @@ fn every_numeric_key_of_every_shipped_scenario_refuses_corrupt_values() {
 #[test]
 fn a_mistyped_bus_value_names_its_key() {
     let text = "preset = \"seed-ch2-assistive\"\n[bus]\nbackend = \"virtual\"\nname = \"vbus0\"\nreader_queue_frames = \"abc\"\n";
-    let e = RigConfig::from_toml_str(text, "bus.toml").unwrap_err().to_string();
+    let e = RigConfig::from_toml_str(text, "bus.toml")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("bus.reader_queue_frames"), "{e}");
     assert!(e.contains("bus.toml"), "{e}");
     let text = "preset = \"seed-ch2-assistive\"\n[bus]\nbackend = \"virtual\"\nname = \"vbus0\"\nreader_queue_frames = 64\ncolour = 1\n";
-    let e = RigConfig::from_toml_str(text, "bus.toml").unwrap_err().to_string();
+    let e = RigConfig::from_toml_str(text, "bus.toml")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("bus.colour"), "{e}");
 }
 
@@ -328,10 +341,15 @@ fn a_mistyped_bus_value_names_its_key() {
 fn a_host_limit_looser_than_the_nodes_is_refused() {
     for (key, value, names) in [
         ("duty_limit", "0.95", "nodes.motor_duty_limit"),
-        ("duty_rate_limit_per_s", "500.0", "nodes.motor_duty_rate_limit_per_s"),
+        (
+            "duty_rate_limit_per_s",
+            "500.0",
+            "nodes.motor_duty_rate_limit_per_s",
+        ),
         ("command_period_s", "0.0015", "nodes.fast_cycle_s"),
     ] {
-        let text = format!("preset = \"seed-ch2-assistive\"\n[host.motor_driver]\n{key} = {value}\n");
+        let text =
+            format!("preset = \"seed-ch2-assistive\"\n[host.motor_driver]\n{key} = {value}\n");
         let e = RigConfig::from_toml_str(&text, "x.toml").unwrap_err();
         let i = e
             .issues()

@@ -89,7 +89,7 @@ fn out_of_range_value_names_file_key_value_and_range() {
         "{msg}"
     );
     assert!(msg.contains("-5"), "{msg}");
-    assert!(msg.contains("[0.001, 10000000]"), "{msg}");
+    assert!(msg.contains("in [1, 100000] (Table 2.1"), "{msg}");
     assert_eq!(err.issues().len(), 1);
 }
 

@@ -95,12 +95,13 @@ pub fn iceoryx2_config(domain: &str) -> Result<Config, DomainError> {
         stage,
         source: crate::cause(e),
     };
-    cfg.global.prefix =
-        FileName::new(domain_prefix(domain).as_bytes()).map_err(|e| invalid("naming the prefix", e))?;
+    cfg.global.prefix = FileName::new(domain_prefix(domain).as_bytes())
+        .map_err(|e| invalid("naming the prefix", e))?;
     let mut root = domain_root(domain).to_string_lossy().into_owned();
     root.push('/');
-    cfg.global
-        .set_root_path(&Path::new(root.as_bytes()).map_err(|e| invalid("setting the root path", e))?);
+    cfg.global.set_root_path(
+        &Path::new(root.as_bytes()).map_err(|e| invalid("setting the root path", e))?,
+    );
     // Every notification of the rig carries event id 0 (the notifiers' default), and a
     // listener's drain sweeps every id up to the maximum with one atomic swap each: with
     // iceoryx2's default maximum (255) that was 256 swaps, ~1-2 µs, per wake-up.

@@ -24,10 +24,13 @@ pub mod time;
 
 pub use clock::{Clock, MonotonicClock, SimClock, Tick, Ticker, monotonic_ns, sleep_until_ns};
 pub use cycle::Cycle;
-pub use error::{Cause, cause};
 pub use domain::{
     DomainError, SHM_DIR, check_domain, domain_prefix, domain_root, iceoryx2_config, shm_files,
 };
+pub use error::{Cause, cause};
 pub use phase::{PHASES, Phase, phase_of};
 pub use service::ServiceId;
 pub use time::{Nanos, ns_to_secs, secs_to_ns};
+
+/// Numbers in messages: rig-config's rule ([`rig_config::fmt_num`]), for every layer.
+pub use rig_config::fmt_num;

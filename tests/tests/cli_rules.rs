@@ -27,10 +27,24 @@ fn on_an_empty_domain_down_succeeds_and_the_commands_that_need_a_rig_fail() {
         vec!["status", "--domain", d.name()],
         vec!["estop", "--domain", d.name(), "--timeout", "0.2"],
         vec!["reset", "--domain", d.name(), "--timeout", "0.2"],
-        vec!["inject", "--domain", d.name(), "--kind", "kill", "--service", "plant"],
+        vec![
+            "inject",
+            "--domain",
+            d.name(),
+            "--kind",
+            "kill",
+            "--service",
+            "plant",
+        ],
     ] {
         let out = run_rig(&args);
-        assert_eq!(out.status.code(), Some(1), "rig {}: {}", args[0], text(&out));
+        assert_eq!(
+            out.status.code(),
+            Some(1),
+            "rig {}: {}",
+            args[0],
+            text(&out)
+        );
         assert!(
             text(&out).contains(d.name()),
             "rig {} names the domain: {}",
@@ -49,7 +63,13 @@ fn a_duration_shorter_than_a_cycle_or_longer_than_a_day_is_refused_before_the_st
         ("1e30", "at most 86400 s"),
     ] {
         let out = run_rig(&[
-            "up", "--domain", d.name(), "--clock", "lock-step", "--duration", dur,
+            "up",
+            "--domain",
+            d.name(),
+            "--clock",
+            "lock-step",
+            "--duration",
+            dur,
         ]);
         let t = text(&out);
         assert!(!out.status.success(), "--duration {dur}: {t}");

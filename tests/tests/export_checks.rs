@@ -110,7 +110,7 @@ fn export_and_report_protect_the_recording_and_exit_2_when_it_is_not_proven_comp
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
-        text.contains("NOT proven complete: no end record"),
+        text.contains("NOT proven complete: run ended: unknown (no run-end record); no end record"),
         "{text}"
     );
     assert!(text.contains("rig: missing: no end record"), "{text}");

@@ -188,9 +188,14 @@ fn baseline() -> PathBuf {
 
 fn assert_complete_and_equal_until(r: &Run, from_ns: u64) {
     let text = r.stdout();
+    // No data lost: complete, or (a run a service's death ended, which is never reported
+    // complete) every sample and frame there and only the run's end abnormal.
     assert!(
-        text.contains("complete: no sample or frame lost"),
-        "the recording is complete"
+        text.contains("complete: no sample or frame lost")
+            || (text.contains("NOT proven complete: run ended: service")
+                && text
+                    .contains("ended cleanly, not cut, recorder lost 0 (CAN 0), sequence gaps 0")),
+        "the recording holds every sample and frame:\n{text}"
     );
     let recorded = r.states_before(from_ns);
     let expected = states_before(&baseline(), from_ns);

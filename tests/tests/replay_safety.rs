@@ -200,11 +200,28 @@ fn a_failed_replay_leaves_no_file_under_the_final_name() {
     let run = record("rpfail", &root.0);
     let new = stiffer(&root.0);
     let mut bytes = std::fs::read(run.join(RECORDING_FILE)).unwrap();
-    // Damage a record in the middle: the replay fails there (CRC) after writing half.
-    let mid = bytes.len() / 2;
-    for b in &mut bytes[mid..mid + 4] {
-        *b ^= 0xff;
-    }
+    // A valid record that does not fit its stream's schema, in the middle (a damaged byte
+    // is skipped, so it would not fail the replay): the replay fails there after writing
+    // half.
+    let mid = {
+        let mut r = RecordingReader::new(&bytes[..], Path::new("x")).unwrap();
+        let mut offsets = Vec::new();
+        while r.next_record().unwrap().is_some() {
+            offsets.push(r.record_offset() as usize);
+        }
+        offsets[offsets.len() / 2]
+    };
+    let body = postcard::to_allocvec(&Record::Message {
+        stream: rig_recorder::StreamId::RigState as u8,
+        rx_ns: 0,
+        values: Vec::new(),
+    })
+    .unwrap();
+    let len = body.len() as u32;
+    let mut frame = len.to_le_bytes().to_vec();
+    frame.extend_from_slice(&rig_recorder::format::frame_crc(len, &body).to_le_bytes());
+    frame.extend_from_slice(&body);
+    bytes.splice(mid..mid, frame);
     let bad = root.0.join("bad.rigrec");
     std::fs::write(&bad, &bytes).unwrap();
     let dir = root.0.join("bad-out");
@@ -218,7 +235,7 @@ fn a_failed_replay_leaves_no_file_under_the_final_name() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(names(&dir).is_empty(), "left behind: {:?}", names(&dir));
-    assert!(err(&o).contains("corrupt"), "{}", err(&o));
+    assert!(err(&o).contains("RigState has"), "{}", err(&o));
     assert_one_prefix(&o);
 }
 
@@ -293,7 +310,7 @@ fn modulator_config_takes_only_the_modulators_tables_and_its_recording_verifies(
         (
             "period",
             "[host.modulator]\nperiod_s = 0.0125\n",
-            "host.modulator.period_s = 0.0125 is not a multiple of the plant's period",
+            "host.modulator.period_s = 0.0125: allowed a whole multiple of host.plant.period_s",
         ),
         ("unknown", "[nmpc]\nno_such_key = 1\n", "no_such_key"),
     ];

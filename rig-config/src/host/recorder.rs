@@ -51,13 +51,7 @@ impl Validate for RecorderService {
             60.0,
             "0.1 s: what a crash of the recorder may lose",
         );
-        c.range(
-            "stats_period_s",
-            self.stats_period_s,
-            1e-3,
-            3600.0,
-            "1 s",
-        );
+        c.range("stats_period_s", self.stats_period_s, 1e-3, 3600.0, "1 s");
         c.range(
             "stop_drain_s",
             self.stop_drain_s,

@@ -192,7 +192,10 @@ impl Validate for SafetyService {
             self.bus_voltage_min_v < self.bus_voltage_max_v,
             "bus_voltage_min_v",
             crate::validate::fmt_num(self.bus_voltage_min_v),
-            "below host.safety.bus_voltage_max_v",
+            &format!(
+                "below host.safety.bus_voltage_max_v = {}",
+                crate::validate::fmt_num(self.bus_voltage_max_v)
+            ),
         );
     }
 }

@@ -235,8 +235,8 @@ impl Fault {
             self.stamp.t_ns as f64 * 1e-9,
             if self.active { "" } else { " (ended)" },
             self.detail,
-            rig_config::fmt_num(self.value),
-            rig_config::fmt_num(self.limit)
+            rig_core::fmt_num(self.value),
+            rig_core::fmt_num(self.limit)
         )
     }
 }

@@ -42,7 +42,6 @@ pub trait StreamVisitor {
     fn visit<T: Recorded>(&mut self);
 }
 
-
 /// Name and QoS of one publish-subscribe topic (and of the event service paired with it,
 /// which wakes the topic's readers).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -131,7 +131,8 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
                 bus: format!("virtual:{domain}/{name}"),
                 source,
             };
-            let report = rig_can::vbus::cleanup_domain(&domain).map_err(|e| bus_err(rig_core::cause(e)))?;
+            let report =
+                rig_can::vbus::cleanup_domain(&domain).map_err(|e| bus_err(rig_core::cause(e)))?;
             if report.dead_nodes_removed > 0 || report.stale_buses_removed > 0 {
                 tracing::info!(
                     dead_nodes = report.dead_nodes_removed,
@@ -371,7 +372,8 @@ pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, S
                 receive_clock: Some(ReceiveClock(shell.clock())),
                 ..SocketCanOptions::default()
             };
-            let bus = SocketCanBus::open_with(interface, &options).map_err(|e| open_err(rig_core::cause(e)))?;
+            let bus = SocketCanBus::open_with(interface, &options)
+                .map_err(|e| open_err(rig_core::cause(e)))?;
             lockstep_on(hw, bus, &bus_name, cfg, shell)
         }
         BusSection::Socketcand { .. } => Err(ShellError::Backend(format!(

@@ -55,7 +55,8 @@ pub struct ExportReport {
     /// Files written, with the rows (CSV, without the header) or lines (candump) in each.
     pub files: Vec<(PathBuf, u64)>,
     /// Where the recording was cut (the export holds every complete record before it).
-    pub truncation: Option<Truncation>,    /// Damaged byte ranges skipped (the export holds every valid record around them).
+    pub truncation: Option<Truncation>,
+    /// Damaged byte ranges skipped (the export holds every valid record around them).
     pub damages: Vec<crate::reader::Damage>,
 }
 

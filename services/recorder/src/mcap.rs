@@ -121,7 +121,8 @@ pub struct McapReport {
     /// Every channel, streams in the header's order, then the CAN channel.
     pub channels: Vec<McapChannel>,
     /// Where the recording was cut (the export holds every complete record before it).
-    pub truncation: Option<Truncation>,    /// Damaged byte ranges skipped (the export holds every valid record around them).
+    pub truncation: Option<Truncation>,
+    /// Damaged byte ranges skipped (the export holds every valid record around them).
     pub damages: Vec<crate::reader::Damage>,
 }
 

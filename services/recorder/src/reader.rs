@@ -412,7 +412,9 @@ impl<R: Read> RecordingReader<R> {
             };
             if u64::from(len) > limit {
                 self.skip(|| {
-                    format!("length field {len} is larger than the largest record ({MAX_RECORD_LEN})")
+                    format!(
+                        "length field {len} is larger than the largest record ({MAX_RECORD_LEN})"
+                    )
                 });
                 continue;
             }
@@ -463,7 +465,12 @@ impl<R: Read> RecordingReader<R> {
             return;
         }
         match self.cut_at_start.take() {
-            Some(t) if self.open_damage.as_ref().is_some_and(|(o, _)| *o == t.offset) => {
+            Some(t)
+                if self
+                    .open_damage
+                    .as_ref()
+                    .is_some_and(|(o, _)| *o == t.offset) =>
+            {
                 self.open_damage = None;
                 self.record_offset = t.offset;
                 self.truncation = Some(t);
@@ -705,10 +712,14 @@ impl Summary {
                     run.last = seq;
                     run.messages += 1;
                     let key = (stream, writer);
-                    if let Some(d) = s.damages.iter_mut().rev().find(|d| d.pending.contains(&key)) {
-                        if gap > 0 {
-                            *d.missing.entry(key).or_default() += gap;
-                        }
+                    if gap > 0
+                        && let Some(d) = s
+                            .damages
+                            .iter_mut()
+                            .rev()
+                            .find(|d| d.pending.contains(&key))
+                    {
+                        *d.missing.entry(key).or_default() += gap;
                     }
                     for d in &mut s.damages {
                         d.pending.remove(&key);

@@ -266,7 +266,11 @@ fn a_damaged_record_is_skipped_and_named_with_its_offset() {
     assert_eq!(damages.len(), 1, "{damages:?}");
     let d = &damages[0];
     assert_eq!(d.offset, ends[3]);
-    assert_eq!(d.offset + d.len, ends[4], "the next record is found at once");
+    assert_eq!(
+        d.offset + d.len,
+        ends[4],
+        "the next record is found at once"
+    );
     assert!(d.to_string().contains("CRC-32"), "{d}");
     // Every record but the damaged one, bit for bit.
     let mut want = all.clone();

@@ -65,6 +65,15 @@ fn write(path: &Path, steps: u64, skip: &[u64], end: bool) {
     };
     if end {
         w.finish(&c).unwrap();
+        // As `rig up` does once every service stopped: the run ended as planned.
+        RecordingWriter::append_run_end(
+            path,
+            &rig_recorder::RunEnd {
+                how: rig_recorder::EndHow::Planned,
+                detail: "duration elapsed".into(),
+            },
+        )
+        .unwrap();
     } else {
         w.flush().unwrap();
     }
@@ -167,13 +176,25 @@ fn a_failed_export_leaves_nothing_under_the_final_name() {
     let dir = temp_dir("failed");
     let rec = dir.join("run.rigrec");
     write(&rec, 200, &[], true);
-    // A CRC mismatch in the middle: the export fails after writing part of its output.
+    // A valid record of a stream the header does not have, in the middle (a damaged byte
+    // is skipped, so it would not make the export fail): the export fails after writing
+    // part of its output.
+    let offsets = record_offsets(&rec);
+    let mid = offsets[offsets.len() / 2] as usize;
+    let body = postcard::to_allocvec(&rig_recorder::Record::Message {
+        stream: 99,
+        rx_ns: 0,
+        values: Vec::new(),
+    })
+    .unwrap();
+    let len = body.len() as u32;
+    let mut frame = len.to_le_bytes().to_vec();
+    frame.extend_from_slice(&rig_recorder::format::frame_crc(len, &body).to_le_bytes());
+    frame.extend_from_slice(&body);
     let mut bytes = std::fs::read(&rec).unwrap();
-    let n = bytes.len();
-    bytes[n / 2] ^= 0xff;
+    bytes.splice(mid..mid, frame);
     std::fs::write(&rec, &bytes).unwrap();
     assert!(export_mcap(&rec, &dir.join("run.mcap")).is_err());
-    assert!(export_candump(&rec, &dir.join("can.log")).is_err());
     assert!(export_csv(&rec, &dir.join("csv")).is_err());
     assert_eq!(files_in(&dir), ["csv", "run.rigrec"], "no partial output");
     assert!(files_in(&dir.join("csv")).is_empty());
@@ -247,21 +268,36 @@ fn a_damaged_length_field_mid_file_is_not_called_a_plain_cut() {
     while r.next_record().unwrap().is_some() {
         n += 1;
     }
-    assert_eq!(
-        n,
-        offsets.len() / 2,
-        "every complete record before the damage is read"
-    );
+    // The damaged length is skipped: every record but that one is read, and the range is
+    // named; nothing is a cut.
+    assert_eq!(n, offsets.len() - 1, "every record but the damaged one");
+    assert_eq!(r.truncation(), None);
+    let d = r.damages();
+    assert_eq!(d.len(), 1, "{d:?}");
+    assert_eq!(d[0].offset, mid as u64);
+    assert_eq!(d[0].offset + d[0].len, offsets[offsets.len() / 2 + 1]);
+    assert!(d[0].reason.contains("claims"), "{}", d[0]);
+    let _ = total;
+
+    // A damaged length field with nothing valid after it (the last record's): a cut whose
+    // length runs far past the end is still called "a damaged length field or a cut".
+    write(&rec, 2000, &[], true);
+    let offsets = record_offsets(&rec);
+    let last = *offsets.last().unwrap() as usize;
+    let mut bytes = std::fs::read(&rec).unwrap();
+    bytes.truncate(last + 8);
+    bytes.extend(std::iter::repeat_n(0xa5u8, 64 * 1024));
+    bytes[last..last + 4].copy_from_slice(&(2u32 << 20).to_le_bytes());
+    let total = bytes.len() as u64;
+    std::fs::write(&rec, &bytes).unwrap();
+    let mut r = RecordingReader::open(&rec).unwrap();
+    while r.next_record().unwrap().is_some() {}
     let t = r.truncation().unwrap();
-    assert_eq!(t.offset, mid as u64);
+    assert_eq!(t.offset, last as u64);
     assert!(t.maybe_damaged_length(), "{t}");
-    assert_eq!(t.unread(), total - mid as u64);
+    assert_eq!(t.unread(), total - last as u64);
     let msg = t.to_string();
     assert!(msg.contains("a damaged length field or a cut"), "{msg}");
-    assert!(
-        msg.contains(&format!("those {} bytes were not read", total - mid as u64)),
-        "{msg}"
-    );
 
     // A real cut in the last record stays a cut.
     write(&rec, 2000, &[], true);

@@ -30,9 +30,8 @@ impl StopFlag {
     pub fn install(service: &'static str) -> Result<Self, ServiceError> {
         let flag = Self::default();
         let f = flag.0.clone();
-        ctrlc::set_handler(move || f.store(true, Ordering::Release)).map_err(|e| {
-            ServiceError::Signal { service, source: e }
-        })?;
+        ctrlc::set_handler(move || f.store(true, Ordering::Release))
+            .map_err(|e| ServiceError::Signal { service, source: e })?;
         Ok(flag)
     }
 

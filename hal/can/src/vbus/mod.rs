@@ -384,8 +384,8 @@ impl VirtualBus {
             source,
         };
         let cfg = iceoryx2_config(domain)?;
-        let node_name =
-            NodeName::new(&options.node_name).map_err(|e| open_err("naming the node", rig_core::cause(e)))?;
+        let node_name = NodeName::new(&options.node_name)
+            .map_err(|e| open_err("naming the node", rig_core::cause(e)))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&cfg)

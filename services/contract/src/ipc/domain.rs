@@ -156,7 +156,8 @@ impl Domain {
     fn services<T: Stamped>(&self, topic: Topic<T>) -> Result<ServicePair<T>, IpcError> {
         let spec = topic.spec;
         let topic_name = spec.name;
-        let name = ServiceName::new(spec.name).map_err(|e| self.open_err(topic_name, "naming the service", e))?;
+        let name = ServiceName::new(spec.name)
+            .map_err(|e| self.open_err(topic_name, "naming the service", e))?;
         let max_nodes = spec.max_publishers + spec.max_subscribers;
         let service = self
             .node

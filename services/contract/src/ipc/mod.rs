@@ -34,7 +34,6 @@ mod reader;
 mod wait;
 mod writer;
 
-
 use iceoryx2::prelude::*;
 
 #[cfg(doc)]

@@ -635,6 +635,13 @@ pub fn run(
     let mut counts = Written::new();
     let mut stopped = false;
     while let Some(rec) = r.next_record()? {
+        if !r.damages().is_empty() {
+            // A damaged range: the step around it lost records, and the replayed loop would
+            // miss its inputs from here on. Stop as at a cut: the step being read is not
+            // replayed, and the recording is reported incomplete.
+            cur = None;
+            break;
+        }
         match rec {
             Record::Step { step, t_ns, last } => {
                 // The marker completes the step before it.
@@ -781,7 +788,7 @@ fn incompleteness(
             "the file is damaged ({d}): the steps around it are not complete"
         ));
     }
-    if finish.is_none() {
+    if finish.is_none() && r.damages().is_empty() {
         let rest = match cur {
             Some(s) => format!(
                 "step {} (t = {} s) has no marker after it: its {} records are not replayed or compared",
@@ -799,7 +806,7 @@ fn incompleteness(
             ));
         }
     }
-    if !ended && r.truncation().is_none() {
+    if !ended && r.truncation().is_none() && r.damages().is_empty() {
         why.push("it has no end record (the recorder did not finish it)".into());
     }
     (!why.is_empty()).then(|| why.join("; "))

@@ -517,7 +517,13 @@ fn draw_figure(
         let (x0, y0) = at(0.0, hi);
         texts.push((fig.title.into(), x0, y0 - 34.0, Anchor::Left, [0, 0, 0]));
         // The y axis's quantity and unit, over its tick labels (left margin).
-        texts.push((fig.y_label.into(), x0 - 64.0, y0 - 12.0, Anchor::Left, [0, 0, 0]));
+        texts.push((
+            fig.y_label.into(),
+            x0 - 64.0,
+            y0 - 12.0,
+            Anchor::Left,
+            [0, 0, 0],
+        ));
         let (mut xr, yr) = at(t_end, hi);
         for (sig, c, _) in lines.iter().rev() {
             let label = sig.short();

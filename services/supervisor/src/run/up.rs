@@ -121,7 +121,10 @@ impl EndReason {
             EndReason::ServiceDied {
                 service: ServiceId::Supervisor,
                 end,
-            } => (EndHow::SupervisorFailed, format!("the supervisor failed: {end}")),
+            } => (
+                EndHow::SupervisorFailed,
+                format!("the supervisor failed: {end}"),
+            ),
             EndReason::ServiceDied { service, end } => (
                 EndHow::ServiceEnded,
                 format!("service {} {} ({end})", service.name(), end.died_or_hung()),
@@ -751,10 +754,7 @@ pub fn up(args: &UpArgs) -> Result<ExitCode, SupervisorError> {
             Ok(ExitCode::FAILURE)
         }
         EndReason::JobFailed { failures } => {
-            eprintln!(
-                "rig: the run could not do its job: {}",
-                failures.join("; ")
-            );
+            eprintln!("rig: the run could not do its job: {}", failures.join("; "));
             Ok(ExitCode::FAILURE)
         }
         _ => Ok(ExitCode::SUCCESS),
