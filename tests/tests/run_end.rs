@@ -2,7 +2,7 @@
 //! recording states how its run ended (`rig up` appends a run-end record once every service
 //! stopped): a planned end reads "complete" and exits 0; a supervisor killed with SIGKILL
 //! leaves no run-end record, and `rig export` and `rig report` say so and exit 2, in both
-//! clocks.
+//! clocks. Logs written to a pipe carry no colour codes.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -88,7 +88,14 @@ fn a_planned_end_is_recorded_and_complete() {
     let root = std::env::temp_dir().join(format!("rig-run-end-ok-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let run = root.join("run");
-    rig_tests::record_lockstep_run(&domain, "0.3", &run);
+    let up = rig_tests::record_lockstep_run(&domain, "0.3", &run);
+    // Its logs went to a pipe: plain text, no ANSI colour codes (issue #12, item 5).
+    let logs = String::from_utf8_lossy(&up.stderr);
+    assert!(logs.contains("INFO"), "the services log: {logs}");
+    assert!(
+        !logs.contains('\u{1b}'),
+        "escape sequences in piped logs: {logs:?}"
+    );
     let (header, summary) = Summary::of_file(&run.join("run.rigrec")).unwrap();
     let end = summary.run_end.clone().unwrap();
     assert_eq!(end.how, EndHow::Planned, "{end:?}");
