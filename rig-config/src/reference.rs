@@ -21,7 +21,7 @@ pub fn scenario_keys(s: &Scenario) -> Vec<Checked> {
 }
 
 /// `grip.levels[3].upper` → `grip.levels[i].upper`: one row per kind of key.
-fn generic(key: &str) -> String {
+pub fn generic(key: &str) -> String {
     let mut out = String::with_capacity(key.len());
     let mut in_index = false;
     for ch in key.chars() {
@@ -43,6 +43,17 @@ fn generic(key: &str) -> String {
 
 fn cell(s: &str) -> String {
     s.replace('|', "\\|").replace('\n', " ")
+}
+
+/// One row of a reference table.
+fn row(k: &Checked) -> String {
+    format!(
+        "| `{}` | {} | {} | {} |\n",
+        generic(&k.key),
+        cell(&k.value),
+        cell(&k.allowed),
+        cell(&k.source)
+    )
 }
 
 /// The reference as Markdown, from the preset of the default scenario and every shipped
@@ -79,13 +90,7 @@ pub fn reference_markdown() -> Result<String, ConfigError> {
             ));
             section = top;
         }
-        out.push_str(&format!(
-            "| `{}` | {} | {} | {} |\n",
-            generic(&k.key),
-            cell(&k.value),
-            cell(&k.allowed),
-            cell(&k.source)
-        ));
+        out.push_str(&row(&k));
     }
     out.push_str(
         "\n## Rules between keys\n\n\
@@ -122,13 +127,7 @@ pub fn reference_markdown() -> Result<String, ConfigError> {
         let s = Scenario::shipped(name)?;
         for k in scenario_keys(&s) {
             if seen.insert(generic(&k.key)) {
-                out.push_str(&format!(
-                    "| `{}` | {} | {} | {} |\n",
-                    generic(&k.key),
-                    cell(&k.value),
-                    cell(&k.allowed),
-                    cell(&k.source)
-                ));
+                out.push_str(&row(&k));
             }
         }
     }

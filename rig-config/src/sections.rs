@@ -83,6 +83,20 @@ const ALPHA_SOURCE: &str =
 pub const BETA_MAX: f64 = 1e3;
 const BETA_SOURCE: &str = "Tables 2.1 and 4.1: 0.1 and 1";
 
+/// The memory and activation coefficients of an impedance's dynamics (seed Eq. 2.3), the
+/// driver's and the automation's alike: `alpha_*` stable (< 0), `beta_*` of either sign.
+fn impedance_dynamics(c: &mut Checker, alpha: [f64; 2], beta: [f64; 2]) {
+    for (key, a) in ["alpha_damping_per_s", "alpha_stiffness_per_s"]
+        .into_iter()
+        .zip(alpha)
+    {
+        c.range(key, a, -ALPHA_MAX_PER_S, -ALPHA_MIN_PER_S, ALPHA_SOURCE);
+    }
+    for (key, b) in ["beta_damping", "beta_stiffness"].into_iter().zip(beta) {
+        c.range(key, b, -BETA_MAX, BETA_MAX, BETA_SOURCE);
+    }
+}
+
 /// Which CAN bus the rig's processes attach to. Read by hand (see its `Deserialize`) so
 /// that a mistyped value names its key: serde's internally tagged enums report only the
 /// section.
@@ -495,33 +509,10 @@ impl Validate for Driver {
             STIFFNESS_MAX_NM_PER_RAD / 10.0,
             "§2.4: at most 0.1; a tenth of the stiffness range",
         );
-        c.range(
-            "alpha_damping_per_s",
-            self.alpha_damping_per_s,
-            -ALPHA_MAX_PER_S,
-            -ALPHA_MIN_PER_S,
-            ALPHA_SOURCE,
-        );
-        c.range(
-            "alpha_stiffness_per_s",
-            self.alpha_stiffness_per_s,
-            -ALPHA_MAX_PER_S,
-            -ALPHA_MIN_PER_S,
-            ALPHA_SOURCE,
-        );
-        c.range(
-            "beta_damping",
-            self.beta_damping,
-            -BETA_MAX,
-            BETA_MAX,
-            BETA_SOURCE,
-        );
-        c.range(
-            "beta_stiffness",
-            self.beta_stiffness,
-            -BETA_MAX,
-            BETA_MAX,
-            BETA_SOURCE,
+        impedance_dynamics(
+            c,
+            [self.alpha_damping_per_s, self.alpha_stiffness_per_s],
+            [self.beta_damping, self.beta_stiffness],
         );
         c.range(
             "damping_noise_per_sqrt_s",
@@ -618,33 +609,10 @@ impl Validate for Automation {
             STIFFNESS_MAX_NM_PER_RAD,
             IMPEDANCE_SOURCE,
         );
-        c.range(
-            "alpha_damping_per_s",
-            self.alpha_damping_per_s,
-            -ALPHA_MAX_PER_S,
-            -ALPHA_MIN_PER_S,
-            ALPHA_SOURCE,
-        );
-        c.range(
-            "alpha_stiffness_per_s",
-            self.alpha_stiffness_per_s,
-            -ALPHA_MAX_PER_S,
-            -ALPHA_MIN_PER_S,
-            ALPHA_SOURCE,
-        );
-        c.range(
-            "beta_damping",
-            self.beta_damping,
-            -BETA_MAX,
-            BETA_MAX,
-            BETA_SOURCE,
-        );
-        c.range(
-            "beta_stiffness",
-            self.beta_stiffness,
-            -BETA_MAX,
-            BETA_MAX,
-            BETA_SOURCE,
+        impedance_dynamics(
+            c,
+            [self.alpha_damping_per_s, self.alpha_stiffness_per_s],
+            [self.beta_damping, self.beta_stiffness],
         );
         c.range(
             "voltage_feedback_inertia",

@@ -115,24 +115,10 @@ impl Corruption {
     }
 }
 
-/// `grip.levels[3].upper` → `grip.levels[i].upper`; `a.points[2][0]` → `a.points`.
+/// `grip.levels[3].upper` → `grip.levels[i].upper` (the reference's rows); `a.points[2][0]`
+/// → `a.points` (an array of numbers is checked as one key).
 fn generic(key: &str) -> String {
-    let mut out = String::new();
-    let mut in_index = false;
-    for ch in key.chars() {
-        match ch {
-            '[' => {
-                in_index = true;
-                out.push_str("[i");
-            }
-            ']' => {
-                in_index = false;
-                out.push(']');
-            }
-            _ if in_index => {}
-            _ => out.push(ch),
-        }
-    }
+    let mut out = rig_config::reference::generic(key);
     while let Some(s) = out.strip_suffix("[i]") {
         out = s.to_string();
     }
@@ -236,42 +222,46 @@ fn judge(
     }
 }
 
-#[test]
-fn every_numeric_key_of_every_preset_refuses_corrupt_values() {
+/// Every corruption of every numeric leaf of `root` (a file named `sweep-NAME.toml`), loaded
+/// by `load`; `checked` also reports a leaf the checks do not know. Returns the problems and
+/// how many loads were tried.
+fn sweep(
+    name: &str,
+    root: &toml::Value,
+    reg: &BTreeMap<String, Checked>,
+    load: impl Fn(&str, &str) -> Result<(), ConfigError>,
+) -> (Vec<String>, usize) {
     let mut problems = Vec::new();
     let mut tried = 0usize;
-    for name in presets::names() {
-        let cfg = RigConfig::preset(name).unwrap();
-        let reg = registry(&config_keys(&cfg));
-        let root: toml::Value = toml::Value::Table(cfg.to_toml_string().unwrap().parse().unwrap());
-        let mut found = Vec::new();
-        leaves(&root, "", &mut Vec::new(), &mut found);
-        assert!(
-            found.len() > 100,
-            "{name}: only {} numeric keys",
-            found.len()
-        );
-        for leaf in &found {
-            match reg.get(&generic(&leaf.path)).map(|e| bounds(&e.allowed)) {
-                None => problems.push(format!("{name}: {} has no check", leaf.path)),
-                Some(Some((lo, hi))) if !(lo.is_finite() && hi.is_finite() && hi.abs() < 1e300) => {
-                    problems.push(format!("{name}: {} has an open range", leaf.path))
-                }
-                _ => {}
+    let mut found = Vec::new();
+    leaves(root, "", &mut Vec::new(), &mut found);
+    assert!(!found.is_empty(), "{name}: no numeric keys");
+    for leaf in &found {
+        match reg.get(&generic(&leaf.path)).map(|e| bounds(&e.allowed)) {
+            None => problems.push(format!("{name}: {} has no check", leaf.path)),
+            Some(Some((lo, hi))) if !(lo.is_finite() && hi.is_finite() && hi.abs() < 1e300) => {
+                problems.push(format!("{name}: {} has an open range", leaf.path))
             }
-            for c in ALL {
-                let mut doc = root.clone();
-                set(&mut doc, &leaf.steps, c.value(leaf.integer));
-                let text = toml::to_string(&doc).unwrap();
-                let origin = format!("sweep-{name}.toml");
-                let r = RigConfig::from_toml_str(&text, &origin).map(|_| ());
-                tried += 1;
-                if let Some(p) = judge(&origin, &leaf.path, c, r, &reg) {
-                    problems.push(p);
-                }
+            _ => {}
+        }
+        for c in ALL {
+            let mut doc = root.clone();
+            set(&mut doc, &leaf.steps, c.value(leaf.integer));
+            let text = toml::to_string(&doc).unwrap();
+            let origin = format!("sweep-{name}.toml");
+            tried += 1;
+            // A scenario's [config] keys are reported by the configuration's own check,
+            // unprefixed.
+            let key = leaf.path.strip_prefix("config.").unwrap_or(&leaf.path);
+            if let Some(p) = judge(&origin, key, c, load(&text, &origin), reg) {
+                problems.push(p);
             }
         }
     }
+    (problems, tried)
+}
+
+fn assert_none(problems: &[String], tried: usize) {
     assert!(
         problems.is_empty(),
         "{} of {tried} corrupted loads went wrong:\n{}",
@@ -281,9 +271,28 @@ fn every_numeric_key_of_every_preset_refuses_corrupt_values() {
 }
 
 #[test]
+fn every_numeric_key_of_every_preset_refuses_corrupt_values() {
+    let (mut problems, mut tried) = (Vec::new(), 0);
+    for name in presets::names() {
+        let cfg = RigConfig::preset(name).unwrap();
+        let reg = registry(&config_keys(&cfg));
+        let root = toml::Value::Table(cfg.to_toml_string().unwrap().parse().unwrap());
+        let (p, n) = sweep(name, &root, &reg, |text, origin| {
+            RigConfig::from_toml_str(text, origin).map(|_| ())
+        });
+        assert!(
+            n > 600,
+            "{name}: only {n} loads (every numeric key, six ways)"
+        );
+        problems.extend(p);
+        tried += n;
+    }
+    assert_none(&problems, tried);
+}
+
+#[test]
 fn every_numeric_key_of_every_shipped_scenario_refuses_corrupt_values() {
-    let mut problems = Vec::new();
-    let mut tried = 0usize;
+    let (mut problems, mut tried) = (Vec::new(), 0);
     for name in Scenario::shipped_names() {
         let s = Scenario::shipped(name).unwrap();
         let cfg = s.rig_config(name).unwrap();
@@ -293,33 +302,13 @@ fn every_numeric_key_of_every_shipped_scenario_refuses_corrupt_values() {
             reg.insert(k, v);
         }
         let root = toml::Value::Table(toml::to_string(&s).unwrap().parse().unwrap());
-        let mut found = Vec::new();
-        leaves(&root, "", &mut Vec::new(), &mut found);
-        for leaf in &found {
-            if !reg.contains_key(&generic(&leaf.path)) {
-                problems.push(format!("{name}: {} has no check", leaf.path));
-            }
-            for c in ALL {
-                let mut doc = root.clone();
-                set(&mut doc, &leaf.steps, c.value(leaf.integer));
-                let text = toml::to_string(&doc).unwrap();
-                let origin = format!("sweep-{name}.toml");
-                let r = Scenario::from_toml_str(&text, &origin).map(|_| ());
-                tried += 1;
-                // [config] keys are reported by the configuration's own check, unprefixed.
-                let key = leaf.path.strip_prefix("config.").unwrap_or(&leaf.path);
-                if let Some(p) = judge(&origin, key, c, r, &reg) {
-                    problems.push(p);
-                }
-            }
-        }
+        let (p, n) = sweep(name, &root, &reg, |text, origin| {
+            Scenario::from_toml_str(text, origin).map(|_| ())
+        });
+        problems.extend(p);
+        tried += n;
     }
-    assert!(
-        problems.is_empty(),
-        "{} of {tried} corrupted loads went wrong:\n{}",
-        problems.len(),
-        problems.join("\n")
-    );
+    assert_none(&problems, tried);
 }
 
 #[test]

@@ -211,16 +211,12 @@ fn a_failed_replay_leaves_no_file_under_the_final_name() {
         }
         offsets[offsets.len() / 2]
     };
-    let body = postcard::to_allocvec(&Record::Message {
+    let frame = rig_recorder::format::encode_frame(&Record::Message {
         stream: rig_recorder::StreamId::RigState as u8,
         rx_ns: 0,
         values: Vec::new(),
     })
     .unwrap();
-    let len = body.len() as u32;
-    let mut frame = len.to_le_bytes().to_vec();
-    frame.extend_from_slice(&rig_recorder::format::frame_crc(len, &body).to_le_bytes());
-    frame.extend_from_slice(&body);
     bytes.splice(mid..mid, frame);
     let bad = root.0.join("bad.rigrec");
     std::fs::write(&bad, &bytes).unwrap();

@@ -262,6 +262,18 @@ impl Record {
     }
 }
 
+/// `record` as one frame of the file (length, CRC-32, postcard body), as the writer writes
+/// it: for tools and tests that put a record into a file by hand.
+pub fn encode_frame(record: &Record) -> Result<Vec<u8>, postcard::Error> {
+    let body = postcard::to_allocvec(&record.as_ref())?;
+    let len = u32::try_from(body.len()).unwrap_or(u32::MAX);
+    let mut frame = Vec::with_capacity(body.len() + 8);
+    frame.extend_from_slice(&len.to_le_bytes());
+    frame.extend_from_slice(&frame_crc(len, &body).to_le_bytes());
+    frame.extend_from_slice(&body);
+    Ok(frame)
+}
+
 /// The CRC of a frame: over the length's bytes, then the body.
 pub fn frame_crc(len: u32, body: &[u8]) -> u32 {
     let mut h = crc32fast::Hasher::new();

@@ -181,16 +181,12 @@ fn a_failed_export_leaves_nothing_under_the_final_name() {
     // part of its output.
     let offsets = record_offsets(&rec);
     let mid = offsets[offsets.len() / 2] as usize;
-    let body = postcard::to_allocvec(&rig_recorder::Record::Message {
+    let frame = rig_recorder::format::encode_frame(&rig_recorder::Record::Message {
         stream: 99,
         rx_ns: 0,
         values: Vec::new(),
     })
     .unwrap();
-    let len = body.len() as u32;
-    let mut frame = len.to_le_bytes().to_vec();
-    frame.extend_from_slice(&rig_recorder::format::frame_crc(len, &body).to_le_bytes());
-    frame.extend_from_slice(&body);
     let mut bytes = std::fs::read(&rec).unwrap();
     bytes.splice(mid..mid, frame);
     std::fs::write(&rec, &bytes).unwrap();
