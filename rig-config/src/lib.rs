@@ -343,6 +343,7 @@ impl RigConfig {
                 ),
             );
         });
+        self.check_impedance_bounds(c);
         c.section("nodes", |c| {
             c.multiple_of(
                 "heartbeat_cycle_s",
@@ -351,6 +352,131 @@ impl RigConfig {
                 "nodes.fast_cycle_s",
             );
         });
+    }
+
+    /// The automation's impedance bounds: ordered, realisable by the motor over the working
+    /// range, and holding every Z_A a policy starts from or falls back to.
+    fn check_impedance_bounds(&self, c: &mut Checker) {
+        let a = &self.automation;
+        let (lo, hi) = (a.impedance_min(), a.impedance_max());
+        let torque = self.mechanics.belt_ratio
+            * self.motor.torque_constant_nm_per_a
+            * self.host.safety.current_limit_a;
+        c.section("automation", |c| {
+            for (i, (min_key, max_key)) in [
+                ("min_damping_nms_per_rad", "max_damping_nms_per_rad"),
+                ("min_stiffness_nm_per_rad", "max_stiffness_nm_per_rad"),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                c.require(
+                    lo[i] < hi[i],
+                    min_key,
+                    fmt_num(lo[i]),
+                    &format!("below automation.{max_key} = {}", fmt_num(hi[i])),
+                );
+            }
+            let need = a.max_stiffness_nm_per_rad * a.realisable_angle_error_rad
+                + a.max_damping_nms_per_rad * a.realisable_rate_error_rad_per_s;
+            c.require(
+                need <= torque * (1.0 + 1e-9),
+                "max_stiffness_nm_per_rad",
+                fmt_num(a.max_stiffness_nm_per_rad),
+                &format!(
+                    "such that max_stiffness · realisable_angle_error_rad + max_damping · realisable_rate_error_rad_per_s = {} N·m stays within the column torque at host.safety.current_limit_a, belt_ratio · torque_constant · current = {} N·m (the highest impedance must not itself trip the current range inside the working range)",
+                    fmt_num(need),
+                    fmt_num(torque)
+                ),
+            );
+            for (i, key, v) in [
+                (0, "initial_damping_nms_per_rad", a.initial_damping_nms_per_rad),
+                (1, "initial_stiffness_nm_per_rad", a.initial_stiffness_nm_per_rad),
+            ] {
+                c.require(
+                    v >= lo[i] && v <= hi[i],
+                    key,
+                    fmt_num(v),
+                    &Self::bounds_text(lo, hi),
+                );
+            }
+            if self.nmpc.variant == NmpcVariant::Pc {
+                let backoff = self.nmpc.cantelli_kappa() * self.nmpc.chance_epsilon;
+                for (i, key) in ["min_damping_nms_per_rad", "min_stiffness_nm_per_rad"]
+                    .into_iter()
+                    .enumerate()
+                {
+                    c.require(
+                        lo[i] + backoff < hi[i],
+                        key,
+                        fmt_num(lo[i]),
+                        &format!(
+                            "with nmpc.variant = \"pc\", min + the Cantelli back-off κε = {} below the max = {} (the PC lower bound is min + κε)",
+                            fmt_num(backoff),
+                            fmt_num(hi[i])
+                        ),
+                    );
+                }
+            }
+        });
+        c.section("host", |c| {
+            c.section("plant", |c| {
+                let p = &self.host.plant;
+                for (i, key, v) in [
+                    (
+                        0,
+                        "fallback_damping_nms_per_rad",
+                        p.fallback_damping_nms_per_rad,
+                    ),
+                    (
+                        1,
+                        "fallback_stiffness_nm_per_rad",
+                        p.fallback_stiffness_nm_per_rad,
+                    ),
+                ] {
+                    c.require(
+                        v >= lo[i] && v <= hi[i],
+                        key,
+                        fmt_num(v),
+                        &format!(
+                            "{} (the modulator publishes it when its input is stale)",
+                            Self::bounds_text(lo, hi)
+                        ),
+                    );
+                }
+            });
+        });
+        c.section("nmpc", |c| {
+            for (i, key, v) in [
+                (
+                    0,
+                    "fallback_damping_nms_per_rad",
+                    self.nmpc.fallback_damping_nms_per_rad,
+                ),
+                (
+                    1,
+                    "fallback_stiffness_nm_per_rad",
+                    self.nmpc.fallback_stiffness_nm_per_rad,
+                ),
+            ] {
+                c.require(
+                    v >= lo[i] && v <= hi[i],
+                    key,
+                    fmt_num(v),
+                    &Self::bounds_text(lo, hi),
+                );
+            }
+        });
+    }
+
+    fn bounds_text(lo: [f64; 2], hi: [f64; 2]) -> String {
+        format!(
+            "[B_A, K_A] within automation.min_*/max_* = [{}, {}] × [{}, {}] N·m·s/rad, N·m/rad",
+            fmt_num(lo[0]),
+            fmt_num(hi[0]),
+            fmt_num(lo[1]),
+            fmt_num(hi[1])
+        )
     }
 
     /// Safety thresholds that no run could ever cross are refused: a detector that cannot

@@ -10,11 +10,11 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum NmpcVariant {
-    /// Deterministic prediction with the driver's impedance at its estimate; constraints
-    /// `B_A, K_A ≥ 0` (seed Eq. 2.9 with slack variables).
+    /// Deterministic prediction with the driver's impedance at its estimate; `B_A`, `K_A`
+    /// within `automation.min_*/max_*` by construction (seed Eq. 2.9, docs/nmpc.md §4).
     Nominal,
     /// Polynomial-chaos surrogate over the uncertainty of the driver's `(B_H, K_H)` (seed
-    /// Eq. 2.13-2.14): expected cost, Cantelli-tightened chance constraints.
+    /// Eq. 2.13-2.14): expected cost, the lower bounds Cantelli-tightened.
     Pc,
 }
 
@@ -98,8 +98,9 @@ pub struct Nmpc {
     /// R: input penalty `½ R (Γ_bA² + Γ_kA²)`. Not in the seed; its Eq. 2.7 has no input
     /// term, which leaves F_U singular (docs/nmpc.md).
     pub input_penalty: f64,
-    /// r_s: linear reward `−r_s (s_1 + s_2)` on the constraint slacks (dummy-input trick),
-    /// keeping F_U non-singular when a constraint is inactive.
+    /// r_s: linear reward `−r_s (d_b + d_k)` on the bound dummies `d` of Z_A's bounded
+    /// parameterisation (the seed's dummy-input trick, docs/nmpc.md §4): a weak barrier that
+    /// keeps the solution off the bounds and `F_U` non-singular there.
     pub slack_penalty: f64,
     /// p: required probability of `B_A ≥ 0` and `K_A ≥ 0` (seed 𝒰_C of Eq. 2.10); Cantelli's
     /// back-off is κ = sqrt(p / (1 − p)).
@@ -114,8 +115,18 @@ pub struct Nmpc {
     pub zeta_per_s: f64,
     /// Newton iterations allowed in the (re)initialisation solve (seed Alg. 2, line 3).
     pub init_max_newton: u64,
-    /// ‖F‖ above which an update counts as diverging and the fallback impedance is applied.
+    /// ‖F‖ above which an update counts as diverging and the fallback impedance is applied
+    /// at once.
     pub divergence_kkt_norm: f64,
+    /// The divergence monitor's window, in updates: it counts the *troubled* updates among
+    /// the last this many (‖F‖ above `kkt_tolerance`, or a solution that had to be put back
+    /// on its bound parameterisation's branch).
+    pub monitor_window_updates: u64,
+    /// More troubled updates than this within the window: fall back and re-initialise.
+    pub monitor_max_troubled: u64,
+    /// On a fallback Z_A moves from where it is to `fallback_*` with this time constant
+    /// (first order), not in one step.
+    pub fallback_time_constant_s: f64,
     /// B_A applied when the solver fails or diverges.
     pub fallback_damping_nms_per_rad: f64,
     /// K_A applied when the solver fails or diverges.
@@ -195,7 +206,7 @@ impl Validate for Nmpc {
             self.slack_penalty,
             1e-9,
             1e3,
-            "not in the seed (1e-3): > 0 keeps F_U non-singular (docs/nmpc.md)",
+            "not in the seed (1e-3): > 0 keeps F_U non-singular at the bounds (docs/nmpc.md)",
         );
         c.range(
             "chance_probability",
@@ -237,7 +248,28 @@ impl Validate for Nmpc {
             self.divergence_kkt_norm,
             1e-15,
             1e6,
-            "not in the seed (1e3): ‖F‖ above it is a diverging update; below any reachable ‖F‖ every update falls back (a test's way to force it)",
+            "not in the seed (1, 20 δ): ‖F‖ above it is a diverging update; below any reachable ‖F‖ every update falls back (a test's way to force it)",
+        );
+        c.int_range(
+            "monitor_window_updates",
+            self.monitor_window_updates,
+            1,
+            10_000,
+            "not in the seed (20: 0.2 s at T_s = 10 ms); sized once at start",
+        );
+        c.int_range(
+            "monitor_max_troubled",
+            self.monitor_max_troubled,
+            0,
+            self.monitor_window_updates.saturating_sub(1),
+            "not in the seed (5); below monitor_window_updates, 0 falls back on the first troubled update",
+        );
+        c.range(
+            "fallback_time_constant_s",
+            self.fallback_time_constant_s,
+            0.0,
+            10.0,
+            "not in the seed (0.1 s, ten samples at 10 ms); 0 jumps to the fallback",
         );
         c.range(
             "fallback_damping_nms_per_rad",

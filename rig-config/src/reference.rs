@@ -113,7 +113,12 @@ pub fn reference_markdown() -> Result<String, ConfigError> {
          - `|driver.intent_amplitude_rad|` ≤ `mechanics.wheel_angle_limit_rad`; `grip.calibration_max_n` >\n  \
            `grip.calibration_min_n`; `grip.levels` ascend and the last ends at 1.\n\
          - `host.supervisor.topic_deadline_s` < `host.supervisor.heartbeat_silent_after_s` and > 2 ×\n  \
-           `host.modulator.period_s`.\n",
+           `host.modulator.period_s`.\n\
+         - Z_A's bounds: `automation.min_*` < `automation.max_*`; `max_stiffness_nm_per_rad` · `realisable_angle_error_rad` +\n  \
+           `max_damping_nms_per_rad` · `realisable_rate_error_rad_per_s` ≤ `mechanics.belt_ratio` · `motor.torque_constant_nm_per_a` ·\n  \
+           `host.safety.current_limit_a` (the highest impedance does not itself trip the current range inside the working\n  \
+           range); `automation.initial_*`, `nmpc.fallback_*` and `host.plant.fallback_*` lie within the bounds;\n  \
+           `nmpc.monitor_max_troubled` < `nmpc.monitor_window_updates`.\n",
     );
     out.push_str(
         "\n## Scenario files\n\n\

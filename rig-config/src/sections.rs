@@ -591,6 +591,45 @@ pub struct Automation {
     pub beta_stiffness: f64,
     /// J_A of seed Eq. 3.6: the small acceleration gain of the voltage state feedback.
     pub voltage_feedback_inertia: f64,
+    /// Lowest B_A any policy may command (seed Eq. 2.9: `B_A ≥ 0`, passivity: a negative
+    /// damping feeds energy into the wheel). The NMPC's B_A stays in
+    /// `[min_damping_nms_per_rad, max_damping_nms_per_rad]` by construction, and the plant
+    /// raises `impedance-range` (safe state) for a command outside it.
+    pub min_damping_nms_per_rad: f64,
+    /// Highest B_A any policy may command (the motor's torque, see
+    /// `realisable_rate_error_rad_per_s`).
+    pub max_damping_nms_per_rad: f64,
+    /// Lowest K_A (seed Eq. 2.9: `K_A ≥ 0`; a negative stiffness pushes the wheel away from θ_A).
+    pub min_stiffness_nm_per_rad: f64,
+    /// Highest K_A (the motor's torque over the rig's working angle range, see
+    /// `realisable_angle_error_rad`).
+    pub max_stiffness_nm_per_rad: f64,
+    /// The largest `|θ_A − θ_S|` at which the impedance law's torque must still be realisable:
+    /// `max_stiffness · this + max_damping · realisable_rate_error_rad_per_s` must not exceed
+    /// the column torque at `host.safety.current_limit_a` (`belt_ratio · torque_constant ·
+    /// current limit`), so that the highest Z_A the policy may command does not itself trip
+    /// the safe state inside the working range.
+    pub realisable_angle_error_rad: f64,
+    /// The largest `|θ̇_A − θ̇_S|` of the same rule.
+    pub realisable_rate_error_rad_per_s: f64,
+}
+
+impl Automation {
+    /// `[B_A, K_A]` lower bounds.
+    pub fn impedance_min(&self) -> [f64; 2] {
+        [self.min_damping_nms_per_rad, self.min_stiffness_nm_per_rad]
+    }
+
+    /// `[B_A, K_A]` upper bounds.
+    pub fn impedance_max(&self) -> [f64; 2] {
+        [self.max_damping_nms_per_rad, self.max_stiffness_nm_per_rad]
+    }
+
+    /// `true` if `[B_A, K_A]` lies within the bounds (NaN never does).
+    pub fn impedance_in_bounds(&self, z: [f64; 2]) -> bool {
+        let (lo, hi) = (self.impedance_min(), self.impedance_max());
+        (0..2).all(|i| z[i] >= lo[i] && z[i] <= hi[i])
+    }
 }
 
 impl Validate for Automation {
@@ -620,6 +659,50 @@ impl Validate for Automation {
             0.0,
             1.0,
             "Eq. 3.6: J_A = 1e-6 V·s²/rad, a small acceleration gain",
+        );
+        const LOWER: &str = "Eq. 2.9: Z_A ≥ 0 (passivity); a positive floor keeps some impedance";
+        const UPPER: &str = "the motor's torque over the working range (realisable_*), below the keys' common ceiling";
+        c.range(
+            "min_damping_nms_per_rad",
+            self.min_damping_nms_per_rad,
+            0.0,
+            DAMPING_MAX_NMS_PER_RAD,
+            LOWER,
+        );
+        c.range(
+            "max_damping_nms_per_rad",
+            self.max_damping_nms_per_rad,
+            1e-3,
+            DAMPING_MAX_NMS_PER_RAD,
+            UPPER,
+        );
+        c.range(
+            "min_stiffness_nm_per_rad",
+            self.min_stiffness_nm_per_rad,
+            0.0,
+            STIFFNESS_MAX_NM_PER_RAD,
+            LOWER,
+        );
+        c.range(
+            "max_stiffness_nm_per_rad",
+            self.max_stiffness_nm_per_rad,
+            1e-3,
+            STIFFNESS_MAX_NM_PER_RAD,
+            UPPER,
+        );
+        c.range(
+            "realisable_angle_error_rad",
+            self.realisable_angle_error_rad,
+            1e-3,
+            2.0 * WHEEL_ANGLE_MAX_RAD,
+            "§2.4: intents of ±1 rad, θ_A = −0.9 θ_H; at most the whole range of two turns each way",
+        );
+        c.range(
+            "realisable_rate_error_rad_per_s",
+            self.realisable_rate_error_rad_per_s,
+            0.0,
+            100.0,
+            "§2.4: Eq. 2.24 turns at < 1 rad/s; a driver's fast turn is ~10 rad/s",
         );
     }
 }

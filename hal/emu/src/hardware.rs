@@ -7,7 +7,7 @@
 
 use crate::driver::{DriverError, DriverSample, IntentProfile, SimDriver};
 use crate::nodes::{BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode};
-use crate::physics::{BridgeCommand, Plant, PlantError, PlantInputs, PlantOutputs};
+use crate::physics::{BridgeCommand, Plant, PlantError, PlantInputs, PlantOutputs, PlantState};
 use crate::rng::Rng;
 use rig_can::CanFrame;
 use rig_config::RigConfig;
@@ -251,6 +251,20 @@ impl Hardware {
     /// Encoder counts per revolution of the steering node.
     pub fn encoder_counts_per_rev(&self) -> u64 {
         self.steering.counts_per_rev()
+    }
+
+    /// Puts the wheel and the column at rest at `angle_rad` (no torsion, no current), as the
+    /// rig standing there before a run; a non-finite angle puts them at 0. Meant for before
+    /// the first [`Hardware::tick`] (a robustness sweep's tiny perturbations of the initial
+    /// state); the energy ledger restarts.
+    pub fn set_start_angle(&mut self, angle_rad: f64) {
+        self.plant.set_state(PlantState {
+            wheel_angle_rad: angle_rad,
+            column_angle_rad: angle_rad,
+            ..PlantState::default()
+        });
+        self.truth.plant.state = self.plant.state();
+        self.truth.plant.energy = self.plant.energy();
     }
 
     /// The simulated driver.

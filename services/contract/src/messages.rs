@@ -442,6 +442,12 @@ pub enum FallbackCode {
     InvalidInput = 4,
     /// The NMPC's (re)initial solve did not converge.
     InitFailed = 5,
+    /// The NMPC's divergence monitor: too many updates of its window with ‖F‖ above the
+    /// solver's tolerance, or a solution off its bound parameterisation's branch
+    /// (`nmpc.monitor_*`, docs/nmpc.md).
+    Struggling = 6,
+    /// The policy's output lay outside `automation.min_*/max_*` (never applied).
+    OutOfBounds = 7,
 }
 
 impl PolicyCode {
@@ -466,6 +472,8 @@ impl FallbackCode {
             3 => Self::StaleInput,
             4 => Self::InvalidInput,
             5 => Self::InitFailed,
+            6 => Self::Struggling,
+            7 => Self::OutOfBounds,
             _ => return None,
         })
     }
@@ -479,6 +487,8 @@ impl FallbackCode {
             Self::StaleInput => "stale-input",
             Self::InvalidInput => "invalid-input",
             Self::InitFailed => "init-failed",
+            Self::Struggling => "struggling",
+            Self::OutOfBounds => "out-of-bounds",
         }
     }
 }

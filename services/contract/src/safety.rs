@@ -164,6 +164,11 @@ fault_codes! {
     /// `host.safety.node_mismatch_cycles` cycles (detail: the node's mode code; value: its
     /// applied duty; limit: the cycles). The node is not doing what the host commands.
     MotorNodeMismatch = 29, "motor-node-mismatch", Safety;
+    /// `plant`: an impedance command's B_A or K_A outside `automation.min_*/max_*` (the
+    /// plant's own check of the modulator's bounds; the command is not applied) (detail: bit
+    /// 0 damping, bit 1 stiffness; value: the first gain out of its range; limit: the bound
+    /// it crossed). Ends with the next command inside the bounds.
+    ImpedanceRange = 30, "impedance-range", Safety;
 }
 
 /// A detected fault, or the end of one (`active = false`). Published on `rig/safety/fault`

@@ -109,6 +109,8 @@ pub struct Modulator {
     state: Option<(RigState, u64)>,
     rejected: u64,
     measure_solve_time: bool,
+    /// `automation.min_*`, `automation.max_*`: `[B_A, K_A]`.
+    bounds: ([f64; 2], [f64; 2]),
 }
 
 impl std::fmt::Debug for Modulator {
@@ -183,6 +185,10 @@ impl Modulator {
             state: None,
             rejected: 0,
             measure_solve_time: true,
+            bounds: (
+                cfg.automation.impedance_min(),
+                cfg.automation.impedance_max(),
+            ),
         }
     }
 
@@ -295,6 +301,27 @@ impl Modulator {
                 (f, FallbackCode::StaleInput)
             }
         };
+        // Never publish a gain outside the automation's bounds (the plant would refuse it
+        // and raise `impedance-range`): the fallback instead, and the policy is told.
+        let (lo, hi) = self.bounds;
+        let inside = |o: &PolicyOutput| {
+            let z = [o.damping_nms_per_rad, o.stiffness_nm_per_rad];
+            (0..2).all(|i| z[i] >= lo[i] && z[i] <= hi[i])
+        };
+        let (out, fallback) = if inside(&out) {
+            (out, fallback)
+        } else {
+            tracing::warn!(
+                t_s,
+                damping = out.damping_nms_per_rad,
+                stiffness = out.stiffness_nm_per_rad,
+                "modulator: the policy's Z_A is outside automation.min_*/max_*: fallback"
+            );
+            let f = self.fallback_output();
+            self.policy
+                .on_fallback([f.damping_nms_per_rad, f.stiffness_nm_per_rad]);
+            (f, FallbackCode::OutOfBounds)
+        };
         if fallback != FallbackCode::None {
             tracing::debug!(t_s, reason = fallback.name(), "modulator fallback");
         }
@@ -303,8 +330,8 @@ impl Modulator {
                 seq: 0,
                 t_ns: now_ns,
             },
-            damping_nms_per_rad: out.damping_nms_per_rad.max(0.0),
-            stiffness_nm_per_rad: out.stiffness_nm_per_rad.max(0.0),
+            damping_nms_per_rad: out.damping_nms_per_rad,
+            stiffness_nm_per_rad: out.stiffness_nm_per_rad,
             intent_rad: intent.angle_rad,
             intent_rate_rad_per_s: intent.rate_rad_per_s,
             intent_accel_rad_per_s2: if accel.is_finite() { accel } else { 0.0 },

@@ -36,6 +36,7 @@ pub fn fallback_code(r: FallbackReason) -> FallbackCode {
         FallbackReason::InitFailed => FallbackCode::InitFailed,
         FallbackReason::NonFinite => FallbackCode::NonFinite,
         FallbackReason::Diverging => FallbackCode::Diverged,
+        FallbackReason::Struggling => FallbackCode::Struggling,
     }
 }
 
@@ -143,6 +144,11 @@ impl NmpcPolicy {
     /// rig-nmpc's output of the last update (`None` before the first).
     pub fn last_output(&self) -> Option<&ModulatorOutput> {
         self.last.as_ref()
+    }
+
+    /// The modulator's counts since construction (fallbacks, restarts, troubled updates).
+    pub fn counters(&self) -> rig_nmpc::ModulatorCounters {
+        self.nmpc.counters()
     }
 
     /// The rig-nmpc modulator (for inspection and tests).

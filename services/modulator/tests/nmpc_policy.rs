@@ -137,13 +137,20 @@ fn a_non_finite_measurement_falls_back_flagged_with_finite_outputs() {
     bad.sensor_torque_nm = f64::NAN;
     let o = p.update(0.01, 0.01, &bad, 0.0);
     assert_eq!(o.fallback, Some(FallbackCode::InvalidInput));
-    assert_eq!(
-        [o.damping_nms_per_rad, o.stiffness_nm_per_rad],
-        [
-            c.nmpc.fallback_damping_nms_per_rad,
-            c.nmpc.fallback_stiffness_nm_per_rad
-        ]
-    );
+    // Z_A moves from where it was towards the configured fallback, with its time constant.
+    let share = 1.0 - (-c.nmpc.sample_time_s / c.nmpc.fallback_time_constant_s).exp();
+    let from = [ok.damping_nms_per_rad, ok.stiffness_nm_per_rad];
+    let to = [
+        c.nmpc.fallback_damping_nms_per_rad,
+        c.nmpc.fallback_stiffness_nm_per_rad,
+    ];
+    for (i, got) in [o.damping_nms_per_rad, o.stiffness_nm_per_rad]
+        .into_iter()
+        .enumerate()
+    {
+        let want = from[i] + (to[i] - from[i]) * share;
+        assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+    }
     assert!(o.gamma.iter().chain([&o.kkt_norm]).all(|v| v.is_finite()));
     // It recovers on the next good measurement.
     let again = p.update(0.02, 0.01, &state(20 * MS, 0.0, [0.5, 1.0]), 0.0);

@@ -19,6 +19,10 @@ pub enum FallbackReason {
     NonFinite,
     /// `‖F‖` exceeded `divergence_kkt_norm`.
     Diverging,
+    /// The divergence monitor: more than `monitor_max_troubled` of the last
+    /// `monitor_window_updates` updates had `‖F‖ > kkt_tolerance` or a solution off the
+    /// bound parameterisation's branch.
+    Struggling,
 }
 
 /// Health of one update.
@@ -34,6 +38,26 @@ pub struct ModulatorStatus {
     pub reinitialised: bool,
     /// `Some` when the output is the fallback impedance.
     pub fallback: Option<FallbackReason>,
+    /// Troubled updates within the monitor's window after this update (an update that ended
+    /// before the solver ran adds none).
+    pub troubled_in_window: usize,
+    /// Stage unknowns this update put back on the branch (`t → 1/t`).
+    pub reflected: usize,
+}
+
+/// Counts since construction (the modulator's health over a run).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct ModulatorCounters {
+    /// Updates run.
+    pub updates: u64,
+    /// Updates whose output was the fallback.
+    pub fallback_updates: u64,
+    /// Re-initialisations after the first solve (Newton restarts from the held `Z_A`).
+    pub restarts: u64,
+    /// Troubled updates (‖F‖ above tolerance, or off-branch).
+    pub troubled_updates: u64,
+    /// Stage unknowns put back on the branch.
+    pub reflections: u64,
 }
 
 /// What one update hands to the impedance loop.
@@ -41,7 +65,8 @@ pub struct ModulatorStatus {
 pub struct ModulatorOutput {
     /// `Γ_A = [Γ_bA, Γ_kA]` to hold over the next `T_s` (seed Eq. 2.18, `u = P_0 U`).
     pub gamma_a: [f64; 2],
-    /// `Z_A = [B_A, K_A]` after `T_s` under Eq. 2.3b with that `Γ_A` (or the fallback).
+    /// `Z_A = [B_A, K_A]` after `T_s` under Eq. 2.3b with that `Γ_A` (or the fallback):
+    /// always within the bounds.
     pub z_a_next: [f64; 2],
     /// Solver health.
     pub status: ModulatorStatus,
@@ -68,6 +93,50 @@ macro_rules! with_solver {
     };
 }
 
+/// `|t|` beyond which a solution off the branch counts as troubled (`d ≈ −1e-3 √(r/2)`).
+const OFF_BRANCH: f64 = 1.001;
+
+/// The divergence monitor's window: which of the last `len` updates were troubled.
+#[derive(Debug, Clone)]
+struct Window {
+    flags: Vec<bool>,
+    next: usize,
+    count: usize,
+}
+
+impl Window {
+    fn new(len: usize) -> Self {
+        Self {
+            flags: vec![false; len.max(1)],
+            next: 0,
+            count: 0,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.flags.len()
+    }
+
+    /// Records one update; returns the troubled updates in the window now.
+    fn push(&mut self, troubled: bool) -> usize {
+        let old = std::mem::replace(&mut self.flags[self.next], troubled);
+        self.count = self.count + usize::from(troubled) - usize::from(old);
+        self.next = (self.next + 1) % self.flags.len();
+        self.count
+    }
+}
+
+/// The monitor's settings (`[nmpc]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct MonitorSettings {
+    tolerance: f64,
+    divergence: f64,
+    max_troubled: usize,
+    /// `1 − e^{−T_s/τ}`: the share of the way to the fallback per update.
+    fallback_step: f64,
+    fallback_z: [f64; 2],
+}
+
 /// The NMPC impedance modulator (seed §2.3, Fig. 2.4's lower-level block).
 ///
 /// Per sample: set the parameters (`set_intents*`, `set_driver_impedance`, `set_weights`),
@@ -78,8 +147,13 @@ macro_rules! with_solver {
 pub struct Modulator {
     engine: Engine,
     dt: f64,
-    fallback_z: [f64; 2],
+    monitor: MonitorSettings,
+    window: Window,
     initialised: bool,
+    ever_initialised: bool,
+    /// Updates into a fallback episode of the divergence monitor (`None`: not in one).
+    episode: Option<usize>,
+    counters: ModulatorCounters,
 }
 
 fn solver_config(cfg: &RigConfig) -> Result<CgmresConfig, NmpcError> {
@@ -111,73 +185,158 @@ fn build<const Q: usize, const NX: usize>(
     Ok(Box::new(Cgmres::new(p, solver_config(cfg)?)?))
 }
 
+/// The modulator's state that one update changes besides the solver.
+struct Run<'a> {
+    initialised: &'a mut bool,
+    ever_initialised: &'a mut bool,
+    episode: &'a mut Option<usize>,
+    window: &'a mut Window,
+    counters: &'a mut ModulatorCounters,
+}
+
 /// One step of the modulator for one variant.
 fn step_generic<const Q: usize, const NX: usize>(
     s: &mut Cgmres<ImpedanceProblem<Q, NX>, NX, NU>,
-    initialised: &mut bool,
+    run: Run<'_>,
     t: f64,
     m: &Measurement,
     dt: f64,
-    fallback_z: [f64; 2],
+    mon: &MonitorSettings,
 ) -> ModulatorOutput {
+    let Run {
+        initialised,
+        ever_initialised,
+        episode,
+        window,
+        counters,
+    } = run;
+    counters.updates += 1;
     let mut status = ModulatorStatus {
         kkt_norm: f64::NAN,
         gmres_iterations: 0,
         gmres_residual: f64::NAN,
         reinitialised: false,
         fallback: None,
+        troubled_in_window: window.count,
+        reflected: 0,
     };
+    // The smooth fallback: Z_A moves a share of the way to the fallback impedance, a
+    // convex combination of two impedances inside the bounds (clamped against a Z_A handed
+    // in from outside them), with the Γ_A that does it under Eq. 2.3b.
     let fallback = |s: &Cgmres<ImpedanceProblem<Q, NX>, NX, NU>,
+                    counters: &mut ModulatorCounters,
                     mut status: ModulatorStatus,
                     why: FallbackReason| {
+        counters.fallback_updates += 1;
         status.fallback = Some(why);
+        let p = s.problem();
+        let b = p.bounds();
+        let mut z = [0.0; 2];
+        for i in 0..2 {
+            let from = if m.z_a[i].is_finite() {
+                m.z_a[i]
+            } else {
+                mon.fallback_z[i]
+            };
+            let to = mon.fallback_z[i];
+            z[i] = (from + (to - from) * mon.fallback_step).clamp(b.lo[i], b.hi[i]);
+        }
+        let (decay, gain) = p.model().impedance_map();
+        let from = [
+            if m.z_a[0].is_finite() { m.z_a[0] } else { z[0] },
+            if m.z_a[1].is_finite() { m.z_a[1] } else { z[1] },
+        ];
         ModulatorOutput {
-            gamma_a: s.problem().model().holding_input(fallback_z),
-            z_a_next: fallback_z,
+            gamma_a: [
+                (z[0] - decay[0] * from[0]) / gain[0],
+                (z[1] - decay[1] * from[1]) / gain[1],
+            ],
+            z_a_next: z,
             status,
         }
     };
     let Some(x) = s.problem().state_from(m) else {
-        return fallback(s, status, FallbackReason::InvalidMeasurement);
+        *initialised = false;
+        return fallback(
+            &*s,
+            &mut *counters,
+            status,
+            FallbackReason::InvalidMeasurement,
+        );
     };
     if !*initialised {
         let guess = s.problem().stage_guess(m.z_a);
         s.set_stage_guess(&guess);
         status.reinitialised = true;
+        if *ever_initialised {
+            counters.restarts += 1;
+        }
+        *ever_initialised = true;
         match s.init(t, &x) {
             Ok(r) => status.kkt_norm = r.kkt_norm,
-            Err(CgmresError::InitNotConverged { kkt_norm, .. })
-                if kkt_norm <= s.config().divergence_norm =>
-            {
+            Err(CgmresError::InitNotConverged { kkt_norm, .. }) if kkt_norm <= mon.divergence => {
                 status.kkt_norm = kkt_norm;
             }
-            Err(_) => return fallback(s, status, FallbackReason::InitFailed),
+            Err(_) => return fallback(&*s, &mut *counters, status, FallbackReason::InitFailed),
         }
+        let (sol, rate) = s.solution_and_rate_mut();
+        ImpedanceProblem::<Q, NX>::reflect_onto_branch(sol, rate);
         *initialised = true;
     }
     // Apply the input continued to this time by the previous update (rig-cgmres timing).
     let u0 = *s.control();
     let xdot = s.problem().state_derivative(t, &x, &u0);
     let r: Result<UpdateStatus, CgmresError> = s.update_with_state_derivative(t, &x, &xdot, dt);
-    match r {
-        Ok(u) => {
-            status.kkt_norm = u.kkt_norm;
-            status.gmres_iterations = u.gmres_iterations;
-            status.gmres_residual = u.gmres_residual;
-            if u.diverging {
-                *initialised = false;
-                return fallback(s, status, FallbackReason::Diverging);
-            }
-        }
+    let u = match r {
+        Ok(u) => u,
         Err(_) => {
             *initialised = false;
-            return fallback(s, status, FallbackReason::NonFinite);
+            return fallback(&*s, &mut *counters, status, FallbackReason::NonFinite);
         }
+    };
+    status.kkt_norm = u.kkt_norm;
+    status.gmres_iterations = u.gmres_iterations;
+    status.gmres_residual = u.gmres_residual;
+    let (sol, rate) = s.solution_and_rate_mut();
+    let (reflected, worst) = ImpedanceProblem::<Q, NX>::reflect_onto_branch(sol, rate);
+    status.reflected = reflected;
+    counters.reflections += reflected as u64;
+    // Off the branch by more than a hair (d < −1e-3·√(r/2)): the barrier was not acting.
+    // Small overshoots of an optimum near a bound (|t| ≈ 1) are put back and not counted.
+    let off_branch = worst > OFF_BRANCH;
+    let troubled = u.kkt_norm.is_nan() || u.kkt_norm > mon.tolerance || off_branch;
+    counters.troubled_updates += u64::from(troubled);
+    status.troubled_in_window = window.push(troubled);
+    // Diverging: fall back and restart from the Z_A in force. Struggling: fall back while the
+    // window holds more than `max_troubled` troubled updates; the first such update restarts
+    // the solver, which then keeps running on the measured Z_A until the window has drained
+    // (so no window ever applies more than `max_troubled` troubled outputs).
+    let struggling = status.troubled_in_window > mon.max_troubled;
+    let why = if u.kkt_norm.is_nan() || u.kkt_norm > mon.divergence {
+        *initialised = false;
+        // A restart now; the episode (if the window is full of trouble) goes on from it.
+        *episode = struggling.then_some(0);
+        Some(FallbackReason::Diverging)
+    } else if struggling {
+        // The first update of an episode restarts the solver, and so does every
+        // `window`-th one after it while the trouble lasts.
+        let n = episode.map_or(0, |n| n + 1);
+        if n % window.len() == 0 {
+            *initialised = false;
+        }
+        *episode = Some(n);
+        Some(FallbackReason::Struggling)
+    } else {
+        *episode = None;
+        None
+    };
+    if let Some(why) = why {
+        return fallback(&*s, &mut *counters, status, why);
     }
-    let gamma = [u0[0], u0[1]];
+    let p = s.problem();
     ModulatorOutput {
-        gamma_a: gamma,
-        z_a_next: s.problem().model().step_impedance(m.z_a, gamma),
+        gamma_a: p.input_of(m.z_a, &u0),
+        z_a_next: p.impedance_after(&u0),
         status,
     }
 }
@@ -195,15 +354,50 @@ impl Modulator {
                 return Err(NmpcError::InvalidConfig("pc_order must be 2 or 3"));
             }
         };
+        let n = &cfg.nmpc;
+        let tau = n.fallback_time_constant_s;
+        let monitor = MonitorSettings {
+            tolerance: n.kkt_tolerance,
+            divergence: n.divergence_kkt_norm,
+            max_troubled: usize::try_from(n.monitor_max_troubled).unwrap_or(usize::MAX),
+            fallback_step: if tau > 0.0 {
+                1.0 - (-n.sample_time_s / tau).exp()
+            } else {
+                1.0
+            },
+            fallback_z: [
+                n.fallback_damping_nms_per_rad,
+                n.fallback_stiffness_nm_per_rad,
+            ],
+        };
+        if !(monitor.fallback_step.is_finite()
+            && cfg.automation.impedance_in_bounds(monitor.fallback_z))
+        {
+            return Err(NmpcError::InvalidConfig(
+                "the fallback impedance must lie within automation.min_*/max_* and its time constant be finite",
+            ));
+        }
+        let window = usize::try_from(n.monitor_window_updates)
+            .ok()
+            .filter(|w| (1..=100_000).contains(w))
+            .ok_or(NmpcError::InvalidConfig(
+                "monitor_window_updates must be in [1, 100000]",
+            ))?;
         Ok(Self {
             engine,
-            dt: cfg.nmpc.sample_time_s,
-            fallback_z: [
-                cfg.nmpc.fallback_damping_nms_per_rad,
-                cfg.nmpc.fallback_stiffness_nm_per_rad,
-            ],
+            dt: n.sample_time_s,
+            monitor,
+            window: Window::new(window),
             initialised: false,
+            ever_initialised: false,
+            episode: None,
+            counters: ModulatorCounters::default(),
         })
+    }
+
+    /// Counts since construction: updates, fallbacks, restarts, troubled updates.
+    pub fn counters(&self) -> ModulatorCounters {
+        self.counters
     }
 
     /// The solver of the variant in force (for inspection and tests).
@@ -258,14 +452,32 @@ impl Modulator {
         with_solver!(&mut self.engine, s => s.problem_mut().set_weights(w))
     }
 
-    /// One sample at time `t`: returns `Γ_A` and the resulting `Z_A`, never fails. On a
-    /// non-finite measurement, a failed (re)initialisation, a non-finite solver value or
-    /// `‖F‖ > divergence_kkt_norm` the output is the configured fallback impedance (with the
-    /// `Γ_A` that holds it) and the next update re-initialises.
+    /// One sample at time `t`: returns `Γ_A` and the resulting `Z_A` (within the bounds
+    /// whatever happens), never fails. On a non-finite measurement, a failed
+    /// (re)initialisation, a non-finite solver value, `‖F‖ > divergence_kkt_norm` or the
+    /// divergence monitor's verdict (more than `monitor_max_troubled` troubled updates in its
+    /// window) the output moves `Z_A` towards the configured fallback impedance with the
+    /// time constant `fallback_time_constant_s`, and the next update re-initialises from the
+    /// `Z_A` in force (in a monitor episode: at its start and every `monitor_window_updates`
+    /// updates while it lasts; the solver runs on in between, and the output returns to the
+    /// solver's once the window holds no more than `monitor_max_troubled` troubled updates).
     pub fn update(&mut self, t: f64, m: &Measurement) -> ModulatorOutput {
-        let (dt, fz) = (self.dt, self.fallback_z);
-        let init = &mut self.initialised;
-        with_solver!(&mut self.engine, s => step_generic(s, init, t, m, dt, fz))
+        let dt = self.dt;
+        let mon = self.monitor;
+        with_solver!(&mut self.engine, s => step_generic(
+            s,
+            Run {
+                initialised: &mut self.initialised,
+                ever_initialised: &mut self.ever_initialised,
+                episode: &mut self.episode,
+                window: &mut self.window,
+                counters: &mut self.counters,
+            },
+            t,
+            m,
+            dt,
+            &mon,
+        ))
     }
 
     /// PC mean and variance of the predicted angle at the end of the horizon for the

@@ -6,30 +6,49 @@
 //! `Z_A` (which the uncertainty does not reach: Eq. 2.3b has no `Z_H` in it). `NX = 2Q + 2`:
 //!
 //! ```text
-//! x = [θ_1 … θ_Q, θ̇_1 … θ̇_Q, B_A, K_A],    u = [Γ_bA, Γ_kA, s_1, s_2, μ_1, μ_2]
+//! x = [θ_1 … θ_Q, θ̇_1 … θ̇_Q, B_A, K_A],    u = [t_b, t_k]
 //! ```
 //!
 //! * [`NominalProblem`] (`Q = 1`, the node `ξ = 0`): the deterministic problem.
 //! * [`PcProblem2`] (`Q = 9`) and [`PcProblem3`] (`Q = 16`): the polynomial-chaos surrogate
 //!   of order 2 and 3 (seed Eq. 2.13-2.14).
 //!
+//! # Z_A bounded by construction (docs/nmpc.md §4)
+//!
+//! The stage unknown of each gain is not `Γ_A` but a parameter `t` of the impedance *after*
+//! the stage, on the half circle `(Z⁺ − c)² + 2r d² = r²` between the bounds `[lo, hi]`
+//! (`c = (lo + hi)/2`, `r = (hi − lo)/2`), rationally parameterised:
+//!
+//! ```text
+//! Z⁺(t) = lo + r (1 + t)² / (1 + t²)  ∈ [lo, hi] for every real t
+//! d(t)  = √(r/2) (1 − t²) / (1 + t²)   ≥ 0 for |t| ≤ 1 (the branch), ≈ √(Z⁺ − lo) near lo
+//! Γ_A   = (Z⁺ − e^{αΔτ} Z_A) / g,       g = ((e^{αΔτ} − 1)/α) β   (Eq. 2.3b, exact ZOH, solved for Γ)
+//! ```
+//!
+//! so every `Z_A` the solver predicts, and the one it publishes, is inside the bounds whatever
+//! the iterate, and `Γ_A` is the input that produces it under Eq. 2.3b. The dummy `d` carries
+//! the seed's dummy-input reward `−r_s d`: at a bound `d′ ≠ 0`, so the bounds are no stationary
+//! points and `F_U` stays non-singular (near `lo` this is the seed's slack `s = √(Z − lo)` of
+//! `Z − lo − s² = 0`, with the constraint satisfied exactly instead of at convergence).
+//! `t → 1/t` gives the same `Z⁺` with `−d`: solutions are kept on the branch `|t| ≤ 1`
+//! ([`ImpedanceProblem::reflect_onto_branch`]). PC variant: `lo` is raised by the Cantelli
+//! back-off `κ√(Var[Z_A⁺] + ε²) = κε` (Var[Z_A] = 0, §4).
+//!
 //! Stage cost (Eq. 2.7 with `‖·‖_w` read as `½ w (·)²`, expectations by PC, `G = PᵀP`):
 //!
 //! ```text
 //! ℓ(x, t) = ½ w_1 E[(θ − θ_H)²] + ½ w_2 E[(θ − θ_A)²] + ½ w_3 E[τ_T²]
 //!         = ½ w_1 e_Hᵀ G e_H + ½ w_2 e_Aᵀ G e_A + ½ w_3 τᵀ G τ        (node vectors)
-//! L = ℓ + ½ R (Γ_bA² + Γ_kA²) − r_s (s_1 + s_2),     φ(x_N) = Δτ ℓ(x_N, t_N)
-//! C_i = g_i(x_k, u_k) − s_i² = 0,   g_1 = E[B_A⁺] − κ √(Var[B_A⁺] + ε²),  g_2 likewise (K_A)
+//! L = ℓ + ½ R (Γ_bA² + Γ_kA²) − r_s (d_b + d_k),     φ(x_N) = Δτ ℓ(x_N, t_N)
 //! ```
 //!
 //! so that the costs run over `x_1 … x_N` (seed Eq. 2.12's `j = 1 … N_p`, plus the constant
-//! `ℓ(x_0)`), and each constraint bounds the impedance *after* the stage's input
-//! (`B_A⁺ = e^{αΔτ} B_A + ((e^{αΔτ}−1)/α) β Γ_bA`), which puts `Γ_A` into `∂C/∂u` and keeps
-//! `F_U` non-singular. Nominal: `κ = 0`. Dynamics are the discrete map of
-//! [`crate::model`], handed to the solver as `f = (Φ(x, u) − x)/Δτ` so that its forward-Euler
-//! rollout reproduces `Φ` exactly; `∂H/∂x = ℓ_x + μᵀC_x + (Φ_xᵀλ − λ)/Δτ` is the exact
-//! discrete adjoint. This requires the solver's `Δτ = T/N` to equal the model's step: use a
-//! fixed horizon `T = N·T_s` (the [`crate::Modulator`] does).
+//! `ℓ(x_0)`). No equality constraints remain: `F = (1/Δτ) ∇_U J` exactly (tests/kkt_gradient.rs).
+//! Dynamics are the discrete map of [`crate::model`], handed to the solver as
+//! `f = (Φ(x, u) − x)/Δτ` so that its forward-Euler rollout reproduces `Φ` exactly;
+//! `∂H/∂x = L_x + (Φ_xᵀλ − λ)/Δτ` is the exact discrete adjoint. This requires the solver's
+//! `Δτ = T/N` to equal the model's step: use a fixed horizon `T = N·T_s` (the
+//! [`crate::Modulator`] does).
 
 use rig_cgmres::{OcpCost, OcpProblem};
 use rig_config::{RigConfig, SchemeWeights};
@@ -39,8 +58,8 @@ use crate::model::{Exo, ReducedModel};
 use crate::pc::PcRule;
 use crate::preview::Table;
 
-/// Stage unknowns per stage: `[Γ_bA, Γ_kA, s_1, s_2, μ_1, μ_2]`.
-pub const NU: usize = 6;
+/// Stage unknowns per stage: `[t_b, t_k]`, the bound parameters of `B_A⁺`, `K_A⁺` (module docs).
+pub const NU: usize = 2;
 
 /// The deterministic problem (one node at `ξ = 0`).
 pub type NominalProblem = ImpedanceProblem<1, 4>;
@@ -105,6 +124,10 @@ pub struct ProblemSettings {
     pub epsilon: f64,
     /// Prediction stages `N` (sizes the parameter tables).
     pub horizon_steps: usize,
+    /// `[B_A, K_A]` lower bounds (`automation.min_*`; the PC variant adds its back-off).
+    pub impedance_min: [f64; 2],
+    /// `[B_A, K_A]` upper bounds (`automation.max_*`).
+    pub impedance_max: [f64; 2],
 }
 
 impl ProblemSettings {
@@ -119,6 +142,8 @@ impl ProblemSettings {
             kappa: n.cantelli_kappa(),
             epsilon: n.chance_epsilon,
             horizon_steps: usize::try_from(n.horizon_steps).unwrap_or(usize::MAX),
+            impedance_min: cfg.automation.impedance_min(),
+            impedance_max: cfg.automation.impedance_max(),
         }
     }
 }
@@ -134,13 +159,106 @@ pub struct ImpedanceProblem<const Q: usize, const NX: usize> {
     r_s: f64,
     kappa: f64,
     epsilon: f64,
-    backoff: f64,
+    /// The bounded parameterisation of `Z_A⁺` (module docs).
+    bounds: BoundMap,
+    /// `1/g` of Eq. 2.3b's input gain per channel.
+    inv_gain: [f64; 2],
     /// `[θ_H, θ_A, τ_V]` over the horizon.
     intents: Table<3>,
     /// `[B̄_H, K̄_H, σ_B, σ_K]` over the horizon.
     driver: Table<4>,
     /// The tables' values on the solver's current prediction grid.
     grid: GridCache,
+}
+
+/// `Z⁺(t) = lo + r (1 + t)²/(1 + t²)`, `d(t) = ρ (1 − t²)/(1 + t²)` per channel, `ρ = √(r/2)`
+/// (module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundMap {
+    /// Lower bounds `[B_A, K_A]` (with the PC back-off).
+    pub lo: [f64; 2],
+    /// Upper bounds.
+    pub hi: [f64; 2],
+    r: [f64; 2],
+    rho: [f64; 2],
+}
+
+/// One channel of [`BoundMap`] at `t`: the impedance, the dummy and their derivatives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundPoint {
+    /// `Z⁺(t)`, in `[lo, hi]`.
+    pub z: f64,
+    /// `dZ⁺/dt`.
+    pub dz: f64,
+    /// `d(t)`.
+    pub d: f64,
+    /// `dd/dt`.
+    pub dd: f64,
+}
+
+impl BoundMap {
+    /// The map of `[lo, hi]` per channel; `None` unless `lo < hi`, both finite.
+    pub fn new(lo: [f64; 2], hi: [f64; 2]) -> Option<Self> {
+        if !(0..2).all(|i| lo[i].is_finite() && hi[i].is_finite() && lo[i] < hi[i]) {
+            return None;
+        }
+        let r = [0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1])];
+        Some(Self {
+            lo,
+            hi,
+            r,
+            rho: [(0.5 * r[0]).sqrt(), (0.5 * r[1]).sqrt()],
+        })
+    }
+
+    /// `Z⁺(t)` of channel `i` alone (one division). `|t| > 1` is evaluated at `1/t`, which
+    /// gives the same `Z⁺` and cannot overflow; NaN stays NaN.
+    #[inline(always)]
+    pub fn z(&self, i: usize, t: f64) -> f64 {
+        let t = if t.abs() > 1.0 { 1.0 / t } else { t };
+        let q = 1.0 / (1.0 + t * t);
+        let a = 1.0 + t;
+        // lo + a non-negative term: never below lo; clamp absorbs a rounding above hi.
+        (self.lo[i] + self.r[i] * (a * a) * q).clamp(self.lo[i], self.hi[i])
+    }
+
+    /// Channel `i` at `t`: `Z⁺`, `dZ⁺/dt = 2r(1 − t²)/(1 + t²)²`, `d`, `dd/dt = −4ρt/(1 + t²)²`.
+    /// `|t| > 1` is evaluated at `s = 1/t` (no overflow): `Z⁺(t) = Z⁺(s)`, `d(t) = −d(s)`,
+    /// `dZ⁺/dt = −s² dZ⁺/ds`, `dd/dt = s² dd/ds`.
+    #[inline(always)]
+    pub fn at(&self, i: usize, t: f64) -> BoundPoint {
+        let flip = t.abs() > 1.0;
+        let s = if flip { 1.0 / t } else { t };
+        let q = 1.0 / (1.0 + s * s);
+        let a = 1.0 + s;
+        let b = 1.0 - s * s;
+        let q2 = q * q;
+        let p = BoundPoint {
+            z: (self.lo[i] + self.r[i] * (a * a) * q).clamp(self.lo[i], self.hi[i]),
+            dz: 2.0 * self.r[i] * b * q2,
+            d: self.rho[i] * b * q,
+            dd: -4.0 * self.rho[i] * s * q2,
+        };
+        if flip {
+            let s2 = s * s;
+            BoundPoint {
+                z: p.z,
+                dz: -s2 * p.dz,
+                d: -p.d,
+                dd: s2 * p.dd,
+            }
+        } else {
+            p
+        }
+    }
+
+    /// The parameter on the branch (`|t| ≤ 1`) of an impedance `z` of channel `i`, taken a
+    /// hair inside the bounds (`z` outside them maps to the nearest bound's neighbourhood).
+    pub fn parameter(&self, i: usize, z: f64) -> f64 {
+        let s = ((z - self.lo[i]) / self.r[i] - 1.0).clamp(-1.0 + 1e-6, 1.0 - 1e-6);
+        let s = if s.is_nan() { 0.0 } else { s };
+        s / (1.0 + (1.0 - s * s).sqrt())
+    }
 }
 
 /// Table values at one instant: intents `[θ_H, θ_A, τ_V]`, their rates, and the driver's
@@ -215,7 +333,18 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             ));
         }
         let cap = s.horizon_steps + 2;
-        let mut p = Self {
+        let backoff = if Q == 1 { 0.0 } else { s.kappa * s.epsilon };
+        let lo = [s.impedance_min[0] + backoff, s.impedance_min[1] + backoff];
+        let bounds = BoundMap::new(lo, s.impedance_max).ok_or(NmpcError::InvalidConfig(
+            "impedance bounds must be finite with min (+ the PC back-off κε) < max",
+        ))?;
+        let (_, gain) = model.impedance_map();
+        if !gain.iter().all(|g| g.is_finite() && *g != 0.0) {
+            return Err(NmpcError::InvalidConfig(
+                "Eq. 2.3b's input gain must be finite and non-zero",
+            ));
+        }
+        Ok(Self {
             model,
             rule,
             w: s.weights,
@@ -223,13 +352,12 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             r_s: s.slack_penalty,
             kappa: s.kappa,
             epsilon: s.epsilon,
-            backoff: 0.0,
+            bounds,
+            inv_gain: [1.0 / gain[0], 1.0 / gain[1]],
             intents: Table::new(cap, model.dt, [0.0; 3]),
             driver: Table::new(cap, model.dt, [0.0; 4]),
             grid: GridCache::with_capacity(s.horizon_steps),
-        };
-        p.backoff = p.chance_backoff();
-        Ok(p)
+        })
     }
 
     /// From a (validated) configuration: the reduced model, `[nmpc]`'s settings, and the
@@ -440,9 +568,66 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             d[Q + q] = self.model.acceleration(x[q], x[Q + q], z_a, &e);
         }
         let (a, b) = (self.model.alpha_a, self.model.beta_a);
-        d[2 * Q] = a[0] * z_a[0] + b[0] * u[0];
-        d[2 * Q + 1] = a[1] * z_a[1] + b[1] * u[1];
+        let gamma = self.input_of(z_a, u);
+        d[2 * Q] = a[0] * z_a[0] + b[0] * gamma[0];
+        d[2 * Q + 1] = a[1] * z_a[1] + b[1] * gamma[1];
         d
+    }
+
+    /// The bounded parameterisation of `Z_A⁺` (bounds with the PC back-off).
+    pub fn bounds(&self) -> &BoundMap {
+        &self.bounds
+    }
+
+    /// `Z_A⁺ = [B_A⁺, K_A⁺]` of a stage's unknowns: always within [`Self::bounds`].
+    #[inline]
+    pub fn impedance_after(&self, u: &[f64; NU]) -> [f64; 2] {
+        [self.bounds.z(0, u[0]), self.bounds.z(1, u[1])]
+    }
+
+    /// `Γ_A` that takes `z_a` to [`Self::impedance_after`] over one step under Eq. 2.3b.
+    #[inline]
+    pub fn input_of(&self, z_a: [f64; 2], u: &[f64; NU]) -> [f64; 2] {
+        let (decay, _) = self.model.impedance_map();
+        let z = self.impedance_after(u);
+        [
+            (z[0] - decay[0] * z_a[0]) * self.inv_gain[0],
+            (z[1] - decay[1] * z_a[1]) * self.inv_gain[1],
+        ]
+    }
+
+    /// The stage unknowns whose `Z_A⁺` is `z` (on the branch, a hair inside the bounds).
+    pub fn unknowns_for(&self, z: [f64; 2]) -> [f64; NU] {
+        [
+            self.bounds.parameter(0, z[0]),
+            self.bounds.parameter(1, z[1]),
+        ]
+    }
+
+    /// `true` if every stage's unknowns are on the branch `|t| ≤ 1` (the dummy `d ≥ 0`).
+    pub fn on_branch(u: &[f64; NU]) -> bool {
+        u.iter().all(|t| t.abs() <= 1.0)
+    }
+
+    /// Puts every stage back on the branch, `t → 1/t` where `|t| > 1` (the same `Z_A⁺`, the
+    /// dummy's sign flipped), and carries the continuation's rate along (`ṫ → −ṫ/t²`; `rate`
+    /// stacked like `solution`, or empty). Returns how many entries it changed and the largest
+    /// `|t|` it found (1 or less when none).
+    pub fn reflect_onto_branch(solution: &mut [[f64; NU]], rate: &mut [f64]) -> (usize, f64) {
+        let mut n = 0;
+        let mut worst: f64 = 0.0;
+        for (i, t) in solution.as_flattened_mut().iter_mut().enumerate() {
+            worst = worst.max(t.abs());
+            if t.abs() > 1.0 {
+                let s = 1.0 / *t;
+                if let Some(r) = rate.get_mut(i) {
+                    *r = -*r * s * s;
+                }
+                *t = s;
+                n += 1;
+            }
+        }
+        (n, worst)
     }
 
     /// One step of the discrete prediction map `x⁺ = Φ(t, x, u)`.
@@ -456,7 +641,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             out[q] = th;
             out[Q + q] = om;
         }
-        let z = self.model.step_impedance(z_a, [u[0], u[1]]);
+        let z = self.impedance_after(u);
         out[2 * Q] = z[0];
         out[2 * Q + 1] = z[1];
         out
@@ -481,31 +666,10 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         self.rule.moments(&tau)
     }
 
-    /// The constraint functions `g = (E[B_A⁺] − backoff, E[K_A⁺] − backoff)` of a stage;
-    /// the solver enforces `g_i = s_i² ≥ 0`.
-    pub fn constraint_values(&self, x: &[f64; NX], u: &[f64; NU]) -> [f64; 2] {
-        let z = self
-            .model
-            .step_impedance([x[2 * Q], x[2 * Q + 1]], [u[0], u[1]]);
-        [z[0] - self.backoff, z[1] - self.backoff]
-    }
-
-    /// A stage guess that holds `Z_A`: `Γ_A = −αZ_A/β`, slacks at `√g`, multipliers making
-    /// the slack rows vanish.
+    /// A stage guess that holds `Z_A` (`Z_A⁺ = Z_A`, i.e. `Γ_A = −αZ_A/β` up to the ZOH),
+    /// a hair inside the bounds.
     pub fn stage_guess(&self, z_a: [f64; 2]) -> [f64; NU] {
-        let g = self.model.holding_input(z_a);
-        let s = [
-            (z_a[0] - self.backoff).max(1e-4).sqrt(),
-            (z_a[1] - self.backoff).max(1e-4).sqrt(),
-        ];
-        [
-            g[0],
-            g[1],
-            s[0],
-            s[1],
-            -self.r_s / (2.0 * s[0]),
-            -self.r_s / (2.0 * s[1]),
-        ]
+        self.unknowns_for(z_a)
     }
 
     /// State part of the stage cost `ℓ(x, t)` and its gradient.
@@ -571,7 +735,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             dx[q] = (th - x[q]) * ih;
             dx[Q + q] = (om - x[Q + q]) * ih;
         }
-        let z = self.model.step_impedance(z_a, [u[0], u[1]]);
+        let z = self.impedance_after(u);
         dx[2 * Q] = (z[0] - z_a[0]) * ih;
         dx[2 * Q + 1] = (z[1] - z_a[1]) * ih;
     }
@@ -609,25 +773,32 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             s_ba += a[2];
             s_ka += a[3];
         }
+        // Z⁺ does not depend on Z_A (its own map's Jacobian is 0): Z_A enters the next stage
+        // through the mechanics (s_ba, s_ka) and the input cost through Γ_A.
         let (decay, _) = self.model.impedance_map();
-        let (lb, lk) = (lambda[2 * Q], lambda[2 * Q + 1]);
-        hx[2 * Q] += (lb * decay[0] + s_ba - lb) * ih + u[4] * decay[0];
-        hx[2 * Q + 1] += (lk * decay[1] + s_ka - lk) * ih + u[5] * decay[1];
-        self.hu_at(x, u, lambda, hu);
+        let s_z = [s_ba, s_ka];
+        for i in 0..2 {
+            let bp = self.bounds.at(i, u[i]);
+            let gamma = (bp.z - decay[i] * z_a[i]) * self.inv_gain[i];
+            let rg = self.r * gamma * self.inv_gain[i];
+            let lz = lambda[2 * Q + i];
+            hx[2 * Q + i] += (s_z[i] - lz) * ih - rg * decay[i];
+            hu[i] = bp.dz * (lz * ih + rg) - self.r_s * bp.dd;
+        }
     }
 
-    /// [`OcpProblem::hu`], which does not depend on `t`.
+    /// [`OcpProblem::hu`], which does not depend on `t`: per channel
+    /// `∂H/∂t = Z⁺′(t) (λ_Z/Δτ + R Γ/g) − r_s d′(t)`.
     #[inline(always)]
     fn hu_at(&self, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hu: &mut [f64; NU]) {
         let ih = self.model.inv_step();
-        let (_, gain) = self.model.impedance_map();
-        let g = self.constraint_values(x, u);
-        hu[0] = self.r * u[0] + (lambda[2 * Q] * ih + u[4]) * gain[0];
-        hu[1] = self.r * u[1] + (lambda[2 * Q + 1] * ih + u[5]) * gain[1];
-        hu[2] = -self.r_s - 2.0 * u[4] * u[2];
-        hu[3] = -self.r_s - 2.0 * u[5] * u[3];
-        hu[4] = g[0] - u[2] * u[2];
-        hu[5] = g[1] - u[3] * u[3];
+        let (decay, _) = self.model.impedance_map();
+        for i in 0..2 {
+            let bp = self.bounds.at(i, u[i]);
+            let gamma = (bp.z - decay[i] * x[2 * Q + i]) * self.inv_gain[i];
+            let rg = self.r * gamma * self.inv_gain[i];
+            hu[i] = bp.dz * (lambda[2 * Q + i] * ih + rg) - self.r_s * bp.dd;
+        }
     }
 
     /// [`OcpProblem::terminal_gradient`] with the table values at `t` given.
@@ -727,11 +898,11 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
 impl<const Q: usize, const NX: usize> OcpCost<NX, NU> for ImpedanceProblem<Q, NX> {
     fn stage_lagrangian(&self, t: f64, x: &[f64; NX], u: &[f64; NU]) -> f64 {
         let mut grad = [0.0; NX];
-        let g = self.constraint_values(x, u);
-        self.state_cost(t, x, &mut grad) + 0.5 * self.r * (u[0] * u[0] + u[1] * u[1])
-            - self.r_s * (u[2] + u[3])
-            + u[4] * (g[0] - u[2] * u[2])
-            + u[5] * (g[1] - u[3] * u[3])
+        let gamma = self.input_of([x[2 * Q], x[2 * Q + 1]], u);
+        let d = [self.bounds.at(0, u[0]).d, self.bounds.at(1, u[1]).d];
+        self.state_cost(t, x, &mut grad)
+            + 0.5 * self.r * (gamma[0] * gamma[0] + gamma[1] * gamma[1])
+            - self.r_s * (d[0] + d[1])
     }
 
     fn terminal_cost(&self, t: f64, x: &[f64; NX]) -> f64 {

@@ -1,5 +1,7 @@
-//! `F` (the KKT vector the solver builds) equals `(1/Δτ) ∇_U J_aug` of the discretised cost
-//! (central finite differences), for the nominal and both PC problems.
+//! `F` (the KKT vector the solver builds) equals `(1/Δτ) ∇_U J` of the discretised cost
+//! (central finite differences), for the nominal and both PC problems: the bounded
+//! parameterisation of Z_A leaves no constraint, so `F` is the plain gradient, on and off
+//! the branch `|t| ≤ 1`.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
@@ -36,14 +38,7 @@ fn check<const Q: usize, const NX: usize>(preset: &str, seed: u64) -> f64 {
     let mut s = solver(&c, p.clone());
     let n = c.nmpc.horizon_steps as usize;
     for stage in s.solution_mut().iter_mut() {
-        *stage = [
-            rng.normal(),
-            rng.normal(),
-            0.5 + 0.2 * rng.uniform(),
-            0.6 + 0.2 * rng.uniform(),
-            -0.05 + 0.02 * rng.normal(),
-            0.03 * rng.normal(),
-        ];
+        *stage = [1.5 * rng.normal(), 1.5 * rng.normal()];
     }
     let t = 0.3;
     let dtau = c.nmpc.sample_time_s;

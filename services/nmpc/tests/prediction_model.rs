@@ -8,7 +8,7 @@ mod common;
 
 use common::{FullSeedModel, Signals, cfg};
 use nalgebra::{DMatrix, SMatrix};
-use rig_nmpc::{Measurement, NominalProblem};
+use rig_nmpc::{Measurement, NU, NominalProblem};
 
 /// Exogenous inputs of the comparison: a fast uncooperative manoeuvre (0.7 Hz, faster than
 /// Eq. 2.24's 0.1 Hz), a road-torque pulse, and Γ_A that varies within each horizon.
@@ -93,7 +93,8 @@ fn compare(preset: &str, ts: f64, z_h: [f64; 2]) -> Errors {
             let mut tt = t;
             for _ in 0..n {
                 let g = gamma(tt, beta);
-                let u = [g[0], g[1], 0.0, 0.0, 0.0, 0.0];
+                // The unknowns whose Z_A⁺ is Eq. 2.3b's under this Γ_A (inside the bounds).
+                let u = p.unknowns_for(p.model().step_impedance([xr[2], xr[3]], g));
                 xr = p.step(tt, &xr, &u);
                 full.advance(&mut xt, tt, ts, sub, g, &sig);
                 tt += ts;
@@ -153,7 +154,7 @@ fn spectral_radius<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
 }
 
 /// Jacobian of the discrete map x⁺ = Φ(x) by central differences.
-fn jacobian(p: &NominalProblem, x: &[f64; 4], u: &[f64; 6]) -> SMatrix<f64, 4, 4> {
+fn jacobian(p: &NominalProblem, x: &[f64; 4], u: &[f64; NU]) -> SMatrix<f64, 4, 4> {
     let mut j = SMatrix::<f64, 4, 4>::zeros();
     for c in 0..4 {
         let h = 1e-6 * (1.0 + x[c].abs());
@@ -180,7 +181,7 @@ fn discrete_prediction_model_is_stable_at_10ms_and_2ms_with_table_2_1() {
             for ba in [0.0, 0.1, 0.5, 2.0, 20.0] {
                 for ka in [0.0, 0.1, 1.0, 5.0, 20.0] {
                     let x = [0.3, -0.2, ba, ka];
-                    let u = [0.0; 6];
+                    let u = [0.0; NU];
                     let rho = spectral_radius(&jacobian(&p, &x, &u));
                     worst = worst.max(rho);
                     assert!(rho < 1.0, "{preset} T_s={ts} Z_A=[{ba},{ka}]: ρ = {rho}");
@@ -230,13 +231,17 @@ fn discrete_prediction_model_is_stable_at_10ms_and_2ms_with_table_2_1() {
 
 #[test]
 fn discrete_prediction_model_response_stays_bounded_over_ten_seconds() {
-    let c = cfg("seed-ch2-active-safety");
+    let mut c = cfg("seed-ch2-active-safety");
+    // Bounds wide enough to hold the stiffest case.
+    c.automation.max_damping_nms_per_rad = 25.0;
+    c.automation.max_stiffness_nm_per_rad = 60.0;
     let mut p = NominalProblem::from_config(&c).unwrap();
     p.set_intents(0.0, &[1.0], &[-0.9], 0.0).unwrap();
-    // Large, held impedances (Γ holds Z_A = [20, 50]): the stiffest case.
+    // Large, held impedances (Z_A⁺ = Z_A = [20, 50]): the stiffest case.
     let z = [20.0, 50.0];
-    let g = p.model().holding_input(z);
-    let u = [g[0], g[1], 0.0, 0.0, 0.0, 0.0];
+    let u = p.unknowns_for(z);
+    let held = p.impedance_after(&u);
+    assert!((held[0] - z[0]).abs() < 1e-9 && (held[1] - z[1]).abs() < 1e-9);
     let mut x = [0.0, 0.0, z[0], z[1]];
     let mut peak = 0.0f64;
     for k in 0..1000 {

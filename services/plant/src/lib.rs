@@ -28,7 +28,10 @@
 //!    backwards; a bogus old stamp cannot extrapolate further than a stale command would
 //!    live); θ̇_A and θ̈_A are taken as sent. Stale or missing: the fallback gains
 //!    `host.plant.fallback_*`, θ_A = θ_S and θ̇_A = θ̈_A = 0 (no pull; a non-zero fallback
-//!    damping acts as a damper to ground), `impedance_stale = true`.
+//!    damping acts as a damper to ground), `impedance_stale = true`. A fresh command whose
+//!    B_A or K_A lies outside `automation.min_*/max_*` is not applied (the same fallback) and
+//!    raises `impedance-range` (SAFETY, [`impedance_violation`]): the plant checks the
+//!    modulator's bounds on its own.
 //! 3. **Impedance law** ([`impedance`]), seed Eq. 2.2b in column coordinates:
 //!    τ_A = B_A(θ̇_A − θ̇_S) + K_A(θ_A − θ_S). Z_A acts on column angles and τ_A is a column
 //!    torque; the motor torque is τ_A / n with n = `mechanics.belt_ratio` (the column torque
@@ -68,7 +71,9 @@ pub use cycle::PlantPorts;
 pub use estimator::RateEstimator;
 pub use grip::{GripEstimate, GripLevelGains, GripMap};
 pub use impedance::{ImpedanceInForce, MotorModel};
-pub use plant_loop::{ENCODER_FAULT_BIT, PlantLoop, PlantOutput, RejectCounts};
+pub use plant_loop::{
+    ENCODER_FAULT_BIT, PlantLoop, PlantOutput, RejectCounts, impedance_violation,
+};
 pub use vehicle::{Bicycle, VehicleState};
 
 /// A configuration the loop cannot run with.

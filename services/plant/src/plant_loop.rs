@@ -73,6 +73,25 @@ struct Params {
     fallback_stiffness_nm_per_rad: f64,
     voltage_feedback_inertia: f64,
     timing_publish_every_cycles: u64,
+    /// `automation.min_*`: `[B_A, K_A]`.
+    impedance_min: [f64; 2],
+    /// `automation.max_*`.
+    impedance_max: [f64; 2],
+}
+
+/// Which of `[B_A, K_A]` lies outside `[min, max]` (NaN always does): `(bits, the first
+/// such gain, the bound it crossed)`, bit 0 damping, bit 1 stiffness; `None` when both are in.
+pub fn impedance_violation(z: [f64; 2], min: [f64; 2], max: [f64; 2]) -> Option<(u64, f64, f64)> {
+    let mut bits = 0;
+    let mut first = None;
+    for i in 0..2 {
+        if !(z[i] >= min[i] && z[i] <= max[i]) {
+            bits |= 1 << i;
+            let bound = if z[i] < min[i] { min[i] } else { max[i] };
+            first.get_or_insert((z[i], bound));
+        }
+    }
+    first.map(|(v, b)| (bits, v, b))
 }
 
 /// The plant service's step function (see the crate docs).
@@ -204,6 +223,8 @@ impl PlantLoop {
                 "automation.voltage_feedback_inertia",
                 cfg.automation.voltage_feedback_inertia,
             )?,
+            impedance_min: cfg.automation.impedance_min(),
+            impedance_max: cfg.automation.impedance_max(),
             timing_publish_every_cycles: if hp.timing_publish_every_cycles >= 1 {
                 hp.timing_publish_every_cycles
             } else {
@@ -352,6 +373,16 @@ impl PlantLoop {
             .filter(|r| age_ns(now_ns, r.rx_ns) <= self.p.impedance_stale_ns)
             .map(|r| r.msg);
         let impedance_seq = self.impedance.map_or(0, |r| r.msg.stamp.seq);
+        // The plant's own check of the modulator's bounds: a command outside them is not
+        // applied (the loop yields as without one) and raises `impedance-range`.
+        let out_of_bounds = fresh.and_then(|c| {
+            impedance_violation(
+                [c.damping_nms_per_rad, c.stiffness_nm_per_rad],
+                self.p.impedance_min,
+                self.p.impedance_max,
+            )
+        });
+        let fresh = fresh.filter(|_| out_of_bounds.is_none());
         let z = match fresh {
             Some(c) => {
                 let ahead_s = (now_ns.saturating_sub(c.stamp.t_ns) as f64 * 1e-9)
@@ -478,6 +509,7 @@ impl PlantLoop {
             }
         }
         self.safety.check_state(&state);
+        self.safety.check_impedance(now_ns, out_of_bounds);
         self.cycles += 1;
         PlantOutput {
             request,

@@ -110,6 +110,22 @@ impl PlantSafety {
         self.push(f);
     }
 
+    /// One cycle's impedance check: `violation` is [`crate::impedance_violation`]
+    /// of the fresh command (`None`: in bounds, or no fresh command). `impedance-range`
+    /// (SAFETY) while it is `Some`; detail = the bits, value = the gain, limit = the bound.
+    pub fn check_impedance(&mut self, t_ns: u64, violation: Option<(u64, f64, f64)>) {
+        let (bits, value, limit) = violation.unwrap_or((0, 0.0, 0.0));
+        let f = self.tracker.update(
+            FaultCode::ImpedanceRange,
+            violation.is_some(),
+            t_ns,
+            bits,
+            value,
+            limit,
+        );
+        self.push(f);
+    }
+
     /// Hands every fault since the last call to `sink`.
     pub fn drain(&mut self, mut sink: impl FnMut(Fault)) {
         for f in self.out.drain(..) {

@@ -252,6 +252,58 @@ fn stale_or_missing_impedance_uses_the_fallback_gains() {
 }
 
 #[test]
+fn an_impedance_outside_the_bounds_is_not_applied_and_raises_impedance_range() {
+    use rig_contract::{Fault, FaultCode, Severity};
+    // The shipped bounds, and a non-default configuration with a floor and a lower ceiling.
+    let mut narrow = cfg();
+    narrow.automation.min_damping_nms_per_rad = 0.1;
+    narrow.automation.max_stiffness_nm_per_rad = 2.0;
+    narrow.host.plant.fallback_damping_nms_per_rad = 0.1;
+    narrow.check("test").unwrap();
+    for c in [cfg(), narrow] {
+        let (lo, hi) = (c.automation.impedance_min(), c.automation.impedance_max());
+        let mut lp = PlantLoop::new(&c).unwrap();
+        let mut faults: Vec<Fault> = Vec::new();
+        // In bounds: applied, no fault.
+        let ok = hold(&mut lp, 3, 0.0, lo[0] + 0.1, 1.0, 0.3, 0.0);
+        assert!((ok.request.column_torque_nm - 0.3).abs() < 1e-12);
+        lp.drain_faults(|f| faults.push(f));
+        assert!(faults.is_empty(), "{faults:?}");
+        // Below a floor, above a ceiling, both at once (a negative gain never gets here: the
+        // message's own validation rejects it). Each is refused.
+        let below = if lo[0] > 0.0 {
+            lo[0] * 0.5
+        } else {
+            hi[0] + 0.5
+        };
+        let below_limit = if lo[0] > 0.0 { lo[0] } else { hi[0] };
+        for (b, k, bits, value, limit) in [
+            (below, 1.0, 1, below, below_limit),
+            (lo[0] + 0.1, hi[1] + 1.0, 2, hi[1] + 1.0, hi[1]),
+            (hi[0] * 2.0, hi[1] * 2.0, 3, hi[0] * 2.0, hi[0]),
+        ] {
+            let o = hold(&mut lp, 2, 0.0, b, k, 0.3, 0.0);
+            // The loop yields as without a command: the plant's fallback Z_A (B_fb, 0), no pull.
+            assert_eq!(o.state.automation_stiffness_nm_per_rad, 0.0);
+            assert_eq!(o.request.column_torque_nm, 0.0);
+            lp.drain_faults(|f| faults.push(f));
+            let f = faults.last().copied().unwrap();
+            assert_eq!(f.fault_code(), Some(FaultCode::ImpedanceRange));
+            assert_eq!(f.severity, Severity::Safety as u8);
+            assert!(f.active);
+            assert_eq!((f.detail, f.value, f.limit), (bits, value, limit));
+            // Back in bounds: the fault ends, the command applies again.
+            let o = hold(&mut lp, 1, 0.0, lo[0] + 0.1, 1.0, 0.3, 0.0);
+            assert!((o.request.column_torque_nm - 0.3).abs() < 1e-12);
+            lp.drain_faults(|f| faults.push(f));
+            let end = faults.last().copied().unwrap();
+            assert_eq!(end.fault_code(), Some(FaultCode::ImpedanceRange));
+            assert!(!end.active);
+        }
+    }
+}
+
+#[test]
 fn theta_a_is_extrapolated_from_the_commands_stamp_and_bounded() {
     let c = cfg();
     let t0 = 1_000 * MS;

@@ -20,6 +20,7 @@
 //! `latch_cause`), the log and the figure (a red line and shading from then on) say so.
 
 pub mod plot;
+pub mod sweep;
 
 use rig_config::host::ModulatorPolicy;
 use rig_config::{IntentProfile, NmpcVariant, RigConfig, Scenario};
@@ -70,6 +71,9 @@ pub enum ReproError {
     /// A run recorded no sample (zero duration).
     #[error("case {0}: the run recorded no sample")]
     Empty(&'static str),
+    /// A worker thread of a sweep panicked (its results are lost).
+    #[error("a sweep worker panicked")]
+    WorkerPanicked,
 }
 
 /// The seed's §2.4 cases.
@@ -520,6 +524,18 @@ pub fn run_scenario(
     c: RigConfig,
     policy: Policy,
 ) -> Result<Trace, ReproError> {
+    run_scenario_from(name, s, c, policy, 0.0)
+}
+
+/// [`run_scenario`] with the emulated wheel and column starting at rest at
+/// `start_angle_rad` (a perturbation of the initial state, [`InProcessRig::set_start_angle`]).
+pub fn run_scenario_from(
+    name: &'static str,
+    s: &Scenario,
+    c: RigConfig,
+    policy: Policy,
+    start_angle_rad: f64,
+) -> Result<Trace, ReproError> {
     let seed = s.seed;
     let mut rig = InProcessRig::with_config(c, s).map_err(|source| ReproError::Run {
         case: name,
@@ -527,6 +543,9 @@ pub fn run_scenario(
         seed,
         source,
     })?;
+    if start_angle_rad != 0.0 {
+        rig.set_start_angle(start_angle_rad);
+    }
     let mut samples = Vec::with_capacity(2048);
     let mut latch: Option<Latch> = None;
     for _ in 0..rig.steps_total() {

@@ -175,6 +175,12 @@ impl InProcessRig {
         })
     }
 
+    /// Starts the emulated wheel and column at rest at `angle_rad` instead of 0
+    /// ([`Hardware::set_start_angle`]); call it before the first [`InProcessRig::step`].
+    pub fn set_start_angle(&mut self, angle_rad: f64) {
+        self.hw.set_start_angle(angle_rad);
+    }
+
     /// The run's configuration.
     pub fn config(&self) -> &RigConfig {
         &self.cfg

@@ -31,6 +31,11 @@ pub enum Reproduce {
     /// Seed §2.4 (Fig. 2.5-2.9): adaptive NMPC against the non-adaptive baseline, CSV and PNG
     /// per case; see docs/reproduction.md.
     Chapter2(rig_repro::Args),
+    /// The NMPC's robustness sweep (docs/nmpc.md §8): schemes × β_A × drivers × intents ×
+    /// variants × horizon cells × seeds × start-angle perturbations, in parallel; per case
+    /// the safe-state latch, Z_A's range and bound violations, ‖F‖ quantiles, fallbacks and
+    /// the chapter-2 outcome measures.
+    Sweep(rig_repro::sweep::SweepArgs),
 }
 
 /// `rig sim`'s options for one scenario.
@@ -131,6 +136,7 @@ pub fn run(args: &RunArgs) -> Result<SimSummary, SupervisorError> {
 pub fn sim(args: &SimArgs) -> Result<ExitCode, SupervisorError> {
     match &args.reproduce {
         Some(Reproduce::Chapter2(a)) => chapter2(a),
+        Some(Reproduce::Sweep(a)) => sweep(a),
         None => run_scenario(&args.run),
     }
 }
@@ -152,6 +158,54 @@ fn chapter2(args: &rig_repro::Args) -> Result<ExitCode, SupervisorError> {
     for line in report.latch_lines() {
         println!("rig sim chapter2: {line}");
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn sweep(args: &rig_repro::sweep::SweepArgs) -> Result<ExitCode, SupervisorError> {
+    use rig_repro::sweep;
+    let setup = |reason: String| SupervisorError::Setup {
+        what: "rig sim sweep".into(),
+        reason,
+    };
+    let cases = args.cases().map_err(setup)?;
+    let jobs = args.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    });
+    if jobs == 0 {
+        return Err(setup("--jobs 0: expected at least one worker".into()));
+    }
+    let start = Instant::now();
+    let results = sweep::run(
+        &cases,
+        args.duration,
+        args.baseline,
+        jobs,
+        sweep::progress_bar(),
+    )
+    .map_err(|e| setup(e.to_string()))?;
+    let write = |path: &std::path::Path, text: String| {
+        std::fs::write(path, text)
+            .map_err(|e| setup(format!("cannot write {}: {e}", path.display())))
+    };
+    if let Some(p) = &args.out {
+        write(p, sweep::csv(&results))?;
+    }
+    let table = sweep::table(&results);
+    match &args.table {
+        Some(p) => write(p, table)?,
+        None => print!("{table}"),
+    }
+    let t = sweep::totals(&results);
+    println!(
+        "rig sim sweep: {} cases in {:.1} s on {jobs} threads: {} latched the safe state, {} of {} updates outside the Z_A bounds, ‖F‖ ≤ tolerance in {:.2} % of the updates, {} fallback updates",
+        t.cases,
+        start.elapsed().as_secs_f64(),
+        t.latched,
+        t.out_of_bounds,
+        t.updates,
+        100.0 * t.within_tolerance,
+        t.fallbacks
+    );
     Ok(ExitCode::SUCCESS)
 }
 

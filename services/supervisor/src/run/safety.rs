@@ -594,6 +594,14 @@ pub fn meaning(f: &Fault) -> String {
             rig_contract::MotorModeCode::from_code(d as u8)
                 .map_or_else(|| format!("code {d}"), |m| format!("{m:?}"))
         ),
+        C::ImpedanceRange => format!(
+            "an impedance command's {} outside automation.min_*/max_*: {v} beyond {l}; not applied",
+            match d {
+                1 => "B_A",
+                2 => "K_A",
+                _ => "B_A and K_A",
+            }
+        ),
     };
     if f.active || matches!(code, C::Latched | C::Reset | C::ResetRefused) {
         text
