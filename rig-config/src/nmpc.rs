@@ -98,10 +98,10 @@ pub struct Nmpc {
     /// R: input penalty `½ R (Γ_bA² + Γ_kA²)`. Not in the seed; its Eq. 2.7 has no input
     /// term, which leaves F_U singular (docs/nmpc.md).
     pub input_penalty: f64,
-    /// r_s: linear reward `−r_s (d_b + d_k)` on the bound dummies `d` of Z_A's bounded
-    /// parameterisation (the seed's dummy-input trick, docs/nmpc.md §4): a weak barrier that
-    /// keeps the solution off the bounds and `F_U` non-singular there.
-    pub slack_penalty: f64,
+    /// The margin of the smooth saturation that keeps Z_A within `automation.min_*/max_*`
+    /// (docs/nmpc.md §4), as a fraction of each bound's span: Eq. 2.3b's update passes
+    /// unchanged farther than this from a bound and rounds off towards it within it.
+    pub bound_margin: f64,
     /// p: required probability of `B_A ≥ 0` and `K_A ≥ 0` (seed 𝒰_C of Eq. 2.10); Cantelli's
     /// back-off is κ = sqrt(p / (1 − p)).
     pub chance_probability: f64,
@@ -202,11 +202,11 @@ impl Validate for Nmpc {
             "not in the seed (1e-3): > 0 keeps F_U non-singular (docs/nmpc.md)",
         );
         c.range(
-            "slack_penalty",
-            self.slack_penalty,
-            1e-9,
-            1e3,
-            "not in the seed (1e-3): > 0 keeps F_U non-singular at the bounds (docs/nmpc.md)",
+            "bound_margin",
+            self.bound_margin,
+            1e-4,
+            0.49,
+            "not in the seed (0.001: 1e-3 N·m·s/rad and 5e-3 N·m/rad of the shipped spans); below half the span",
         );
         c.range(
             "chance_probability",

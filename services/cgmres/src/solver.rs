@@ -348,12 +348,6 @@ where
         self.du.fill(0.0);
     }
 
-    /// The solution `U` and its rate `U̇` (stacked like `U`), both mutable: for a problem that
-    /// re-parameterises its unknowns between updates (and must carry the rate along).
-    pub fn solution_and_rate_mut(&mut self) -> (&mut [[f64; NU]], &mut [f64]) {
-        (&mut self.u, &mut self.du)
-    }
-
     /// Zeroes the warm start `U̇`.
     pub fn reset_rate(&mut self) {
         self.du.fill(0.0);

@@ -213,7 +213,7 @@ proptest! {
             && c.intent_rate_rad_per_s.is_finite()
             && c.intent_accel_rad_per_s2.is_finite()
             && c.policy <= 2
-            && c.fallback <= 5;
+            && c.fallback <= 7;
         prop_assert_eq!(c.validate().is_ok(), ok, "{:?}", c);
     }
 

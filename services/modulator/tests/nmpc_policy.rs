@@ -109,9 +109,14 @@ fn every_command_carries_the_solvers_health() {
         cmd.validate().unwrap();
         assert_eq!(cmd.fallback, FallbackCode::None as u8);
         assert!(cmd.kkt_norm >= 0.0 && cmd.kkt_norm < c.nmpc.divergence_kkt_norm);
-        assert!(cmd.iterations >= 1 && u64::from(cmd.iterations) <= c.nmpc.max_iterations);
+        // 0 when GMRES's start already meets its tolerance (the intents at rest).
+        assert!(u64::from(cmd.iterations) <= c.nmpc.max_iterations);
         assert!(cmd.solve_ns > 0, "solve time measured");
     }
+    assert!(
+        out.iter().any(|c| c.iterations >= 1),
+        "GMRES never iterated"
+    );
     // With the intents at rest the assistive NMPC lets Z_A decay from Z̄_H (Eq. 2.3b's α).
     let last = out.last().unwrap();
     assert!(last.damping_nms_per_rad < 0.5 && last.stiffness_nm_per_rad < 1.0);

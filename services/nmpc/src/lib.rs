@@ -8,8 +8,8 @@
 //! * [`pc`]: Hermite polynomial chaos over the driver's `(B_H, K_H)` (Eq. 2.13-2.14), tensor
 //!   Gauss-Hermite projection, order 2 or 3.
 //! * [`problem`]: the OCP (`w_1`, `w_2`, `w_3` as weighted squares, input penalty `R`,
-//!   `Z_A` within `automation.min_*/max_*` by construction through a bounded
-//!   parameterisation, the lower bound Cantelli-tightened in the PC variant) for
+//!   `Z_A` within `automation.min_*/max_*` by construction through a smooth saturation of
+//!   Eq. 2.3b's update, the lower bound Cantelli-tightened in the PC variant) for
 //!   [`rig_cgmres::Cgmres`]: [`NominalProblem`], [`PcProblem2`], [`PcProblem3`].
 //! * [`Modulator`]: what a service runs; built from `[nmpc]` of a [`rig_config::RigConfig`].
 //!
@@ -44,8 +44,8 @@ pub use modulator::{
 };
 pub use pc::PcRule;
 pub use problem::{
-    BoundMap, BoundPoint, ImpedanceProblem, Measurement, NU, NominalProblem, PcProblem2,
-    PcProblem3, ProblemSettings,
+    BoundMap, ImpedanceProblem, Measurement, NU, NominalProblem, PcProblem2, PcProblem3,
+    ProblemSettings,
 };
 
 /// Errors of building or parameterising the modulator.

@@ -20,8 +20,7 @@ pub enum FallbackReason {
     /// `‖F‖` exceeded `divergence_kkt_norm`.
     Diverging,
     /// The divergence monitor: more than `monitor_max_troubled` of the last
-    /// `monitor_window_updates` updates had `‖F‖ > kkt_tolerance` or a solution off the
-    /// bound parameterisation's branch.
+    /// `monitor_window_updates` updates had `‖F‖ > kkt_tolerance`.
     Struggling,
 }
 
@@ -41,8 +40,9 @@ pub struct ModulatorStatus {
     /// Troubled updates within the monitor's window after this update (an update that ended
     /// before the solver ran adds none).
     pub troubled_in_window: usize,
-    /// Stage unknowns this update put back on the branch (`t → 1/t`).
-    pub reflected: usize,
+    /// The applied input saturated: the commanded `ζ = e^{αΔτ} Z_A + g v` of a gain lay beyond
+    /// its bound (reported, not a fallback: an optimum may sit at a bound).
+    pub saturated: bool,
 }
 
 /// Counts since construction (the modulator's health over a run).
@@ -54,10 +54,10 @@ pub struct ModulatorCounters {
     pub fallback_updates: u64,
     /// Re-initialisations after the first solve (Newton restarts from the held `Z_A`).
     pub restarts: u64,
-    /// Troubled updates (‖F‖ above tolerance, or off-branch).
+    /// Troubled updates (‖F‖ above tolerance).
     pub troubled_updates: u64,
-    /// Stage unknowns put back on the branch.
-    pub reflections: u64,
+    /// Updates whose applied input saturated at a bound.
+    pub saturated_updates: u64,
 }
 
 /// What one update hands to the impedance loop.
@@ -92,9 +92,6 @@ macro_rules! with_solver {
         }
     };
 }
-
-/// `|t|` beyond which a solution off the branch counts as troubled (`d ≈ −1e-3 √(r/2)`).
-const OFF_BRANCH: f64 = 1.001;
 
 /// The divergence monitor's window: which of the last `len` updates were troubled.
 #[derive(Debug, Clone)]
@@ -218,7 +215,7 @@ fn step_generic<const Q: usize, const NX: usize>(
         reinitialised: false,
         fallback: None,
         troubled_in_window: window.count,
-        reflected: 0,
+        saturated: false,
     };
     // The smooth fallback: Z_A moves a share of the way to the fallback impedance, a
     // convex combination of two impedances inside the bounds (clamped against a Z_A handed
@@ -279,8 +276,6 @@ fn step_generic<const Q: usize, const NX: usize>(
             }
             Err(_) => return fallback(&*s, &mut *counters, status, FallbackReason::InitFailed),
         }
-        let (sol, rate) = s.solution_and_rate_mut();
-        ImpedanceProblem::<Q, NX>::reflect_onto_branch(sol, rate);
         *initialised = true;
     }
     // Apply the input continued to this time by the previous update (rig-cgmres timing).
@@ -297,14 +292,10 @@ fn step_generic<const Q: usize, const NX: usize>(
     status.kkt_norm = u.kkt_norm;
     status.gmres_iterations = u.gmres_iterations;
     status.gmres_residual = u.gmres_residual;
-    let (sol, rate) = s.solution_and_rate_mut();
-    let (reflected, worst) = ImpedanceProblem::<Q, NX>::reflect_onto_branch(sol, rate);
-    status.reflected = reflected;
-    counters.reflections += reflected as u64;
-    // Off the branch by more than a hair (d < −1e-3·√(r/2)): the barrier was not acting.
-    // Small overshoots of an optimum near a bound (|t| ≈ 1) are put back and not counted.
-    let off_branch = worst > OFF_BRANCH;
-    let troubled = u.kkt_norm.is_nan() || u.kkt_norm > mon.tolerance || off_branch;
+    let sat = s.problem().saturated(m.z_a, &u0);
+    status.saturated = sat[0] || sat[1];
+    counters.saturated_updates += u64::from(status.saturated);
+    let troubled = u.kkt_norm.is_nan() || u.kkt_norm > mon.tolerance;
     counters.troubled_updates += u64::from(troubled);
     status.troubled_in_window = window.push(troubled);
     // Diverging: fall back and restart from the Z_A in force. Struggling: fall back while the
@@ -336,7 +327,7 @@ fn step_generic<const Q: usize, const NX: usize>(
     let p = s.problem();
     ModulatorOutput {
         gamma_a: p.input_of(m.z_a, &u0),
-        z_a_next: p.impedance_after(&u0),
+        z_a_next: p.impedance_after(m.z_a, &u0),
         status,
     }
 }
@@ -395,7 +386,7 @@ impl Modulator {
         })
     }
 
-    /// Counts since construction: updates, fallbacks, restarts, troubled updates.
+    /// Counts since construction: updates, fallbacks, restarts, troubled and saturated updates.
     pub fn counters(&self) -> ModulatorCounters {
         self.counters
     }

@@ -6,7 +6,7 @@
 //! `Z_A` (which the uncertainty does not reach: Eq. 2.3b has no `Z_H` in it). `NX = 2Q + 2`:
 //!
 //! ```text
-//! x = [θ_1 … θ_Q, θ̇_1 … θ̇_Q, B_A, K_A],    u = [t_b, t_k]
+//! x = [θ_1 … θ_Q, θ̇_1 … θ̇_Q, B_A, K_A],    u = [v_b, v_k]
 //! ```
 //!
 //! * [`NominalProblem`] (`Q = 1`, the node `ξ = 0`): the deterministic problem.
@@ -15,35 +15,33 @@
 //!
 //! # Z_A bounded by construction (docs/nmpc.md §4)
 //!
-//! The stage unknown of each gain is not `Γ_A` but a parameter `t` of the impedance *after*
-//! the stage, on the half circle `(Z⁺ − c)² + 2r d² = r²` between the bounds `[lo, hi]`
-//! (`c = (lo + hi)/2`, `r = (hi − lo)/2`), rationally parameterised:
+//! The stage unknown `v` of each gain is the *commanded* `Γ_A`. The impedance after the stage is
+//! Eq. 2.3b's exact zero-order-hold update passed through a smooth saturation `S` onto the
+//! bounds `[lo, hi]`, and the applied `Γ_A` is the one that reaches it:
 //!
 //! ```text
-//! Z⁺(t) = lo + r (1 + t)² / (1 + t²)  ∈ [lo, hi] for every real t
-//! d(t)  = √(r/2) (1 − t²) / (1 + t²)   ≥ 0 for |t| ≤ 1 (the branch), ≈ √(Z⁺ − lo) near lo
-//! Γ_A   = (Z⁺ − e^{αΔτ} Z_A) / g,       g = ((e^{αΔτ} − 1)/α) β   (Eq. 2.3b, exact ZOH, solved for Γ)
+//! ζ     = e^{αΔτ} Z_A + g v,   g = ((e^{αΔτ} − 1)/α) β          (Eq. 2.3b, exact ZOH)
+//! Z_A⁺  = S(ζ) ∈ [lo, hi]: S(ζ) = ζ on [lo + m, hi − m], lo + m/(1 + x) below (x = (lo + m − ζ)/m),
+//!         hi − m/(1 + x) above (x = (ζ − hi + m)/m); C¹, increasing, m = bound_margin · (hi − lo)
+//! Γ_A   = (Z_A⁺ − e^{αΔτ} Z_A) / g                              (= v inside the margins)
 //! ```
 //!
 //! so every `Z_A` the solver predicts, and the one it publishes, is inside the bounds whatever
-//! the iterate, and `Γ_A` is the input that produces it under Eq. 2.3b. The dummy `d` carries
-//! the seed's dummy-input reward `−r_s d`: at a bound `d′ ≠ 0`, so the bounds are no stationary
-//! points and `F_U` stays non-singular (near `lo` this is the seed's slack `s = √(Z − lo)` of
-//! `Z − lo − s² = 0`, with the constraint satisfied exactly instead of at convergence).
-//! `t → 1/t` gives the same `Z⁺` with `−d`: solutions are kept on the branch `|t| ≤ 1`
-//! ([`ImpedanceProblem::reflect_onto_branch`]). PC variant: `lo` is raised by the Cantelli
-//! back-off `κ√(Var[Z_A⁺] + ε²) = κε` (Var[Z_A] = 0, §4).
+//! the iterate. The input penalty acts on the commanded `v`: `½ R v²`. It keeps `F_U`'s input
+//! block `R·I` (diagonal, as with the seed's `Γ_A` unknowns), and it keeps a saturated `v` finite:
+//! deep in a saturation `F ≈ R v`, so there is no stationary point there. PC variant: `lo` is
+//! raised by the Cantelli back-off `κ√(Var[Z_A⁺] + ε²) = κε` (Var[Z_A] = 0, §4).
 //!
 //! Stage cost (Eq. 2.7 with `‖·‖_w` read as `½ w (·)²`, expectations by PC, `G = PᵀP`):
 //!
 //! ```text
 //! ℓ(x, t) = ½ w_1 E[(θ − θ_H)²] + ½ w_2 E[(θ − θ_A)²] + ½ w_3 E[τ_T²]
 //!         = ½ w_1 e_Hᵀ G e_H + ½ w_2 e_Aᵀ G e_A + ½ w_3 τᵀ G τ        (node vectors)
-//! L = ℓ + ½ R (Γ_bA² + Γ_kA²) − r_s (d_b + d_k),     φ(x_N) = Δτ ℓ(x_N, t_N)
+//! L = ℓ + ½ R (v_b² + v_k²),     φ(x_N) = Δτ ℓ(x_N, t_N)
 //! ```
 //!
 //! so that the costs run over `x_1 … x_N` (seed Eq. 2.12's `j = 1 … N_p`, plus the constant
-//! `ℓ(x_0)`). No equality constraints remain: `F = (1/Δτ) ∇_U J` exactly (tests/kkt_gradient.rs).
+//! `ℓ(x_0)`). There is no equality constraint: `F = (1/Δτ) ∇_U J` exactly (tests/kkt_gradient.rs).
 //! Dynamics are the discrete map of [`crate::model`], handed to the solver as
 //! `f = (Φ(x, u) − x)/Δτ` so that its forward-Euler rollout reproduces `Φ` exactly;
 //! `∂H/∂x = L_x + (Φ_xᵀλ − λ)/Δτ` is the exact discrete adjoint. This requires the solver's
@@ -58,7 +56,7 @@ use crate::model::{Exo, ReducedModel};
 use crate::pc::PcRule;
 use crate::preview::Table;
 
-/// Stage unknowns per stage: `[t_b, t_k]`, the bound parameters of `B_A⁺`, `K_A⁺` (module docs).
+/// Stage unknowns per stage: `[v_b, v_k]`, the commanded `Γ_A` (module docs).
 pub const NU: usize = 2;
 
 /// The deterministic problem (one node at `ξ = 0`).
@@ -116,8 +114,8 @@ pub struct ProblemSettings {
     pub weights: [f64; 3],
     /// `R`, the input penalty.
     pub input_penalty: f64,
-    /// `r_s`, the slack reward.
-    pub slack_penalty: f64,
+    /// The saturation's margin as a fraction of each bound's span (`nmpc.bound_margin`).
+    pub bound_margin: f64,
     /// Cantelli `κ = √(p/(1−p))`; used only by the PC variant.
     pub kappa: f64,
     /// `ε` of `√(Var + ε²)`.
@@ -138,7 +136,7 @@ impl ProblemSettings {
         Self {
             weights: [w.track_driver, w.track_automation, w.differential_torque],
             input_penalty: n.input_penalty,
-            slack_penalty: n.slack_penalty,
+            bound_margin: n.bound_margin,
             kappa: n.cantelli_kappa(),
             epsilon: n.chance_epsilon,
             horizon_steps: usize::try_from(n.horizon_steps).unwrap_or(usize::MAX),
@@ -156,7 +154,6 @@ pub struct ImpedanceProblem<const Q: usize, const NX: usize> {
     rule: PcRule<Q>,
     w: [f64; 3],
     r: f64,
-    r_s: f64,
     kappa: f64,
     epsilon: f64,
     /// The bounded parameterisation of `Z_A⁺` (module docs).
@@ -171,93 +168,53 @@ pub struct ImpedanceProblem<const Q: usize, const NX: usize> {
     grid: GridCache,
 }
 
-/// `Z⁺(t) = lo + r (1 + t)²/(1 + t²)`, `d(t) = ρ (1 − t²)/(1 + t²)` per channel, `ρ = √(r/2)`
-/// (module docs).
+/// The smooth saturation `S` onto `[lo, hi]` per channel (module docs): the identity on
+/// `[lo + m, hi − m]`, rational tails within the margins `m`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoundMap {
     /// Lower bounds `[B_A, K_A]` (with the PC back-off).
     pub lo: [f64; 2],
     /// Upper bounds.
     pub hi: [f64; 2],
-    r: [f64; 2],
-    rho: [f64; 2],
-}
-
-/// One channel of [`BoundMap`] at `t`: the impedance, the dummy and their derivatives.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BoundPoint {
-    /// `Z⁺(t)`, in `[lo, hi]`.
-    pub z: f64,
-    /// `dZ⁺/dt`.
-    pub dz: f64,
-    /// `d(t)`.
-    pub d: f64,
-    /// `dd/dt`.
-    pub dd: f64,
+    /// Margins `m = bound_margin · (hi − lo)`.
+    pub m: [f64; 2],
 }
 
 impl BoundMap {
-    /// The map of `[lo, hi]` per channel; `None` unless `lo < hi`, both finite.
-    pub fn new(lo: [f64; 2], hi: [f64; 2]) -> Option<Self> {
-        if !(0..2).all(|i| lo[i].is_finite() && hi[i].is_finite() && lo[i] < hi[i]) {
+    /// The map of `[lo, hi]` per channel with margins `margin · (hi − lo)`; `None` unless
+    /// `lo < hi`, both finite, and `0 < margin < 0.5`.
+    pub fn new(lo: [f64; 2], hi: [f64; 2], margin: f64) -> Option<Self> {
+        let ordered = (0..2).all(|i| lo[i].is_finite() && hi[i].is_finite() && lo[i] < hi[i]);
+        if !(ordered && margin > 0.0 && margin < 0.5) {
             return None;
         }
-        let r = [0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1])];
         Some(Self {
             lo,
             hi,
-            r,
-            rho: [(0.5 * r[0]).sqrt(), (0.5 * r[1]).sqrt()],
+            m: [margin * (hi[0] - lo[0]), margin * (hi[1] - lo[1])],
         })
     }
 
-    /// `Z⁺(t)` of channel `i` alone (one division). `|t| > 1` is evaluated at `1/t`, which
-    /// gives the same `Z⁺` and cannot overflow; NaN stays NaN.
+    /// `(S(ζ), S′(ζ))` of channel `i`: in `[lo, hi]` for every `ζ` (±∞ included), NaN stays NaN.
     #[inline(always)]
-    pub fn z(&self, i: usize, t: f64) -> f64 {
-        let t = if t.abs() > 1.0 { 1.0 / t } else { t };
-        let q = 1.0 / (1.0 + t * t);
-        let a = 1.0 + t;
-        // lo + a non-negative term: never below lo; clamp absorbs a rounding above hi.
-        (self.lo[i] + self.r[i] * (a * a) * q).clamp(self.lo[i], self.hi[i])
-    }
-
-    /// Channel `i` at `t`: `Z⁺`, `dZ⁺/dt = 2r(1 − t²)/(1 + t²)²`, `d`, `dd/dt = −4ρt/(1 + t²)²`.
-    /// `|t| > 1` is evaluated at `s = 1/t` (no overflow): `Z⁺(t) = Z⁺(s)`, `d(t) = −d(s)`,
-    /// `dZ⁺/dt = −s² dZ⁺/ds`, `dd/dt = s² dd/ds`.
-    #[inline(always)]
-    pub fn at(&self, i: usize, t: f64) -> BoundPoint {
-        let flip = t.abs() > 1.0;
-        let s = if flip { 1.0 / t } else { t };
-        let q = 1.0 / (1.0 + s * s);
-        let a = 1.0 + s;
-        let b = 1.0 - s * s;
-        let q2 = q * q;
-        let p = BoundPoint {
-            z: (self.lo[i] + self.r[i] * (a * a) * q).clamp(self.lo[i], self.hi[i]),
-            dz: 2.0 * self.r[i] * b * q2,
-            d: self.rho[i] * b * q,
-            dd: -4.0 * self.rho[i] * s * q2,
-        };
-        if flip {
-            let s2 = s * s;
-            BoundPoint {
-                z: p.z,
-                dz: -s2 * p.dz,
-                d: -p.d,
-                dd: s2 * p.dd,
-            }
+    pub fn saturate(&self, i: usize, zeta: f64) -> (f64, f64) {
+        let (lo, hi, m) = (self.lo[i], self.hi[i], self.m[i]);
+        if zeta < lo + m {
+            let q = 1.0 / (1.0 + (lo + m - zeta) / m);
+            (lo + m * q, q * q)
+        } else if zeta > hi - m {
+            let q = 1.0 / (1.0 + (zeta - (hi - m)) / m);
+            (hi - m * q, q * q)
         } else {
-            p
+            (zeta, 1.0)
         }
     }
 
-    /// The parameter on the branch (`|t| ≤ 1`) of an impedance `z` of channel `i`, taken a
-    /// hair inside the bounds (`z` outside them maps to the nearest bound's neighbourhood).
-    pub fn parameter(&self, i: usize, z: f64) -> f64 {
-        let s = ((z - self.lo[i]) / self.r[i] - 1.0).clamp(-1.0 + 1e-6, 1.0 - 1e-6);
-        let s = if s.is_nan() { 0.0 } else { s };
-        s / (1.0 + (1.0 - s * s).sqrt())
+    /// `true` if `ζ` lies beyond a bound itself (`S′ < 1/4`: deep in a margin, the commanded
+    /// input saturated).
+    #[inline]
+    pub fn saturated(&self, i: usize, zeta: f64) -> bool {
+        zeta < self.lo[i] || zeta > self.hi[i]
     }
 }
 
@@ -319,10 +276,13 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         let rule = PcRule::<Q>::new().ok_or(NmpcError::InvalidConfig("Q must be 1, 9 or 16"))?;
         Self::check_weights(s.weights)?;
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        if !(pos(s.input_penalty) && pos(s.slack_penalty) && pos(s.epsilon)) {
+        if !(pos(s.input_penalty) && pos(s.epsilon)) {
             return Err(NmpcError::InvalidConfig(
-                "input penalty, slack penalty and ε must be finite and > 0",
+                "input penalty and ε must be finite and > 0",
             ));
+        }
+        if !(s.bound_margin.is_finite() && s.bound_margin > 0.0 && s.bound_margin < 0.5) {
+            return Err(NmpcError::InvalidConfig("bound_margin must be in (0, 0.5)"));
         }
         if !(s.kappa.is_finite() && s.kappa >= 0.0) {
             return Err(NmpcError::InvalidConfig("κ must be finite and >= 0"));
@@ -335,9 +295,10 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         let cap = s.horizon_steps + 2;
         let backoff = if Q == 1 { 0.0 } else { s.kappa * s.epsilon };
         let lo = [s.impedance_min[0] + backoff, s.impedance_min[1] + backoff];
-        let bounds = BoundMap::new(lo, s.impedance_max).ok_or(NmpcError::InvalidConfig(
-            "impedance bounds must be finite with min (+ the PC back-off κε) < max",
-        ))?;
+        let bounds =
+            BoundMap::new(lo, s.impedance_max, s.bound_margin).ok_or(NmpcError::InvalidConfig(
+                "impedance bounds must be finite with min (+ the PC back-off κε) < max",
+            ))?;
         let (_, gain) = model.impedance_map();
         if !gain.iter().all(|g| g.is_finite() && *g != 0.0) {
             return Err(NmpcError::InvalidConfig(
@@ -349,7 +310,6 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             rule,
             w: s.weights,
             r: s.input_penalty,
-            r_s: s.slack_penalty,
             kappa: s.kappa,
             epsilon: s.epsilon,
             bounds,
@@ -574,60 +534,46 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         d
     }
 
-    /// The bounded parameterisation of `Z_A⁺` (bounds with the PC back-off).
+    /// The saturation onto Z_A's bounds (with the PC back-off).
     pub fn bounds(&self) -> &BoundMap {
         &self.bounds
     }
 
-    /// `Z_A⁺ = [B_A⁺, K_A⁺]` of a stage's unknowns: always within [`Self::bounds`].
-    #[inline]
-    pub fn impedance_after(&self, u: &[f64; NU]) -> [f64; 2] {
-        [self.bounds.z(0, u[0]), self.bounds.z(1, u[1])]
+    /// `Z_A⁺ = S(e^{αΔτ} Z_A + g v)` per gain, with `S′`: always within [`Self::bounds`].
+    #[inline(always)]
+    fn impedance_and_slope(&self, z_a: [f64; 2], u: &[f64; NU]) -> ([f64; 2], [f64; 2]) {
+        let (decay, gain) = self.model.impedance_map();
+        let (z0, s0) = self.bounds.saturate(0, decay[0] * z_a[0] + gain[0] * u[0]);
+        let (z1, s1) = self.bounds.saturate(1, decay[1] * z_a[1] + gain[1] * u[1]);
+        ([z0, z1], [s0, s1])
     }
 
-    /// `Γ_A` that takes `z_a` to [`Self::impedance_after`] over one step under Eq. 2.3b.
+    /// `Z_A⁺ = [B_A⁺, K_A⁺]` after a stage from `z_a` with the commanded input `u`: always
+    /// within [`Self::bounds`].
+    #[inline]
+    pub fn impedance_after(&self, z_a: [f64; 2], u: &[f64; NU]) -> [f64; 2] {
+        self.impedance_and_slope(z_a, u).0
+    }
+
+    /// The applied `Γ_A`: the input that takes `z_a` to [`Self::impedance_after`] under
+    /// Eq. 2.3b (the commanded `u` itself while `ζ` stays inside the margins).
     #[inline]
     pub fn input_of(&self, z_a: [f64; 2], u: &[f64; NU]) -> [f64; 2] {
         let (decay, _) = self.model.impedance_map();
-        let z = self.impedance_after(u);
+        let z = self.impedance_after(z_a, u);
         [
             (z[0] - decay[0] * z_a[0]) * self.inv_gain[0],
             (z[1] - decay[1] * z_a[1]) * self.inv_gain[1],
         ]
     }
 
-    /// The stage unknowns whose `Z_A⁺` is `z` (on the branch, a hair inside the bounds).
-    pub fn unknowns_for(&self, z: [f64; 2]) -> [f64; NU] {
+    /// Which gains' commanded `ζ = e^{αΔτ} Z_A + g v` lies beyond a bound (saturated).
+    pub fn saturated(&self, z_a: [f64; 2], u: &[f64; NU]) -> [bool; 2] {
+        let (decay, gain) = self.model.impedance_map();
         [
-            self.bounds.parameter(0, z[0]),
-            self.bounds.parameter(1, z[1]),
+            self.bounds.saturated(0, decay[0] * z_a[0] + gain[0] * u[0]),
+            self.bounds.saturated(1, decay[1] * z_a[1] + gain[1] * u[1]),
         ]
-    }
-
-    /// `true` if every stage's unknowns are on the branch `|t| ≤ 1` (the dummy `d ≥ 0`).
-    pub fn on_branch(u: &[f64; NU]) -> bool {
-        u.iter().all(|t| t.abs() <= 1.0)
-    }
-
-    /// Puts every stage back on the branch, `t → 1/t` where `|t| > 1` (the same `Z_A⁺`, the
-    /// dummy's sign flipped), and carries the continuation's rate along (`ṫ → −ṫ/t²`; `rate`
-    /// stacked like `solution`, or empty). Returns how many entries it changed and the largest
-    /// `|t|` it found (1 or less when none).
-    pub fn reflect_onto_branch(solution: &mut [[f64; NU]], rate: &mut [f64]) -> (usize, f64) {
-        let mut n = 0;
-        let mut worst: f64 = 0.0;
-        for (i, t) in solution.as_flattened_mut().iter_mut().enumerate() {
-            worst = worst.max(t.abs());
-            if t.abs() > 1.0 {
-                let s = 1.0 / *t;
-                if let Some(r) = rate.get_mut(i) {
-                    *r = -*r * s * s;
-                }
-                *t = s;
-                n += 1;
-            }
-        }
-        (n, worst)
     }
 
     /// One step of the discrete prediction map `x⁺ = Φ(t, x, u)`.
@@ -641,7 +587,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             out[q] = th;
             out[Q + q] = om;
         }
-        let z = self.impedance_after(u);
+        let z = self.impedance_after(z_a, u);
         out[2 * Q] = z[0];
         out[2 * Q + 1] = z[1];
         out
@@ -666,10 +612,10 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         self.rule.moments(&tau)
     }
 
-    /// A stage guess that holds `Z_A` (`Z_A⁺ = Z_A`, i.e. `Γ_A = −αZ_A/β` up to the ZOH),
-    /// a hair inside the bounds.
+    /// A stage guess that holds `Z_A`: `Γ_A = −αZ_A/β` (exact under the ZOH, inside the
+    /// margins).
     pub fn stage_guess(&self, z_a: [f64; 2]) -> [f64; NU] {
-        self.unknowns_for(z_a)
+        self.model.holding_input(z_a)
     }
 
     /// State part of the stage cost `ℓ(x, t)` and its gradient.
@@ -735,7 +681,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             dx[q] = (th - x[q]) * ih;
             dx[Q + q] = (om - x[Q + q]) * ih;
         }
-        let z = self.impedance_after(u);
+        let z = self.impedance_after(z_a, u);
         dx[2 * Q] = (z[0] - z_a[0]) * ih;
         dx[2 * Q + 1] = (z[1] - z_a[1]) * ih;
     }
@@ -773,31 +719,25 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             s_ba += a[2];
             s_ka += a[3];
         }
-        // Z⁺ does not depend on Z_A (its own map's Jacobian is 0): Z_A enters the next stage
-        // through the mechanics (s_ba, s_ka) and the input cost through Γ_A.
-        let (decay, _) = self.model.impedance_map();
+        // Z⁺ = S(e^{αΔτ} Z_A + g v): ∂Z⁺/∂Z_A = S′ e^{αΔτ}, ∂Z⁺/∂v = S′ g.
+        let (decay, gain) = self.model.impedance_map();
+        let (_, slope) = self.impedance_and_slope(z_a, u);
         let s_z = [s_ba, s_ka];
         for i in 0..2 {
-            let bp = self.bounds.at(i, u[i]);
-            let gamma = (bp.z - decay[i] * z_a[i]) * self.inv_gain[i];
-            let rg = self.r * gamma * self.inv_gain[i];
             let lz = lambda[2 * Q + i];
-            hx[2 * Q + i] += (s_z[i] - lz) * ih - rg * decay[i];
-            hu[i] = bp.dz * (lz * ih + rg) - self.r_s * bp.dd;
+            hx[2 * Q + i] += (lz * slope[i] * decay[i] + s_z[i] - lz) * ih;
+            hu[i] = self.r * u[i] + lz * ih * slope[i] * gain[i];
         }
     }
 
-    /// [`OcpProblem::hu`], which does not depend on `t`: per channel
-    /// `∂H/∂t = Z⁺′(t) (λ_Z/Δτ + R Γ/g) − r_s d′(t)`.
+    /// [`OcpProblem::hu`], which does not depend on `t`: `∂H/∂v = R v + λ_Z S′ g / Δτ`.
     #[inline(always)]
     fn hu_at(&self, x: &[f64; NX], u: &[f64; NU], lambda: &[f64; NX], hu: &mut [f64; NU]) {
         let ih = self.model.inv_step();
-        let (decay, _) = self.model.impedance_map();
+        let (_, gain) = self.model.impedance_map();
+        let (_, slope) = self.impedance_and_slope([x[2 * Q], x[2 * Q + 1]], u);
         for i in 0..2 {
-            let bp = self.bounds.at(i, u[i]);
-            let gamma = (bp.z - decay[i] * x[2 * Q + i]) * self.inv_gain[i];
-            let rg = self.r * gamma * self.inv_gain[i];
-            hu[i] = bp.dz * (lambda[2 * Q + i] * ih + rg) - self.r_s * bp.dd;
+            hu[i] = self.r * u[i] + lambda[2 * Q + i] * ih * slope[i] * gain[i];
         }
     }
 
@@ -898,11 +838,7 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
 impl<const Q: usize, const NX: usize> OcpCost<NX, NU> for ImpedanceProblem<Q, NX> {
     fn stage_lagrangian(&self, t: f64, x: &[f64; NX], u: &[f64; NU]) -> f64 {
         let mut grad = [0.0; NX];
-        let gamma = self.input_of([x[2 * Q], x[2 * Q + 1]], u);
-        let d = [self.bounds.at(0, u[0]).d, self.bounds.at(1, u[1]).d];
-        self.state_cost(t, x, &mut grad)
-            + 0.5 * self.r * (gamma[0] * gamma[0] + gamma[1] * gamma[1])
-            - self.r_s * (d[0] + d[1])
+        self.state_cost(t, x, &mut grad) + 0.5 * self.r * (u[0] * u[0] + u[1] * u[1])
     }
 
     fn terminal_cost(&self, t: f64, x: &[f64; NX]) -> f64 {

@@ -1,7 +1,7 @@
 //! `F` (the KKT vector the solver builds) equals `(1/Δτ) ∇_U J` of the discretised cost
-//! (central finite differences), for the nominal and both PC problems: the bounded
-//! parameterisation of Z_A leaves no constraint, so `F` is the plain gradient, on and off
-//! the branch `|t| ≤ 1`.
+//! (central finite differences), for the nominal and both PC problems: the saturation that
+//! bounds Z_A leaves no constraint, so `F` is the plain gradient, with Z_A inside and within
+//! the saturation's margins.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
@@ -12,6 +12,11 @@ use rig_cgmres::discretised_cost;
 use rig_nmpc::{ImpedanceProblem, NU};
 
 fn check<const Q: usize, const NX: usize>(preset: &str, seed: u64) -> f64 {
+    // Z_A inside, and Z_A within the saturation's margins of both bounds.
+    check_at::<Q, NX>(preset, seed, [0.7, 1.3]).max(check_at::<Q, NX>(preset, seed, [0.005, 4.98]))
+}
+
+fn check_at<const Q: usize, const NX: usize>(preset: &str, seed: u64, z_a: [f64; 2]) -> f64 {
     let c = cfg(preset);
     let mut p = ImpedanceProblem::<Q, NX>::from_config(&c).unwrap();
     // Moving intents, a road torque, a driver whose impedance drifts (Γ_H given).
@@ -33,8 +38,8 @@ fn check<const Q: usize, const NX: usize>(preset: &str, seed: u64) -> f64 {
     for v in x0.iter_mut() {
         *v = 0.5 * rng.normal();
     }
-    x0[2 * Q] = 0.7;
-    x0[2 * Q + 1] = 1.3;
+    x0[2 * Q] = z_a[0];
+    x0[2 * Q + 1] = z_a[1];
     let mut s = solver(&c, p.clone());
     let n = c.nmpc.horizon_steps as usize;
     for stage in s.solution_mut().iter_mut() {

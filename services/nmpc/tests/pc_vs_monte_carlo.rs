@@ -29,14 +29,7 @@ fn run<const Q: usize, const NX: usize>(mean: [f64; 2], sigma: [f64; 2], samples
     let model = *nom.model();
     let u_at = |k: usize| {
         let t = k as f64;
-        [
-            5.0 + 3.0 * (0.3 * t).sin(),
-            10.0 - 4.0 * (0.2 * t).cos(),
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        ]
+        [5.0 + 3.0 * (0.3 * t).sin(), 10.0 - 4.0 * (0.2 * t).cos()]
     };
     // PC propagation.
     let mut x = [0.0; NX];
@@ -48,6 +41,7 @@ fn run<const Q: usize, const NX: usize>(mean: [f64; 2], sigma: [f64; 2], samples
     let mut pc_moments = Vec::new();
     for k in 0..STEPS {
         let t = t0 + k as f64 * dt;
+        // The commanded Γ_A is the applied one inside the bounds' margins.
         x = pc.step(t, &x, &u_at(k));
         let tn = t + dt;
         pc_moments.push((pc.angle_moments(&x), pc.torque_moments(tn, &x)));

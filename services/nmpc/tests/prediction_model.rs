@@ -93,8 +93,8 @@ fn compare(preset: &str, ts: f64, z_h: [f64; 2]) -> Errors {
             let mut tt = t;
             for _ in 0..n {
                 let g = gamma(tt, beta);
-                // The unknowns whose Z_A⁺ is Eq. 2.3b's under this Γ_A (inside the bounds).
-                let u = p.unknowns_for(p.model().step_impedance([xr[2], xr[3]], g));
+                // The commanded Γ_A is the applied one inside the bounds' margins.
+                let u = g;
                 xr = p.step(tt, &xr, &u);
                 full.advance(&mut xt, tt, ts, sub, g, &sig);
                 tt += ts;
@@ -239,8 +239,8 @@ fn discrete_prediction_model_response_stays_bounded_over_ten_seconds() {
     p.set_intents(0.0, &[1.0], &[-0.9], 0.0).unwrap();
     // Large, held impedances (Z_A⁺ = Z_A = [20, 50]): the stiffest case.
     let z = [20.0, 50.0];
-    let u = p.unknowns_for(z);
-    let held = p.impedance_after(&u);
+    let u = p.stage_guess(z);
+    let held = p.impedance_after(z, &u);
     assert!((held[0] - z[0]).abs() < 1e-9 && (held[1] - z[1]).abs() < 1e-9);
     let mut x = [0.0, 0.0, z[0], z[1]];
     let mut peak = 0.0f64;

@@ -41,6 +41,14 @@ fn duty_of(cfg: &RigConfig, tau_a: f64, rate_s: f64) -> f64 {
     (m.resistance_ohm * i + m.back_emf_v_s_per_rad * n * rate_s) / m.supply_voltage_v
 }
 
+/// `c` with Z_A's bounds opened to the commands' own validation limits, for the tests that
+/// drive the duty paths with gains far above the shipped bounds.
+fn unbounded(mut c: RigConfig) -> RigConfig {
+    c.automation.max_damping_nms_per_rad = 1e4;
+    c.automation.max_stiffness_nm_per_rad = 1e5;
+    c
+}
+
 #[test]
 fn impedance_law_sign_and_magnitude() {
     let c = cfg();
@@ -79,7 +87,7 @@ fn impedance_law_sign_and_magnitude() {
 #[test]
 fn torque_mode_duty_goes_through_the_belt_and_compensates_the_back_emf() {
     // The real rig's belt, n = 4.8.
-    let c = RigConfig::preset("rig-hardware").unwrap();
+    let c = unbounded(RigConfig::preset("rig-hardware").unwrap());
     assert_eq!(c.mechanics.belt_ratio, 4.8);
     let mut lp = PlantLoop::new(&c).unwrap();
     let o = hold(&mut lp, 20, 0.0, 0.0, 1.0, 0.5, 0.0);
@@ -119,7 +127,7 @@ fn torque_mode_duty_goes_through_the_belt_and_compensates_the_back_emf() {
 
 #[test]
 fn voltage_eq36_mode_follows_the_seeds_formula() {
-    let mut c = cfg();
+    let mut c = unbounded(cfg());
     c.host.plant.impedance_output = ImpedanceOutput::VoltageEq36;
     c.automation.voltage_feedback_inertia = 0.01; // large enough to see the J_A term
     let mut lp = PlantLoop::new(&c).unwrap();
@@ -351,7 +359,7 @@ fn theta_a_is_extrapolated_from_the_commands_stamp_and_bounded() {
 
 #[test]
 fn a_non_finite_result_commands_zero_and_is_flagged() {
-    let c = cfg();
+    let c = unbounded(cfg());
     let mut lp = PlantLoop::new(&c).unwrap();
     let t0 = 100 * MS;
     lp.on_sensor_sample(&sample(0, t0, 0.0, 0.0, 20.0), t0)

@@ -76,8 +76,8 @@ fn fig_2_6_uncooperative_active_safety_raises_k_a_and_pulls_towards_theta_a() {
         .iter()
         .map(|s| s.k_a)
         .fold(0.0f64, f64::max);
-    // K_A rises above Z̄_H = 0.1 (to about 0.2 at the peak, 0.16 in the hold).
-    assert!(max_k > 0.18 && a.hold_k_a > 0.13, "max K_A {max_k}, {a:?}");
+    // K_A rises above Z̄_H = 0.1 (to about 0.25 at the peak; back at ≈ 0.1 in the hold).
+    assert!(max_k > 0.18 && a.hold_k_a > 0.09, "max K_A {max_k}, {a:?}");
     // θ_S ends closer to θ_A than to θ_H, and closer to θ_A than the baseline's.
     assert!(
         (a.hold_theta_s - a.hold_theta_a).abs() < (a.hold_theta_s - a.hold_theta_h).abs(),
@@ -86,8 +86,9 @@ fn fig_2_6_uncooperative_active_safety_raises_k_a_and_pulls_towards_theta_a() {
     assert!(a.hold_theta_s < b.hold_theta_s - 0.1, "{a:?} vs {b:?}");
     // The price: the disagreement does not fall (the seed: it rises).
     assert!(a.peak_abs_tau_t > b.peak_abs_tau_t, "{a:?} vs {b:?}");
-    // Pinned: B_A does not rise (hold ≈ Z̄_H's 0.1); only the stiffness carries the authority.
-    assert!((a.hold_b_a - 0.1).abs() < 0.03, "{a:?}");
+    // Pinned: B_A does not rise; it falls (≈ 0.02 in the hold), so that the wheel follows θ_A
+    // faster: the stiffness carries the authority (docs/reproduction.md).
+    assert!(a.hold_b_a < 0.05, "{a:?}");
 }
 
 #[test]
@@ -106,10 +107,15 @@ fn fig_2_8_cooperative_active_safety_is_not_reproduced_with_the_seeds_horizon() 
     healthy(&r);
     let a = &r.adaptive.stats.segments[0];
     let tr = &r.adaptive.trace;
-    // Z_A rises from 0.1 to ≈ 0.125 *before* the intents move (t < 1 s: the slack barrier,
-    // docs/nmpc.md §4), then by less than 0.015 over the whole manoeuvre: no task-driven rise.
+    // Before the intents move (t < 1 s) Z_A decays freely under Eq. 2.3b's memory,
+    // 0.1 e^{−1} = 0.0368 (no bias: the old slack barrier raised it to ≈ 0.125, docs/nmpc.md
+    // §4), then it rises by less than 0.015 over the whole manoeuvre: no task-driven rise.
     let before = z_a_at(tr, 1.0);
-    assert!(before[0] > 0.11 && before[0] < 0.14, "{before:?}");
+    let free = 0.1 * (-1.0f64).exp();
+    assert!(
+        (before[0] - free).abs() < 2e-3 && (before[1] - free).abs() < 2e-3,
+        "{before:?}"
+    );
     assert!(
         a.hold_b_a - before[0] < 0.015 && a.hold_k_a - before[1] < 0.015,
         "{a:?}"
@@ -130,7 +136,9 @@ fn fig_2_8_cooperative_active_safety_is_not_reproduced_with_the_seeds_horizon() 
     let l = &st.segments[0];
     assert_eq!(st.fallbacks, 0);
     assert!(st.min_b_a >= 0.0 && st.min_k_a >= 0.0 && st.max_kkt_norm < 0.2);
-    assert!(l.hold_b_a > 0.3 && l.hold_k_a > 0.3, "{l:?}");
+    // K_A rises above Z̄_H = 0.1 (≈ 0.19 in the hold; with the old slack barrier's upward bias
+    // both gains went above 0.3).
+    assert!(l.hold_k_a > 0.15, "{l:?}");
     assert!(
         (l.hold_theta_s - l.hold_theta_a).abs() < (a.hold_theta_s - a.hold_theta_a).abs(),
         "{l:?} vs {a:?}"

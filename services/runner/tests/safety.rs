@@ -206,7 +206,12 @@ fn current_out_of_range_latches_in_the_cycle_it_is_seen() {
         "uncooperative-assistive",
         FaultCode::CurrentRange,
         ServiceId::MotorDriver,
-        |c| c.host.safety.current_limit_a = 10.0,
+        |c| {
+            c.host.safety.current_limit_a = 10.0;
+            // Z_A's bounds must stay realisable at 10 A (0.4 N·m): a narrower working range.
+            c.automation.realisable_angle_error_rad = 0.05;
+            c.automation.realisable_rate_error_rad_per_s = 0.1;
+        },
     );
 }
 

@@ -44,5 +44,5 @@ pub use error::ServiceError;
 pub use heartbeat::{HEARTBEAT_PERIOD, LiveStats};
 pub use helpers::{describe_bus, drain_bus, publish_drained, read_inputs, secs, send_frame, timed};
 pub use lockstep::LockstepEvent;
-pub use process::{StopFlag, init_tracing, main};
+pub use process::{StopFlag, init_tracing, init_tracing_with_default, main};
 pub use shell::Shell;

@@ -10,8 +10,15 @@ use crate::ServiceError;
 
 /// Installs the tracing subscriber (stderr; `RUST_LOG`, default `info`). Safe to call twice.
 pub fn init_tracing() {
+    init_tracing_with_default("info");
+}
+
+/// [`init_tracing`] with another default level when `RUST_LOG` is unset (e.g. `warn` for a
+/// command that runs thousands of in-process rigs, whose services' `info` lines would bury
+/// its own output).
+pub fn init_tracing_with_default(default: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     // Colours only on a terminal: `rig up 2> run.log` gets plain text.
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let _ = tracing_subscriber::fmt()

@@ -225,8 +225,13 @@ pub fn default_supervisor_config() -> Result<rig_config::host::SupervisorService
 
 /// `rig`'s `main`.
 pub fn main() -> ExitCode {
-    rig_service::init_tracing();
     let cli = Cli::parse();
+    match &cli.command {
+        Command::Sim(a) if matches!(a.reproduce, Some(sim::Reproduce::Sweep(_))) => {
+            rig_service::init_tracing_with_default("warn");
+        }
+        _ => rig_service::init_tracing(),
+    }
     let result = match cli.command {
         Command::Up(a) => up::up(&a),
         Command::Status(d) => status::status(&d),

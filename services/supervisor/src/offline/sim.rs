@@ -35,7 +35,7 @@ pub enum Reproduce {
     /// variants × horizon cells × seeds × start-angle perturbations, in parallel; per case
     /// the safe-state latch, Z_A's range and bound violations, ‖F‖ quantiles, fallbacks and
     /// the chapter-2 outcome measures.
-    Sweep(rig_repro::sweep::SweepArgs),
+    Sweep(Box<rig_repro::sweep::SweepArgs>),
 }
 
 /// `rig sim`'s options for one scenario.
