@@ -7,6 +7,9 @@
 //! the order-3 PC rows. `NMPC_BENCH_ONE=N,k` times one active-safety cell only (nominal;
 //! `N,k,order` for PC), printing `(median, p99, fallbacks)`.
 
+#[path = "../tests/common/rigid.rs"]
+mod rigid;
+
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -80,23 +83,8 @@ fn time_cell(preset: &str, variant: NmpcVariant, order: u64, n: u64, k: u64) -> 
             }
         }
         // Crude rigid plant: semi-implicit Euler of the reduced dynamics (not timed).
-        let n_ = cfg.mechanics.belt_ratio;
-        let j = cfg.mechanics.wheel_inertia_kg_m2
-            + cfg.driver.arm_inertia_kg_m2
-            + cfg.mechanics.column_inertia_kg_m2
-            + n_ * n_ * cfg.mechanics.motor_inertia_kg_m2;
         let (th_h, th_a) = (intent(t), -0.9 * intent(t));
-        let sub = 20;
-        let h = ts / sub as f64;
-        for _ in 0..sub {
-            let acc = (z_h[0] * -omega
-                + z_h[1] * (th_h - theta)
-                + n_ * z_a[0] * -n_ * omega
-                + n_ * z_a[1] * (th_a - n_ * theta))
-                / j;
-            omega += h * acc;
-            theta += h * omega;
-        }
+        rigid::rigid_step(&cfg, z_h, z_a, th_h, th_a, ts, &mut theta, &mut omega);
         z_a = out.z_a_next;
     }
     samples.sort_by(f64::total_cmp);

@@ -6,6 +6,7 @@
 
 mod common;
 
+use common::rigid::rigid_step;
 use common::{Rng, cfg};
 use rig_config::{NmpcVariant, RigConfig};
 use rig_nmpc::{FallbackReason, Measurement, Modulator, NominalProblem, PcProblem2};
@@ -79,11 +80,6 @@ fn bench_loop(c: &RigConfig, start_rad: f64) -> Vec<([f64; 2], f64, Option<Fallb
         c.automation.initial_damping_nms_per_rad,
         c.automation.initial_stiffness_nm_per_rad,
     ];
-    let n = c.mechanics.belt_ratio;
-    let j = c.mechanics.wheel_inertia_kg_m2
-        + c.driver.arm_inertia_kg_m2
-        + c.mechanics.column_inertia_kg_m2
-        + n * n * c.mechanics.motor_inertia_kg_m2;
     let mut out = Vec::new();
     for step in 0..1200 {
         let t = 1.0 + step as f64 * ts;
@@ -95,17 +91,7 @@ fn bench_loop(c: &RigConfig, start_rad: f64) -> Vec<([f64; 2], f64, Option<Fallb
             out.push((o.z_a_next, o.status.kkt_norm, o.status.fallback));
         }
         let (th_h, th_a) = (intent(t), -0.9 * intent(t));
-        let sub = 20;
-        let h = ts / sub as f64;
-        for _ in 0..sub {
-            let acc = (z_h[0] * -omega
-                + z_h[1] * (th_h - theta)
-                + n * z_a[0] * -n * omega
-                + n * z_a[1] * (th_a - n * theta))
-                / j;
-            omega += h * acc;
-            theta += h * omega;
-        }
+        rigid_step(c, z_h, z_a, th_h, th_a, ts, &mut theta, &mut omega);
         z_a = o.z_a_next;
     }
     out

@@ -8,6 +8,8 @@
     clippy::needless_range_loop
 )]
 
+pub mod rigid;
+
 use rig_cgmres::{Cgmres, CgmresConfig, Horizon};
 use rig_config::RigConfig;
 use rig_nmpc::{ImpedanceProblem, NU};
