@@ -627,9 +627,14 @@ impl Automation {
 
     /// `true` if `[B_A, K_A]` lies within the bounds (NaN never does).
     pub fn impedance_in_bounds(&self, z: [f64; 2]) -> bool {
-        let (lo, hi) = (self.impedance_min(), self.impedance_max());
-        (0..2).all(|i| z[i] >= lo[i] && z[i] <= hi[i])
+        impedance_within(z, self.impedance_min(), self.impedance_max())
     }
+}
+
+/// `true` if `[B_A, K_A]` lies within `[lo, hi]` per gain (NaN never does): the one test of
+/// Z_A's bounds the modulator, the sweep and the configuration share.
+pub fn impedance_within(z: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> bool {
+    (0..2).all(|i| z[i] >= lo[i] && z[i] <= hi[i])
 }
 
 impl Validate for Automation {

@@ -305,8 +305,7 @@ impl Modulator {
         // and raise `impedance-range`): the fallback instead, and the policy is told.
         let (lo, hi) = self.bounds;
         let inside = |o: &PolicyOutput| {
-            let z = [o.damping_nms_per_rad, o.stiffness_nm_per_rad];
-            (0..2).all(|i| z[i] >= lo[i] && z[i] <= hi[i])
+            rig_config::impedance_within([o.damping_nms_per_rad, o.stiffness_nm_per_rad], lo, hi)
         };
         let (out, fallback) = if inside(&out) {
             (out, fallback)

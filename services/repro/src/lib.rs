@@ -634,7 +634,7 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
     if n == 0 { f64::NAN } else { s / n as f64 }
 }
 
-fn max_abs(v: impl Iterator<Item = f64>) -> f64 {
+pub(crate) fn max_abs(v: impl Iterator<Item = f64>) -> f64 {
     v.fold(0.0, |m: f64, x| m.max(x.abs()))
 }
 
@@ -698,7 +698,7 @@ pub fn run_stats(tr: &Trace, segs: &[Segment]) -> RunStats {
 }
 
 /// The `q` quantile (0..1) of sorted values, linear between order statistics.
-fn quantile(sorted: &[f64], q: f64) -> f64 {
+pub(crate) fn quantile(sorted: &[f64], q: f64) -> f64 {
     match sorted.len() {
         0 => f64::NAN,
         1 => sorted[0],

@@ -34,7 +34,10 @@ use rig_config::{
 };
 use rig_contract::FallbackCode;
 
-use crate::{Latch, Policy, ReproError, Sample, Trace, run_scenario_from, segment_stats, segments};
+use crate::{
+    Latch, Policy, ReproError, Sample, Trace, max_abs, quantile, run_scenario_from, segment_stats,
+    segments,
+};
 
 /// The scheme axis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, clap::ValueEnum)]
@@ -411,10 +414,7 @@ fn outcome(s: &Scenario, tr: &Trace) -> Outcome {
     Outcome {
         hold_error_driver: st.hold_theta_s - st.hold_theta_h,
         hold_error_automation: st.hold_theta_s - st.hold_theta_a,
-        peak_abs_tau_t: tr
-            .samples
-            .iter()
-            .fold(0.0, |m: f64, r| m.max(r.tau_t.abs())),
+        peak_abs_tau_t: max_abs(tr.samples.iter().map(|r| r.tau_t)),
         latch: tr.latch.clone(),
     }
 }
@@ -503,14 +503,6 @@ pub fn case_config(case: &SweepCase, duration_s: f64) -> Result<(Scenario, RigCo
     Ok((s, c))
 }
 
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
-}
-
 /// The numbers of one run of a case.
 pub fn summarise(case: SweepCase, s: &Scenario, c: &RigConfig, tr: &Trace) -> CaseResult {
     let (lo, hi) = (c.automation.impedance_min(), c.automation.impedance_max());
@@ -531,8 +523,7 @@ pub fn summarise(case: SweepCase, s: &Scenario, c: &RigConfig, tr: &Trace) -> Ca
         }
         // Published outside the bounds, or replaced by the modulator because the policy's
         // Z_A was outside them (what the published value alone would hide).
-        if !(v[0] >= lo[0] && v[0] <= hi[0] && v[1] >= lo[1] && v[1] <= hi[1])
-            || r.fallback == FallbackCode::OutOfBounds as u8
+        if !rig_config::impedance_within(v, lo, hi) || r.fallback == FallbackCode::OutOfBounds as u8
         {
             out_of_bounds += 1;
         }
