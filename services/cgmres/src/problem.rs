@@ -53,6 +53,11 @@
 /// update from the real-time path. Non-finite outputs are detected by the solver and reported as
 /// [`crate::CgmresError::NonFinite`].
 pub trait OcpProblem<const NX: usize, const NU: usize> {
+    /// What one stage of the forward rollout hands to the same stage of the backward rollout
+    /// ([`Self::stage_forward`] → [`Self::stage_backward`]); `()` when nothing is shared. The
+    /// solver keeps one per stage, allocated once.
+    type StageMemo: Copy + Default + core::fmt::Debug;
+
     /// Continuous-time dynamics `dx = f(t, x, u)` (seed Eq. 2.5a without the stray `x +`,
     /// Eq. 2.11 / 6.2 before discretisation). `u` is the full stage vector; ignore the
     /// slack and multiplier entries.
@@ -148,6 +153,80 @@ pub trait OcpProblem<const NX: usize, const NU: usize> {
     fn stage_terminal_gradient(&self, k: usize, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
         let _ = k;
         self.terminal_gradient(t, x, phix);
+    }
+
+    /// One stage of the forward rollout: `x_{k+1} = x_k + Δτ f(τ_k, x_k, u_k)`, and whatever
+    /// the backward step of the same stage reuses into `memo`.
+    ///
+    /// The default is exactly that Euler step on [`Self::stage_dynamics`]. A problem whose
+    /// dynamics are a discrete map `Φ` handed over as `f = (Φ − x)/Δτ` (module docs) may
+    /// return `Φ(x_k, u_k)` directly, which is the same in exact arithmetic and saves the
+    /// round trip; contract: within rounding of the default.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn stage_forward(
+        &self,
+        k: usize,
+        t: f64,
+        dtau: f64,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        x_next: &mut [f64; NX],
+        memo: &mut Self::StageMemo,
+    ) {
+        let _ = memo;
+        let mut dx = [0.0; NX];
+        self.stage_dynamics(k, t, x, u, &mut dx);
+        for i in 0..NX {
+            x_next[i] = x[i] + dtau * dx[i];
+        }
+    }
+
+    /// One stage `k ≥ 1` of the backward rollout: the costate `λ_k = λ_{k+1} + Δτ ∂H/∂x`
+    /// and `F_k = ∂H/∂u`, both at `(τ_k, x_k, u_k, λ_{k+1})`, given the forward rollout's
+    /// `x_{k+1}` and `memo` of the same stage.
+    ///
+    /// The default calls [`Self::stage_hx_hu`] (and ignores `x_next` and `memo`). Contract for
+    /// an override: within rounding of the default.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn stage_backward(
+        &self,
+        k: usize,
+        t: f64,
+        dtau: f64,
+        x: &[f64; NX],
+        x_next: &[f64; NX],
+        memo: &Self::StageMemo,
+        u: &[f64; NU],
+        lambda_next: &[f64; NX],
+        lambda: &mut [f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        let _ = (x_next, memo);
+        let mut hx = [0.0; NX];
+        self.stage_hx_hu(k, t, x, u, lambda_next, &mut hx, hu);
+        for i in 0..NX {
+            lambda[i] = lambda_next[i] + dtau * hx[i];
+        }
+    }
+
+    /// `F_0 = ∂H/∂u` at stage 0, given the forward rollout's `x_1` and `memo` of stage 0.
+    /// The default calls [`Self::stage_hu`].
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn stage_first_hu(
+        &self,
+        t: f64,
+        x: &[f64; NX],
+        x_next: &[f64; NX],
+        memo: &Self::StageMemo,
+        u: &[f64; NU],
+        lambda_next: &[f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        let _ = (x_next, memo);
+        self.stage_hu(0, t, x, u, lambda_next, hu);
     }
 }
 

@@ -193,7 +193,7 @@ pub struct UpdateStatus {
 /// [`Cgmres::update_with_state_derivative`] never allocate (checked by `tests/no_alloc.rs`).
 /// One update costs `k_max + 3` evaluations of `F` plus the Arnoldi process.
 #[derive(Debug, Clone)]
-pub struct Cgmres<P, const NX: usize, const NU: usize> {
+pub struct Cgmres<P: OcpProblem<NX, NU>, const NX: usize, const NU: usize> {
     problem: P,
     cfg: CgmresConfig,
     n: usize,
@@ -208,6 +208,7 @@ pub struct Cgmres<P, const NX: usize, const NU: usize> {
     f2: Vec<f64>,
     r0: Vec<f64>,
     xs: Vec<[f64; NX]>,
+    memo: Vec<P::StageMemo>,
     gmres: GmresWorkspace,
 }
 
@@ -217,6 +218,7 @@ pub struct Cgmres<P, const NX: usize, const NU: usize> {
 /// Calls the `stage_*` methods; for the problem's caches to apply, `(t, dtau)` should be the
 /// grid of the last [`OcpProblem::prepare_grid`] (every caller below prepares it).
 #[inline]
+#[allow(clippy::too_many_arguments)]
 fn eval_kkt<P, const NX: usize, const NU: usize>(
     problem: &P,
     t: f64,
@@ -224,33 +226,46 @@ fn eval_kkt<P, const NX: usize, const NU: usize>(
     x0: &[f64; NX],
     u: &[[f64; NU]],
     xs: &mut [[f64; NX]],
+    memo: &mut [P::StageMemo],
     out: &mut [f64],
 ) where
     P: OcpProblem<NX, NU>,
 {
     let n_st = u.len();
     let (outs, _) = out.as_chunks_mut::<NU>();
-    let mut dx = [0.0; NX];
-    let mut x = *x0;
+    xs[0] = *x0;
     for k in 0..n_st {
-        xs[k] = x;
-        problem.stage_dynamics(k, t + k as f64 * dtau, &x, &u[k], &mut dx);
-        for i in 0..NX {
-            x[i] += dtau * dx[i];
-        }
+        let (done, next) = xs.split_at_mut(k + 1);
+        problem.stage_forward(
+            k,
+            t + k as f64 * dtau,
+            dtau,
+            &done[k],
+            &u[k],
+            &mut next[0],
+            &mut memo[k],
+        );
     }
-    xs[n_st] = x;
     let mut lmd = [0.0; NX];
-    problem.stage_terminal_gradient(n_st, t + n_st as f64 * dtau, &x, &mut lmd);
-    let mut hx = [0.0; NX];
+    problem.stage_terminal_gradient(n_st, t + n_st as f64 * dtau, &xs[n_st], &mut lmd);
+    let mut prev = [0.0; NX];
     for k in (1..n_st).rev() {
         let tk = t + k as f64 * dtau;
-        problem.stage_hx_hu(k, tk, &xs[k], &u[k], &lmd, &mut hx, &mut outs[k]);
-        for i in 0..NX {
-            lmd[i] += dtau * hx[i];
-        }
+        prev.copy_from_slice(&lmd);
+        problem.stage_backward(
+            k,
+            tk,
+            dtau,
+            &xs[k],
+            &xs[k + 1],
+            &memo[k],
+            &u[k],
+            &prev,
+            &mut lmd,
+            &mut outs[k],
+        );
     }
-    problem.stage_hu(0, t, &xs[0], &u[0], &lmd, &mut outs[0]);
+    problem.stage_first_hu(t, &xs[0], &xs[1], &memo[0], &u[0], &lmd, &mut outs[0]);
 }
 
 #[inline]
@@ -298,6 +313,7 @@ where
             f2: vec![0.0; n],
             r0: vec![0.0; n],
             xs: vec![[0.0; NX]; n_st + 1],
+            memo: vec![P::StageMemo::default(); n_st],
             gmres: GmresWorkspace::new(n, k_cap),
         })
     }
@@ -382,6 +398,7 @@ where
             x0,
             &self.u,
             &mut self.xs,
+            &mut self.memo,
             &mut self.f0,
         );
         Ok(&self.f0)
@@ -417,11 +434,12 @@ where
             f1,
             r0,
             xs,
+            memo,
             gmres,
             ..
         } = self;
 
-        eval_kkt(problem, t0, dtau, x0, u, xs, f0);
+        eval_kkt(problem, t0, dtau, x0, u, xs, memo, f0);
         let mut fnorm = norm(f0);
         let mut report = InitReport {
             kkt_norm: fnorm,
@@ -439,7 +457,7 @@ where
             let base: &[f64] = f0;
             let g: GmresReport = gmres.solve_from_residual(du_new, r0, k_init, 1e-12, |v, out| {
                 perturb(u, h, v, u_tmp);
-                eval_kkt(problem, t0, dtau, x0, u_tmp, xs, out);
+                eval_kkt(problem, t0, dtau, x0, u_tmp, xs, memo, out);
                 for (o, b) in out.iter_mut().zip(base) {
                     *o = (*o - b) / h;
                 }
@@ -454,7 +472,7 @@ where
             let mut best = f64::INFINITY;
             for _ in 0..12 {
                 perturb(u, alpha, du_new, u_tmp);
-                eval_kkt(problem, t0, dtau, x0, u_tmp, xs, f1);
+                eval_kkt(problem, t0, dtau, x0, u_tmp, xs, memo, f1);
                 best = norm(f1);
                 if best.is_finite() && best < fnorm {
                     break;
@@ -552,6 +570,7 @@ where
             f2,
             r0,
             xs,
+            memo,
             gmres,
             ..
         } = self;
@@ -559,15 +578,15 @@ where
         // F(U, x0, t), F(U, x0 + hẋ, t + h), F(U + hU̇, x0 + hẋ, t + h): seed Alg. 1, line 1.
         // The last two and every GMRES product share the grid at t + h.
         problem.prepare_grid(t, dtau0, n_stages);
-        eval_kkt(problem, t, dtau0, x0, u, xs, f0);
+        eval_kkt(problem, t, dtau0, x0, u, xs, memo, f0);
         let fnorm = norm(f0);
         if !fnorm.is_finite() {
             return Err(CgmresError::NonFinite("KKT residual"));
         }
         problem.prepare_grid(th, dtau1, n_stages);
-        eval_kkt(problem, th, dtau1, &x1, u, xs, f1);
+        eval_kkt(problem, th, dtau1, &x1, u, xs, memo, f1);
         perturb(u, h, du, u_tmp);
-        eval_kkt(problem, th, dtau1, &x1, u_tmp, xs, f2);
+        eval_kkt(problem, th, dtau1, &x1, u_tmp, xs, memo, f2);
         // r0 = b − D_hF(…: 0, U̇, 0) = (1/h − ζ) F0 − F2/h.
         let c0 = inv_h - zeta;
         for ((r, a), c) in r0.iter_mut().zip(f0.iter()).zip(f2.iter()) {
@@ -577,7 +596,7 @@ where
         let base: &[f64] = f1;
         let g = gmres.solve_from_residual(du_new, r0, k_max, tol, |v, out| {
             perturb(u, h, v, u_tmp);
-            eval_kkt(problem, th, dtau1, &x1, u_tmp, xs, out);
+            eval_kkt(problem, th, dtau1, &x1, u_tmp, xs, memo, out);
             for (o, b) in out.iter_mut().zip(base) {
                 *o = (*o - b) * inv_h;
             }

@@ -45,7 +45,7 @@ pub use modulator::{
 pub use pc::PcRule;
 pub use problem::{
     BoundMap, ImpedanceProblem, Measurement, NU, NominalProblem, PcProblem2, PcProblem3,
-    ProblemSettings,
+    ProblemSettings, StageMemo,
 };
 
 /// Errors of building or parameterising the modulator.

@@ -51,10 +51,14 @@
 use rig_cgmres::{OcpCost, OcpProblem};
 use rig_config::{RigConfig, SchemeWeights};
 
+mod stage;
+
 use crate::NmpcError;
 use crate::model::{Exo, ReducedModel};
 use crate::pc::PcRule;
 use crate::preview::Table;
+pub use stage::StageMemo;
+use stage::{KernelConsts, StageExo};
 
 /// Stage unknowns per stage: `[v_b, v_k]`, the commanded `Γ_A` (module docs).
 pub const NU: usize = 2;
@@ -165,7 +169,9 @@ pub struct ImpedanceProblem<const Q: usize, const NX: usize> {
     /// `[B̄_H, K̄_H, σ_B, σ_K]` over the horizon.
     driver: Table<4>,
     /// The tables' values on the solver's current prediction grid.
-    grid: GridCache,
+    grid: GridCache<Q>,
+    /// Model constants of the stage kernels.
+    consts: KernelConsts,
 }
 
 /// The smooth saturation `S` onto `[lo, hi]` per channel (module docs): the identity on
@@ -222,37 +228,35 @@ impl BoundMap {
 /// `[B̄_H, K̄_H, σ_B, σ_K]`.
 type ExoParts = ([f64; 3], [f64; 3], [f64; 4]);
 
-/// [`ExoParts`] at the stage times `τ_k` and the mid-steps `τ_k + Δτ/2` of the grid last
-/// announced by [`OcpProblem::prepare_grid`]. The tables are interpolated `4(N + 1)` times
-/// per grid instead of `6N − 2` times per KKT evaluation (`k_max + 2` evaluations share the
-/// grid at `t + h`). A stage call whose `t` is not bit-equal to the cached `τ_k` (or whose
-/// `k` is out of range) interpolates directly, so results never depend on the cache.
-#[derive(Debug, Clone, Default)]
-struct GridCache {
+/// The kernels' grid instants ([`StageExo`]) at the stage times `τ_k` of the grid last
+/// announced by [`OcpProblem::prepare_grid`]: the tables are interpolated `2(N + 1)` times per
+/// grid instead of twice per stage and KKT evaluation (`k_max + 2` evaluations share the grid
+/// at `t + h`). A stage call whose `t` is not bit-equal to the cached `τ_k` (or whose `k` is
+/// out of range) computes the instant directly, so results never depend on the cache.
+#[derive(Debug, Clone)]
+struct GridCache<const Q: usize> {
     /// `τ_k` as the solver computes them, `t + k·Δτ`.
     times: Vec<f64>,
-    stage: Vec<ExoParts>,
-    mid: Vec<ExoParts>,
+    stage: Vec<StageExo<Q>>,
     /// Valid entries (0 after a parameter change).
     len: usize,
 }
 
-impl GridCache {
+impl<const Q: usize> GridCache<Q> {
     fn with_capacity(stages: usize) -> Self {
         let n = stages + 1;
         Self {
             times: vec![0.0; n],
-            stage: vec![([0.0; 3], [0.0; 3], [0.0; 4]); n],
-            mid: vec![([0.0; 3], [0.0; 3], [0.0; 4]); n],
+            stage: vec![StageExo::default(); n],
             len: 0,
         }
     }
 
-    /// The cached `(τ_k, τ_k + Δτ/2)` values when `t` is the cached `τ_k`.
+    /// The cached instant when `t` is the cached `τ_k`.
     #[inline]
-    fn get(&self, k: usize, t: f64) -> Option<(&ExoParts, &ExoParts)> {
+    fn get(&self, k: usize, t: f64) -> Option<&StageExo<Q>> {
         if k < self.len && self.times[k].to_bits() == t.to_bits() {
-            Some((&self.stage[k], &self.mid[k]))
+            Some(&self.stage[k])
         } else {
             None
         }
@@ -260,7 +264,7 @@ impl GridCache {
 }
 
 /// Derived data: two problems with the same parameters are equal whatever their caches hold.
-impl PartialEq for GridCache {
+impl<const Q: usize> PartialEq for GridCache<Q> {
     fn eq(&self, _other: &Self) -> bool {
         true
     }
@@ -317,6 +321,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
             intents: Table::new(cap, model.dt, [0.0; 3]),
             driver: Table::new(cap, model.dt, [0.0; 4]),
             grid: GridCache::with_capacity(s.horizon_steps),
+            consts: KernelConsts::new(&model),
         })
     }
 
@@ -753,6 +758,8 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
 }
 
 impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q, NX> {
+    type StageMemo = StageMemo<Q>;
+
     #[inline]
     fn dynamics(&self, t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
         self.dynamics_with(&self.exo_parts(t + 0.5 * self.model.dt), x, u, dx);
@@ -786,52 +793,88 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
         self.terminal_gradient_with(&self.exo_parts(t), x, phix);
     }
 
-    /// Fills the [`GridCache`]: the tables at `τ_k` and `τ_k + Δτ/2`, `k = 0 … N` (as many
-    /// as the capacity sized by `horizon_steps` holds).
+    /// Fills the [`GridCache`]: the instants at `τ_k`, `k = 0 … N` (as many as the capacity
+    /// sized by `horizon_steps` holds).
     fn prepare_grid(&mut self, t: f64, dtau: f64, n_stages: usize) {
         let n = n_stages.saturating_add(1).min(self.grid.times.len());
-        let half = 0.5 * self.model.dt;
         for k in 0..n {
             let tk = t + k as f64 * dtau;
-            let (at, mid) = (self.exo_parts(tk), self.exo_parts(tk + half));
             self.grid.times[k] = tk;
-            self.grid.stage[k] = at;
-            self.grid.mid[k] = mid;
+            self.grid.stage[k] = self.stage_exo(tk);
         }
         self.grid.len = n;
     }
 
     #[inline]
-    fn stage_dynamics(&self, k: usize, t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
-        match self.grid.get(k, t) {
-            Some((_, mid)) => self.dynamics_with(mid, x, u, dx),
-            None => self.dynamics(t, x, u, dx),
+    fn stage_terminal_gradient(&self, k: usize, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
+        self.with_stage_exo(k, t, |e| self.cost_kernel(&e.cost, x, phix));
+        let h = self.model.dt;
+        for v in phix.iter_mut() {
+            *v *= h;
         }
     }
 
     #[inline]
-    fn stage_hx_hu(
+    fn stage_forward(
         &self,
         k: usize,
         t: f64,
+        dtau: f64,
         x: &[f64; NX],
         u: &[f64; NU],
-        lambda: &[f64; NX],
-        hx: &mut [f64; NX],
-        hu: &mut [f64; NU],
+        x_next: &mut [f64; NX],
+        memo: &mut StageMemo<Q>,
     ) {
-        match self.grid.get(k, t) {
-            Some((at, mid)) => self.hx_hu_with(at, mid, x, u, lambda, hx, hu),
-            None => self.hx_hu(t, x, u, lambda, hx, hu),
+        self.with_stage_exo(k, t, |e| self.forward_kernel(&e.mech, x, u, x_next, memo));
+        let r = dtau * self.consts.inv_step();
+        if r != 1.0 {
+            // The solver's step is not the model's: its Euler step on f = (Φ − x)/T_s.
+            for i in 0..NX {
+                x_next[i] = x[i] + r * (x_next[i] - x[i]);
+            }
         }
     }
 
     #[inline]
-    fn stage_terminal_gradient(&self, k: usize, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
-        match self.grid.get(k, t) {
-            Some((at, _)) => self.terminal_gradient_with(at, x, phix),
-            None => self.terminal_gradient(t, x, phix),
+    fn stage_backward(
+        &self,
+        k: usize,
+        t: f64,
+        dtau: f64,
+        x: &[f64; NX],
+        x_next: &[f64; NX],
+        memo: &StageMemo<Q>,
+        u: &[f64; NU],
+        lambda_next: &[f64; NX],
+        lambda: &mut [f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        // With a foreign step the forward's x_next is the Euler point, not Φ: recompute Φ.
+        if dtau * self.consts.inv_step() == 1.0 {
+            self.with_stage_exo(k, t, |e| {
+                self.backward_kernel(e, dtau, x, x_next, memo, u, lambda_next, lambda, hu)
+            });
+        } else {
+            self.with_stage_exo(k, t, |e| {
+                let (mut phi, mut m) = ([0.0; NX], StageMemo::default());
+                self.forward_kernel(&e.mech, x, u, &mut phi, &mut m);
+                self.backward_kernel(e, dtau, x, &phi, &m, u, lambda_next, lambda, hu)
+            });
         }
+    }
+
+    #[inline]
+    fn stage_first_hu(
+        &self,
+        _t: f64,
+        _x: &[f64; NX],
+        _x_next: &[f64; NX],
+        memo: &StageMemo<Q>,
+        u: &[f64; NU],
+        lambda_next: &[f64; NX],
+        hu: &mut [f64; NU],
+    ) {
+        self.first_hu_kernel(memo, u, lambda_next, hu);
     }
 }
 

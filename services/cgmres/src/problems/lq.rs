@@ -30,6 +30,8 @@ impl<const NX: usize, const NU: usize> LinearQuadratic<NX, NU> {
 }
 
 impl<const NX: usize, const NU: usize> OcpProblem<NX, NU> for LinearQuadratic<NX, NU> {
+    type StageMemo = ();
+
     fn dynamics(&self, _t: f64, x: &[f64; NX], u: &[f64; NU], dx: &mut [f64; NX]) {
         let d = self.a * Self::xv(x) + self.b * Self::uv(u);
         dx.copy_from_slice(d.as_slice());

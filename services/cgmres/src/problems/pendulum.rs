@@ -35,6 +35,8 @@ impl Default for Pendulum {
 }
 
 impl OcpProblem<2, 1> for Pendulum {
+    type StageMemo = ();
+
     fn dynamics(&self, _t: f64, x: &[f64; 2], u: &[f64; 1], dx: &mut [f64; 2]) {
         dx[0] = x[1];
         dx[1] = -self.g_over_l * x[0].sin() - self.damping * x[1] + u[0];

@@ -88,6 +88,8 @@ impl SteeringStandIn {
 }
 
 impl OcpProblem<8, 6> for SteeringStandIn {
+    type StageMemo = ();
+
     #[inline]
     fn dynamics(&self, _t: f64, x: &[f64; 8], u: &[f64; 6], dx: &mut [f64; 8]) {
         let n = self.ratio;
