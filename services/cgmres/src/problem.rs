@@ -182,6 +182,37 @@ pub trait OcpProblem<const NX: usize, const NU: usize> {
         }
     }
 
+    /// The whole forward rollout on the last [`Self::prepare_grid`]: `xs[0] = x0`, then
+    /// [`Self::stage_forward`] for `k = 0 … u.len() − 1` at `τ_k = t + k·Δτ` (the default,
+    /// `xs.len() = memo.len() + 1 = u.len() + 1`).
+    ///
+    /// Override it to reorder the work across stages (e.g. to take a state-independent chain
+    /// out of the sequential one); contract: the same values as the default, bit for bit.
+    #[inline]
+    fn forward_rollout(
+        &self,
+        t: f64,
+        dtau: f64,
+        x0: &[f64; NX],
+        u: &[[f64; NU]],
+        xs: &mut [[f64; NX]],
+        memo: &mut [Self::StageMemo],
+    ) {
+        xs[0] = *x0;
+        for k in 0..u.len() {
+            let (done, next) = xs.split_at_mut(k + 1);
+            self.stage_forward(
+                k,
+                t + k as f64 * dtau,
+                dtau,
+                &done[k],
+                &u[k],
+                &mut next[0],
+                &mut memo[k],
+            );
+        }
+    }
+
     /// One stage `k ≥ 1` of the backward rollout: the costate `λ_k = λ_{k+1} + Δτ ∂H/∂x`
     /// and `F_k = ∂H/∂u`, both at `(τ_k, x_k, u_k, λ_{k+1})`, given the forward rollout's
     /// `x_{k+1}` and `memo` of the same stage.

@@ -233,19 +233,7 @@ fn eval_kkt<P, const NX: usize, const NU: usize>(
 {
     let n_st = u.len();
     let (outs, _) = out.as_chunks_mut::<NU>();
-    xs[0] = *x0;
-    for k in 0..n_st {
-        let (done, next) = xs.split_at_mut(k + 1);
-        problem.stage_forward(
-            k,
-            t + k as f64 * dtau,
-            dtau,
-            &done[k],
-            &u[k],
-            &mut next[0],
-            &mut memo[k],
-        );
-    }
+    problem.forward_rollout(t, dtau, x0, u, xs, memo);
     let mut lmd = [0.0; NX];
     problem.stage_terminal_gradient(n_st, t + n_st as f64 * dtau, &xs[n_st], &mut lmd);
     let mut prev = [0.0; NX];

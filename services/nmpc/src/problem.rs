@@ -805,16 +805,18 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
         self.grid.len = n;
     }
 
-    #[inline]
+    #[inline(always)]
     fn stage_terminal_gradient(&self, k: usize, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
-        self.with_stage_exo(k, t, |e| self.cost_kernel(&e.cost, x, phix));
+        let mut scratch = None;
+        let e = self.stage_exo_at(k, t, &mut scratch);
+        self.cost_kernel(&e.cost, x, phix);
         let h = self.model.dt;
         for v in phix.iter_mut() {
             *v *= h;
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn stage_forward(
         &self,
         k: usize,
@@ -825,7 +827,9 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
         x_next: &mut [f64; NX],
         memo: &mut StageMemo<Q>,
     ) {
-        self.with_stage_exo(k, t, |e| self.forward_kernel(&e.mech, x, u, x_next, memo));
+        let mut scratch = None;
+        let e = self.stage_exo_at(k, t, &mut scratch);
+        self.forward_kernel(&e.mech, x, u, x_next, memo);
         let r = dtau * self.consts.inv_step();
         if r != 1.0 {
             // The solver's step is not the model's: its Euler step on f = (Φ − x)/T_s.
@@ -835,7 +839,38 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
         }
     }
 
-    #[inline]
+    /// Three sweeps at the model's step (bit for bit the stage-by-stage rollout, see
+    /// `forward_rollout_kernel`); the default's loop otherwise.
+    #[inline(always)]
+    fn forward_rollout(
+        &self,
+        t: f64,
+        dtau: f64,
+        x0: &[f64; NX],
+        u: &[[f64; NU]],
+        xs: &mut [[f64; NX]],
+        memo: &mut [StageMemo<Q>],
+    ) {
+        if dtau * self.consts.inv_step() == 1.0 {
+            self.forward_rollout_kernel(t, dtau, x0, u, xs, memo);
+        } else {
+            xs[0] = *x0;
+            for k in 0..u.len() {
+                let (done, next) = xs.split_at_mut(k + 1);
+                self.stage_forward(
+                    k,
+                    t + k as f64 * dtau,
+                    dtau,
+                    &done[k],
+                    &u[k],
+                    &mut next[0],
+                    &mut memo[k],
+                );
+            }
+        }
+    }
+
+    #[inline(always)]
     fn stage_backward(
         &self,
         k: usize,
@@ -849,21 +884,19 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
         lambda: &mut [f64; NX],
         hu: &mut [f64; NU],
     ) {
-        // With a foreign step the forward's x_next is the Euler point, not Φ: recompute Φ.
+        let mut scratch = None;
+        let e = self.stage_exo_at(k, t, &mut scratch);
         if dtau * self.consts.inv_step() == 1.0 {
-            self.with_stage_exo(k, t, |e| {
-                self.backward_kernel(e, dtau, x, x_next, memo, u, lambda_next, lambda, hu)
-            });
+            self.backward_kernel(e, dtau, x, x_next, memo, u, lambda_next, lambda, hu);
         } else {
-            self.with_stage_exo(k, t, |e| {
-                let (mut phi, mut m) = ([0.0; NX], StageMemo::default());
-                self.forward_kernel(&e.mech, x, u, &mut phi, &mut m);
-                self.backward_kernel(e, dtau, x, &phi, &m, u, lambda_next, lambda, hu)
-            });
+            // With a foreign step the forward's x_next is the Euler point, not Φ: recompute Φ.
+            let (mut phi, mut m) = ([0.0; NX], StageMemo::default());
+            self.forward_kernel(&e.mech, x, u, &mut phi, &mut m);
+            self.backward_kernel(e, dtau, x, &phi, &m, u, lambda_next, lambda, hu);
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn stage_first_hu(
         &self,
         _t: f64,

@@ -156,3 +156,52 @@ fn stage_kernels_cached_equal_direct_and_agree_with_the_reference() {
         check::<16, 34>(preset, 31 + i as u64);
     }
 }
+
+/// The problem's three-sweep forward rollout equals the stage-by-stage one bit for bit (the
+/// `forward_rollout` contract), on a prepared grid and off it.
+fn check_rollout<const Q: usize, const NX: usize>(preset: &str, seed: u64) {
+    let c = cfg(preset);
+    let mut p = ImpedanceProblem::<Q, NX>::from_config(&c).unwrap();
+    let n = c.nmpc.horizon_steps as usize;
+    let ts = c.nmpc.sample_time_s;
+    let mut rng = Rng::new(seed);
+    let t0 = 0.61;
+    p.set_intents_with(t0, |t| [0.3 * (3.0 * t).sin(), 0.2 * t, 0.01])
+        .unwrap();
+    p.set_driver_impedance(t0, [0.6, 1.2], [0.1, 0.3], Some([0.2, -1.0]))
+        .unwrap();
+    for (prepare, t) in [(true, t0), (false, t0 + 1e-3)] {
+        if prepare {
+            p.prepare_grid(t, ts, n);
+        }
+        let mut x0 = [0.0; NX];
+        for v in x0.iter_mut() {
+            *v = rng.normal();
+        }
+        x0[2 * Q] = 0.3;
+        x0[2 * Q + 1] = 0.8;
+        // Inputs that drive both gains through both saturation margins.
+        let u: Vec<[f64; NU]> = (0..n)
+            .map(|_| [5.0 * rng.normal(), 20.0 * rng.normal()])
+            .collect();
+        let mut xs = vec![[0.0; NX]; n + 1];
+        let mut memo = vec![StageMemo::<Q>::default(); n];
+        p.forward_rollout(t, ts, &x0, &u, &mut xs, &mut memo);
+        let mut x = x0;
+        for k in 0..n {
+            assert_eq!(bits(&xs[k]), bits(&x), "stage {k}");
+            let mut next = [0.0; NX];
+            let mut m = StageMemo::<Q>::default();
+            p.stage_forward(k, t + k as f64 * ts, ts, &x, &u[k], &mut next, &mut m);
+            x = next;
+        }
+        assert_eq!(bits(&xs[n]), bits(&x), "stage {n}");
+    }
+}
+
+#[test]
+fn three_sweep_rollout_equals_the_stage_by_stage_one() {
+    check_rollout::<1, 4>("seed-ch2-active-safety", 41);
+    check_rollout::<9, 20>("seed-ch2-assistive", 42);
+    check_rollout::<16, 34>("seed-ch2-active-safety", 43);
+}

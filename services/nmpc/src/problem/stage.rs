@@ -126,11 +126,11 @@ impl<const Q: usize> Default for StageExo<Q> {
     }
 }
 
-/// What a forward stage hands to its backward step: per node `1 + ½Δτ b`, `½Δτ k` and
+/// What a forward stage hands to its backward step: per node `½Δτ b`, `½Δτ k` and
 /// `1/det M`, and the saturation's slope `S′` per gain.
 #[derive(Debug, Clone, Copy)]
 pub struct StageMemo<const Q: usize> {
-    p: [f64; Q],
+    cb: [f64; Q],
     ck: [f64; Q],
     inv_d: [f64; Q],
     slope: [f64; 2],
@@ -139,7 +139,7 @@ pub struct StageMemo<const Q: usize> {
 impl<const Q: usize> Default for StageMemo<Q> {
     fn default() -> Self {
         Self {
-            p: [0.0; Q],
+            cb: [0.0; Q],
             ck: [0.0; Q],
             inv_d: [0.0; Q],
             slope: [0.0; 2],
@@ -181,17 +181,18 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         out
     }
 
-    /// The cached instant of stage `k` when `t` is its cached time, else computed.
+    /// The cached instant of stage `k` when `t` is its cached time, else computed into
+    /// `scratch`. (One call site per kernel: a closure called from both arms was not inlined.)
     #[inline(always)]
-    pub(super) fn with_stage_exo<R>(
-        &self,
+    pub(super) fn stage_exo_at<'a>(
+        &'a self,
         k: usize,
         t: f64,
-        f: impl FnOnce(&StageExo<Q>) -> R,
-    ) -> R {
+        scratch: &'a mut Option<StageExo<Q>>,
+    ) -> &'a StageExo<Q> {
         match self.grid.get(k, t) {
-            Some(e) => f(e),
-            None => f(&self.stage_exo(t)),
+            Some(e) => e,
+            None => scratch.insert(self.stage_exo(t)),
         }
     }
 
@@ -258,6 +259,49 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         0.5 * (w12 * val_th - 2.0 * lin * lin_th + constant + w3 * val_tau)
     }
 
+    /// The trapezoidal coefficients of every node for the impedance `z` into `memo`.
+    #[inline(always)]
+    fn coefficients(&self, e: &MechExo<Q>, z: [f64; 2], memo: &mut StageMemo<Q>) {
+        let c = self.consts.c;
+        let (bz, kz) = (self.consts.n2_j * z[0], self.consts.n2_j * z[1]);
+        for q in 0..Q {
+            let cb = c * (e.b0[q] + bz);
+            let ck = c * (e.k0[q] + kz);
+            memo.cb[q] = cb;
+            memo.ck[q] = ck;
+            memo.inv_d[q] = 1.0 / ((1.0 + cb) + c * ck);
+        }
+    }
+
+    /// The mechanics' step of every node from `x` (impedance `x`'s `Z_A`) into `next`.
+    #[inline(always)]
+    fn mech_step(&self, e: &MechExo<Q>, x: &[f64; NX], memo: &StageMemo<Q>, next: &mut [f64; NX]) {
+        let kc = &self.consts;
+        let (c, h) = (kc.c, kc.h);
+        let gz = kc.n_j * (x[2 * Q] * e.theta_a_rate + x[2 * Q + 1] * e.theta_a);
+        for q in 0..Q {
+            let (th, om) = (x[q], x[Q + q]);
+            let (cb, ck, inv_d) = (memo.cb[q], memo.ck[q], memo.inv_d[q]);
+            let r1 = th + c * om;
+            let r2 = om - (ck * th + cb * om) + h * (e.g0[q] + gz);
+            next[q] = ((1.0 + cb) * r1 + c * r2) * inv_d;
+            next[Q + q] = (r2 - ck * r1) * inv_d;
+        }
+    }
+
+    /// `Z_A⁺ = S(e^{αΔτ} Z_A + g v)` per gain and its slope `S′` into `memo`.
+    #[inline(always)]
+    fn impedance_step(&self, z: [f64; 2], u: &[f64; NU], memo: &mut StageMemo<Q>) -> [f64; 2] {
+        let (decay, gain) = self.model.impedance_map();
+        let mut out = [0.0; 2];
+        for i in 0..2 {
+            let (zi, s) = self.bounds.saturate(i, decay[i] * z[i] + gain[i] * u[i]);
+            out[i] = zi;
+            memo.slope[i] = s;
+        }
+        out
+    }
+
     /// `x_{k+1} = Φ(x, u)` into `next`, the coefficients into `memo` (module docs).
     #[inline(always)]
     pub(super) fn forward_kernel(
@@ -268,32 +312,49 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         next: &mut [f64; NX],
         memo: &mut StageMemo<Q>,
     ) {
-        let kc = &self.consts;
-        let (c, h) = (kc.c, kc.h);
-        let (b_a, k_a) = (x[2 * Q], x[2 * Q + 1]);
-        let (bz, kz) = (kc.n2_j * b_a, kc.n2_j * k_a);
-        let gz = kc.n_j * (b_a * e.theta_a_rate + k_a * e.theta_a);
-        for q in 0..Q {
-            let (th, om) = (x[q], x[Q + q]);
-            let cb = c * (e.b0[q] + bz);
-            let ck = c * (e.k0[q] + kz);
-            let p = 1.0 + cb;
-            let inv_d = 1.0 / (p + c * ck);
-            let r1 = th + c * om;
-            let r2 = om - (ck * th + cb * om) + h * (e.g0[q] + gz);
-            next[q] = (p * r1 + c * r2) * inv_d;
-            next[Q + q] = (r2 - ck * r1) * inv_d;
-            memo.p[q] = p;
-            memo.ck[q] = ck;
-            memo.inv_d[q] = inv_d;
+        let z = [x[2 * Q], x[2 * Q + 1]];
+        self.coefficients(e, z, memo);
+        self.mech_step(e, x, memo, next);
+        let zn = self.impedance_step(z, u, memo);
+        next[2 * Q] = zn[0];
+        next[2 * Q + 1] = zn[1];
+    }
+
+    /// The forward rollout at the model's step, [`Self::forward_kernel`]'s values stage by
+    /// stage, in three sweeps: the `Z_A` chain (which the mechanics do not enter), every
+    /// stage's coefficients (independent of one another: the divisions overlap), then the
+    /// mechanics' chain, which is left with multiplications and additions.
+    pub(super) fn forward_rollout_kernel(
+        &self,
+        t: f64,
+        dtau: f64,
+        x0: &[f64; NX],
+        u: &[[f64; NU]],
+        xs: &mut [[f64; NX]],
+        memo: &mut [StageMemo<Q>],
+    ) {
+        let n = u.len().min(memo.len()).min(xs.len().saturating_sub(1));
+        if let Some(first) = xs.first_mut() {
+            *first = *x0;
         }
-        let (decay, gain) = self.model.impedance_map();
-        for i in 0..2 {
-            let (z, s) = self
-                .bounds
-                .saturate(i, decay[i] * x[2 * Q + i] + gain[i] * u[i]);
-            next[2 * Q + i] = z;
-            memo.slope[i] = s;
+        for k in 0..n {
+            let z = [xs[k][2 * Q], xs[k][2 * Q + 1]];
+            let zn = self.impedance_step(z, &u[k], &mut memo[k]);
+            xs[k + 1][2 * Q] = zn[0];
+            xs[k + 1][2 * Q + 1] = zn[1];
+        }
+        for k in 0..n {
+            let mut scratch = None;
+            let e = self.stage_exo_at(k, t + k as f64 * dtau, &mut scratch);
+            self.coefficients(&e.mech, [xs[k][2 * Q], xs[k][2 * Q + 1]], &mut memo[k]);
+        }
+        for k in 0..n {
+            let mut scratch = None;
+            let e = self.stage_exo_at(k, t + k as f64 * dtau, &mut scratch);
+            let x = xs[k];
+            let mut next = xs[k + 1];
+            self.mech_step(&e.mech, &x, &memo[k], &mut next);
+            xs[k + 1] = next;
         }
     }
 
@@ -324,11 +385,11 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         let mut adj_k = [0.0; Q];
         for q in 0..Q {
             let (lt, lw) = (lambda_next[q], lambda_next[Q + q]);
-            let (p, ck, inv_d) = (memo.p[q], memo.ck[q], memo.inv_d[q]);
-            let nu1 = (p * lt - ck * lw) * inv_d;
+            let (cb, ck, inv_d) = (memo.cb[q], memo.ck[q], memo.inv_d[q]);
+            let nu1 = ((1.0 + cb) * lt - ck * lw) * inv_d;
             let nu2 = (c * lt + lw) * inv_d;
             adj_th[q] = nu1 - ck * nu2;
-            adj_om[q] = c * nu1 + (2.0 - p) * nu2;
+            adj_om[q] = c * nu1 + (1.0 - cb) * nu2;
             let s = nu2 * kc.h_j * kc.n;
             let w_mean = 0.5 * (x[Q + q] + next[Q + q]);
             let t_mean = 0.5 * (x[q] + next[q]);
