@@ -126,12 +126,17 @@ impl<const Q: usize> Default for StageExo<Q> {
     }
 }
 
-/// What a forward stage hands to its backward step: per node `½Δτ b`, `½Δτ k` and
-/// `1/det M`, and the saturation's slope `S′` per gain.
+/// What a forward stage hands to its backward step: per node the trapezoidal step as an
+/// affine map `x⁺ = A x + b` (`A`'s entries, `b`, and `1/det M`), and the saturation's slope
+/// `S′` per gain.
 #[derive(Debug, Clone, Copy)]
 pub struct StageMemo<const Q: usize> {
-    cb: [f64; Q],
-    ck: [f64; Q],
+    a11: [f64; Q],
+    a12: [f64; Q],
+    a21: [f64; Q],
+    a22: [f64; Q],
+    b1: [f64; Q],
+    b2: [f64; Q],
     inv_d: [f64; Q],
     slope: [f64; 2],
 }
@@ -139,8 +144,12 @@ pub struct StageMemo<const Q: usize> {
 impl<const Q: usize> Default for StageMemo<Q> {
     fn default() -> Self {
         Self {
-            cb: [0.0; Q],
-            ck: [0.0; Q],
+            a11: [0.0; Q],
+            a12: [0.0; Q],
+            a21: [0.0; Q],
+            a22: [0.0; Q],
+            b1: [0.0; Q],
+            b2: [0.0; Q],
             inv_d: [0.0; Q],
             slope: [0.0; 2],
         }
@@ -259,33 +268,42 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         0.5 * (w12 * val_th - 2.0 * lin * lin_th + constant + w3 * val_tau)
     }
 
-    /// The trapezoidal coefficients of every node for the impedance `z` into `memo`.
+    /// The trapezoidal step of every node for the impedance `z` as the affine map
+    /// `x⁺ = A x + b` into `memo`. From `M x⁺ = (I + ½Δτ A_c) x + Δτ [0, g/J]` with
+    /// `A_c = [[0, 1], [−k, −b]]`, `c = ½Δτ`, `d = det M = 1 + cb + c²k`:
+    ///
+    /// ```text
+    /// A = (1/d) [[1 + cb − c²k, 2c], [−2ck, 1 − cb − c²k]],   b = (Δτ g/J / d) [c, 1]
+    /// ```
     #[inline(always)]
     fn coefficients(&self, e: &MechExo<Q>, z: [f64; 2], memo: &mut StageMemo<Q>) {
-        let c = self.consts.c;
-        let (bz, kz) = (self.consts.n2_j * z[0], self.consts.n2_j * z[1]);
+        let kc = &self.consts;
+        let (c, h) = (kc.c, kc.h);
+        let (bz, kz) = (kc.n2_j * z[0], kc.n2_j * z[1]);
+        let gz = kc.n_j * (z[0] * e.theta_a_rate + z[1] * e.theta_a);
         for q in 0..Q {
             let cb = c * (e.b0[q] + bz);
             let ck = c * (e.k0[q] + kz);
-            memo.cb[q] = cb;
-            memo.ck[q] = ck;
-            memo.inv_d[q] = 1.0 / ((1.0 + cb) + c * ck);
+            let cck = c * ck;
+            let inv_d = 1.0 / ((1.0 + cb) + cck);
+            let hg = h * (e.g0[q] + gz) * inv_d;
+            memo.a11[q] = (1.0 + cb - cck) * inv_d;
+            memo.a12[q] = 2.0 * c * inv_d;
+            memo.a21[q] = -2.0 * ck * inv_d;
+            memo.a22[q] = (1.0 - cb - cck) * inv_d;
+            memo.b1[q] = c * hg;
+            memo.b2[q] = hg;
+            memo.inv_d[q] = inv_d;
         }
     }
 
-    /// The mechanics' step of every node from `x` (impedance `x`'s `Z_A`) into `next`.
+    /// The mechanics' step of every node, `x⁺ = A x + b`, from `x` into `next`.
     #[inline(always)]
-    fn mech_step(&self, e: &MechExo<Q>, x: &[f64; NX], memo: &StageMemo<Q>, next: &mut [f64; NX]) {
-        let kc = &self.consts;
-        let (c, h) = (kc.c, kc.h);
-        let gz = kc.n_j * (x[2 * Q] * e.theta_a_rate + x[2 * Q + 1] * e.theta_a);
+    fn mech_step(x: &[f64; NX], memo: &StageMemo<Q>, next: &mut [f64; NX]) {
         for q in 0..Q {
             let (th, om) = (x[q], x[Q + q]);
-            let (cb, ck, inv_d) = (memo.cb[q], memo.ck[q], memo.inv_d[q]);
-            let r1 = th + c * om;
-            let r2 = om - (ck * th + cb * om) + h * (e.g0[q] + gz);
-            next[q] = ((1.0 + cb) * r1 + c * r2) * inv_d;
-            next[Q + q] = (r2 - ck * r1) * inv_d;
+            next[q] = memo.a11[q] * th + memo.a12[q] * om + memo.b1[q];
+            next[Q + q] = memo.a21[q] * th + memo.a22[q] * om + memo.b2[q];
         }
     }
 
@@ -314,7 +332,7 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
     ) {
         let z = [x[2 * Q], x[2 * Q + 1]];
         self.coefficients(e, z, memo);
-        self.mech_step(e, x, memo, next);
+        Self::mech_step(x, memo, next);
         let zn = self.impedance_step(z, u, memo);
         next[2 * Q] = zn[0];
         next[2 * Q + 1] = zn[1];
@@ -337,24 +355,25 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         if let Some(first) = xs.first_mut() {
             *first = *x0;
         }
+        let mut z = [x0[2 * Q], x0[2 * Q + 1]];
         for k in 0..n {
-            let z = [xs[k][2 * Q], xs[k][2 * Q + 1]];
-            let zn = self.impedance_step(z, &u[k], &mut memo[k]);
-            xs[k + 1][2 * Q] = zn[0];
-            xs[k + 1][2 * Q + 1] = zn[1];
+            z = self.impedance_step(z, &u[k], &mut memo[k]);
+            xs[k + 1][2 * Q] = z[0];
+            xs[k + 1][2 * Q + 1] = z[1];
         }
         for k in 0..n {
             let mut scratch = None;
             let e = self.stage_exo_at(k, t + k as f64 * dtau, &mut scratch);
             self.coefficients(&e.mech, [xs[k][2 * Q], xs[k][2 * Q + 1]], &mut memo[k]);
         }
+        let mut x = *x0;
         for k in 0..n {
-            let mut scratch = None;
-            let e = self.stage_exo_at(k, t + k as f64 * dtau, &mut scratch);
-            let x = xs[k];
-            let mut next = xs[k + 1];
-            self.mech_step(&e.mech, &x, &memo[k], &mut next);
+            let mut next = [0.0; NX];
+            Self::mech_step(&x, &memo[k], &mut next);
+            next[2 * Q] = xs[k + 1][2 * Q];
+            next[2 * Q + 1] = xs[k + 1][2 * Q + 1];
             xs[k + 1] = next;
+            x = next;
         }
     }
 
@@ -385,12 +404,11 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         let mut adj_k = [0.0; Q];
         for q in 0..Q {
             let (lt, lw) = (lambda_next[q], lambda_next[Q + q]);
-            let (cb, ck, inv_d) = (memo.cb[q], memo.ck[q], memo.inv_d[q]);
-            let nu1 = ((1.0 + cb) * lt - ck * lw) * inv_d;
-            let nu2 = (c * lt + lw) * inv_d;
-            adj_th[q] = nu1 - ck * nu2;
-            adj_om[q] = c * nu1 + (1.0 - cb) * nu2;
-            let s = nu2 * kc.h_j * kc.n;
+            adj_th[q] = memo.a11[q] * lt + memo.a21[q] * lw;
+            adj_om[q] = memo.a12[q] * lt + memo.a22[q] * lw;
+            // ∂x⁺/∂Z_A = M⁻¹ (∂r/∂Z_A − ∂M/∂Z_A x⁺): the force's mean over the step times
+            // ν₂ Δτ/J, ν = M⁻ᵀλ (model.rs, adjoint_mech).
+            let s = (c * lt + lw) * memo.inv_d[q] * kc.h_j * kc.n;
             let w_mean = 0.5 * (x[Q + q] + next[Q + q]);
             let t_mean = 0.5 * (x[q] + next[q]);
             adj_b[q] = s * (e.mech.theta_a_rate - kc.n * w_mean);
