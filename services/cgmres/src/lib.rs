@@ -4,6 +4,10 @@
 //! * [`OcpProblem`]: what a problem supplies per stage: `f`, `∂H/∂x`, `∂H/∂u` (with slack and
 //!   equality-constraint rows), `∂φ/∂x`; the solver builds the single-shooting KKT vector
 //!   `F(U, x_0, t)` of seed Eq. 6.8 / 2.17a from a forward state and a backward costate rollout.
+//!   Optional hooks, each defaulting to the plain methods: `prepare_grid` (per-grid caches),
+//!   `forward_rollout` / `stage_forward` / `stage_backward` / `stage_first_hu` with a per-stage
+//!   [`OcpProblem::StageMemo`] the forward rollout hands to the backward one (a discrete-map
+//!   problem computes `Φ` and its coefficients once per stage and evaluation).
 //! * [`Cgmres`]: [`Cgmres::init`] (Newton-GMRES to `‖F‖ ≤ δ`, seed Alg. 2 line 3) and
 //!   [`Cgmres::update`] (seed Alg. 1-2: `b = A_s F − D_h F(ẋ, 1)`, `A_s = −ζI`, `k_max`
 //!   forward-difference GMRES iterations warm-started from the previous `U̇`, `U ← U + Δt U̇`).
