@@ -26,6 +26,7 @@ pub mod reference;
 mod scenario;
 mod sections;
 mod validate;
+mod world;
 
 pub use error::{ConfigError, Issue};
 pub use host::Host;
@@ -34,6 +35,7 @@ pub use profile::{Intent, IntentProfile, IntentSegment};
 pub use scenario::*;
 pub use sections::*;
 pub use validate::{Checked, Checker, Validate, fmt_num};
+pub use world::*;
 
 use host::ModulatorPolicy;
 use serde::{Deserialize, Serialize};
@@ -68,6 +70,12 @@ pub struct RigConfig {
     pub grip: Grip,
     /// The NMPC impedance modulator (seed §2.3, Table 2.1 / 4.1).
     pub nmpc: Nmpc,
+    /// The chapter-3 course: road, turns, obstacles (seed §3.2.2, Fig. 3.3).
+    pub course: CourseSection,
+    /// The automation's higher level: pure pursuit and the arcs around obstacles (seed §3.2.3).
+    pub pursuit: PursuitSection,
+    /// The protocol of seed Table 3.2 (§3.2.4): what each run's obstacles ask of the driver.
+    pub protocol: ProtocolSection,
     /// The host processes: staleness bounds, limits, loop periods (the rig's own choices).
     pub host: Host,
 }
@@ -161,6 +169,9 @@ impl Validate for RigConfig {
         c.section("vehicle", |c| self.vehicle.validate(c));
         c.section("grip", |c| self.grip.validate(c));
         c.section("nmpc", |c| self.nmpc.validate(c));
+        c.section("course", |c| self.course.validate(c));
+        c.section("pursuit", |c| self.pursuit.validate(c));
+        c.section("protocol", |c| self.protocol.validate(c));
         c.section("host", |c| {
             self.host.validate(c);
             c.section("safety", |c| self.check_safety_bounds(c));
@@ -344,6 +355,7 @@ impl RigConfig {
             );
         });
         self.check_impedance_bounds(c);
+        self.check_world(c);
         c.section("nodes", |c| {
             c.multiple_of(
                 "heartbeat_cycle_s",
@@ -466,6 +478,78 @@ impl RigConfig {
                     &Self::bounds_text(lo, hi),
                 );
             }
+        });
+    }
+
+    /// The course, the pursuit's arcs and the protocol agree: an arc clears its obstacle by
+    /// the footprint's half-width plus the margin and stays on the road and shoulder band,
+    /// two arcs never overlap and fit between the course's ends, and the protocol has one
+    /// entry per obstacle.
+    fn check_world(&self, c: &mut Checker) {
+        let (co, p) = (&self.course, &self.pursuit);
+        c.section("pursuit", |c| {
+            let need = p.required_clearance_m(co.obstacle_diameter_m);
+            c.require(
+                p.avoid_offset_m >= need,
+                "avoid_offset_m",
+                fmt_num(p.avoid_offset_m),
+                &format!(
+                    "at least course.obstacle_diameter_m = {} / 2 + footprint_width_m / 2 + clearance_margin_m = {} m (the arc itself must clear the obstacle)",
+                    fmt_num(co.obstacle_diameter_m),
+                    fmt_num(need)
+                ),
+            );
+            let band = co.band_half_width_m();
+            c.require(
+                p.avoid_offset_m + 0.5 * p.footprint_width_m <= band,
+                "avoid_offset_m",
+                fmt_num(p.avoid_offset_m),
+                &format!(
+                    "such that avoid_offset_m + footprint_width_m / 2 stays within course.road_width_m = {} / 2 + course.shoulder_width_m = {} (the vehicle stays on the road and shoulders)",
+                    fmt_num(co.road_width_m),
+                    fmt_num(co.shoulder_width_m)
+                ),
+            );
+            c.require(
+                p.avoid_start_before_m + p.avoid_end_after_m <= co.obstacle_spacing_min_m,
+                "avoid_start_before_m",
+                fmt_num(p.avoid_start_before_m),
+                &format!(
+                    "such that avoid_start_before_m + avoid_end_after_m = {} m is at most course.obstacle_spacing_min_m = {} (two arcs never overlap)",
+                    fmt_num(p.avoid_start_before_m + p.avoid_end_after_m),
+                    fmt_num(co.obstacle_spacing_min_m)
+                ),
+            );
+            c.require(
+                p.avoid_start_before_m <= co.start_free_m,
+                "avoid_start_before_m",
+                fmt_num(p.avoid_start_before_m),
+                &format!(
+                    "at most course.start_free_m = {} (the first arc starts on the course)",
+                    fmt_num(co.start_free_m)
+                ),
+            );
+            c.require(
+                p.avoid_end_after_m <= co.end_free_m,
+                "avoid_end_after_m",
+                fmt_num(p.avoid_end_after_m),
+                &format!(
+                    "at most course.end_free_m = {} (the last arc ends on the course)",
+                    fmt_num(co.end_free_m)
+                ),
+            );
+        });
+        c.section("protocol", |c| {
+            let total = self.protocol.total();
+            c.require(
+                total == co.obstacle_count,
+                "cells",
+                total,
+                &format!(
+                    "counts adding up to course.obstacle_count = {} (one protocol entry per obstacle)",
+                    co.obstacle_count
+                ),
+            );
         });
     }
 

@@ -118,7 +118,16 @@ pub fn reference_markdown() -> Result<String, ConfigError> {
            `max_damping_nms_per_rad` · `realisable_rate_error_rad_per_s` ≤ `mechanics.belt_ratio` · `motor.torque_constant_nm_per_a` ·\n  \
            `host.safety.current_limit_a` (the highest impedance does not itself trip the current range inside the working\n  \
            range); `automation.initial_*`, `nmpc.fallback_*` and `host.plant.fallback_*` lie within the bounds;\n  \
-           `nmpc.monitor_max_troubled` < `nmpc.monitor_window_updates`.\n",
+           `nmpc.monitor_max_troubled` < `nmpc.monitor_window_updates`.\n\
+         - The course ([docs/world.md](world.md)): `course.turn_radius_min_m` > `course.road_width_m` / 2 +\n  \
+           `course.shoulder_width_m`; min ≤ max for the turn radii, turn angles and obstacle intervals; `course.length_m` holds\n  \
+           the shortest turns and straights and the obstacles' longest stretch (`start_free_m` + spacing max − min +\n  \
+           (count − 1) · spacing max + `end_free_m`).\n\
+         - The pursuit's arcs: `pursuit.avoid_offset_m` ≥ `course.obstacle_diameter_m` / 2 + `pursuit.footprint_width_m` / 2 +\n  \
+           `pursuit.clearance_margin_m`, and + `footprint_width_m` / 2 within the road and shoulder band;\n  \
+           `pursuit.avoid_start_before_m` + `pursuit.avoid_end_after_m` ≤ `course.obstacle_spacing_min_m`;\n  \
+           `avoid_start_before_m` ≤ `course.start_free_m`, `avoid_end_after_m` ≤ `course.end_free_m`.\n\
+         - `protocol.cells`' counts add up to `course.obstacle_count`; no kind of cell is listed twice.\n",
     );
     out.push_str(
         "\n## Scenario files\n\n\
