@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 
 /// Longest course any key accepts (10 km).
 pub const COURSE_MAX_M: f64 = 10_000.0;
-const COURSE_SOURCE: &str = "§3.2.2: 850 m; at most 10 km (a study run of ~90 s at 13 m/s is 1.2 km)";
+const COURSE_SOURCE: &str =
+    "§3.2.2: 850 m; at most 10 km (a study run of ~90 s at 13 m/s is 1.2 km)";
 const COUNT_SOURCE: &str = "§3.2.2: 5 left and 5 right turns, 10 obstacles; at most 100 each";
 
 /// The course (seed §3.2.2, Fig. 3.3): a road of straights and constant-curvature turns,
@@ -153,13 +154,7 @@ impl Validate for CourseSection {
             1_000_000,
             "not in seed: 10 000 candidates",
         );
-        c.int_range(
-            "obstacle_count",
-            self.obstacle_count,
-            1,
-            100,
-            COUNT_SOURCE,
-        );
+        c.int_range("obstacle_count", self.obstacle_count, 1, 100, COUNT_SOURCE);
         c.range(
             "obstacle_diameter_m",
             self.obstacle_diameter_m,
@@ -468,7 +463,10 @@ impl Validate for ProtocolSection {
                         && other.grip == cell.grip
                         && other.human_side == cell.human_side),
                     &format!("cells[{i}]"),
-                    format!("{:?}/{:?}/{:?}", cell.cooperative, cell.grip, cell.human_side),
+                    format!(
+                        "{:?}/{:?}/{:?}",
+                        cell.cooperative, cell.grip, cell.human_side
+                    ),
                     &format!("a kind not already listed (cells[{j}] has it: merge their counts)"),
                 );
             }

@@ -300,3 +300,81 @@ fn a_plant_period_other_than_the_nodes_fast_cycle_is_refused_naming_both() {
     let both = "preset = \"seed-ch2-assistive\"\n[host.plant]\nperiod_s = 0.0005\n[nodes]\nfast_cycle_s = 0.0005\n";
     RigConfig::from_toml_str(both, "fast.toml").unwrap();
 }
+
+#[test]
+fn presets_carry_chapter_3s_course_pursuit_and_protocol() {
+    for name in presets::names() {
+        let c = RigConfig::preset(name).unwrap();
+        // §3.2.2 and §3.2.4.
+        assert_eq!(c.course.length_m, 850.0);
+        assert_eq!((c.course.left_turns, c.course.right_turns), (5, 5));
+        assert_eq!(c.course.road_width_m, 8.0);
+        assert_eq!(c.course.shoulder_width_m, 6.0);
+        assert_eq!(c.course.obstacle_count, 10);
+        assert_eq!(c.course.obstacle_diameter_m, 2.0);
+        assert_eq!(
+            (
+                c.course.obstacle_spacing_min_m,
+                c.course.obstacle_spacing_max_m
+            ),
+            (40.0, 50.0)
+        );
+        assert_eq!(c.course.visibility_m, 40.0);
+        // Table 3.2: 8 cells, 10 obstacles, the automation left at 5.
+        assert_eq!(c.protocol.cells.len(), 8);
+        assert_eq!(c.protocol.total(), 10);
+        let left = c
+            .protocol
+            .cells
+            .iter()
+            .filter(|k| k.automation_side() == rig_config::Side::Left)
+            .map(|k| k.count)
+            .sum::<u64>();
+        assert_eq!(left, 5, "{name}");
+    }
+}
+
+#[test]
+fn world_rules_between_keys_name_the_key_and_why() {
+    for (text, key, why) in [
+        (
+            "[pursuit]\navoid_offset_m = 2.0\n",
+            "pursuit.avoid_offset_m",
+            "course.obstacle_diameter_m",
+        ),
+        (
+            "[pursuit]\navoid_start_before_m = 30.0\n",
+            "pursuit.avoid_start_before_m",
+            "course.obstacle_spacing_min_m",
+        ),
+        (
+            "[course]\nend_free_m = 10.0\n",
+            "pursuit.avoid_end_after_m",
+            "course.end_free_m = 10",
+        ),
+        (
+            "[course]\nturn_radius_min_m = 9.0\n",
+            "course.turn_radius_min_m",
+            "half-width",
+        ),
+        (
+            "[course]\nobstacle_spacing_min_m = 55.0\n",
+            "course.obstacle_spacing_min_m",
+            "obstacle_spacing_max_m",
+        ),
+        (
+            "[course]\nlength_m = 500.0\n",
+            "course.length_m",
+            "obstacles",
+        ),
+    ] {
+        let full = format!("preset = \"seed-ch2-assistive\"\n{text}");
+        let e = RigConfig::from_toml_str(&full, "w.toml").unwrap_err();
+        let i = e
+            .issues()
+            .iter()
+            .find(|i| i.key == key)
+            .unwrap_or_else(|| panic!("{text}: {e}"));
+        assert!(i.allowed.contains(why), "{key}: {}", i.allowed);
+    }
+}

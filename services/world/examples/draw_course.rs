@@ -66,7 +66,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         ..DrawOptions::default()
     };
     if paths {
-        let path = ReferencePath::around_obstacles(&course, &plan.automation_sides(), &cfg.pursuit)?;
+        let path =
+            ReferencePath::around_obstacles(&course, &plan.automation_sides(), &cfg.pursuit)?;
         let pursuit = PurePursuit::from_config(&cfg.pursuit, &cfg.vehicle)?;
         let trace = simulate(
             &path,

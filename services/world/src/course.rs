@@ -636,15 +636,9 @@ fn candidate(cfg: &CourseSection, seed: u64, rng: &mut SplitMix64) -> Result<Cou
         .collect();
     let shares: Vec<f64> = (0..=n_turns).map(|_| rng.next_f64()).collect();
     let mut gaps = Vec::with_capacity(cfg.obstacle_count as usize);
-    gaps.push(rng.uniform(
-        0.0,
-        cfg.obstacle_spacing_max_m - cfg.obstacle_spacing_min_m,
-    ));
+    gaps.push(rng.uniform(0.0, cfg.obstacle_spacing_max_m - cfg.obstacle_spacing_min_m));
     for _ in 1..cfg.obstacle_count {
-        gaps.push(rng.uniform(
-            cfg.obstacle_spacing_min_m,
-            cfg.obstacle_spacing_max_m,
-        ));
+        gaps.push(rng.uniform(cfg.obstacle_spacing_min_m, cfg.obstacle_spacing_max_m));
     }
     let turning: f64 = turns.iter().map(|t| t.length_m).sum();
     let free = cfg.length_m - turning - (n_turns as f64 + 1.0) * cfg.straight_min_m;

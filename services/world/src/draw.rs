@@ -59,7 +59,9 @@ pub enum DrawError {
         allowed: &'static str,
     },
     /// The picture would be too large.
-    #[error("the picture would be {width} × {height} px, more than {MAX_PIXELS} pixels: lower px_per_m")]
+    #[error(
+        "the picture would be {width} × {height} px, more than {MAX_PIXELS} pixels: lower px_per_m"
+    )]
     TooLarge { width: u64, height: u64 },
     /// The PNG encoder failed.
     #[error("PNG encoding: {0}")]
@@ -103,7 +105,11 @@ impl Canvas {
     fn put(&mut self, p: Vec2, c: [u8; 3]) {
         let col = ((p.x - self.x0) * self.ppm).floor();
         let row = ((self.y1 - p.y) * self.ppm).floor();
-        if col < 0.0 || row < 0.0 || col >= f64::from(self.img.width) || row >= f64::from(self.img.height) {
+        if col < 0.0
+            || row < 0.0
+            || col >= f64::from(self.img.width)
+            || row >= f64::from(self.img.height)
+        {
             return;
         }
         let i = (row as usize * self.img.width as usize + col as usize) * 3;

@@ -46,7 +46,9 @@ pub enum CourseFileError {
     #[error("course file {file}: {message}")]
     Parse { file: String, message: String },
     /// Another format version.
-    #[error("course file {file}: format_version = {found}: this build reads format_version = {supported}")]
+    #[error(
+        "course file {file}: format_version = {found}: this build reads format_version = {supported}"
+    )]
     Version {
         file: String,
         found: String,
@@ -182,10 +184,12 @@ impl Course {
 
     /// Parses a course file's text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Course, CourseFileError> {
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| CourseFileError::Parse {
-            file: origin.to_string(),
-            message: e.to_string(),
-        })?;
+        let table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| CourseFileError::Parse {
+                    file: origin.to_string(),
+                    message: e.to_string(),
+                })?;
         check_version(&table, origin, COURSE_FORMAT_VERSION).map_err(|(file, found)| {
             CourseFileError::Version {
                 file,

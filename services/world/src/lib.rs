@@ -32,9 +32,10 @@ pub use draw::{DrawError, DrawOptions, Image, Overlay, draw_png, render};
 pub use file::{COURSE_FORMAT_VERSION, CourseFileError};
 pub use geometry::{Pose, Rect, Vec2};
 pub use path::{AvoidArc, PathError, ReferencePath};
-pub use protocol::{F64Bits, PLAN_FORMAT_VERSION, PlanError, PlanFileError, PlannedObstacle, RunPlan};
+pub use protocol::{
+    F64Bits, PLAN_FORMAT_VERSION, PlanError, PlanFileError, PlannedObstacle, RunPlan,
+};
 pub use pursuit::{
-    KinematicBicycle, PurePursuit, PursuitError, SimOptions, Steering, Trace, TraceSample,
-    simulate,
+    KinematicBicycle, PurePursuit, PursuitError, SimOptions, Steering, Trace, TraceSample, simulate,
 };
 pub use rig_config::{GripRequest, ProtocolCell, Side};

@@ -212,7 +212,7 @@ impl ReferencePath {
                 .magnitude_at(o.station_m - reach)
                 .min(arc.magnitude_at(o.station_m + reach))
                 .min(arc.magnitude_at(o.station_m));
-            if !(least >= required) {
+            if least.is_nan() || least < required {
                 return Err(PathError::Clearance {
                     obstacle: i,
                     offset_m: least,
@@ -236,15 +236,15 @@ impl ReferencePath {
                     length_m: course.length_m(),
                 });
             }
-            if let Some(prev) = arcs.last().copied() {
-                if arc.start_m < prev.end_m {
-                    return Err(PathError::Overlap {
-                        first: prev.obstacle,
-                        second: i,
-                        end_m: prev.end_m,
-                        start_m: arc.start_m,
-                    });
-                }
+            if let Some(prev) = arcs.last().copied()
+                && arc.start_m < prev.end_m
+            {
+                return Err(PathError::Overlap {
+                    first: prev.obstacle,
+                    second: i,
+                    end_m: prev.end_m,
+                    start_m: arc.start_m,
+                });
             }
             arcs.push(arc);
         }

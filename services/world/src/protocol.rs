@@ -121,9 +121,7 @@ pub enum PlanError {
         course: String,
     },
     /// The entries do not have the protocol's counts.
-    #[error(
-        "the plan has {found} obstacle(s) of kind {kind}, the protocol asks for {expected}"
-    )]
+    #[error("the plan has {found} obstacle(s) of kind {kind}, the protocol asks for {expected}")]
     Counts {
         kind: String,
         found: u64,
@@ -145,7 +143,9 @@ pub enum PlanFileError {
     #[error("run plan {file}: {message}")]
     Parse { file: String, message: String },
     /// Another format version.
-    #[error("run plan {file}: format_version = {found}: this build reads format_version = {supported}")]
+    #[error(
+        "run plan {file}: format_version = {found}: this build reads format_version = {supported}"
+    )]
     Version {
         file: String,
         found: String,
@@ -197,7 +197,11 @@ fn kind(c: &ProtocolCell) -> String {
 impl RunPlan {
     /// The plan of one run: the protocol's entries shuffled with `run_seed` onto `course`'s
     /// obstacles.
-    pub fn new(course: &Course, protocol: &ProtocolSection, run_seed: u64) -> Result<Self, PlanError> {
+    pub fn new(
+        course: &Course,
+        protocol: &ProtocolSection,
+        run_seed: u64,
+    ) -> Result<Self, PlanError> {
         let entries = protocol.total();
         if entries != course.obstacles().len() as u64 {
             return Err(PlanError::CountMismatch {
@@ -244,7 +248,11 @@ impl RunPlan {
 
     /// Checks that the plan is for `course` (seed and stations, bit for bit) and has the
     /// counts of `protocol`'s cells.
-    pub fn check_against(&self, course: &Course, protocol: &ProtocolSection) -> Result<(), PlanError> {
+    pub fn check_against(
+        &self,
+        course: &Course,
+        protocol: &ProtocolSection,
+    ) -> Result<(), PlanError> {
         if self.course_seed != course.seed() {
             return Err(PlanError::OtherCourse {
                 plan: self.course_seed,
@@ -271,7 +279,9 @@ impl RunPlan {
                 .obstacles
                 .iter()
                 .filter(|o| {
-                    o.cooperative == c.cooperative && o.grip == c.grip && o.human_side == c.human_side
+                    o.cooperative == c.cooperative
+                        && o.grip == c.grip
+                        && o.human_side == c.human_side
                 })
                 .count() as u64;
             if found != c.count {
@@ -311,10 +321,12 @@ impl RunPlan {
     /// seeds, each entry's index (its position), station (finite, ≥ 0, ascending) and that
     /// `cooperative` says whether the two sides agree.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, PlanFileError> {
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| PlanFileError::Parse {
-            file: origin.to_string(),
-            message: e.to_string(),
-        })?;
+        let table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| PlanFileError::Parse {
+                    file: origin.to_string(),
+                    message: e.to_string(),
+                })?;
         check_version(&table, origin, PLAN_FORMAT_VERSION).map_err(|(file, found)| {
             PlanFileError::Version {
                 file,

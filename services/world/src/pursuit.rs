@@ -232,9 +232,8 @@ impl KinematicBicycle {
         };
         let beta = (self.lr * delta.tan() / (self.lf + self.lr)).atan();
         let x = [self.pose.x, self.pose.y, self.pose.heading];
-        let add = |a: [f64; 3], h: f64, d: [f64; 3]| {
-            [a[0] + h * d[0], a[1] + h * d[1], a[2] + h * d[2]]
-        };
+        let add =
+            |a: [f64; 3], h: f64, d: [f64; 3]| [a[0] + h * d[0], a[1] + h * d[1], a[2] + h * d[2]];
         let k1 = self.derivative(x, beta);
         let k2 = self.derivative(add(x, 0.5 * dt_s, k1), beta);
         let k3 = self.derivative(add(x, 0.5 * dt_s, k2), beta);
@@ -312,7 +311,8 @@ pub fn simulate(
     let reach = r + 0.5 * footprint.footprint_length_m;
     let mut gaps = vec![f64::INFINITY; course.obstacles().len()];
     let mut passes = vec![0.0f64; course.obstacles().len()];
-    let mut samples = Vec::with_capacity((course.length_m() / (car.speed_m_per_s() * dt)) as usize + 2);
+    let mut samples =
+        Vec::with_capacity((course.length_m() / (car.speed_m_per_s() * dt)) as usize + 2);
     let (mut rear_hint, mut cg_hint) = (0.0, vehicle.cg_to_rear_axle_m);
     let mut t = 0.0;
     let steps = (max_t / dt).ceil() as u64;

@@ -6,7 +6,9 @@
 mod common;
 
 use common::{cfg, fnv1a};
-use rig_world::{Course, CourseError, CourseSpec, GenerateError, Obstacle, Segment, Vec2, is_visible};
+use rig_world::{
+    Course, CourseError, CourseSpec, GenerateError, Obstacle, Segment, Vec2, is_visible,
+};
 use std::f64::consts::PI;
 
 /// Seeds the rule test covers.
@@ -22,8 +24,16 @@ fn generated_courses_meet_every_rule_for_300_seeds() {
         let why = |what: &str| format!("seed {seed}: {what}");
         // 850 m.
         let sum: f64 = course.segments().iter().map(|s| s.length_m).sum();
-        assert!((course.length_m() - 850.0).abs() <= LENGTH_TOLERANCE_M, "{}", why("length"));
-        assert!((sum - 850.0).abs() <= LENGTH_TOLERANCE_M, "{}", why("sum of segments"));
+        assert!(
+            (course.length_m() - 850.0).abs() <= LENGTH_TOLERANCE_M,
+            "{}",
+            why("length")
+        );
+        assert!(
+            (sum - 850.0).abs() <= LENGTH_TOLERANCE_M,
+            "{}",
+            why("sum of segments")
+        );
         // Exactly 5 left and 5 right turns, radii and angles in their ranges, straights
         // between them at least straight_min_m.
         assert_eq!(course.turn_counts(), (5, 5), "{}", why("turns"));
@@ -32,38 +42,72 @@ fn generated_courses_meet_every_rule_for_300_seeds() {
             if s.is_turn() {
                 let r = 1.0 / s.curvature_per_m.abs();
                 let a = s.length_m * s.curvature_per_m.abs();
-                assert!((c.turn_radius_min_m..=c.turn_radius_max_m).contains(&r), "{}", why("radius"));
                 assert!(
-                    a >= c.turn_angle_min_rad * (1.0 - 1e-12) && a <= c.turn_angle_max_rad * (1.0 + 1e-12),
+                    (c.turn_radius_min_m..=c.turn_radius_max_m).contains(&r),
+                    "{}",
+                    why("radius")
+                );
+                assert!(
+                    a >= c.turn_angle_min_rad * (1.0 - 1e-12)
+                        && a <= c.turn_angle_max_rad * (1.0 + 1e-12),
                     "{}",
                     why("turn angle")
                 );
-                assert!(!last_was_turn || i == 0, "{}", why("a straight between two turns"));
+                assert!(
+                    !last_was_turn || i == 0,
+                    "{}",
+                    why("a straight between two turns")
+                );
                 last_was_turn = true;
             } else {
-                assert!(s.length_m >= c.straight_min_m - 1e-9, "{}", why("straight length"));
+                assert!(
+                    s.length_m >= c.straight_min_m - 1e-9,
+                    "{}",
+                    why("straight length")
+                );
                 last_was_turn = false;
             }
         }
         // 10 obstacles on the centreline, 40-50 m apart, within the free zones.
         let obs = course.obstacles();
         assert_eq!(obs.len(), 10, "{}", why("obstacle count"));
-        assert!(obs[0].station_m >= c.start_free_m, "{}", why("start-free zone"));
         assert!(
-            obs[0].station_m <= c.start_free_m + c.obstacle_spacing_max_m - c.obstacle_spacing_min_m,
+            obs[0].station_m >= c.start_free_m,
+            "{}",
+            why("start-free zone")
+        );
+        assert!(
+            obs[0].station_m
+                <= c.start_free_m + c.obstacle_spacing_max_m - c.obstacle_spacing_min_m,
             "{}",
             why("first obstacle's latest station")
         );
-        assert!(obs[9].station_m + c.end_free_m <= 850.0, "{}", why("end-free zone"));
+        assert!(
+            obs[9].station_m + c.end_free_m <= 850.0,
+            "{}",
+            why("end-free zone")
+        );
         for w in obs.windows(2) {
             let gap = w[1].station_m - w[0].station_m;
-            assert!((40.0..=50.0).contains(&gap), "{}: gap {gap}", why("spacing"));
+            assert!(
+                (40.0..=50.0).contains(&gap),
+                "{}: gap {gap}",
+                why("spacing")
+            );
         }
         for o in obs {
             let p = course.point_at(o.station_m);
             let pr = course.project(p);
-            assert!(pr.lateral_m.abs() < 1e-9, "{}", why("obstacle on the centreline"));
-            assert!((pr.station_m - o.station_m).abs() < 1e-6, "{}", why("obstacle's station"));
+            assert!(
+                pr.lateral_m.abs() < 1e-9,
+                "{}",
+                why("obstacle on the centreline")
+            );
+            assert!(
+                (pr.station_m - o.station_m).abs() < 1e-6,
+                "{}",
+                why("obstacle's station")
+            );
         }
         assert_no_self_intersection(&course, c.self_clearance_m, seed);
     }
@@ -110,7 +154,11 @@ fn the_same_seed_gives_the_same_course_bit_for_bit() {
     }
     let a = Course::generate(&c, 1).unwrap();
     let b = Course::generate(&c, 2).unwrap();
-    assert_ne!(a.segments(), b.segments(), "different seeds, different courses");
+    assert_ne!(
+        a.segments(),
+        b.segments(),
+        "different seeds, different courses"
+    );
 }
 
 /// The course of seed 1 is pinned: its file's text (every f64 in shortest round-trip
@@ -122,7 +170,10 @@ fn the_course_of_seed_1_is_pinned() {
     let course = Course::generate(&cfg().course, 1).unwrap();
     let text = course.to_toml_string().unwrap();
     let h = fnv1a(text.as_bytes());
-    assert_eq!(h, PIN_SEED_1, "course of seed 1 changed: fnv1a {h:#018x}\n{text}");
+    assert_eq!(
+        h, PIN_SEED_1,
+        "course of seed 1 changed: fnv1a {h:#018x}\n{text}"
+    );
 }
 
 const PIN_SEED_1: u64 = 0x6978_a6da_703e_7369;
@@ -138,7 +189,10 @@ fn arc_length_is_exact_along_turns() {
     let c = Course::new(spec).unwrap();
     let end_turn = 10.0 + 50.0 * PI / 2.0;
     let p = c.pose_at(end_turn);
-    assert!((p.x - 60.0).abs() < 1e-9 && (p.y - 50.0).abs() < 1e-9, "{p:?}");
+    assert!(
+        (p.x - 60.0).abs() < 1e-9 && (p.y - 50.0).abs() < 1e-9,
+        "{p:?}"
+    );
     assert!((p.heading - PI / 2.0).abs() < 1e-12);
     let mid = c.pose_at(10.0 + 50.0 * PI / 4.0);
     let r = (mid.position() - Vec2::new(10.0, 50.0)).norm();
@@ -162,8 +216,16 @@ fn projection_recovers_station_and_signed_offset_everywhere_on_the_band() {
             let d = rng.uniform(-band, band);
             let p = course.offset_point(s, d);
             let pr = course.project(p);
-            assert!((pr.station_m - s).abs() < 1e-6, "seed {seed}: station {s} -> {}", pr.station_m);
-            assert!((pr.lateral_m - d).abs() < 1e-6, "seed {seed}: offset {d} -> {}", pr.lateral_m);
+            assert!(
+                (pr.station_m - s).abs() < 1e-6,
+                "seed {seed}: station {s} -> {}",
+                pr.station_m
+            );
+            assert!(
+                (pr.lateral_m - d).abs() < 1e-6,
+                "seed {seed}: offset {d} -> {}",
+                pr.lateral_m
+            );
             let near = course.project_near(p, s + 3.0, 10.0);
             assert!((near.station_m - s).abs() < 1e-6);
         }
@@ -201,7 +263,11 @@ fn the_visibility_rule_opens_an_obstacle_at_40_m() {
         assert!(!is_visible(s, s - 40.0 - 1e-6, 40.0));
         assert!(is_visible(s, s - 40.0, 40.0));
         assert!(is_visible(s, s - 1.0, 40.0));
-        assert!(course.visible_obstacles(s - 40.0 - 1e-6).all(|(j, _)| j < i));
+        assert!(
+            course
+                .visible_obstacles(s - 40.0 - 1e-6)
+                .all(|(j, _)| j < i)
+        );
         assert!(course.visible_obstacles(s - 40.0).any(|(j, _)| j == i));
         assert_eq!(course.next_obstacle(s - 0.5).map(|(j, _)| j), Some(i));
     }
@@ -243,14 +309,21 @@ fn a_self_intersecting_road_is_refused() {
             Segment::straight(50.0),
         ])
     };
-    assert!(matches!(Course::new(hairpin(12.0)), Err(CourseError::SelfIntersection { .. })));
+    assert!(matches!(
+        Course::new(hairpin(12.0)),
+        Err(CourseError::SelfIntersection { .. })
+    ));
     let wide = Course::new(hairpin(13.0));
     assert!(wide.is_ok(), "{wide:?}");
 }
 
 #[test]
 fn a_turn_tighter_than_the_band_names_its_field() {
-    let e = Course::new(spec(vec![Segment::straight(10.0), Segment::turn(9.0, 1.0, true)])).unwrap_err();
+    let e = Course::new(spec(vec![
+        Segment::straight(10.0),
+        Segment::turn(9.0, 1.0, true),
+    ]))
+    .unwrap_err();
     assert_eq!(e.field(), Some("segments[1].curvature_per_m"), "{e}");
 }
 
@@ -261,7 +334,9 @@ fn an_impossible_course_section_is_a_clear_error_not_a_panic() {
     c.self_clearance_m = 1000.0;
     c.max_attempts = 5;
     match Course::generate(&c, 1) {
-        Err(GenerateError::Exhausted { attempts: 5, last, .. }) => {
+        Err(GenerateError::Exhausted {
+            attempts: 5, last, ..
+        }) => {
             assert!(last.contains("overlaps itself"), "{last}")
         }
         other => panic!("{other:?}"),

@@ -45,7 +45,10 @@ fn pure_pursuit_keeps_the_lane_within_0_2_m_on_the_turns_at_13_m_per_s() {
         let course = Course::generate(&c.course, seed).unwrap();
         let trace = run(&ReferencePath::centreline(&course));
         let last = trace.samples.last().unwrap();
-        assert!(last.station_m >= course.length_m(), "seed {seed}: the run reaches the end");
+        assert!(
+            last.station_m >= course.length_m(),
+            "seed {seed}: the run reaches the end"
+        );
         for s in &trace.samples {
             let turning = course.curvature_at(s.station_m) != 0.0;
             on_turns += usize::from(turning);
@@ -99,7 +102,12 @@ fn every_arc_clears_its_obstacle_by_half_width_plus_margin_in_closed_loop() {
                         .total_cmp(&(b.station_m - o.station_m).abs())
                 })
                 .unwrap();
-            assert_eq!(at.lateral_m.signum(), side.sign(), "seed {seed}: side at {}", o.station_m);
+            assert_eq!(
+                at.lateral_m.signum(),
+                side.sign(),
+                "seed {seed}: side at {}",
+                o.station_m
+            );
         }
     }
     eprintln!("smallest footprint-to-obstacle gap over 60 runs: {least_gap:.3} m");
@@ -127,10 +135,17 @@ fn theta_a_is_the_steering_ratio_times_a_left_positive_road_wheel_angle() {
     let course = straight_course(100.0, vec![]);
     let path = ReferencePath::centreline(&course);
     // 1 m to the right of the centreline, heading along it: steer left (δ > 0).
-    let rear = Pose { x: 10.0, y: -1.0, heading: 0.0 };
+    let rear = Pose {
+        x: 10.0,
+        y: -1.0,
+        heading: 0.0,
+    };
     let s = pursuit.steer(&path, rear, 10.0, 10.0);
     assert!(s.road_wheel_angle_rad > 0.0, "{s:?}");
-    assert_eq!(s.column_angle_rad, c.vehicle.steering_ratio * s.road_wheel_angle_rad);
+    assert_eq!(
+        s.column_angle_rad,
+        c.vehicle.steering_ratio * s.road_wheel_angle_rad
+    );
     assert!(((s.goal - rear.position()).norm() - c.pursuit.look_ahead_m).abs() < 1e-9);
     // The closed form: α = asin(1/L_d), κ = 2 sin α / L_d, δ = atan(κ L).
     let ld = c.pursuit.look_ahead_m;
@@ -139,7 +154,16 @@ fn theta_a_is_the_steering_ratio_times_a_left_positive_road_wheel_angle() {
     let want = (2.0 * alpha.sin() / ld * l).atan();
     assert!((s.road_wheel_angle_rad - want).abs() < 1e-9);
     // 1 m to the left: the mirror image.
-    let m = pursuit.steer(&path, Pose { x: 10.0, y: 1.0, heading: 0.0 }, 10.0, 10.0);
+    let m = pursuit.steer(
+        &path,
+        Pose {
+            x: 10.0,
+            y: 1.0,
+            heading: 0.0,
+        },
+        10.0,
+        10.0,
+    );
     assert!((m.road_wheel_angle_rad + s.road_wheel_angle_rad).abs() < 1e-12);
 }
 
@@ -148,7 +172,11 @@ fn on_a_long_left_turn_theta_a_settles_at_the_ratio_times_atan_of_wheelbase_over
     let c = cfg();
     let r = 60.0;
     let course = Course::new(CourseSpec {
-        segments: vec![Segment::straight(30.0), Segment::turn(r, PI, true), Segment::straight(30.0)],
+        segments: vec![
+            Segment::straight(30.0),
+            Segment::turn(r, PI, true),
+            Segment::straight(30.0),
+        ],
         ..straight_course(10.0, vec![]).spec().clone()
     })
     .unwrap();
@@ -157,7 +185,11 @@ fn on_a_long_left_turn_theta_a_settles_at_the_ratio_times_atan_of_wheelbase_over
     let at = trace
         .samples
         .iter()
-        .min_by(|a, b| (a.station_m - mid).abs().total_cmp(&(b.station_m - mid).abs()))
+        .min_by(|a, b| {
+            (a.station_m - mid)
+                .abs()
+                .total_cmp(&(b.station_m - mid).abs())
+        })
         .unwrap();
     let l = c.vehicle.cg_to_front_axle_m + c.vehicle.cg_to_rear_axle_m;
     let want = c.vehicle.steering_ratio * (l / r).atan();
@@ -193,7 +225,16 @@ fn an_arc_that_cannot_clear_its_obstacle_is_refused() {
     let e = ReferencePath::around_obstacles(&course, &[Side::Left], &p).unwrap_err();
     assert!(matches!(e, PathError::Clearance { obstacle: 0, .. }), "{e}");
     let e = ReferencePath::around_obstacles(&course, &[], &c.pursuit).unwrap_err();
-    assert!(matches!(e, PathError::SideCount { given: 0, obstacles: 1 }), "{e}");
+    assert!(
+        matches!(
+            e,
+            PathError::SideCount {
+                given: 0,
+                obstacles: 1
+            }
+        ),
+        "{e}"
+    );
     let mut p = c.pursuit.clone();
     p.avoid_offset_m = 9.5; // + 1.08 beyond the 10 m band
     let e = ReferencePath::around_obstacles(&course, &[Side::Right], &p).unwrap_err();
@@ -216,7 +257,10 @@ fn the_arc_is_the_circle_through_its_ends_and_the_offset_point() {
     assert_eq!(path.offset_at(100.0 - a - 1e-9), 0.0);
     assert!(path.offset_at(100.0 - a).abs() < 1e-9);
     assert!(path.offset_at(100.0 + b).abs() < 1e-9);
-    assert!((path.offset_at(100.0) + off).abs() < 1e-9, "right: negative");
+    assert!(
+        (path.offset_at(100.0) + off).abs() < 1e-9,
+        "right: negative"
+    );
     // Concave towards the obstacle: the offset's magnitude is concave in s.
     let m = |s: f64| -path.offset_at(s);
     for k in 1..39 {

@@ -1,6 +1,6 @@
 //! Shared helpers of the rig-world tests.
 
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used)]
 
 use rig_config::RigConfig;
 
