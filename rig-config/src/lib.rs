@@ -373,7 +373,7 @@ impl RigConfig {
         let (lo, hi) = (a.impedance_min(), a.impedance_max());
         let torque = self.mechanics.belt_ratio
             * self.motor.torque_constant_nm_per_a
-            * self.host.safety.current_limit_a;
+            * self.host.plant.command_current_limit_a;
         c.section("automation", |c| {
             for (i, (min_key, max_key)) in [
                 ("min_damping_nms_per_rad", "max_damping_nms_per_rad"),
@@ -396,7 +396,7 @@ impl RigConfig {
                 "max_stiffness_nm_per_rad",
                 fmt_num(a.max_stiffness_nm_per_rad),
                 &format!(
-                    "such that max_stiffness · realisable_angle_error_rad + max_damping · realisable_rate_error_rad_per_s = {} N·m stays within the column torque at host.safety.current_limit_a, belt_ratio · torque_constant · current = {} N·m (the highest impedance must not itself trip the current range inside the working range)",
+                    "such that max_stiffness · realisable_angle_error_rad + max_damping · realisable_rate_error_rad_per_s = {} N·m stays within the column torque at host.plant.command_current_limit_a, belt_ratio · torque_constant · current = {} N·m (the highest impedance is not saturated inside the working range)",
                     fmt_num(need),
                     fmt_num(torque)
                 ),
@@ -574,6 +574,16 @@ impl RigConfig {
                 format!(
                     "below sensors.torque_range_nm = {} (the sensor saturates there, so the torque range could never be seen crossed)",
                     self.sensors.torque_range_nm
+                ),
+            );
+        }
+        if self.host.plant.command_current_limit_a >= s.current_limit_a {
+            c.fail(
+                "current_limit_a",
+                s.current_limit_a,
+                format!(
+                    "above host.plant.command_current_limit_a = {} (the impedance law's current saturates there; a limit at or below it would turn a saturated torque into an over-current fault)",
+                    self.host.plant.command_current_limit_a
                 ),
             );
         }

@@ -108,7 +108,8 @@ pub fn reference_markdown() -> Result<String, ConfigError> {
            `host.modulator.period_s`, `host.sensors.grip_stale_after_s` ≥ 1 / `sensors.grip_rate_hz`, ...), and each\n  \
            `host.safety.*_timeout_s` is at least the matching stale bound.\n\
          - Safety thresholds lie inside what can be seen: `host.safety.sensor_torque_limit_nm` < `sensors.torque_range_nm`,\n  \
-           `host.safety.current_limit_a` < `motor.current_limit_a`, `host.safety.e2e_max_errors_per_window` below the\n  \
+           `host.plant.command_current_limit_a` < `host.safety.current_limit_a` < `motor.current_limit_a`,\n  \
+           `host.safety.e2e_max_errors_per_window` below the\n  \
            frames in a window; `host.safety.bus_voltage_min_v` < `host.safety.bus_voltage_max_v`.\n\
          - `|driver.intent_amplitude_rad|` ≤ `mechanics.wheel_angle_limit_rad`; `grip.calibration_max_n` >\n  \
            `grip.calibration_min_n`; `grip.levels` ascend and the last ends at 1.\n\
@@ -116,7 +117,7 @@ pub fn reference_markdown() -> Result<String, ConfigError> {
            `host.modulator.period_s`.\n\
          - Z_A's bounds: `automation.min_*` < `automation.max_*`; `max_stiffness_nm_per_rad` · `realisable_angle_error_rad` +\n  \
            `max_damping_nms_per_rad` · `realisable_rate_error_rad_per_s` ≤ `mechanics.belt_ratio` · `motor.torque_constant_nm_per_a` ·\n  \
-           `host.safety.current_limit_a` (the highest impedance does not itself trip the current range inside the working\n  \
+           `host.plant.command_current_limit_a` (the highest impedance is not saturated inside the working\n  \
            range); `automation.initial_*`, `nmpc.fallback_*` and `host.plant.fallback_*` lie within the bounds;\n  \
            `nmpc.monitor_max_troubled` < `nmpc.monitor_window_updates`.\n\
          - The course ([docs/world.md](world.md)): `course.turn_radius_min_m` > `course.road_width_m` / 2 +\n  \

@@ -280,6 +280,30 @@ fn safety_thresholds_no_run_could_cross_are_refused_naming_the_bound() {
 }
 
 #[test]
+fn a_command_current_limit_at_or_above_the_safety_limit_is_refused() {
+    // The law's saturated current must stay below the over-current fault's threshold.
+    for (cmd, safety) in [("90.0", "90.0"), ("95.0", "90.0"), ("13.0", "12.0")] {
+        let text = format!(
+            "preset = \"seed-ch2-assistive\"\n[host.plant]\ncommand_current_limit_a = {cmd}\n[host.safety]\ncurrent_limit_a = {safety}\n"
+        );
+        let err = RigConfig::from_toml_str(&text, "sat.toml").unwrap_err();
+        let msg = err.to_string();
+        let keys: Vec<_> = err.issues().iter().map(|i| i.key.as_str()).collect();
+        assert!(keys.contains(&"host.safety.current_limit_a"), "{msg}");
+        assert!(msg.contains("host.plant.command_current_limit_a"), "{msg}");
+    }
+    // The highest impedance must not be saturated inside the working range either: a limit
+    // whose torque is below K_max·0.5 + B_max·1 = 3.5 N·m (n k_I = 0.04 N·m/A) is refused.
+    let text = "preset = \"seed-ch2-assistive\"\n[host.plant]\ncommand_current_limit_a = 80.0\n";
+    let err = RigConfig::from_toml_str(text, "low.toml").unwrap_err();
+    let keys: Vec<_> = err.issues().iter().map(|i| i.key.as_str()).collect();
+    assert_eq!(keys, ["automation.max_stiffness_nm_per_rad"], "{err}");
+    // Below the safety limit and above the working range's need: accepted.
+    let ok = "preset = \"seed-ch2-assistive\"\n[host.plant]\ncommand_current_limit_a = 89.0\n";
+    RigConfig::from_toml_str(ok, "ok.toml").unwrap();
+}
+
+#[test]
 fn a_plant_period_other_than_the_nodes_fast_cycle_is_refused_naming_both() {
     // Either side changed alone: the lock-step step and the plant's loop would disagree.
     for (text, value) in [

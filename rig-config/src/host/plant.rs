@@ -31,6 +31,10 @@ pub struct PlantService {
     pub fallback_damping_nms_per_rad: f64,
     /// Fallback K_A.
     pub fallback_stiffness_nm_per_rad: f64,
+    /// The largest motor current the impedance law commands (A): the law's torque saturates
+    /// there, below `host.safety.current_limit_a`, so that a large impedance times a large
+    /// error is a saturated torque, not an over-current fault.
+    pub command_current_limit_a: f64,
     /// Cycles whose compute time exceeds the period count as overruns; the loop publishes
     /// its timing every this many cycles.
     pub timing_publish_every_cycles: u64,
@@ -79,6 +83,13 @@ impl Validate for PlantService {
             0.0,
             crate::STIFFNESS_MAX_NM_PER_RAD,
             crate::IMPEDANCE_SOURCE,
+        );
+        c.range(
+            "command_current_limit_a",
+            self.command_current_limit_a,
+            1e-3,
+            1000.0,
+            "88 A (ideal actuator), 13.5 A on the rig: below host.safety.current_limit_a",
         );
         c.int_range(
             "timing_publish_every_cycles",

@@ -20,16 +20,25 @@
 //! # Duty, `impedance_output = "torque"` (the default)
 //!
 //! ```text
-//! i    = τ_A / (n k_I)                clamped to ± motor.current_limit_a
+//! i    = τ_A / (n k_I)                clamped to ± host.plant.command_current_limit_a
 //! v    = R i + k_b n θ̇_S              (Eq. 3.5 at di/dt = 0, back-EMF compensated)
 //! duty = v / V_supply                  clamped to [−1, 1]
 //! ```
 //!
 //! With the emulator's sign conventions (positive duty → positive current → positive column
 //! torque n k_I i) the current settles at i = τ_A/(n k_I) within L/R of a step (tested).
-//! The inductance is not compensated (L/R = 1.4 ms with the presets' motor). Clamping the
-//! current command to the bridge's own limit keeps the voltage request meaningful: beyond it
-//! the bridge would limit the current anyway.
+//! The inductance is not compensated (L/R = 1.4 ms with the presets' motor).
+//!
+//! # The command's current limit (both outputs)
+//!
+//! The law's current saturates at `host.plant.command_current_limit_a`, which the
+//! configuration holds below `host.safety.current_limit_a`: a large impedance times a large
+//! error (an uncooperative driver far from θ_A) gives a saturated torque, not an over-current
+//! latch. The over-current fault stays for what the law did not ask for (a shorted bridge, a
+//! motor node not obeying). In torque mode the current command itself is clamped; in the
+//! Eq. 3.6 voltage mode the voltage is held within `k_b n θ̇_S ± R i_max`, the window whose
+//! steady-state current stays within the limit. A cycle where either clamp acted is counted
+//! ([`crate::PlantLoop::current_limited_cycles`]).
 //!
 //! # Duty, `impedance_output = "voltage-eq36"` (the seed's §3.2.3)
 //!
@@ -91,25 +100,41 @@ pub struct MotorModel {
     pub back_emf_v_s_per_rad: f64,
     /// V_supply.
     pub supply_voltage_v: f64,
-    /// The bridge's current limit.
-    pub current_limit_a: f64,
+    /// The largest current the law commands (`host.plant.command_current_limit_a`).
+    pub command_current_limit_a: f64,
 }
 
 impl MotorModel {
-    /// Motor current for a column torque: τ_A / (n k_I), clamped to the current limit
-    /// (NaN stays NaN: the caller checks).
-    pub fn current_for_column_torque_a(&self, tau_a_nm: f64) -> f64 {
+    /// Motor current for a column torque: τ_A / (n k_I), clamped to the command limit, and
+    /// whether the clamp acted (NaN stays NaN: the caller checks).
+    pub fn current_for_column_torque_a(&self, tau_a_nm: f64) -> (f64, bool) {
         let i = tau_a_nm / (self.belt_ratio * self.torque_constant_nm_per_a);
-        i.clamp(-self.current_limit_a, self.current_limit_a)
+        let lim = self.command_current_limit_a;
+        let c = i.clamp(-lim, lim);
+        (c, c != i && !i.is_nan())
     }
 
     /// Duty for a column torque at column rate θ̇_S (torque mode, see the module docs),
-    /// before the final clamp to [−1, 1].
-    pub fn torque_mode_duty_unclamped(&self, tau_a_nm: f64, rate_s_rad_per_s: f64) -> f64 {
-        let i = self.current_for_column_torque_a(tau_a_nm);
+    /// before the final clamp to [−1, 1], and whether the current was limited.
+    pub fn torque_mode_duty_unclamped(&self, tau_a_nm: f64, rate_s_rad_per_s: f64) -> (f64, bool) {
+        let (i, limited) = self.current_for_column_torque_a(tau_a_nm);
         let v = self.resistance_ohm * i
             + self.back_emf_v_s_per_rad * self.belt_ratio * rate_s_rad_per_s;
-        v / self.supply_voltage_v
+        (v / self.supply_voltage_v, limited)
+    }
+
+    /// A voltage duty held within the window `k_b n θ̇_S ± R i_max` (over `V_supply`) whose
+    /// steady-state current stays within the command limit, and whether it was held.
+    pub fn current_limited_duty(&self, duty: f64, rate_s_rad_per_s: f64) -> (f64, bool) {
+        let v = self.supply_voltage_v;
+        let emf = self.back_emf_v_s_per_rad * self.belt_ratio * rate_s_rad_per_s / v;
+        let span = self.resistance_ohm * self.command_current_limit_a / v;
+        let (lo, hi) = (emf - span, emf + span);
+        if !(lo <= hi) {
+            return (duty, false); // a non-finite rate: the caller's checks catch it
+        }
+        let c = duty.clamp(lo, hi);
+        (c, c != duty && !duty.is_nan())
     }
 }
 

@@ -114,6 +114,7 @@ pub struct PlantLoop {
     cycles: u64,
     rejected: RejectCounts,
     non_finite_cycles: u64,
+    current_limited_cycles: u64,
     timing: LoopTiming,
     sensors_were_usable: bool,
     impedance_was_fresh: bool,
@@ -246,7 +247,10 @@ impl PlantLoop {
             )?,
             back_emf_v_s_per_rad: positive("motor.back_emf_v_s_per_rad", m.back_emf_v_s_per_rad)?,
             supply_voltage_v: positive("motor.supply_voltage_v", m.supply_voltage_v)?,
-            current_limit_a: positive("motor.current_limit_a", m.current_limit_a)?,
+            command_current_limit_a: positive(
+                "host.plant.command_current_limit_a",
+                hp.command_current_limit_a,
+            )?,
         };
         let grip_map = GripMap::from_config(&cfg.grip)?;
         let safety = PlantSafety::new(cfg, p.period_ns);
@@ -266,6 +270,7 @@ impl PlantLoop {
             cycles: 0,
             rejected: RejectCounts::default(),
             non_finite_cycles: 0,
+            current_limited_cycles: 0,
             timing: LoopTiming::default(),
             sensors_were_usable: false,
             impedance_was_fresh: false,
@@ -338,6 +343,7 @@ impl PlantLoop {
         };
         self.last_step_ns = Some(now_ns);
         let mut non_finite = false;
+        let mut current_limited = false;
 
         // (1) Estimator.
         let sensor = self.sensor;
@@ -407,13 +413,15 @@ impl PlantLoop {
         // (3)-(4) Impedance law and duty.
         let (mode, duty, tau_a) = if sensors_usable {
             let tau = impedance_torque_nm(&z, theta_s, rate);
-            let raw = match self.p.output {
+            let (raw, limited) = match self.p.output {
                 ImpedanceOutput::Torque => self.motor.torque_mode_duty_unclamped(tau, rate),
-                ImpedanceOutput::VoltageEq36 => {
+                ImpedanceOutput::VoltageEq36 => self.motor.current_limited_duty(
                     voltage_eq36_v(&z, self.p.voltage_feedback_inertia, theta_s, rate, accel)
-                        / self.motor.supply_voltage_v
-                }
+                        / self.motor.supply_voltage_v,
+                    rate,
+                ),
             };
+            current_limited = limited;
             match clamp_duty(raw) {
                 Some(d) if tau.is_finite() => (MotorModeCode::Duty, d, tau),
                 _ => {
@@ -481,6 +489,16 @@ impl PlantLoop {
 
         if non_finite {
             self.non_finite_cycles += 1;
+        }
+        if current_limited && mode == MotorModeCode::Duty {
+            if self.current_limited_cycles == 0 {
+                tracing::info!(
+                    cycle = self.cycles,
+                    limit_a = self.motor.command_current_limit_a,
+                    "plant: the impedance law's current saturated at host.plant.command_current_limit_a (counted from now on)"
+                );
+            }
+            self.current_limited_cycles += 1;
         }
         if sensors_usable != self.sensors_were_usable {
             self.sensors_were_usable = sensors_usable;
@@ -587,6 +605,12 @@ impl PlantLoop {
     /// Cycles in which something non-finite arose (zero was commanded).
     pub fn non_finite_cycles(&self) -> u64 {
         self.non_finite_cycles
+    }
+
+    /// Cycles in which the law's current saturated at `host.plant.command_current_limit_a`
+    /// (docs in `impedance.rs`).
+    pub fn current_limited_cycles(&self) -> u64 {
+        self.current_limited_cycles
     }
 
     /// The grip normalisation and levels in use.

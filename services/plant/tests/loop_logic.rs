@@ -114,15 +114,81 @@ fn torque_mode_duty_goes_through_the_belt_and_compensates_the_back_emf() {
         "{} vs {expect}",
         o.request.duty
     );
-    // Beyond the bridge's current limit the current command saturates.
+    assert_eq!(lp.current_limited_cycles(), 0);
+    // Beyond host.plant.command_current_limit_a the current command saturates, below the
+    // host's over-current threshold, and the cycles are counted.
     let mut lp = PlantLoop::new(&c).unwrap();
     let o = hold(&mut lp, 5, 0.0, 0.0, 1e3, 10.0, 0.0);
-    let expect = c.motor.resistance_ohm * c.motor.current_limit_a / c.motor.supply_voltage_v;
+    let lim = c.host.plant.command_current_limit_a;
+    assert!(lim < c.host.safety.current_limit_a);
+    let expect = c.motor.resistance_ohm * lim / c.motor.supply_voltage_v;
     assert!((o.request.duty - expect).abs() < 1e-12);
     assert_eq!(
         o.request.column_torque_nm, 1e4,
         "τ_A reports what the law asked for"
     );
+    assert_eq!(lp.current_limited_cycles(), 5);
+}
+
+/// The command's current limit on the seed preset (n = 1, the ideal actuator) and on a
+/// narrowed limit, in both outputs: the steady-state current `(duty·V − k_b n θ̇_S)/R` of the
+/// duty never exceeds the limit, whatever the impedance, the error or the column's rate.
+#[test]
+fn the_laws_current_saturates_at_the_command_limit_in_both_outputs() {
+    for (output, limit) in [
+        (ImpedanceOutput::Torque, None),
+        (ImpedanceOutput::Torque, Some(20.0)),
+        (ImpedanceOutput::VoltageEq36, None),
+        (ImpedanceOutput::VoltageEq36, Some(20.0)),
+    ] {
+        let mut c = unbounded(cfg());
+        c.host.plant.impedance_output = output;
+        if let Some(l) = limit {
+            c.host.plant.command_current_limit_a = l;
+        }
+        let lim = c.host.plant.command_current_limit_a;
+        let (n, m) = (c.mechanics.belt_ratio, c.motor.clone());
+        for (k, err, rate) in [
+            (1e3, 2.0, 0.0),
+            (1e3, -2.0, 0.0),
+            (50.0, 1.9, 3.0),
+            (50.0, -1.9, -3.0),
+            (0.5, 0.1, 0.0),
+        ] {
+            let mut lp = PlantLoop::new(&c).unwrap();
+            let mut o = None;
+            for i in 0..50u64 {
+                let t = (i + 1) * MS;
+                let theta = rate * t as f64 * 1e-9;
+                lp.on_sensor_sample(&sample(i, t, theta, 0.0, 20.0), t)
+                    .unwrap();
+                lp.on_impedance(&command(i, t, 0.0, k, theta + err, rate), t)
+                    .unwrap();
+                o = Some(lp.step(t));
+            }
+            let o = o.unwrap();
+            let current = (o.request.duty * m.supply_voltage_v
+                - m.back_emf_v_s_per_rad * n * o.state.column_rate_rad_per_s)
+                / m.resistance_ohm;
+            let asked = (k * err).abs() / (n * m.torque_constant_nm_per_a);
+            assert!(
+                current.abs() <= lim * (1.0 + 1e-9),
+                "{output:?} K={k} e={err}: {current} A beyond {lim} A"
+            );
+            if output == ImpedanceOutput::Torque && asked > 1.01 * lim {
+                assert!(
+                    (current.abs() - lim).abs() < 1e-6 * lim,
+                    "{current} vs {lim}"
+                );
+            }
+            if asked > 2.0 * lim {
+                assert!(lp.current_limited_cycles() > 0, "{output:?} K={k}");
+            }
+            if asked < 0.5 * lim && output == ImpedanceOutput::Torque {
+                assert_eq!(lp.current_limited_cycles(), 0);
+            }
+        }
+    }
 }
 
 #[test]
@@ -158,10 +224,18 @@ fn voltage_eq36_mode_follows_the_seeds_formula() {
     // τ_A is still the impedance law's.
     let tau = b * (0.2 - s.column_rate_rad_per_s) + k * (0.6 - s.column_angle_rad);
     assert!((s.automation_torque_nm - tau).abs() < 1e-12);
-    // Saturation: |v_t| > V_supply clamps to ±1.
+    // Saturation: a v_t whose current would exceed host.plant.command_current_limit_a is held
+    // at R·i_max (column still: no back-EMF).
     let mut lp = PlantLoop::new(&c).unwrap();
     let o = hold(&mut lp, 5, 0.0, 0.0, 1e3, -1.0, 0.0);
-    assert_eq!(o.request.duty, -1.0);
+    let expect =
+        -c.motor.resistance_ohm * c.host.plant.command_current_limit_a / c.motor.supply_voltage_v;
+    assert!(
+        (o.request.duty - expect).abs() < 1e-12,
+        "{}",
+        o.request.duty
+    );
+    assert_eq!(lp.current_limited_cycles(), 5);
 }
 
 #[test]

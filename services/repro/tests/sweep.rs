@@ -164,6 +164,39 @@ fn the_pc_variant_in_fig_2_6_does_not_latch() {
 }
 
 #[test]
+fn a_large_impedance_far_from_theta_a_saturates_instead_of_latching_the_current_range() {
+    // Was (the full default sweep after the stage-kernel change, 2 of 2400 cases): the law
+    // asked K_A·|θ_A − θ_S| ≈ 4 · 1.9 N·m of the ideal actuator, its current command was
+    // clamped only at the bridge's 100 A, and host.safety.current_limit_a's 90 A latched the
+    // safe state (current-range at 9.74 s and 9.80 s). host.plant.command_current_limit_a
+    // now saturates the law's current below the fault's threshold.
+    let cases = [
+        SweepCase {
+            seed: 8,
+            perturbation_rad: -1e-10,
+            ..case(
+                SchemeCase::Assistive,
+                1.0,
+                DriverCase::Ch4ActiveSafety,
+                IntentCase::Uncooperative,
+            )
+        },
+        SweepCase {
+            seed: 6,
+            variant: VariantCase::Pc,
+            ..case(
+                SchemeCase::Switch,
+                1.0,
+                DriverCase::Ch2Assistive,
+                IntentCase::Uncooperative,
+            )
+        },
+    ];
+    let results = sweep::run(&cases, 15.0, false, jobs(), |_, _, _| {}).unwrap();
+    assert_healthy(&results);
+}
+
+#[test]
 fn sweep_options_are_checked_and_name_the_option() {
     use clap::Parser;
     #[derive(clap::Parser)]
