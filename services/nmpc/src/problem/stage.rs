@@ -397,28 +397,27 @@ impl<const Q: usize, const NX: usize> ImpedanceProblem<Q, NX> {
         let c = kc.c;
         let mut grad = [0.0; NX];
         self.cost_kernel(&e.cost, x, &mut grad);
-        // Φ_xᵀλ of the trapezoidal step per node, and the impedances' share.
+        // Φ_xᵀλ of the trapezoidal step per node, and the impedances' share:
+        // ∂x⁺/∂Z_A = M⁻¹ (∂r/∂Z_A − ∂M/∂Z_A x⁺), the force's mean over the step times
+        // ν₂ Δτ/J with ν = M⁻ᵀλ (model.rs, adjoint_mech). Summed over the nodes,
+        // Σ s_q (θ̇_A − n ω̄_q) = θ̇_A Σ s_q − (n/2) Σ s_q (ω_q + ω⁺_q), likewise for K_A: three
+        // sums instead of two arrays.
         let mut adj_th = [0.0; Q];
         let mut adj_om = [0.0; Q];
-        let mut adj_b = [0.0; Q];
-        let mut adj_k = [0.0; Q];
+        let (mut s_sum, mut s_w, mut s_t) = (0.0, 0.0, 0.0);
         for q in 0..Q {
             let (lt, lw) = (lambda_next[q], lambda_next[Q + q]);
             adj_th[q] = memo.a11[q] * lt + memo.a21[q] * lw;
             adj_om[q] = memo.a12[q] * lt + memo.a22[q] * lw;
-            // ∂x⁺/∂Z_A = M⁻¹ (∂r/∂Z_A − ∂M/∂Z_A x⁺): the force's mean over the step times
-            // ν₂ Δτ/J, ν = M⁻ᵀλ (model.rs, adjoint_mech).
-            let s = (c * lt + lw) * memo.inv_d[q] * kc.h_j * kc.n;
-            let w_mean = 0.5 * (x[Q + q] + next[Q + q]);
-            let t_mean = 0.5 * (x[q] + next[q]);
-            adj_b[q] = s * (e.mech.theta_a_rate - kc.n * w_mean);
-            adj_k[q] = s * (e.mech.theta_a - kc.n * t_mean);
+            let s = (c * lt + lw) * memo.inv_d[q];
+            s_sum += s;
+            s_w += s * (x[Q + q] + next[Q + q]);
+            s_t += s * (x[q] + next[q]);
         }
-        let (mut s_b, mut s_k) = (0.0, 0.0);
-        for q in 0..Q {
-            s_b += adj_b[q];
-            s_k += adj_k[q];
-        }
+        let hn = kc.h_j * kc.n;
+        let half_n = 0.5 * kc.n;
+        let s_b = hn * (e.mech.theta_a_rate * s_sum - half_n * s_w);
+        let s_k = hn * (e.mech.theta_a * s_sum - half_n * s_t);
         let r = dtau * kc.ih;
         if r == 1.0 {
             for q in 0..Q {
