@@ -130,7 +130,7 @@ impl MotorModel {
         let emf = self.back_emf_v_s_per_rad * self.belt_ratio * rate_s_rad_per_s / v;
         let span = self.resistance_ohm * self.command_current_limit_a / v;
         let (lo, hi) = (emf - span, emf + span);
-        if !(lo <= hi) {
+        if lo.is_nan() || hi.is_nan() {
             return (duty, false); // a non-finite rate: the caller's checks catch it
         }
         let c = duty.clamp(lo, hi);

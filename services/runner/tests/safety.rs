@@ -14,6 +14,7 @@ use rig_contract::{
     Fault, FaultCode, MotorModeCode, SafetyCommand, SafetyCommandCode, ServiceId, Severity, Stamp,
 };
 use rig_core::SimClock;
+use rig_protocol::{MotorCommand, MotorMode};
 use rig_runner::InProcessRig;
 
 const STEERING_STATE: u32 = 0x183;
@@ -200,19 +201,71 @@ fn rate_out_of_range_latches_in_the_cycle_it_is_seen() {
     );
 }
 
+/// The impedance law never asks for more than `host.plant.command_current_limit_a` (below
+/// the fault's threshold, docs/safety.md), so the over-current is provoked as what the law did
+/// not ask for: from step 300 every Duty MotorCommand the host sends is rewritten, with a
+/// correct CRC and the host's own counter, to duty ±0.8 (a host whose command path after the
+/// plant is broken). The node applies it, its current runs to the bridge's chopper limit, and
+/// the motor driver latches in the cycle the MotorState shows |i| above the limit. On the seed
+/// preset (90 A) and on a narrowed one (60 A, the law saturated at 50 A).
 #[test]
 fn current_out_of_range_latches_in_the_cycle_it_is_seen() {
-    range_row(
-        "uncooperative-assistive",
-        FaultCode::CurrentRange,
-        ServiceId::MotorDriver,
-        |c| {
-            c.host.safety.current_limit_a = 10.0;
-            // Z_A's bounds must stay realisable at 10 A (0.4 N·m): a narrower working range.
-            c.automation.realisable_angle_error_rad = 0.05;
-            c.automation.realisable_rate_error_rad_per_s = 0.1;
-        },
-    );
+    for narrowed in [false, true] {
+        let mut r = rig("uncooperative-assistive", |c| {
+            if narrowed {
+                c.host.safety.current_limit_a = 60.0;
+                c.host.plant.command_current_limit_a = 50.0;
+                // Z_A's bounds must stay realisable at 50 A (2 N·m): a narrower working range.
+                c.automation.realisable_angle_error_rad = 0.05;
+                c.automation.realisable_rate_error_rad_per_s = 0.1;
+            }
+        });
+        let limit = r.config().host.safety.current_limit_a;
+        const FROM: u64 = 300;
+        let step = Arc::new(AtomicU32::new(0));
+        let seen = step.clone();
+        r.set_command_tap(Box::new(move |k, frames| {
+            seen.store(k as u32, Ordering::Relaxed);
+            if k < FROM {
+                return;
+            }
+            for f in frames.iter_mut() {
+                let Ok((cmd, counter)) = MotorCommand::decode(f.id(), f.data()) else {
+                    continue;
+                };
+                if cmd.mode != MotorMode::Duty {
+                    continue;
+                }
+                let duty = if cmd.duty < 0.0 { -0.8 } else { 0.8 };
+                let raw = MotorCommand {
+                    mode: MotorMode::Duty,
+                    duty,
+                }
+                .encode(counter);
+                *f = CanFrame::standard(raw.raw_id(), raw.payload())
+                    .unwrap()
+                    .with_timestamp(f.timestamp_ns);
+            }
+        }));
+        let latched = run_until_latched(&mut r, 2_000);
+        let (at, f) = first(&r, FaultCode::CurrentRange)
+            .unwrap_or_else(|| panic!("no current-range: {:?}", r.faults()));
+        assert_eq!(f.source, ServiceId::MotorDriver as u8);
+        assert!(f.value.abs() > limit && f.limit == limit, "{f:?}");
+        assert_eq!(latched, at, "latched in the detecting step");
+        assert!(
+            at > FROM && at <= FROM + 5,
+            "latched at step {at}, the forced duty from {FROM}"
+        );
+        // Before the forced duty the law's current stayed below the limit.
+        assert!(
+            r.faults()
+                .iter()
+                .all(|(k, f)| *k > FROM || f.code != FaultCode::CurrentRange as u8)
+        );
+        assert!(step.load(Ordering::Relaxed) > 0);
+        assert_output_zero_after_latch(&mut r, 100);
+    }
 }
 
 #[test]

@@ -44,7 +44,7 @@ pub mod offline;
 pub mod record;
 pub mod run;
 
-use offline::{recording, replay, report, sim};
+use offline::{course, recording, replay, report, sim};
 use run::{down, safety, status, up};
 
 use std::path::PathBuf;
@@ -180,6 +180,9 @@ pub enum Command {
     /// Check a configuration or scenario file without running it (`rig config check FILE`),
     /// or print the configuration reference (`rig config reference`).
     Config(config::ConfigArgs),
+    /// The chapter-3 course and run plans as files: `generate`, `plan`, `check`, `draw`
+    /// (docs/world.md).
+    Course(course::CourseArgs),
 }
 
 /// `--domain` of `rig status` and `rig down`.
@@ -244,6 +247,7 @@ pub fn main() -> ExitCode {
         Command::Reset(a) => safety::reset(&a),
         Command::Inject(a) => inject::inject(&a),
         Command::Config(a) => config::config(&a),
+        Command::Course(a) => course::course(&a),
     };
     match result {
         Ok(code) => code,

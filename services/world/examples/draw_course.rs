@@ -1,6 +1,7 @@
 //! Draws the course of a seed as a PNG (seed Fig. 3.3): road, shoulders, centreline,
-//! obstacles, the automation's reference path of the seed's run plan (dotted black) and
-//! the kinematic vehicle's closed-loop trajectory when the automation drives alone (green).
+//! obstacles, the automation's reference path of the seed's run plan (dotted black), the
+//! driver's instructed path (dotted blue) and the kinematic vehicle's closed-loop trajectory
+//! when the automation drives alone (green). `rig course draw` draws the same figure.
 //!
 //! ```sh
 //! cargo run -p rig-world --example draw_course -- --seed 1 --out docs/figures/course-seed1.png
@@ -14,10 +15,7 @@
 #![allow(clippy::print_stdout)]
 
 use rig_config::RigConfig;
-use rig_world::{
-    Course, DrawOptions, Overlay, PurePursuit, ReferencePath, RunPlan, SimOptions, draw_png,
-    simulate,
-};
+use rig_world::{Course, RunPlan, draw_png, figure_options};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -61,44 +59,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     };
     let course = Course::generate(&cfg.course, seed)?;
     let plan = RunPlan::new(&course, &cfg.protocol, run_seed.unwrap_or(seed))?;
-    let mut opts = DrawOptions {
-        px_per_m: ppm,
-        ..DrawOptions::default()
-    };
-    if paths {
-        let path =
-            ReferencePath::around_obstacles(&course, &plan.automation_sides(), &cfg.pursuit)?;
-        let pursuit = PurePursuit::from_config(&cfg.pursuit, &cfg.vehicle)?;
-        let trace = simulate(
-            &path,
-            &pursuit,
-            &cfg.vehicle,
-            &cfg.pursuit,
-            SimOptions {
-                dt_s: 0.01,
-                max_time_s: 2.0 * course.length_m() / cfg.vehicle.speed_m_per_s,
-            },
-        )?;
-        opts.overlays.push(Overlay {
-            points: trace.samples.iter().map(|s| s.pose.position()).collect(),
-            colour: [40, 200, 60],
-            dashed: false,
-            width_px: 2,
-        });
-        opts.overlays.push(Overlay {
-            points: path.polyline(0.5),
-            colour: [0, 0, 0],
-            dashed: true,
-            width_px: 1,
-        });
-        let worst = trace
-            .obstacle_gaps_m
-            .iter()
-            .copied()
-            .fold(f64::INFINITY, f64::min);
+    let (opts, summary) = figure_options(&course, paths.then_some(&plan), &cfg, ppm)?;
+    if let Some(s) = summary {
         println!(
-            "closed loop: {} steps, smallest footprint-to-obstacle gap {worst:.3} m",
-            trace.samples.len()
+            "closed loop: {} steps, smallest footprint-to-obstacle gap {:.3} m",
+            s.trace.samples.len(),
+            s.smallest_gap_m
         );
     }
     draw_png(&course, &opts, &out)?;

@@ -17,6 +17,7 @@
 
 pub mod course;
 pub mod draw;
+pub mod figure;
 pub mod file;
 pub mod geometry;
 pub mod path;
@@ -29,6 +30,7 @@ pub use course::{
     is_visible,
 };
 pub use draw::{DrawError, DrawOptions, Image, Overlay, draw_png, render};
+pub use figure::{FigureError, FigureSummary, figure_options, study_overlays};
 pub use file::{COURSE_FORMAT_VERSION, CourseFileError};
 pub use geometry::{Pose, Rect, Vec2};
 pub use path::{AvoidArc, PathError, ReferencePath};
