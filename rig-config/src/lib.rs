@@ -20,6 +20,7 @@ mod error;
 pub mod faults;
 pub mod host;
 mod nmpc;
+pub mod populations;
 pub mod presets;
 mod profile;
 pub mod reference;
