@@ -26,3 +26,16 @@ pub fn population_text(name: &str) -> Option<&'static str> {
         .find(|(n, _)| *n == name)
         .map(|(_, t)| *t)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_population_is_shipped() {
+        assert!(names().contains(&DEFAULT));
+        let text = population_text(DEFAULT).unwrap_or_default();
+        assert!(text.contains("format_version = 1"), "{text}");
+        assert!(population_text("nobody").is_none());
+    }
+}

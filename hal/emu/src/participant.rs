@@ -133,7 +133,8 @@ impl Distribution {
             Distribution::Fixed { value } => value,
             Distribution::Uniform { min, max } => {
                 let x = min + (max - min) * rng.uniform();
-                x.clamp(min, max)
+                // max/min, not clamp: an unvalidated min > max must not panic.
+                x.max(min).min(max)
             }
             Distribution::Normal { mean, sd, min, max } => {
                 let mut x = mean;
@@ -143,7 +144,7 @@ impl Distribution {
                         return x;
                     }
                 }
-                x.clamp(min, max)
+                x.max(min).min(max)
             }
         }
     }

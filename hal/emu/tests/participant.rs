@@ -3,6 +3,9 @@
 //! the obstacles on its instructed side, its reduction to rig-world's pursuit, its grip
 //! force against the plant's normalisation, determinism and allocation-free stepping.
 
+// A test crate: its helpers may unwrap (clippy's allow-unwrap-in-tests covers only #[test]s).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use rig_config::{GripRequest, RigConfig, Side};
 use rig_emu::participant::{
     Distribution, POPULATION_FORMAT_VERSION, Participant, ParticipantOptions, ParticipantParams,
@@ -71,6 +74,18 @@ fn drive_alone(
     params: &ParticipantParams,
     dt: f64,
 ) -> Run {
+    drive_alone_to(cfg, course, plan, params, dt, false)
+}
+
+/// As [`drive_alone`]; `to_end`: to the course's end, else to 40 m past the last obstacle.
+fn drive_alone_to(
+    cfg: &RigConfig,
+    course: &Course,
+    plan: &RunPlan,
+    params: &ParticipantParams,
+    dt: f64,
+    to_end: bool,
+) -> Run {
     let setup = RunSetup {
         course,
         plan,
@@ -99,7 +114,11 @@ fn drive_alone(
     let mut grip_at = vec![(usize::MAX, usize::MAX); n];
     let (mut hint, mut cg_hint) = (0.0, cfg.vehicle.cg_to_rear_axle_m);
     let mut prev_cg_station = f64::NEG_INFINITY;
-    let end = course.obstacles()[n - 1].station_m + 40.0;
+    let end = if to_end {
+        course.length_m() - 1.0
+    } else {
+        course.obstacles()[n - 1].station_m + 40.0
+    };
     let mut samples = Vec::new();
     let mut views = Vec::new();
     let mut max_off = 0.0f64;
@@ -510,7 +529,7 @@ fn at_the_rigs_1_khz_a_participant_avoids_and_keeps_the_lane() {
     let cfg = cfg();
     let (course, plan) = world(&cfg, 5, 5);
     let p = population().draw_one(5, 0);
-    let run = drive_alone(&cfg, &course, &plan, &p, 1e-3);
+    let run = drive_alone_to(&cfg, &course, &plan, &p, 1e-3, true);
     assert_avoids_on_its_side(&run, &plan, "1 kHz");
     // Away from the arcs it keeps close to the centreline (noise and turns included).
     assert!(
