@@ -66,6 +66,7 @@ mod plant_loop;
 pub mod process;
 pub mod safety;
 pub mod vehicle;
+pub mod world;
 
 pub use cycle::PlantPorts;
 pub use estimator::RateEstimator;
@@ -75,6 +76,7 @@ pub use plant_loop::{
     ENCODER_FAULT_BIT, PlantLoop, PlantOutput, RejectCounts, impedance_violation,
 };
 pub use vehicle::{Bicycle, VehicleState};
+pub use world::{NextObstacle, StudyWorld, StudyWorldError, WorldSample};
 
 /// A configuration the loop cannot run with.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -1,0 +1,216 @@
+//! The chapter-3 world as the plant's phase (seed §3.2, docs/world.md): the vehicle on the
+//! course, the automation's higher level and the run plan's progress, from the column angle.
+//!
+//! Each cycle, with the cycle's `dt` and its measured θ_S:
+//!
+//! 1. the kinematic bicycle of §3.2.3 (rig-world's [`KinematicBicycle`], at the constant
+//!    `vehicle.speed_m_per_s`) advances with the road-wheel angle δ = θ_S / r_sw;
+//! 2. its rear axle is projected onto the course near the last station (no jumps to another
+//!    part of the track);
+//! 3. pure pursuit on the automation's reference path (the centreline with a concave arc
+//!    around each obstacle on the side the plan gives the automation) gives θ_A, and the same
+//!    law on the driver's instructed path gives the estimate θ̂_H of §3.2.3 ("a second pursuit
+//!    tracking controller ... the only difference ... is their reference trajectories");
+//! 4. the next obstacle, whether it is visible yet (`course.visibility_m` along the road), and
+//!    what the plan asks there.
+//!
+//! Pure and deterministic: no clock, no IPC, no allocation in [`StudyWorld::step`]; the same
+//! inputs give the same bits. The process wiring (contract topic, recording, the modulator's
+//! use of θ_A and θ̂_H, the participant's view) is issue #15's next step.
+
+use rig_config::{GripRequest, RigConfig, Side};
+use rig_world::{
+    Course, KinematicBicycle, PathError, Pose, PurePursuit, PursuitError, ReferencePath, RunPlan,
+    is_visible,
+};
+
+/// Why a study world could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyWorldError {
+    /// The run plan is not for this course (or does not match `[protocol]`).
+    #[error("run plan: {0}")]
+    Plan(#[from] rig_world::PlanError),
+    /// A reference path could not be built (an arc that does not fit).
+    #[error("reference path: {0}")]
+    Path(#[from] PathError),
+    /// `[pursuit]` or `[vehicle]` out of range.
+    #[error("pursuit: {0}")]
+    Pursuit(#[from] PursuitError),
+}
+
+/// What the plan asks at the next obstacle, and where it is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NextObstacle {
+    /// Its index along the road (0 = first).
+    pub index: u32,
+    /// Its centre's station, m.
+    pub station_m: f64,
+    /// Along-road distance from the rear axle's station to the obstacle's centre, m.
+    pub distance_m: f64,
+    /// Perceptible yet (within `course.visibility_m` before it).
+    pub visible: bool,
+    /// The automation's side.
+    pub automation_side: Side,
+    /// The side asked of the driver.
+    pub human_side: Side,
+    /// The grip asked of the driver.
+    pub grip: GripRequest,
+    /// Same intent (the two sides agree).
+    pub cooperative: bool,
+}
+
+/// The world after one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorldSample {
+    /// The vehicle's centre of gravity: x, y (m), heading (rad, counterclockwise).
+    pub pose: Pose,
+    /// The rear axle's pose (what pure pursuit and a participant steer from).
+    pub rear_axle: Pose,
+    /// The rear axle's centreline station, m.
+    pub station_m: f64,
+    /// The centre of gravity's lateral offset from the centreline, m, left positive.
+    pub lateral_m: f64,
+    /// θ_A: the automation's pursuit on its reference path, column angle, rad.
+    pub theta_a_rad: f64,
+    /// θ̂_H: the same law on the driver's instructed path, rad.
+    pub theta_h_estimate_rad: f64,
+    /// The first obstacle whose centre is at or ahead of the rear axle's station.
+    pub next_obstacle: Option<NextObstacle>,
+    /// The centre of gravity has passed the course's end.
+    pub finished: bool,
+}
+
+/// The chapter-3 world of one run (module docs).
+#[derive(Debug, Clone)]
+pub struct StudyWorld {
+    course: Course,
+    plan: RunPlan,
+    automation_path: ReferencePath,
+    human_path: ReferencePath,
+    pursuit: PurePursuit,
+    car: KinematicBicycle,
+    steering_ratio: f64,
+    /// The rear axle's station of the last projection.
+    hint_m: f64,
+    /// ± search window of the projection, m.
+    window_m: f64,
+    last: WorldSample,
+}
+
+impl StudyWorld {
+    /// The world of `plan` on `course` with `cfg`'s `[pursuit]`, `[protocol]` and
+    /// `[vehicle]`: the vehicle's rear axle at station 0 on the centreline, heading along it.
+    pub fn new(cfg: &RigConfig, course: Course, plan: RunPlan) -> Result<Self, StudyWorldError> {
+        plan.check_against(&course, &cfg.protocol)?;
+        let automation_path =
+            ReferencePath::around_obstacles(&course, &plan.automation_sides(), &cfg.pursuit)?;
+        let human_path =
+            ReferencePath::around_obstacles(&course, &plan.human_sides(), &cfg.pursuit)?;
+        let pursuit = PurePursuit::from_config(&cfg.pursuit, &cfg.vehicle)?;
+        let start = course.pose_at(cfg.vehicle.cg_to_rear_axle_m);
+        let car = KinematicBicycle::from_config(&cfg.vehicle, start)?;
+        // A cycle moves the vehicle by speed·dt ≪ the window; 5 m covers any loop period
+        // the configuration allows (≤ 0.1 s at ≤ 50 m/s).
+        let window_m = 5.0_f64.max(2.0 * car.speed_m_per_s() * cfg.host.plant.period_s);
+        let mut w = Self {
+            course,
+            plan,
+            automation_path,
+            human_path,
+            pursuit,
+            car,
+            steering_ratio: cfg.vehicle.steering_ratio,
+            hint_m: 0.0,
+            window_m,
+            last: WorldSample {
+                pose: start,
+                rear_axle: start,
+                station_m: 0.0,
+                lateral_m: 0.0,
+                theta_a_rad: 0.0,
+                theta_h_estimate_rad: 0.0,
+                next_obstacle: None,
+                finished: false,
+            },
+        };
+        w.last = w.sample();
+        Ok(w)
+    }
+
+    /// The course.
+    pub fn course(&self) -> &Course {
+        &self.course
+    }
+
+    /// The run plan.
+    pub fn plan(&self) -> &RunPlan {
+        &self.plan
+    }
+
+    /// The automation's reference path.
+    pub fn automation_path(&self) -> &ReferencePath {
+        &self.automation_path
+    }
+
+    /// The driver's instructed path.
+    pub fn human_path(&self) -> &ReferencePath {
+        &self.human_path
+    }
+
+    /// The world now (after the last [`Self::step`], or the start).
+    pub fn last(&self) -> &WorldSample {
+        &self.last
+    }
+
+    /// One cycle of `dt_s` with the column angle θ_S held (module docs). A non-finite θ_S
+    /// counts as straight ahead; a non-finite or non-positive `dt_s` leaves the vehicle where
+    /// it is.
+    pub fn step(&mut self, dt_s: f64, theta_s_rad: f64) -> WorldSample {
+        let theta = if theta_s_rad.is_finite() {
+            theta_s_rad
+        } else {
+            0.0
+        };
+        self.car.step(dt_s, theta / self.steering_ratio);
+        self.last = self.sample();
+        self.last
+    }
+
+    fn sample(&mut self) -> WorldSample {
+        let rear = self.car.rear_axle();
+        let a = self
+            .pursuit
+            .steer(&self.automation_path, rear, self.hint_m, self.window_m);
+        self.hint_m = a.station_m;
+        let h = self
+            .pursuit
+            .steer(&self.human_path, rear, self.hint_m, self.window_m);
+        let cg = self
+            .course
+            .project_near(self.car.pose.position(), self.hint_m, self.window_m);
+        let vis = self.course.spec().visibility_m;
+        let next_obstacle = self.course.next_obstacle(a.station_m).and_then(|(i, o)| {
+            let p = self.plan.obstacles.get(i)?;
+            Some(NextObstacle {
+                index: p.index,
+                station_m: o.station_m,
+                distance_m: o.station_m - a.station_m,
+                visible: is_visible(o.station_m, a.station_m, vis),
+                automation_side: p.automation_side,
+                human_side: p.human_side,
+                grip: p.grip,
+                cooperative: p.cooperative,
+            })
+        });
+        WorldSample {
+            pose: self.car.pose,
+            rear_axle: rear,
+            station_m: a.station_m,
+            lateral_m: cg.lateral_m,
+            theta_a_rad: a.column_angle_rad,
+            theta_h_estimate_rad: h.column_angle_rad,
+            next_obstacle,
+            finished: cg.station_m >= self.course.length_m(),
+        }
+    }
+}
