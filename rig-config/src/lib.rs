@@ -489,6 +489,11 @@ impl RigConfig {
     fn check_world(&self, c: &mut Checker) {
         let (co, p) = (&self.course, &self.pursuit);
         c.section("pursuit", |c| {
+            if let Some((key, value, why)) =
+                p.arc_issue(co.obstacle_diameter_m, co.band_half_width_m())
+            {
+                c.fail(key, value, why);
+            }
             let need = p.required_clearance_m(co.obstacle_diameter_m);
             c.require(
                 p.avoid_offset_m >= need,

@@ -301,6 +301,139 @@ impl PursuitSection {
     }
 }
 
+/// The concave arc around an obstacle (docs/world.md §2): the circle through (−a, 0), (b, 0)
+/// and (0, c) in the (station from the obstacle, lateral offset) plane, with a =
+/// `avoid_start_before_m`, b = `avoid_end_after_m`, c = `avoid_offset_m`:
+/// `d(u) = k + √(ρ² − (u − u_c)²)` for u ∈ [−a, b], `u_c = (b − a)/2`, `k = (c² − ab)/(2c)`,
+/// `ρ² = ((a + b)/2)² + k²`. It leaves and rejoins the centreline only when `c² ≤ ab` (k ≤ 0:
+/// at most a semicircle); [`PursuitSection::arc_issue`] checks that and the rest. One
+/// definition for the configuration's checks and rig-world's path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArcShape {
+    /// a.
+    pub before_m: f64,
+    /// b.
+    pub after_m: f64,
+    /// u_c.
+    pub centre_u: f64,
+    /// k.
+    pub k: f64,
+    /// ρ².
+    pub rho2: f64,
+}
+
+impl ArcShape {
+    /// The arc of `before`, `after` and `offset` (see the type's docs).
+    pub fn new(before: f64, after: f64, offset: f64) -> Self {
+        let (a, b, c) = (before, after, offset);
+        let k = (c * c - a * b) / (2.0 * c);
+        let half = 0.5 * (a + b);
+        Self {
+            before_m: a,
+            after_m: b,
+            centre_u: 0.5 * (b - a),
+            k,
+            rho2: half * half + k * k,
+        }
+    }
+
+    /// |d(u)| at `u` m from the obstacle (0 outside [−a, b]).
+    pub fn magnitude(&self, u: f64) -> f64 {
+        if !(-self.before_m..=self.after_m).contains(&u) {
+            return 0.0;
+        }
+        let v = u - self.centre_u;
+        (self.k + (self.rho2 - v * v).max(0.0).sqrt()).max(0.0)
+    }
+
+    /// The largest |d|, at u = u_c.
+    pub fn top(&self) -> f64 {
+        self.k + self.rho2.sqrt()
+    }
+}
+
+impl PursuitSection {
+    /// The arc of this section.
+    pub fn arc(&self) -> ArcShape {
+        ArcShape::new(
+            self.avoid_start_before_m,
+            self.avoid_end_after_m,
+            self.avoid_offset_m,
+        )
+    }
+
+    /// What is wrong with this section's arc around an obstacle of `obstacle_diameter_m`
+    /// on a band of half-width `band_half_width_m`, as (key, value, why), or `None`: it must
+    /// meet the centreline at both ends (`avoid_offset_m² ≤ avoid_start_before_m ·
+    /// avoid_end_after_m`), span the footprint passing the obstacle (the obstacle's radius +
+    /// `footprint_length_m / 2` below both a and b), clear the obstacle by
+    /// [`Self::required_clearance_m`] over that whole stretch, and keep the footprint on the
+    /// band.
+    pub fn arc_issue(
+        &self,
+        obstacle_diameter_m: f64,
+        band_half_width_m: f64,
+    ) -> Option<(&'static str, f64, String)> {
+        let (a, b, c) = (
+            self.avoid_start_before_m,
+            self.avoid_end_after_m,
+            self.avoid_offset_m,
+        );
+        if c * c > a * b {
+            return Some((
+                "avoid_offset_m",
+                c,
+                format!(
+                    "at most √(avoid_start_before_m · avoid_end_after_m) = {} m (beyond it the arc is more than a semicircle and does not rejoin the centreline)",
+                    crate::fmt_num((a * b).sqrt())
+                ),
+            ));
+        }
+        let reach = 0.5 * obstacle_diameter_m + 0.5 * self.footprint_length_m;
+        if reach >= a.min(b) {
+            return Some((
+                "avoid_start_before_m",
+                a,
+                format!(
+                    "with avoid_end_after_m above the obstacle's radius + footprint_length_m / 2 = {} m (the arc must span the footprint passing the obstacle)",
+                    crate::fmt_num(reach)
+                ),
+            ));
+        }
+        let arc = self.arc();
+        let required = self.required_clearance_m(obstacle_diameter_m);
+        let least = arc
+            .magnitude(-reach)
+            .min(arc.magnitude(reach))
+            .min(arc.magnitude(0.0));
+        if least.is_nan() || least < required {
+            return Some((
+                "avoid_offset_m",
+                c,
+                format!(
+                    "such that the arc stays {} m (obstacle radius + footprint_width_m / 2 + clearance_margin_m) from the obstacle's centre while the footprint passes it (±{} m); it is {} m there",
+                    crate::fmt_num(required),
+                    crate::fmt_num(reach),
+                    crate::fmt_num(least)
+                ),
+            ));
+        }
+        let edge = arc.top() + 0.5 * self.footprint_width_m;
+        if edge > band_half_width_m {
+            return Some((
+                "avoid_offset_m",
+                c,
+                format!(
+                    "such that the arc's top + footprint_width_m / 2 = {} m stays within the road and shoulder band's {} m",
+                    crate::fmt_num(edge),
+                    crate::fmt_num(band_half_width_m)
+                ),
+            ));
+        }
+        None
+    }
+}
+
 impl Validate for PursuitSection {
     fn validate(&self, c: &mut Checker) {
         c.range(
@@ -434,7 +567,9 @@ pub struct ProtocolSection {
 impl ProtocolSection {
     /// Obstacles per run over all cells.
     pub fn total(&self) -> u64 {
-        self.cells.iter().map(|c| c.count).sum()
+        self.cells
+            .iter()
+            .fold(0u64, |acc, c| acc.saturating_add(c.count))
     }
 }
 

@@ -371,6 +371,24 @@ fn world_rules_between_keys_name_the_key_and_why() {
             "pursuit.avoid_start_before_m",
             "course.obstacle_spacing_min_m",
         ),
+        // The arc's own shape, the rules rig-world's path builder applies (one definition,
+        // rig_config::ArcShape): more than a semicircle, not clear over the footprint's
+        // length, shorter than the footprint passing the obstacle.
+        (
+            "[pursuit]\navoid_start_before_m = 4.0\navoid_end_after_m = 4.0\navoid_offset_m = 4.5\n",
+            "pursuit.avoid_offset_m",
+            "semicircle",
+        ),
+        (
+            "[pursuit]\navoid_start_before_m = 4.0\navoid_end_after_m = 4.0\navoid_offset_m = 2.6\n",
+            "pursuit.avoid_offset_m",
+            "while the footprint passes it",
+        ),
+        (
+            "[pursuit]\navoid_start_before_m = 3.2\navoid_end_after_m = 3.2\n",
+            "pursuit.avoid_start_before_m",
+            "span the footprint",
+        ),
         (
             "[course]\nend_free_m = 10.0\n",
             "pursuit.avoid_end_after_m",
@@ -394,11 +412,11 @@ fn world_rules_between_keys_name_the_key_and_why() {
     ] {
         let full = format!("preset = \"seed-ch2-assistive\"\n{text}");
         let e = RigConfig::from_toml_str(&full, "w.toml").unwrap_err();
-        let i = e
-            .issues()
-            .iter()
-            .find(|i| i.key == key)
-            .unwrap_or_else(|| panic!("{text}: {e}"));
-        assert!(i.allowed.contains(why), "{key}: {}", i.allowed);
+        assert!(
+            e.issues()
+                .iter()
+                .any(|i| i.key == key && i.allowed.contains(why)),
+            "{text}: no issue on {key} saying {why:?}: {e}"
+        );
     }
 }

@@ -81,6 +81,17 @@ fn a_course_and_its_run_plan_are_generated_checked_and_drawn() {
         "a PNG"
     );
 
+    // A course made under other dimensions than the configuration's.
+    std::fs::write(
+        d.join("wide.toml"),
+        "preset = \"seed-ch2-assistive\"\n[course]\nroad_width_m = 9.0\n",
+    )
+    .unwrap();
+    let out = refused(&["course", "check", &p("a.toml"), "--config", &p("wide.toml")]);
+    assert!(
+        out.contains("a.toml") && out.contains("road_width_m = 8") && out.contains("= 9"),
+        "{out}"
+    );
     // A plan made for another course.
     let out = refused(&["course", "check", &p("c.toml"), "--plan", &p("plan.toml")]);
     assert!(

@@ -1280,7 +1280,9 @@ impl Participant {
             )
         {
             let g = self.grips[self.visible];
-            self.pending = Some((g, view.t_s + self.params.reaction_delay_s));
+            // A view without a finite time takes effect at the step's own time.
+            let seen = if view.t_s.is_finite() { view.t_s } else { t_s };
+            self.pending = Some((g, seen + self.params.reaction_delay_s));
             self.visible += 1;
         }
         if let Some((g, at)) = self.pending

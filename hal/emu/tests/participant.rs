@@ -248,6 +248,7 @@ fn population_draws_are_deterministic_and_within_their_bounds() {
     pop.check_against_grip(&cfg().grip, "seed-ch3").unwrap();
     let d = dists(&pop);
     let mut n_normal_inside = 0u64;
+    let mut n_normal = 0u64;
     for seed in 0..200u64 {
         let a = pop.draw(27, seed).unwrap();
         let b = pop.draw(27, seed).unwrap();
@@ -265,8 +266,9 @@ fn population_draws_are_deterministic_and_within_their_bounds() {
                     "seed {seed} participant {i} field {} = {x} outside [{lo}, {hi}]",
                     Population::FIELDS[j].0
                 );
-                if matches!(dist, Distribution::Normal { .. }) && *x > lo && *x < hi {
-                    n_normal_inside += 1;
+                if matches!(dist, Distribution::Normal { .. }) {
+                    n_normal += 1;
+                    n_normal_inside += u64::from(*x > lo && *x < hi);
                 }
             }
             assert!(p.max_grip_n > p.relaxed_grip_n);
@@ -274,7 +276,11 @@ fn population_draws_are_deterministic_and_within_their_bounds() {
         }
     }
     // Truncated normals are drawn, not clamped: (almost) no draw sits on a bound.
-    assert!(n_normal_inside >= 200 * 27 * 5 - 5, "{n_normal_inside}");
+    assert!(n_normal > 0);
+    assert!(
+        n_normal_inside >= n_normal - 5,
+        "{n_normal_inside} of {n_normal} inside"
+    );
     let a = pop.draw(27, 1).unwrap();
     let b = pop.draw(27, 2).unwrap();
     assert_ne!(a, b, "different seeds differ");
@@ -464,9 +470,10 @@ fn bad_parameters_and_plans_are_refused() {
 
 fn assert_avoids_on_its_side(run: &Run, plan: &RunPlan, what: &str) {
     for (i, o) in plan.obstacles.iter().enumerate() {
+        // docs/participants.md: every corner of the population stays ≥ 0.35 m clear.
         assert!(
-            run.gaps[i] > 0.0,
-            "{what}: obstacle {i}: footprint overlaps the obstacle (gap {:.3} m)",
+            run.gaps[i] >= 0.35,
+            "{what}: obstacle {i}: footprint within {:.3} m of the obstacle (< 0.35 m)",
             run.gaps[i]
         );
         let lat = run.lateral_at[i];

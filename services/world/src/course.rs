@@ -72,6 +72,11 @@ impl Segment {
     }
 }
 
+/// Most segments a course may have (a file's bound on the geometry checks' work).
+pub const MAX_SEGMENTS: usize = 1000;
+/// Most obstacles a course may have.
+pub const MAX_OBSTACLES: usize = 1000;
+
 /// A cylindrical obstacle standing on the centreline.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Obstacle {
@@ -227,6 +232,21 @@ impl Course {
                 "segments",
                 0.0,
                 "at least one segment",
+            ));
+        }
+        // The checks below compare samples pairwise: bound the work a file can ask for.
+        if spec.segments.len() > MAX_SEGMENTS {
+            return Err(CourseError::invalid(
+                "segments",
+                spec.segments.len() as f64,
+                format!("at most {MAX_SEGMENTS} segments"),
+            ));
+        }
+        if spec.obstacles.len() > MAX_OBSTACLES {
+            return Err(CourseError::invalid(
+                "obstacles",
+                spec.obstacles.len() as f64,
+                format!("at most {MAX_OBSTACLES} obstacles"),
             ));
         }
         let half = 0.5 * spec.road_width_m + spec.shoulder_width_m;

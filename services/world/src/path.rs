@@ -18,9 +18,10 @@
 
 use crate::course::Course;
 use crate::geometry::Vec2;
-use rig_config::{PursuitSection, Side};
+use rig_config::{ArcShape, PursuitSection, Side};
 
-/// One arc around one obstacle.
+/// One arc around one obstacle: [`ArcShape`] (rig-config, the one definition the
+/// configuration's checks use too) placed at the obstacle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AvoidArc {
     /// Index of the obstacle in the course.
@@ -33,12 +34,8 @@ pub struct AvoidArc {
     pub start_m: f64,
     /// Station where it rejoins the centreline.
     pub end_m: f64,
-    /// u_c of the module docs.
-    centre_u: f64,
-    /// k.
-    k: f64,
-    /// ρ².
-    rho2: f64,
+    /// The arc's shape.
+    pub shape: ArcShape,
 }
 
 impl AvoidArc {
@@ -52,18 +49,13 @@ impl AvoidArc {
         after: f64,
         offset: f64,
     ) -> Self {
-        let (a, b, c) = (before, after, offset);
-        let k = (c * c - a * b) / (2.0 * c);
-        let half = 0.5 * (a + b);
         Self {
             obstacle,
             obstacle_m,
             side,
-            start_m: obstacle_m - a,
-            end_m: obstacle_m + b,
-            centre_u: 0.5 * (b - a),
-            k,
-            rho2: half * half + k * k,
+            start_m: obstacle_m - before,
+            end_m: obstacle_m + after,
+            shape: ArcShape::new(before, after, offset),
         }
     }
 
@@ -72,8 +64,7 @@ impl AvoidArc {
         if !(self.start_m..=self.end_m).contains(&s) {
             return 0.0;
         }
-        let u = s - self.obstacle_m - self.centre_u;
-        (self.k + (self.rho2 - u * u).max(0.0).sqrt()).max(0.0)
+        self.shape.magnitude(s - self.obstacle_m)
     }
 
     /// d(s), signed (left positive).
@@ -94,24 +85,6 @@ pub enum PathError {
         key: &'static str,
         value: String,
         allowed: String,
-    },
-    /// The arc does not clear its obstacle by the footprint's half-width plus the margin.
-    #[error(
-        "the arc around obstacle {obstacle} passes {offset_m:.3} m from its centre at the footprint's ends, less than the {required_m:.3} m it needs (obstacle radius + footprint_width_m / 2 + clearance_margin_m)"
-    )]
-    Clearance {
-        obstacle: usize,
-        offset_m: f64,
-        required_m: f64,
-    },
-    /// The arc leaves the road and shoulder band.
-    #[error(
-        "the arc around obstacle {obstacle} puts the footprint's edge {edge_m:.3} m from the centreline, beyond the band's {band_m:.3} m"
-    )]
-    OffBand {
-        obstacle: usize,
-        edge_m: f64,
-        band_m: f64,
     },
     /// The arc starts before the course's start or ends after its end.
     #[error(
@@ -184,20 +157,15 @@ impl ReferencePath {
         positive("avoid_offset_m", cfg.avoid_offset_m)?;
         positive("footprint_width_m", cfg.footprint_width_m)?;
         positive("footprint_length_m", cfg.footprint_length_m)?;
-        let r = course.obstacle_radius_m();
-        let reach = r + 0.5 * cfg.footprint_length_m;
-        if reach >= cfg.avoid_start_before_m.min(cfg.avoid_end_after_m) {
+        let band = course.band_half_width_m();
+        if let Some((key, value, allowed)) = cfg.arc_issue(course.spec().obstacle_diameter_m, band)
+        {
             return Err(PathError::Config {
-                key: "avoid_start_before_m",
-                value: rig_config::fmt_num(cfg.avoid_start_before_m),
-                allowed: format!(
-                    "with avoid_end_after_m above the obstacle's radius + footprint_length_m / 2 = {} m (the arc must span the footprint passing the obstacle)",
-                    rig_config::fmt_num(reach)
-                ),
+                key,
+                value: rig_config::fmt_num(value),
+                allowed,
             });
         }
-        let required = cfg.required_clearance_m(course.spec().obstacle_diameter_m);
-        let band = course.band_half_width_m();
         let mut arcs: Vec<AvoidArc> = Vec::with_capacity(obstacles.len());
         for (i, (o, side)) in obstacles.iter().zip(sides).enumerate() {
             let arc = AvoidArc::new(
@@ -208,26 +176,6 @@ impl ReferencePath {
                 cfg.avoid_end_after_m,
                 cfg.avoid_offset_m,
             );
-            let least = arc
-                .magnitude_at(o.station_m - reach)
-                .min(arc.magnitude_at(o.station_m + reach))
-                .min(arc.magnitude_at(o.station_m));
-            if least.is_nan() || least < required {
-                return Err(PathError::Clearance {
-                    obstacle: i,
-                    offset_m: least,
-                    required_m: required,
-                });
-            }
-            let most = arc.k + arc.rho2.sqrt(); // the circle's top, at u = u_c within [−a, b]
-            let edge = most + 0.5 * cfg.footprint_width_m;
-            if edge > band {
-                return Err(PathError::OffBand {
-                    obstacle: i,
-                    edge_m: edge,
-                    band_m: band,
-                });
-            }
             if arc.start_m < 0.0 || arc.end_m > course.length_m() {
                 return Err(PathError::OffCourse {
                     obstacle: i,

@@ -203,6 +203,8 @@ impl RunPlan {
         run_seed: u64,
     ) -> Result<Self, PlanError> {
         let entries = protocol.total();
+        // Equal to the course's obstacle count, so the shuffle below allocates no more than
+        // the course has obstacles (an unvalidated protocol's huge counts cannot pass).
         if entries != course.obstacles().len() as u64 {
             return Err(PlanError::CountMismatch {
                 entries,

@@ -303,6 +303,15 @@ pub fn simulate(
 ) -> Result<Trace, PursuitError> {
     let dt = positive("dt_s", opts.dt_s)?;
     let max_t = positive("max_time_s", opts.max_time_s)?;
+    // A trace is kept in memory: at most 10⁷ steps (10⁴ s at 1 ms), and no step shorter
+    // than 1 µs.
+    if dt < 1e-6 || max_t / dt > 1e7 {
+        return Err(PursuitError::Invalid {
+            key: "dt_s",
+            value: rig_config::fmt_num(dt),
+            allowed: "at least 1e-6 s, and max_time_s / dt_s at most 1e7 steps",
+        });
+    }
     let course: &Course = path.course();
     let start = course.pose_at(vehicle.cg_to_rear_axle_m);
     let mut car = KinematicBicycle::from_config(vehicle, start)?;
@@ -311,8 +320,9 @@ pub fn simulate(
     let reach = r + 0.5 * footprint.footprint_length_m;
     let mut gaps = vec![f64::INFINITY; course.obstacles().len()];
     let mut passes = vec![0.0f64; course.obstacles().len()];
-    let mut samples =
-        Vec::with_capacity((course.length_m() / (car.speed_m_per_s() * dt)) as usize + 2);
+    let mut samples = Vec::with_capacity(
+        ((course.length_m() / (car.speed_m_per_s() * dt)).min(1e7) as usize).saturating_add(2),
+    );
     let (mut rear_hint, mut cg_hint) = (0.0, vehicle.cg_to_rear_axle_m);
     let mut t = 0.0;
     let steps = (max_t / dt).ceil() as u64;

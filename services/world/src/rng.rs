@@ -41,7 +41,8 @@ impl SplitMix64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// Uniform in [lo, hi) (lo if hi = lo).
+    /// Uniform in [lo, hi] (lo if hi = lo): [lo, hi) in exact arithmetic, but the rounding of
+    /// `lo + (hi − lo)·u` can give `hi` itself for the largest `u`.
     pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.next_f64()
     }

@@ -223,7 +223,51 @@ fn an_arc_that_cannot_clear_its_obstacle_is_refused() {
     let mut p = c.pursuit.clone();
     p.avoid_offset_m = 2.0; // below 1 + 1.08 + 0.5
     let e = ReferencePath::around_obstacles(&course, &[Side::Left], &p).unwrap_err();
-    assert!(matches!(e, PathError::Clearance { obstacle: 0, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            PathError::Config {
+                key: "avoid_offset_m",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    // More than a semicircle (c² > ab): the arc would not rejoin the centreline.
+    let mut p = c.pursuit.clone();
+    (
+        p.avoid_start_before_m,
+        p.avoid_end_after_m,
+        p.avoid_offset_m,
+    ) = (4.0, 4.0, 4.5);
+    let e = ReferencePath::around_obstacles(&course, &[Side::Left], &p).unwrap_err();
+    assert!(e.to_string().contains("semicircle"), "{e}");
+    // Clear at the obstacle but not over the footprint's length (±3.285 m).
+    let mut p = c.pursuit.clone();
+    (
+        p.avoid_start_before_m,
+        p.avoid_end_after_m,
+        p.avoid_offset_m,
+    ) = (4.0, 4.0, 2.6);
+    let e = ReferencePath::around_obstacles(&course, &[Side::Left], &p).unwrap_err();
+    assert!(
+        e.to_string().contains("while the footprint passes it"),
+        "{e}"
+    );
+    // An arc shorter than the footprint passing the obstacle.
+    let mut p = c.pursuit.clone();
+    (p.avoid_start_before_m, p.avoid_end_after_m) = (3.2, 3.2);
+    let e = ReferencePath::around_obstacles(&course, &[Side::Left], &p).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            PathError::Config {
+                key: "avoid_start_before_m",
+                ..
+            }
+        ),
+        "{e}"
+    );
     let e = ReferencePath::around_obstacles(&course, &[], &c.pursuit).unwrap_err();
     assert!(
         matches!(
@@ -237,8 +281,10 @@ fn an_arc_that_cannot_clear_its_obstacle_is_refused() {
     );
     let mut p = c.pursuit.clone();
     p.avoid_offset_m = 9.5; // + 1.08 beyond the 10 m band
+    p.avoid_start_before_m = 20.0;
+    p.avoid_end_after_m = 20.0;
     let e = ReferencePath::around_obstacles(&course, &[Side::Right], &p).unwrap_err();
-    assert!(matches!(e, PathError::OffBand { .. }), "{e}");
+    assert!(e.to_string().contains("band"), "{e}");
     let near_start = straight_course(200.0, vec![Obstacle { station_m: 10.0 }]);
     let e = ReferencePath::around_obstacles(&near_start, &[Side::Right], &c.pursuit).unwrap_err();
     assert!(matches!(e, PathError::OffCourse { .. }), "{e}");

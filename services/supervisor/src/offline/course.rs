@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use rig_config::RigConfig;
-use rig_world::{Course, RunPlan, draw_png, figure_options};
+use rig_world::{Course, ReferencePath, RunPlan, draw_png, figure_options};
 
 use crate::SupervisorError;
 
@@ -39,8 +39,10 @@ pub enum CourseCommand {
         #[command(flatten)]
         config: ConfigChoice,
     },
-    /// Load a course (and a run plan) and check every rule: prints a summary, exit 0 when
-    /// valid.
+    /// Load a course (and a run plan) and check it: the course file's own rules, its
+    /// dimensions and obstacle count against `[course]`, and with `--plan` the plan against
+    /// the course and `[protocol]` and both of the run's paths (the automation's and the
+    /// driver's instructed one) against `[pursuit]`. Prints a summary, exit 0 when valid.
     Check {
         /// The course file.
         course: PathBuf,
@@ -121,7 +123,52 @@ fn load_plan(path: &Path, course: &Course, cfg: &RigConfig) -> Result<RunPlan, S
     let plan = RunPlan::load(path).map_err(|e| setup(what(), e))?;
     plan.check_against(course, &cfg.protocol)
         .map_err(|e| setup(what(), e))?;
+    // Both paths of the run must exist: the automation's and the driver's instructed one.
+    for (who, sides) in [
+        ("the automation's", plan.automation_sides()),
+        ("the driver's instructed", plan.human_sides()),
+    ] {
+        ReferencePath::around_obstacles(course, &sides, &cfg.pursuit)
+            .map_err(|e| setup(format!("{} path of {}", who, path.display()), e))?;
+    }
     Ok(plan)
+}
+
+/// A course file made under other `[course]` dimensions than the configuration's: named.
+fn check_dimensions(path: &Path, course: &Course, cfg: &RigConfig) -> Result<(), SupervisorError> {
+    let (s, c) = (course.spec(), &cfg.course);
+    for (field, file, config) in [
+        ("road_width_m", s.road_width_m, c.road_width_m),
+        ("shoulder_width_m", s.shoulder_width_m, c.shoulder_width_m),
+        (
+            "obstacle_diameter_m",
+            s.obstacle_diameter_m,
+            c.obstacle_diameter_m,
+        ),
+        ("visibility_m", s.visibility_m, c.visibility_m),
+    ] {
+        if file.to_bits() != config.to_bits() {
+            return Err(setup(
+                format!("course {}", path.display()),
+                format!(
+                    "{field} = {} differs from the configuration's course.{field} = {}",
+                    rig_config::fmt_num(file),
+                    rig_config::fmt_num(config)
+                ),
+            ));
+        }
+    }
+    let n = course.obstacles().len() as u64;
+    if n != cfg.course.obstacle_count {
+        return Err(setup(
+            format!("course {}", path.display()),
+            format!(
+                "{n} obstacles, the configuration's course.obstacle_count is {}",
+                cfg.course.obstacle_count
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn summary(course: &Course) -> String {
@@ -173,6 +220,7 @@ pub fn course(args: &CourseArgs) -> Result<ExitCode, SupervisorError> {
         } => {
             let cfg = config.load()?;
             let c = load_course(course)?;
+            check_dimensions(course, &c, &cfg)?;
             println!("{}: valid", summary(&c));
             if let Some(p) = plan {
                 let plan = load_plan(p, &c, &cfg)?;
