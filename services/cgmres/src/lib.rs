@@ -37,5 +37,5 @@ pub mod problems;
 pub mod solver;
 
 pub use gmres::{GmresReport, GmresWorkspace, axpy, dot, norm};
-pub use problem::{OcpCost, OcpProblem, discretised_cost};
+pub use problem::{OcpCost, OcpProblem, discretised_cost, stage_by_stage_rollout};
 pub use solver::{Cgmres, CgmresConfig, CgmresError, Horizon, InitReport, UpdateStatus};

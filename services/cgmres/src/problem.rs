@@ -198,19 +198,7 @@ pub trait OcpProblem<const NX: usize, const NU: usize> {
         xs: &mut [[f64; NX]],
         memo: &mut [Self::StageMemo],
     ) {
-        xs[0] = *x0;
-        for k in 0..u.len() {
-            let (done, next) = xs.split_at_mut(k + 1);
-            self.stage_forward(
-                k,
-                t + k as f64 * dtau,
-                dtau,
-                &done[k],
-                &u[k],
-                &mut next[0],
-                &mut memo[k],
-            );
-        }
+        stage_by_stage_rollout(self, t, dtau, x0, u, xs, memo);
     }
 
     /// One stage `k ≥ 1` of the backward rollout: the costate `λ_k = λ_{k+1} + Δτ ∂H/∂x`
@@ -258,6 +246,38 @@ pub trait OcpProblem<const NX: usize, const NU: usize> {
     ) {
         let _ = (x_next, memo);
         self.stage_hu(0, t, x, u, lambda_next, hu);
+    }
+}
+
+/// The default [`OcpProblem::forward_rollout`]: `xs[0] = x0`, then
+/// [`OcpProblem::stage_forward`] stage by stage (for an override that falls back to it).
+#[inline]
+pub fn stage_by_stage_rollout<P, const NX: usize, const NU: usize>(
+    problem: &P,
+    t: f64,
+    dtau: f64,
+    x0: &[f64; NX],
+    u: &[[f64; NU]],
+    xs: &mut [[f64; NX]],
+    memo: &mut [P::StageMemo],
+) where
+    P: OcpProblem<NX, NU> + ?Sized,
+{
+    let n = u.len().min(memo.len()).min(xs.len().saturating_sub(1));
+    if let Some(first) = xs.first_mut() {
+        *first = *x0;
+    }
+    for k in 0..n {
+        let (done, next) = xs.split_at_mut(k + 1);
+        problem.stage_forward(
+            k,
+            t + k as f64 * dtau,
+            dtau,
+            &done[k],
+            &u[k],
+            &mut next[0],
+            &mut memo[k],
+        );
     }
 }
 

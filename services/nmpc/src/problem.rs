@@ -854,19 +854,7 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for ImpedanceProblem<Q,
         if dtau * self.consts.inv_step() == 1.0 {
             self.forward_rollout_kernel(t, dtau, x0, u, xs, memo);
         } else {
-            xs[0] = *x0;
-            for k in 0..u.len() {
-                let (done, next) = xs.split_at_mut(k + 1);
-                self.stage_forward(
-                    k,
-                    t + k as f64 * dtau,
-                    dtau,
-                    &done[k],
-                    &u[k],
-                    &mut next[0],
-                    &mut memo[k],
-                );
-            }
+            rig_cgmres::stage_by_stage_rollout(self, t, dtau, x0, u, xs, memo);
         }
     }
 

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{FullSeedModel, Signals, cfg, intent_2_24};
+use common::{FullSeedModel, cfg, section_2_4_signals};
 use rig_config::NmpcVariant;
 use rig_nmpc::{Measurement, Modulator};
 
@@ -38,19 +38,7 @@ fn closed_loop(
         c.driver.damping_sigma_nms_per_rad,
         c.driver.stiffness_sigma_nm_per_rad,
     ];
-    let sign = if cooperative { 0.9 } else { -0.9 };
-    let sig = move |t: f64| {
-        let (h, hr) = intent_2_24(t);
-        Signals {
-            theta_h: h,
-            theta_h_rate: hr,
-            theta_a: sign * h,
-            theta_a_rate: sign * hr,
-            tau_v: 0.0,
-            b_h: z_h[0],
-            k_h: z_h[1],
-        }
-    };
+    let sig = section_2_4_signals(&c, cooperative);
     let plant = FullSeedModel::from_config(&c);
     let mut m = Modulator::from_config(&c).unwrap();
     // Non-adaptive start: Z_A = Z̄_H (§2.4).

@@ -8,8 +8,8 @@
 
 mod common;
 
-use common::{FullSeedModel, Signals, cfg, intent_2_24};
-use rig_cgmres::{Cgmres, CgmresConfig, Horizon, OcpProblem};
+use common::{FullSeedModel, cfg, section_2_4_signals, solver_config};
+use rig_cgmres::{Cgmres, OcpProblem};
 use rig_config::RigConfig;
 use rig_nmpc::{ImpedanceProblem, Measurement, NU};
 
@@ -43,22 +43,6 @@ impl<const Q: usize, const NX: usize> OcpProblem<NX, NU> for Reference<Q, NX> {
     fn terminal_gradient(&self, t: f64, x: &[f64; NX], phix: &mut [f64; NX]) {
         self.0.terminal_gradient(t, x, phix);
     }
-}
-
-fn solver_cfg(c: &RigConfig) -> CgmresConfig {
-    let n = c.nmpc.horizon_steps as usize;
-    let ts = c.nmpc.sample_time_s;
-    let mut sc = CgmresConfig::new(
-        n,
-        Horizon::Fixed {
-            length: n as f64 * ts,
-        },
-        ts,
-    );
-    sc.k_max = c.nmpc.max_iterations as usize;
-    sc.zeta = c.nmpc.zeta_per_s;
-    sc.fd_step = c.nmpc.fd_step;
-    sc
 }
 
 /// What a closed loop needs of either solver.
@@ -126,19 +110,7 @@ fn run<const Q: usize, const NX: usize>(
         c.driver.damping_sigma_nms_per_rad,
         c.driver.stiffness_sigma_nm_per_rad,
     ];
-    let sign = if cooperative { 0.9 } else { -0.9 };
-    let sig = move |t: f64| {
-        let (h, hr) = intent_2_24(t);
-        Signals {
-            theta_h: h,
-            theta_h_rate: hr,
-            theta_a: sign * h,
-            theta_a_rate: sign * hr,
-            tau_v: 0.0,
-            b_h: z_h[0],
-            k_h: z_h[1],
-        }
-    };
+    let sig = section_2_4_signals(c, cooperative);
     let plant = FullSeedModel::from_config(c);
     let z0 = [
         c.automation.initial_damping_nms_per_rad,
@@ -185,9 +157,9 @@ fn compare<const Q: usize, const NX: usize>(preset: &str, cooperative: bool) -> 
         c.automation.initial_damping_nms_per_rad,
         c.automation.initial_stiffness_nm_per_rad,
     ]);
-    let mut fast = Cgmres::new(p.clone(), solver_cfg(&c)).unwrap();
+    let mut fast = Cgmres::new(p.clone(), solver_config(&c)).unwrap();
     fast.set_stage_guess(&guess);
-    let mut reference = Cgmres::new(Reference(p), solver_cfg(&c)).unwrap();
+    let mut reference = Cgmres::new(Reference(p), solver_config(&c)).unwrap();
     reference.set_stage_guess(&guess);
     let secs = 12.0;
     let a = run(&c, &mut fast, cooperative, secs);

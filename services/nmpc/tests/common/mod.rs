@@ -153,11 +153,8 @@ impl Rng {
     }
 }
 
-/// A solver for `p` with the modulator's settings from `c` (fixed horizon N·T_s).
-pub fn solver<const Q: usize, const NX: usize>(
-    c: &RigConfig,
-    p: ImpedanceProblem<Q, NX>,
-) -> Cgmres<ImpedanceProblem<Q, NX>, NX, NU> {
+/// The solver settings of the modulator from `c` (fixed horizon N·T_s).
+pub fn solver_config(c: &RigConfig) -> CgmresConfig {
     let n = c.nmpc.horizon_steps as usize;
     let ts = c.nmpc.sample_time_s;
     let mut sc = CgmresConfig::new(
@@ -170,5 +167,34 @@ pub fn solver<const Q: usize, const NX: usize>(
     sc.k_max = c.nmpc.max_iterations as usize;
     sc.zeta = c.nmpc.zeta_per_s;
     sc.fd_step = c.nmpc.fd_step;
-    Cgmres::new(p, sc).unwrap()
+    sc
+}
+
+/// A solver for `p` with the modulator's settings from `c` (fixed horizon N·T_s).
+pub fn solver<const Q: usize, const NX: usize>(
+    c: &RigConfig,
+    p: ImpedanceProblem<Q, NX>,
+) -> Cgmres<ImpedanceProblem<Q, NX>, NX, NU> {
+    Cgmres::new(p, solver_config(c)).unwrap()
+}
+
+/// §2.4's signals with `c`'s driver: Eq. 2.24's θ_H, θ_A = ±0.9 θ_H, τ_V = 0, Z_H = Z̄_H.
+pub fn section_2_4_signals(c: &RigConfig, cooperative: bool) -> impl Fn(f64) -> Signals + Copy {
+    let z_h = [
+        c.driver.mean_damping_nms_per_rad,
+        c.driver.mean_stiffness_nm_per_rad,
+    ];
+    let sign = if cooperative { 0.9 } else { -0.9 };
+    move |t: f64| {
+        let (h, hr) = intent_2_24(t);
+        Signals {
+            theta_h: h,
+            theta_h_rate: hr,
+            theta_a: sign * h,
+            theta_a_rate: sign * hr,
+            tau_v: 0.0,
+            b_h: z_h[0],
+            k_h: z_h[1],
+        }
+    }
 }
