@@ -889,36 +889,9 @@ fn side_sign_convention_is_left_positive() {
     assert_eq!(Side::Right.sign(), -1.0);
 }
 
-mod counting {
-    use std::alloc::{GlobalAlloc, Layout, System};
-    use std::cell::Cell;
-
-    thread_local! {
-        static ALLOCS: Cell<u64> = const { Cell::new(0) };
-    }
-
-    pub struct Counting;
-
-    // SAFETY: forwards to the system allocator; only counts calls.
-    unsafe impl GlobalAlloc for Counting {
-        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-            let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-            // SAFETY: same contract as the caller's.
-            unsafe { System.alloc(layout) }
-        }
-        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-            // SAFETY: same contract as the caller's.
-            unsafe { System.dealloc(ptr, layout) }
-        }
-    }
-
-    pub fn count() -> u64 {
-        ALLOCS.with(Cell::get)
-    }
-}
-
+// Counts the calling thread's allocations (the test kit's allocator).
 #[global_allocator]
-static GLOBAL: counting::Counting = counting::Counting;
+static GLOBAL: rig_testkit::alloc::Counting = rig_testkit::alloc::Counting;
 
 #[test]
 fn stepping_a_participant_does_not_allocate() {
@@ -934,12 +907,16 @@ fn stepping_a_participant_does_not_allocate() {
     let mut part = Participant::new(&p, &setup, ParticipantOptions::default()).unwrap();
     let start = course.pose_at(cfg.vehicle.cg_to_rear_axle_m);
     let mut car = KinematicBicycle::from_config(&cfg.vehicle, start).unwrap();
-    let probe = counting::count();
+    let probe = rig_testkit::alloc::allocations();
     std::hint::black_box(vec![1u8; 4]);
-    assert_eq!(counting::count(), probe + 1, "the counter counts");
+    assert_eq!(
+        rig_testkit::alloc::allocations(),
+        probe + 1,
+        "the counter counts"
+    );
     let dt = 1e-3;
     let mut hint = 0.0;
-    let before = counting::count();
+    let before = rig_testkit::alloc::allocations();
     // 40 s at 1 kHz: through several obstacles' signs, grip changes and the delay line's
     // wrap-around.
     let mut visible = 0;
@@ -958,6 +935,6 @@ fn stepping_a_participant_does_not_allocate() {
         visible = s.visible;
         car.step(dt, s.intent.angle_rad / cfg.vehicle.steering_ratio);
     }
-    assert_eq!(counting::count(), before, "step allocated");
+    assert_eq!(rig_testkit::alloc::allocations(), before, "step allocated");
     assert!(visible >= 5, "{visible}");
 }
