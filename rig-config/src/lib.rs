@@ -357,6 +357,7 @@ impl RigConfig {
         });
         self.check_impedance_bounds(c);
         self.check_world(c);
+        self.check_adaptive(c);
         c.section("nodes", |c| {
             c.multiple_of(
                 "heartbeat_cycle_s",
@@ -480,6 +481,23 @@ impl RigConfig {
                 );
             }
         });
+    }
+
+    /// The adaptive scheme has one set of weights per grip level.
+    fn check_adaptive(&self, c: &mut Checker) {
+        let (n, g) = (
+            self.nmpc.schemes.adaptive.levels.len(),
+            self.grip.levels.len(),
+        );
+        if n != g {
+            c.section("nmpc", |c| {
+                c.fail(
+                    "schemes.adaptive.levels",
+                    n,
+                    format!("one set of weights per grip level: grip.levels has {g}"),
+                );
+            });
+        }
     }
 
     /// The course, the pursuit's arcs and the protocol agree: an arc clears its obstacle by

@@ -26,6 +26,9 @@ pub enum SharingScheme {
     Assistive,
     /// The automation regains authority from a weak driver (seed §2.4: w = (0, 0.8, 0.2)).
     ActiveSafety,
+    /// The weights follow the driver's grip level (seed §3.2.4.3): a firm grip earns the
+    /// driver authority, a loose one hands it to the automation (`[nmpc.schemes.adaptive]`).
+    Adaptive,
 }
 
 /// Cost weights of seed Eq. 2.7, each term read as a weighted square `½ w e²`.
@@ -59,15 +62,64 @@ pub struct Schemes {
     /// `[nmpc.schemes.active-safety]`.
     #[serde(rename = "active-safety")]
     pub active_safety: SchemeWeights,
+    /// `[nmpc.schemes.adaptive]`.
+    pub adaptive: AdaptiveWeights,
+}
+
+/// The adaptive scheme's weights (seed §3.2.4.3): one set per grip level of `[grip]` (in its
+/// order, lowest grip first), followed smoothly when the level changes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptiveWeights {
+    /// Time constant of the first-order move from one level's weights to another's (s): the
+    /// weights never step, so the continuation solver can follow them without a restart.
+    pub transition_time_constant_s: f64,
+    /// The weights per grip level.
+    pub levels: Vec<SchemeWeights>,
+}
+
+impl Validate for AdaptiveWeights {
+    fn validate(&self, c: &mut Checker) {
+        c.range(
+            "transition_time_constant_s",
+            self.transition_time_constant_s,
+            1e-3,
+            10.0,
+            "not in seed: 0.2 s, twenty modulator periods; above one period so a level change is no step",
+        );
+        c.rule(
+            !self.levels.is_empty() && self.levels.len() <= 16,
+            "levels",
+            self.levels.len(),
+            "1 to 16 sets of weights",
+            "§3.2.4.3: one per grip level of [grip]",
+        );
+        for (i, w) in self.levels.iter().enumerate() {
+            c.section(&format!("levels[{i}]"), |c| w.validate(c));
+        }
+    }
 }
 
 impl Schemes {
-    /// The weights of `scheme`.
+    /// The weights of `scheme`; for [`SharingScheme::Adaptive`], those of the middle grip
+    /// level (the weights it starts from before the first grip level is known).
     pub fn weights(&self, scheme: SharingScheme) -> &SchemeWeights {
         match scheme {
             SharingScheme::Assistive => &self.assistive,
             SharingScheme::ActiveSafety => &self.active_safety,
+            SharingScheme::Adaptive => self
+                .adaptive
+                .levels
+                .get(self.adaptive.levels.len() / 2)
+                .unwrap_or(&self.assistive),
         }
+    }
+
+    /// The adaptive scheme's weights at grip level `level` (the highest level's beyond it).
+    pub fn adaptive_weights(&self, level: usize) -> &SchemeWeights {
+        let l = &self.adaptive.levels;
+        l.get(level.min(l.len().saturating_sub(1)))
+            .unwrap_or(&self.assistive)
     }
 }
 
@@ -193,6 +245,7 @@ impl Validate for Nmpc {
         c.section("schemes", |c| {
             c.section("assistive", |c| self.schemes.assistive.validate(c));
             c.section("active-safety", |c| self.schemes.active_safety.validate(c));
+            c.section("adaptive", |c| self.schemes.adaptive.validate(c));
         });
         c.range(
             "input_penalty",

@@ -119,7 +119,8 @@ pub fn reference_markdown() -> Result<String, ConfigError> {
            `max_damping_nms_per_rad` · `realisable_rate_error_rad_per_s` ≤ `mechanics.belt_ratio` · `motor.torque_constant_nm_per_a` ·\n  \
            `host.plant.command_current_limit_a` (the highest impedance is not saturated inside the working\n  \
            range); `automation.initial_*`, `nmpc.fallback_*` and `host.plant.fallback_*` lie within the bounds;\n  \
-           `nmpc.monitor_max_troubled` < `nmpc.monitor_window_updates`.\n\
+           `nmpc.monitor_max_troubled` < `nmpc.monitor_window_updates`; `nmpc.schemes.adaptive.levels` has one set of\n  \
+           weights per entry of `grip.levels`.\n\
          - The course ([docs/world.md](world.md)): `course.turn_radius_min_m` > `course.road_width_m` / 2 +\n  \
            `course.shoulder_width_m`; min ≤ max for the turn radii, turn angles and obstacle intervals; `course.length_m` holds\n  \
            the shortest turns and straights and the obstacles' longest stretch (`start_free_m` + spacing max − min +\n  \

@@ -45,6 +45,8 @@ pub enum Scheme {
     Assistive,
     /// The automation holds its own intent (w1 = 0, w2 = 0.8, w3 = 0.2).
     ActiveSafety,
+    /// The weights follow the driver's grip level (`[nmpc.schemes.adaptive]`, §3.2.4.3).
+    Adaptive,
 }
 
 /// From `at_s` on, the driver's mean arm impedance Z̄_H is this.

@@ -304,6 +304,31 @@ fn a_command_current_limit_at_or_above_the_safety_limit_is_refused() {
 }
 
 #[test]
+fn the_adaptive_scheme_needs_one_set_of_weights_per_grip_level() {
+    let c = RigConfig::preset("seed-ch2-assistive").unwrap();
+    assert_eq!(c.nmpc.schemes.adaptive.levels.len(), c.grip.levels.len());
+    // Four sets for five grip levels.
+    let text = "preset = \"seed-ch2-assistive\"\n[nmpc.schemes.adaptive]\ntransition_time_constant_s = 0.2\nlevels = [\n{ track_driver = 0.01, track_automation = 0.99, differential_torque = 0.1 },\n{ track_driver = 0.25, track_automation = 0.75, differential_torque = 0.1 },\n{ track_driver = 0.5, track_automation = 0.5, differential_torque = 0.1 },\n{ track_driver = 0.99, track_automation = 0.01, differential_torque = 0.1 },\n]\n";
+    let e = RigConfig::from_toml_str(text, "a.toml").unwrap_err();
+    assert!(
+        e.issues()
+            .iter()
+            .any(|i| i.key == "nmpc.schemes.adaptive.levels"
+                && i.allowed.contains("grip.levels has 5")),
+        "{e}"
+    );
+    // A transition faster than a millisecond is a step.
+    let text = "preset = \"seed-ch2-assistive\"\n[nmpc.schemes.adaptive]\ntransition_time_constant_s = 0.0\n";
+    let e = RigConfig::from_toml_str(text, "b.toml").unwrap_err();
+    assert!(
+        e.issues()
+            .iter()
+            .any(|i| i.key == "nmpc.schemes.adaptive.transition_time_constant_s"),
+        "{e}"
+    );
+}
+
+#[test]
 fn a_plant_period_other_than_the_nodes_fast_cycle_is_refused_naming_both() {
     // Either side changed alone: the lock-step step and the plant's loop would disagree.
     for (text, value) in [

@@ -26,6 +26,7 @@ fn sharing(s: Scheme) -> SharingScheme {
     match s {
         Scheme::Assistive => SharingScheme::Assistive,
         Scheme::ActiveSafety => SharingScheme::ActiveSafety,
+        Scheme::Adaptive => SharingScheme::Adaptive,
     }
 }
 
@@ -59,6 +60,10 @@ pub struct NmpcPolicy {
     schedule: Vec<(f64, SharingScheme)>,
     default_scheme: SharingScheme,
     scheme: Option<SharingScheme>,
+    /// `[w_1, w_2, w_3]` in force (the adaptive scheme moves them smoothly).
+    weights: [f64; 3],
+    /// When the adaptive weights last moved.
+    weights_t: Option<f64>,
     automation_intent: IntentProfile,
     driver: Option<ScenarioDriver>,
     sigma: [f64; 2],
@@ -117,6 +122,8 @@ impl NmpcPolicy {
                 .collect(),
             default_scheme: cfg.nmpc.scheme,
             scheme: None,
+            weights: [0.0; 3],
+            weights_t: None,
             automation_intent: scenario.automation.intent.clone(),
             driver,
             sigma: [d.damping_sigma_nms_per_rad, d.stiffness_sigma_nm_per_rad],
@@ -130,6 +137,12 @@ impl NmpcPolicy {
             ],
             last: None,
         })
+    }
+
+    /// `[w_1, w_2, w_3]` in force: the scheme's, or the adaptive scheme's on their way to
+    /// the grip level's (seed §3.2.4.3).
+    pub fn weights_in_force(&self) -> [f64; 3] {
+        self.weights
     }
 
     /// The scheme in force at `t_s`.
@@ -160,7 +173,10 @@ impl NmpcPolicy {
     fn set_parameters(&mut self, t: f64, s: &RigState) -> Result<(), rig_nmpc::NmpcError> {
         let scheme = self.scheme_at(t);
         if self.scheme != Some(scheme) {
-            self.nmpc.set_weights(self.schemes.weights(scheme))?;
+            let w = self.schemes.weights(scheme);
+            self.nmpc.set_weights(w)?;
+            self.weights = [w.track_driver, w.track_automation, w.differential_torque];
+            self.weights_t = Some(t);
             if self.scheme.is_some() {
                 tracing::info!(
                     t_s = t,
@@ -170,6 +186,30 @@ impl NmpcPolicy {
                 self.nmpc.reset();
             }
             self.scheme = Some(scheme);
+        }
+        if scheme == SharingScheme::Adaptive {
+            // First order towards the grip level's weights: no step for the solver to
+            // follow, so no restart (seed §3.2.4.3; `transition_time_constant_s`).
+            let target = self.schemes.adaptive_weights(usize::from(s.grip_level));
+            let target = [
+                target.track_driver,
+                target.track_automation,
+                target.differential_torque,
+            ];
+            let h = self.weights_t.map_or(0.0, |l| (t - l).max(0.0));
+            self.weights_t = Some(t);
+            let tau = self.schemes.adaptive.transition_time_constant_s;
+            let share = 1.0 - (-h / tau).exp();
+            if share > 0.0 && self.weights != target {
+                for (w, g) in self.weights.iter_mut().zip(target) {
+                    *w += (g - *w) * share;
+                }
+                self.nmpc.set_weights(&rig_config::SchemeWeights {
+                    track_driver: self.weights[0],
+                    track_automation: self.weights[1],
+                    differential_torque: self.weights[2],
+                })?;
+            }
         }
         let theta_a = &self.automation_intent;
         match &mut self.driver {

@@ -261,3 +261,82 @@ fn the_scheme_schedule_sets_the_weights_in_force() {
     let p = NmpcPolicy::new(&c, &s).unwrap();
     assert_eq!(p.scheme_at(3.0), c.nmpc.scheme);
 }
+
+/// The adaptive scheme (seed §3.2.4.3): the weights in force follow the plant's grip level
+/// to that level's `[nmpc.schemes.adaptive]` weights, first order with
+/// `transition_time_constant_s` (no step, no restart), and the NMPC stays healthy through
+/// every change; on the shipped weights and on a non-default 3-level grip map.
+#[test]
+fn the_adaptive_scheme_follows_the_grip_level_smoothly() {
+    for narrowed in [false, true] {
+        let (mut s, mut c) = scenario("uncooperative-assistive");
+        s.automation.schemes.clear();
+        c.nmpc.scheme = SharingScheme::Adaptive;
+        if narrowed {
+            // Three grip levels, three sets of weights, a faster transition.
+            c.grip.levels.truncate(3);
+            if let Some(last) = c.grip.levels.last_mut() {
+                last.upper = 1.0;
+            }
+            c.nmpc.schemes.adaptive.levels.truncate(3);
+            c.nmpc.schemes.adaptive.transition_time_constant_s = 0.05;
+        }
+        c.check("adaptive").unwrap();
+        let levels = c.nmpc.schemes.adaptive.levels.clone();
+        let tau = c.nmpc.schemes.adaptive.transition_time_constant_s;
+        let mut p = NmpcPolicy::new(&c, &s).unwrap();
+        let ts = c.nmpc.sample_time_s;
+        let top = (levels.len() - 1) as u8;
+        // 1 s at the lowest grip, 2 s at the highest, 2 s at the lowest again.
+        let level_at = |k: u64| if (100..300).contains(&k) { top } else { 0 };
+        let mut prev = None::<[f64; 3]>;
+        for k in 0..500u64 {
+            let t = k as f64 * ts;
+            let mut st = state(k * 10 * MS, 0.05 * (t * 2.0).sin(), [0.5, 0.06]);
+            st.grip_level = level_at(k);
+            let out = p.update(t, ts, &st, 0.0);
+            assert!(out.fallback.is_none(), "k {k}: fallback {:?}", out.fallback);
+            assert!(out.kkt_norm.is_finite());
+            let w = p.weights_in_force();
+            let g = &levels[usize::from(level_at(k))];
+            let target = [g.track_driver, g.track_automation, g.differential_torque];
+            if let Some(q) = prev {
+                for j in 0..3 {
+                    // Each update moves by the first-order share of the remaining gap.
+                    let expect = q[j] + (target[j] - q[j]) * (1.0 - (-ts / tau).exp());
+                    assert!(
+                        (w[j] - expect).abs() < 1e-12,
+                        "k {k} w{j}: {} vs {expect}",
+                        w[j]
+                    );
+                    // No step: at most the share of the largest gap between two levels.
+                    assert!((w[j] - q[j]).abs() <= 1.0 - (-ts / tau).exp() + 1e-12);
+                }
+            }
+            // Settled after 5 τ of a level.
+            let since = match k {
+                0..100 => k,
+                100..300 => k - 100,
+                _ => k - 300,
+            };
+            if since as f64 * ts > 5.0 * tau + ts {
+                for j in 0..3 {
+                    assert!(
+                        (w[j] - target[j]).abs() < 0.01,
+                        "k {k} w{j}: {} vs {}",
+                        w[j],
+                        target[j]
+                    );
+                }
+            }
+            prev = Some(w);
+        }
+        // A loose grip leaves the automation's intent the heavier weight, a firm one the
+        // driver's (seed: "when a human's grip force is high, ... it yields control").
+        assert!(levels[0].track_automation > levels[0].track_driver);
+        if !narrowed {
+            let high = &levels[usize::from(top)];
+            assert!(high.track_driver > high.track_automation);
+        }
+    }
+}
