@@ -6,8 +6,9 @@
 //! the adaptive NMPC), built from the shipped `uncooperative-active-safety` scenario (Eq. 2.24
 //! intents, W = 1 rad, θ_A = ∓0.9 θ_H) with these axes changed:
 //!
-//! * **scheme**: assistive, active safety, or a switch from active safety to assistive at 5 s
-//!   (chapter 3's adaptive switching of the scheme in force);
+//! * **scheme**: assistive, active safety, a switch from active safety to assistive at 5 s
+//!   (a change of the scheme in force), or chapter 3's adaptive scheme (the weights follow
+//!   the plant's grip level, seed §3.2.4.3, `[nmpc.schemes.adaptive]`);
 //! * **β_A**: `automation.beta_*` (Table 2.1: 0.1 assistive, 1 active safety; Table 4.1: 1);
 //! * **driver**: Z̄_H of Table 2.1 (assistive [0.5, 1], active safety [0.1, 0.1]), of Table 4.1
 //!   (assistive [0.5, 3], active safety [0.2, 0.5]), or a drift from [0.5, 1] to [0.1, 0.1] at
@@ -48,6 +49,8 @@ pub enum SchemeCase {
     ActiveSafety,
     /// Active safety until 5 s, then assistive.
     Switch,
+    /// Chapter 3's adaptive scheme: the weights follow the grip level (seed §3.2.4.3).
+    Adaptive,
 }
 
 /// The driver axis: Z̄_H of the emulated driver (and the NMPC's estimate).
@@ -90,6 +93,7 @@ impl SchemeCase {
             Self::Assistive => "assistive",
             Self::ActiveSafety => "active-safety",
             Self::Switch => "switch",
+            Self::Adaptive => "adaptive",
         }
     }
 }
@@ -231,7 +235,7 @@ pub struct SweepArgs {
         long,
         value_enum,
         value_delimiter = ',',
-        default_value = "assistive,active-safety,switch"
+        default_value = "assistive,active-safety,switch,adaptive"
     )]
     pub schemes: Vec<SchemeCase>,
     /// β_A values (`automation.beta_damping` = `beta_stiffness`).
@@ -470,6 +474,10 @@ pub fn case_config(case: &SweepCase, duration_s: f64) -> Result<(Scenario, RigCo
                 scheme: Scheme::Assistive,
             },
         ],
+        SchemeCase::Adaptive => vec![SchemeStep {
+            at_s: 0.0,
+            scheme: Scheme::Adaptive,
+        }],
     };
     let schedule = case.driver.schedule();
     s.driver.impedance = schedule

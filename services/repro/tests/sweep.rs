@@ -197,6 +197,23 @@ fn a_large_impedance_far_from_theta_a_saturates_instead_of_latching_the_current_
 }
 
 #[test]
+fn the_adaptive_scheme_does_not_latch_with_the_weak_drivers() {
+    // Chapter 3's adaptive scheme (weights by grip level, seed §3.2.4.3) with the drivers of
+    // Table 2.1 and 4.1 that the other schemes found hardest, both intents, both β_A.
+    let mut cases = Vec::new();
+    for driver in [DriverCase::Ch2ActiveSafety, DriverCase::Ch4ActiveSafety] {
+        for intent in [IntentCase::Cooperative, IntentCase::Uncooperative] {
+            for beta in [0.1, 1.0] {
+                cases.push(case(SchemeCase::Adaptive, beta, driver, intent));
+            }
+        }
+    }
+    let results = sweep::run(&cases, 15.0, false, jobs(), |_, _, _| {}).unwrap();
+    assert_eq!(results.len(), 8);
+    assert_healthy(&results);
+}
+
+#[test]
 fn sweep_options_are_checked_and_name_the_option() {
     use clap::Parser;
     #[derive(clap::Parser)]
