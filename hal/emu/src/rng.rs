@@ -16,27 +16,9 @@
 //!
 //! No allocation, no global state, no wall clock.
 
-/// SplitMix64: the seeding generator of xoshiro256**.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    /// A SplitMix64 generator starting at `seed`.
-    pub const fn new(seed: u64) -> Self {
-        Self { state: seed }
-    }
-
-    /// The next 64-bit output.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-}
+/// SplitMix64, the seeding generator of xoshiro256**: rig-world's (one definition for the
+/// course generator, the run plans and the emulator's seeding).
+pub use rig_world::rng::SplitMix64;
 
 /// xoshiro256** with a cached second normal deviate (see the module docs).
 #[derive(Debug, Clone, PartialEq)]

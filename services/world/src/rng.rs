@@ -23,7 +23,7 @@ pub struct SplitMix64 {
 
 impl SplitMix64 {
     /// A generator whose first output is a function of `seed` alone.
-    pub fn new(seed: u64) -> Self {
+    pub const fn new(seed: u64) -> Self {
         Self { state: seed }
     }
 
