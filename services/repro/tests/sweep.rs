@@ -225,11 +225,11 @@ fn sweep_options_are_checked_and_name_the_option() {
         Cli::try_parse_from(std::iter::once("sweep").chain(args.iter().copied()))
             .map(|c| c.a.cases())
     };
-    // The default sweep: 3 schemes × 2 β × 5 drivers × 2 intents × 2 variants × 1 cell × 10
+    // The default sweep: 4 schemes × 2 β × 5 drivers × 2 intents × 2 variants × 1 cell × 10
     // seeds × 2 perturbations.
     assert_eq!(
         parse(&[]).unwrap().unwrap().len(),
-        3 * 2 * 5 * 2 * 2 * 10 * 2
+        4 * 2 * 5 * 2 * 2 * 10 * 2
     );
     assert_eq!(
         parse(&[
@@ -243,7 +243,7 @@ fn sweep_options_are_checked_and_name_the_option() {
         .unwrap()
         .unwrap()
         .len(),
-        3 * 2 * 5 * 2 * 2 * 9
+        4 * 2 * 5 * 2 * 2 * 9
     );
     let e = parse(&["--cells", "10by12"]).unwrap().unwrap_err();
     assert!(e.contains("--cells") && e.contains("10by12"), "{e}");
