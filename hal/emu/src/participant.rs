@@ -152,34 +152,27 @@ impl Distribution {
     /// Checks the distribution's own numbers and that its bounds lie in `[lo, hi]`.
     fn validate(&self, field: &str, lo: f64, hi: f64, why: &str, issues: &mut Vec<FieldIssue>) {
         let range = format!("in [{}, {}] ({why})", fmt_num(lo), fmt_num(hi));
-        let mut within = |name: &str, v: f64| {
+        let within = |issues: &mut Vec<FieldIssue>, name: &str, v: f64| {
             if !(v.is_finite() && v >= lo && v <= hi) {
                 issues.push(FieldIssue::new(format!("{field}.{name}"), v, range.clone()));
             }
         };
-        match *self {
-            Distribution::Fixed { value } => within("value", value),
-            Distribution::Uniform { min, max } => {
-                within("min", min);
-                within("max", max);
-                if min > max {
-                    issues.push(FieldIssue::new(
-                        format!("{field}.min"),
-                        min,
-                        format!("at most max = {}", fmt_num(max)),
-                    ));
-                }
+        let bounds = |issues: &mut Vec<FieldIssue>, min: f64, max: f64| {
+            within(issues, "min", min);
+            within(issues, "max", max);
+            if min > max {
+                issues.push(FieldIssue::new(
+                    format!("{field}.min"),
+                    min,
+                    format!("at most max = {}", fmt_num(max)),
+                ));
             }
+        };
+        match *self {
+            Distribution::Fixed { value } => within(issues, "value", value),
+            Distribution::Uniform { min, max } => bounds(issues, min, max),
             Distribution::Normal { mean, sd, min, max } => {
-                within("min", min);
-                within("max", max);
-                if min > max {
-                    issues.push(FieldIssue::new(
-                        format!("{field}.min"),
-                        min,
-                        format!("at most max = {}", fmt_num(max)),
-                    ));
-                }
+                bounds(issues, min, max);
                 if !(mean.is_finite() && mean >= min && mean <= max) {
                     issues.push(FieldIssue::new(
                         format!("{field}.mean"),

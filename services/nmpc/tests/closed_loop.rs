@@ -7,7 +7,7 @@ mod common;
 
 use common::{FullSeedModel, cfg, section_2_4_signals};
 use rig_config::NmpcVariant;
-use rig_nmpc::{Measurement, Modulator};
+use rig_nmpc::Modulator;
 
 struct Run {
     t: Vec<f64>,
@@ -73,13 +73,7 @@ fn closed_loop(
         })
         .unwrap();
         m.set_driver_impedance(t, z_h, sigma, None).unwrap();
-        let meas = Measurement {
-            wheel_angle_rad: x[0],
-            wheel_rate_rad_per_s: x[1],
-            column_angle_rad: x[2],
-            column_rate_rad_per_s: x[3],
-            z_a: [x[4], x[5]],
-        };
+        let meas = common::measurement(&x);
         let out = m.update(t, &meas);
         if out.status.fallback.is_some() {
             run.fallbacks += 1;

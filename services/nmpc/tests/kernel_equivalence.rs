@@ -11,7 +11,7 @@ mod common;
 use common::{FullSeedModel, cfg, section_2_4_signals, solver_config};
 use rig_cgmres::{Cgmres, OcpProblem};
 use rig_config::RigConfig;
-use rig_nmpc::{ImpedanceProblem, Measurement, NU};
+use rig_nmpc::{ImpedanceProblem, NU};
 
 /// The problem through its plain methods only: every stage method is the trait's default.
 #[derive(Debug, Clone)]
@@ -128,13 +128,7 @@ fn run<const Q: usize, const NX: usize>(
         })
         .unwrap();
         p.set_driver_impedance(t, z_h, sigma, None).unwrap();
-        let meas = Measurement {
-            wheel_angle_rad: x[0],
-            wheel_rate_rad_per_s: x[1],
-            column_angle_rad: x[2],
-            column_rate_rad_per_s: x[3],
-            z_a: [x[4], x[5]],
-        };
+        let meas = common::measurement(&x);
         let xs = s.problem().state_from(&meas).unwrap();
         if k == 0 {
             s.init(t, &xs);

@@ -198,3 +198,14 @@ pub fn section_2_4_signals(c: &RigConfig, cooperative: bool) -> impl Fn(f64) -> 
         }
     }
 }
+
+/// The measurement of the full model's state `[θ_SW, θ̇_SW, θ_S, θ̇_S, B_A, K_A]`.
+pub fn measurement(x: &[f64; 6]) -> rig_nmpc::Measurement {
+    rig_nmpc::Measurement {
+        wheel_angle_rad: x[0],
+        wheel_rate_rad_per_s: x[1],
+        column_angle_rad: x[2],
+        column_rate_rad_per_s: x[3],
+        z_a: [x[4], x[5]],
+    }
+}
