@@ -15,6 +15,20 @@ use rig_world::{
     Course, KinematicBicycle, PurePursuit, ReferencePath, RunPlan, SimOptions, simulate,
 };
 
+/// What the participant sees at `t`: the car's rear axle projected near the last station
+/// (`hint`, updated).
+fn view_of(course: &Course, car: &KinematicBicycle, hint: &mut f64, t: f64) -> WorldView {
+    let rear = car.rear_axle();
+    let proj = course.project_near(rear.position(), *hint, 10.0);
+    *hint = proj.station_m;
+    WorldView {
+        t_s: t,
+        rear_axle: rear,
+        station_m: proj.station_m,
+        lateral_m: proj.lateral_m,
+    }
+}
+
 fn cfg() -> RigConfig {
     RigConfig::preset("seed-ch2-assistive").unwrap()
 }
@@ -128,15 +142,7 @@ fn drive_alone_to(
     );
     for k in 0..200_000u64 {
         let t = k as f64 * dt;
-        let rear = car.rear_axle();
-        let proj = course.project_near(rear.position(), hint, 10.0);
-        hint = proj.station_m;
-        let view = WorldView {
-            t_s: t,
-            rear_axle: rear,
-            station_m: proj.station_m,
-            lateral_m: proj.lateral_m,
-        };
+        let view = view_of(&course, &car, &mut hint, t);
         let s = p.step(t, dt, &view);
         let cg = course.project_near(car.pose.position(), cg_hint, 10.0);
         cg_hint = cg.station_m;
@@ -922,15 +928,7 @@ fn stepping_a_participant_does_not_allocate() {
     let mut visible = 0;
     for k in 0..40_000u64 {
         let t = k as f64 * dt;
-        let rear = car.rear_axle();
-        let proj = course.project_near(rear.position(), hint, 10.0);
-        hint = proj.station_m;
-        let view = WorldView {
-            t_s: t,
-            rear_axle: rear,
-            station_m: proj.station_m,
-            lateral_m: proj.lateral_m,
-        };
+        let view = view_of(&course, &car, &mut hint, t);
         let s = part.step(t, dt, &view);
         visible = s.visible;
         car.step(dt, s.intent.angle_rad / cfg.vehicle.steering_ratio);

@@ -30,14 +30,7 @@ fn closed_loop(
     c.nmpc.variant = variant;
     c.nmpc.pc_order = order;
     let ts = c.nmpc.sample_time_s;
-    let z_h = [
-        c.driver.mean_damping_nms_per_rad,
-        c.driver.mean_stiffness_nm_per_rad,
-    ];
-    let sigma = [
-        c.driver.damping_sigma_nms_per_rad,
-        c.driver.stiffness_sigma_nm_per_rad,
-    ];
+    let (z_h, sigma) = common::driver_mean_sigma(&c);
     let sig = section_2_4_signals(&c, cooperative);
     let plant = FullSeedModel::from_config(&c);
     let mut m = Modulator::from_config(&c).unwrap();

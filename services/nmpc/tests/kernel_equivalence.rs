@@ -54,32 +54,39 @@ trait Loop<const Q: usize, const NX: usize> {
     fn update(&mut self, t: f64, x: &[f64; NX], xdot: &[f64; NX], dt: f64) -> f64;
 }
 
-impl<const Q: usize, const NX: usize> Loop<Q, NX> for Cgmres<ImpedanceProblem<Q, NX>, NX, NU> {
-    fn problem_mut(&mut self) -> &mut ImpedanceProblem<Q, NX> {
-        Cgmres::problem_mut(self)
+/// The impedance problem inside either solver's problem type.
+trait AsImpedance<const Q: usize, const NX: usize> {
+    fn impedance(&self) -> &ImpedanceProblem<Q, NX>;
+    fn impedance_mut(&mut self) -> &mut ImpedanceProblem<Q, NX>;
+}
+
+impl<const Q: usize, const NX: usize> AsImpedance<Q, NX> for ImpedanceProblem<Q, NX> {
+    fn impedance(&self) -> &ImpedanceProblem<Q, NX> {
+        self
     }
-    fn problem(&self) -> &ImpedanceProblem<Q, NX> {
-        Cgmres::problem(self)
-    }
-    fn init(&mut self, t: f64, x: &[f64; NX]) {
-        Cgmres::init(self, t, x).unwrap();
-    }
-    fn control(&self) -> [f64; NU] {
-        *Cgmres::control(self)
-    }
-    fn update(&mut self, t: f64, x: &[f64; NX], xdot: &[f64; NX], dt: f64) -> f64 {
-        self.update_with_state_derivative(t, x, xdot, dt)
-            .unwrap()
-            .kkt_norm
+    fn impedance_mut(&mut self) -> &mut ImpedanceProblem<Q, NX> {
+        self
     }
 }
 
-impl<const Q: usize, const NX: usize> Loop<Q, NX> for Cgmres<Reference<Q, NX>, NX, NU> {
+impl<const Q: usize, const NX: usize> AsImpedance<Q, NX> for Reference<Q, NX> {
+    fn impedance(&self) -> &ImpedanceProblem<Q, NX> {
+        &self.0
+    }
+    fn impedance_mut(&mut self) -> &mut ImpedanceProblem<Q, NX> {
+        &mut self.0
+    }
+}
+
+impl<P, const Q: usize, const NX: usize> Loop<Q, NX> for Cgmres<P, NX, NU>
+where
+    P: OcpProblem<NX, NU> + AsImpedance<Q, NX>,
+{
     fn problem_mut(&mut self) -> &mut ImpedanceProblem<Q, NX> {
-        &mut Cgmres::problem_mut(self).0
+        Cgmres::problem_mut(self).impedance_mut()
     }
     fn problem(&self) -> &ImpedanceProblem<Q, NX> {
-        &Cgmres::problem(self).0
+        Cgmres::problem(self).impedance()
     }
     fn init(&mut self, t: f64, x: &[f64; NX]) {
         Cgmres::init(self, t, x).unwrap();
@@ -102,14 +109,7 @@ fn run<const Q: usize, const NX: usize>(
     secs: f64,
 ) -> Vec<[f64; 2]> {
     let ts = c.nmpc.sample_time_s;
-    let z_h = [
-        c.driver.mean_damping_nms_per_rad,
-        c.driver.mean_stiffness_nm_per_rad,
-    ];
-    let sigma = [
-        c.driver.damping_sigma_nms_per_rad,
-        c.driver.stiffness_sigma_nm_per_rad,
-    ];
+    let (z_h, sigma) = common::driver_mean_sigma(c);
     let sig = section_2_4_signals(c, cooperative);
     let plant = FullSeedModel::from_config(c);
     let z0 = [

@@ -67,14 +67,7 @@ fn bench_loop(c: &RigConfig, start_rad: f64) -> Vec<([f64; 2], f64, Option<Fallb
     let intent = |t: f64| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * t / 10.0).cos();
     let mut m = Modulator::from_config(c).unwrap();
     let ts = c.nmpc.sample_time_s;
-    let z_h = [
-        c.driver.mean_damping_nms_per_rad,
-        c.driver.mean_stiffness_nm_per_rad,
-    ];
-    let sigma = [
-        c.driver.damping_sigma_nms_per_rad,
-        c.driver.stiffness_sigma_nm_per_rad,
-    ];
+    let (z_h, sigma) = common::driver_mean_sigma(c);
     let (mut theta, mut omega) = (start_rad, 0.0);
     let mut z_a = [
         c.automation.initial_damping_nms_per_rad,

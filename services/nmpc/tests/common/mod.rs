@@ -209,3 +209,12 @@ pub fn measurement(x: &[f64; 6]) -> rig_nmpc::Measurement {
         z_a: [x[4], x[5]],
     }
 }
+
+/// The configured driver's mean `[B̄_H, K̄_H]` and its σ `[σ_B, σ_K]`.
+pub fn driver_mean_sigma(c: &RigConfig) -> ([f64; 2], [f64; 2]) {
+    let d = &c.driver;
+    (
+        [d.mean_damping_nms_per_rad, d.mean_stiffness_nm_per_rad],
+        [d.damping_sigma_nms_per_rad, d.stiffness_sigma_nm_per_rad],
+    )
+}
