@@ -142,7 +142,7 @@ fn drive_alone_to(
     );
     for k in 0..200_000u64 {
         let t = k as f64 * dt;
-        let view = view_of(&course, &car, &mut hint, t);
+        let view = view_of(course, &car, &mut hint, t);
         let s = p.step(t, dt, &view);
         let cg = course.project_near(car.pose.position(), cg_hint, 10.0);
         cg_hint = cg.station_m;
