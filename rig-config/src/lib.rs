@@ -16,6 +16,7 @@
 //!
 //! The rig's CAN protocol is written once, as a DBC file, in `dbc/rig.dbc` ([`RIG_DBC`]).
 
+pub mod calibration;
 mod error;
 pub mod faults;
 pub mod host;
@@ -29,6 +30,7 @@ mod sections;
 mod validate;
 mod world;
 
+pub use calibration::{CalibrationError, CalibrationMethod, CalibrationStore, GripCalibration};
 pub use error::{ConfigError, Issue};
 pub use host::Host;
 pub use nmpc::*;
