@@ -44,7 +44,7 @@ pub mod offline;
 pub mod record;
 pub mod run;
 
-use offline::{course, recording, replay, report, sim};
+use offline::{course, participant, recording, replay, report, sim};
 use run::{down, safety, status, up};
 
 use std::path::PathBuf;
@@ -183,6 +183,9 @@ pub enum Command {
     /// The chapter-3 course and run plans as files: `generate`, `plan`, `check`, `draw`
     /// (docs/world.md).
     Course(course::CourseArgs),
+    /// The participants' grip calibrations (G_f,min, G_f,max of Eq. 3.3) in a store, one
+    /// file per participant id: `calibrate`, `show` (docs/participants.md).
+    Participant(participant::ParticipantArgs),
 }
 
 /// `--domain` of `rig status` and `rig down`.
@@ -248,6 +251,7 @@ pub fn main() -> ExitCode {
         Command::Inject(a) => inject::inject(&a),
         Command::Config(a) => config::config(&a),
         Command::Course(a) => course::course(&a),
+        Command::Participant(a) => participant::participant(&a),
     };
     match result {
         Ok(code) => code,

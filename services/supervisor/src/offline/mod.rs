@@ -1,7 +1,9 @@
 //! Offline analysis, no running rig needed: `rig sim` (a scenario in one process),
-//! `rig export` (and the export after `rig up --record`), `rig replay`, `rig report`.
+//! `rig export` (and the export after `rig up --record`), `rig replay`, `rig report`; and the
+//! study's files: `rig course` (courses, run plans), `rig participant` (grip calibrations).
 
 pub mod course;
+pub mod participant;
 pub mod recording;
 pub mod replay;
 pub mod report;
