@@ -75,7 +75,8 @@ pub struct SchemeStep {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DriverPart {
-    /// θ_H(t).
+    /// θ_H(t) (a study run's participant steers by the course instead: leave it out there).
+    #[serde(default = "still", skip_serializing_if = "is_still")]
     pub intent: IntentProfile,
     /// Mean Z̄_H over time; empty: the preset's `driver.mean_*` for the whole run.
     #[serde(default)]
@@ -86,11 +87,136 @@ pub struct DriverPart {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AutomationPart {
-    /// θ_A(t): the automation's intent (its higher level's output).
+    /// θ_A(t): the automation's intent (its higher level's output). A study run's θ_A is
+    /// its pure pursuit on the course: leave it out there.
+    #[serde(default = "still", skip_serializing_if = "is_still")]
     pub intent: IntentProfile,
     /// The scheme over time; empty: assistive for the whole run.
     #[serde(default)]
     pub schemes: Vec<SchemeStep>,
+}
+
+/// The intent of a part that gives none: the column held at 0.
+fn still() -> IntentProfile {
+    IntentProfile::Constant { angle_rad: 0.0 }
+}
+
+fn is_still(p: &IntentProfile) -> bool {
+    *p == still()
+}
+
+impl Default for DriverPart {
+    fn default() -> Self {
+        Self {
+            intent: still(),
+            impedance: Vec::new(),
+        }
+    }
+}
+
+impl Default for AutomationPart {
+    fn default() -> Self {
+        Self {
+            intent: still(),
+            schemes: Vec::new(),
+        }
+    }
+}
+
+/// Where a study run's course or run plan comes from.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudySource {
+    /// Generated from this seed (`[course]`'s rules; for a plan, Table 3.2 shuffled with
+    /// this run seed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Loaded from this file (`rig course generate` / `rig course plan`), relative to the
+    /// scenario file's directory unless absolute.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
+}
+
+/// The simulated participant of a study run on emulated hardware.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulatedParticipant {
+    /// A shipped population (`seed-ch3`) or a population file (relative to the scenario
+    /// file's directory unless absolute).
+    pub population: String,
+    /// Which participant of it (0-based).
+    pub index: usize,
+    /// The population's draw seed (participant `index` of a draw with this seed; the same
+    /// participant in every run of the study, whatever the run's own seed).
+    pub seed: u64,
+}
+
+/// A study run (seed §3.2): the chapter-3 world instead of the chapter-2 intent profiles.
+///
+/// ```toml
+/// [study]
+/// participant = "sim-001"
+/// course = { seed = 1 }                 # or { file = "course-1.toml" }
+/// plan = { seed = 1 }                   # or { file = "run-1.toml" }
+/// simulated = { population = "seed-ch3", index = 0, seed = 1 }   # emulated hardware's participant
+/// calibrations = "calibrations"         # the grip calibration store (adaptive runs)
+/// ```
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyPart {
+    /// The participant's id (`[A-Za-z0-9_-]`, 1-32 characters): names the grip calibration
+    /// and the run's records.
+    pub participant: String,
+    /// The course.
+    pub course: StudySource,
+    /// The run plan (Table 3.2).
+    pub plan: StudySource,
+    /// The simulated participant who drives on emulated hardware (required there; unused
+    /// with `--hardware`, where a person drives).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simulated: Option<SimulatedParticipant>,
+    /// The grip calibration store (a directory of `<participant>.toml` files, `rig
+    /// participant calibrate`), relative to the scenario file's directory unless absolute.
+    /// Required by the adaptive scheme; when given, the participant's calibration replaces
+    /// `grip.calibration_*`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibrations: Option<String>,
+}
+
+impl StudyPart {
+    /// A path of the study (a course, plan, population or store), resolved against the
+    /// scenario file's directory `base` unless absolute.
+    pub fn resolve(base: Option<&Path>, file: &str) -> std::path::PathBuf {
+        let p = Path::new(file);
+        match base {
+            Some(b) if p.is_relative() => b.join(p),
+            _ => p.to_path_buf(),
+        }
+    }
+}
+
+fn check_source(c: &mut Checker, key: &str, s: &StudySource) {
+    c.section(key, |c| {
+        c.rule(
+            s.seed.is_some() != s.file.is_some(),
+            "seed",
+            match (&s.seed, &s.file) {
+                (Some(seed), Some(f)) => format!("{seed} and file = {f:?}"),
+                _ => "neither seed nor file".into(),
+            },
+            "exactly one of seed and file",
+            "a study fixes each course and run plan by its seed or its file",
+        );
+        if let Some(f) = &s.file {
+            c.rule(
+                !f.is_empty(),
+                "file",
+                f,
+                "a path",
+                "the course or plan file",
+            );
+        }
+    });
 }
 
 /// One scenario file.
@@ -115,10 +241,20 @@ pub struct Scenario {
     /// host a real-time run trips the safety timeouts (docs/safety.md), a lock-step run is
     /// deterministic and immune.
     pub clock: ClockMode,
-    /// The simulated driver.
+    /// The simulated driver (a study run's participant replaces it: leave it out there).
+    #[serde(default)]
     pub driver: DriverPart,
     /// The automation.
+    #[serde(default)]
     pub automation: AutomationPart,
+    /// A study run of seed chapter 3 (course, run plan, participant); none: a chapter-2
+    /// run of the intent profiles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub study: Option<StudyPart>,
+    /// The directory of the scenario file (for a study's relative paths); `None` for a
+    /// shipped scenario.
+    #[serde(skip)]
+    pub base_dir: Option<std::path::PathBuf>,
     /// Faults injected during the run (`[[faults]]`, see [`crate::faults`]); empty: none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<crate::faults::FaultInjection>,
@@ -142,6 +278,7 @@ const SHIPPED: &[(&str, &str)] = &[
         include_str!("../scenarios/cooperative-active-safety.toml"),
     ),
     ("four-modes", include_str!("../scenarios/four-modes.toml")),
+    ("study-run", include_str!("../scenarios/study-run.toml")),
 ];
 
 /// The scenario `rig up` runs when none is named.
@@ -174,7 +311,11 @@ impl Scenario {
             file: origin.clone(),
             source,
         })?;
-        Self::from_toml_str(&text, &origin)
+        let base = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .map_or_else(|| std::path::PathBuf::from("."), Path::to_path_buf);
+        Self::parse(&text, &origin, Some(base))
     }
 
     /// A shipped scenario's name, or else a path to a scenario file.
@@ -199,10 +340,20 @@ impl Scenario {
     /// Parses and validates a scenario; `origin` names it in errors. The resolved
     /// configuration is checked too.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let s: Scenario = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        Self::parse(text, origin, None)
+    }
+
+    /// [`Scenario::from_toml_str`] of a file in directory `base` (a study's relative paths).
+    fn parse(
+        text: &str,
+        origin: &str,
+        base: Option<std::path::PathBuf>,
+    ) -> Result<Self, ConfigError> {
+        let mut s: Scenario = toml::from_str(text).map_err(|e| ConfigError::Parse {
             file: origin.to_string(),
             message: e.to_string(),
         })?;
+        s.base_dir = base;
         let mut c = Checker::new();
         s.validate(&mut c);
         c.finish(origin)?;
@@ -218,10 +369,34 @@ impl Scenario {
             table.insert(k.clone(), v.clone());
         }
         let text = toml::to_string(&table).map_err(|e| ConfigError::Serialize(e.to_string()))?;
-        RigConfig::from_toml_str(
+        let mut cfg = RigConfig::from_toml_str(
             &text,
             &format!("{origin} (preset {} + [config])", self.preset),
-        )
+        )?;
+        self.apply_study(&mut cfg)?;
+        Ok(cfg)
+    }
+
+    /// What a study run changes in its configuration: with `study.calibrations`, the
+    /// participant's grip calibration (its file in the store) replaces
+    /// `grip.calibration_*` (Eq. 3.3). Idempotent; nothing for a chapter-2 scenario. Fails
+    /// naming the id and the store when the calibration is missing or invalid.
+    pub fn apply_study(&self, cfg: &mut RigConfig) -> Result<(), ConfigError> {
+        let Some(study) = &self.study else {
+            return Ok(());
+        };
+        if let Some(dir) = &study.calibrations {
+            let store = crate::calibration::CalibrationStore::new(StudyPart::resolve(
+                self.base_dir.as_deref(),
+                dir,
+            ));
+            store.load(&study.participant)?.apply_to(&mut cfg.grip);
+            cfg.check(&format!(
+                "{} with the grip calibration of {}",
+                self.name, study.participant
+            ))?;
+        }
+        Ok(())
     }
 
     /// The scheme in force at `t_s`.
@@ -295,6 +470,72 @@ impl Validate for Scenario {
             c.section("intent", |c| self.automation.intent.validate(c));
             ascending(c, "schemes", self.automation.schemes.iter().map(|s| s.at_s));
         });
+        if let Some(study) = &self.study {
+            c.section("study", |c| {
+                c.rule(
+                    crate::calibration::is_participant_id(&study.participant),
+                    "participant",
+                    &study.participant,
+                    crate::calibration::PARTICIPANT_ID_RULE,
+                    "names the grip calibration file and the run's records",
+                );
+                check_source(c, "course", &study.course);
+                check_source(c, "plan", &study.plan);
+                if let Some(sim) = &study.simulated {
+                    c.section("simulated", |c| {
+                        c.rule(
+                            !sim.population.is_empty(),
+                            "population",
+                            &sim.population,
+                            "a shipped population or a file",
+                            "docs/participants.md",
+                        );
+                        c.int_range(
+                            "index",
+                            sim.index as u64,
+                            0,
+                            1_000_000,
+                            "a participant of the population",
+                        );
+                        c.int_range(
+                            "seed",
+                            sim.seed,
+                            0,
+                            u64::MAX,
+                            "any: the population's draw seed",
+                        );
+                    });
+                }
+                let adaptive = self
+                    .automation
+                    .schemes
+                    .iter()
+                    .any(|s| s.scheme == Scheme::Adaptive);
+                c.rule(
+                    !adaptive || study.calibrations.is_some(),
+                    "calibrations",
+                    "none",
+                    "the grip calibration store",
+                    "the adaptive scheme needs the participant's grip calibration (§3.2.3, Eq. 3.3): `rig participant calibrate`",
+                );
+            });
+            // The study's world gives θ_A and the participant θ_H: a profile here would be
+            // silently unused.
+            c.rule(
+                self.driver.intent == still() && self.driver.impedance.is_empty(),
+                "driver",
+                "an intent or impedance schedule",
+                "nothing in a study run",
+                "the participant steers by the course (remove [driver])",
+            );
+            c.rule(
+                self.automation.intent == still(),
+                "automation.intent",
+                "a profile",
+                "nothing in a study run",
+                "θ_A is the automation's pure pursuit on the course (remove automation.intent)",
+            );
+        }
         crate::faults::check_faults(c, &self.faults);
     }
 }

@@ -7,6 +7,7 @@
 
 use crate::driver::{DriverError, DriverSample, IntentProfile, SimDriver};
 use crate::nodes::{BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode};
+use crate::participant::{Participant, ParticipantSample, StudyParticipantError, WorldView};
 use crate::physics::{BridgeCommand, Plant, PlantError, PlantInputs, PlantOutputs, PlantState};
 use crate::rng::Rng;
 use rig_can::CanFrame;
@@ -26,6 +27,15 @@ pub enum EmuError {
     /// The fast cycle is not a whole, positive number of nanoseconds.
     #[error("nodes.fast_cycle_s = {0} gives no usable cycle")]
     Cycle(f64),
+    /// A study run's simulated participant could not be set up.
+    #[error("simulated participant: {0}")]
+    Participant(Box<StudyParticipantError>),
+}
+
+impl From<StudyParticipantError> for EmuError {
+    fn from(e: StudyParticipantError) -> Self {
+        Self::Participant(Box::new(e))
+    }
 }
 
 /// What the emulated driver does during a run (the scenario's share of the hardware).
@@ -77,6 +87,9 @@ pub struct Truth {
     pub driver: DriverSample,
     /// What the motor node's bridge did during the last cycle.
     pub bridge: BridgeOutput,
+    /// A study run's simulated participant during the last cycle (its `driver_sample()` is
+    /// `driver`); `None` with the chapter-2 driver.
+    pub participant: Option<ParticipantSample>,
 }
 
 /// Random stream ids: one per consumer, so adding a consumer never shifts another's numbers.
@@ -100,6 +113,10 @@ pub struct Hardware {
     next_impedance: usize,
     t_ns: u64,
     truth: Truth,
+    /// A study run's simulated participant, who replaces the chapter-2 driver.
+    participant: Option<Participant>,
+    /// What the participant sees (the world state the host published last).
+    view: WorldView,
 }
 
 impl Hardware {
@@ -131,6 +148,7 @@ impl Hardware {
             plant: plant_out,
             driver: driver.sample(0.0),
             bridge: BridgeOutput::Off,
+            participant: None,
         };
         Ok(Self {
             cycle_ns,
@@ -148,7 +166,45 @@ impl Hardware {
             impedance: scenario.impedance.clone(),
             t_ns: 0,
             truth,
+            participant: None,
+            view: WorldView::default(),
         })
+    }
+
+    /// The hardware of a scenario: [`Hardware::new`] with `driver`, and for a study run
+    /// (`[study]`) its simulated participant in the driver's place
+    /// ([`Participant::for_scenario`]).
+    pub fn for_scenario(
+        cfg: &RigConfig,
+        scenario: &rig_config::Scenario,
+        driver: &DriverScenario,
+    ) -> Result<Self, EmuError> {
+        let mut hw = Self::new(cfg, driver)?;
+        if let Some(p) = Participant::for_scenario(cfg, scenario)? {
+            hw.set_participant(p);
+        }
+        Ok(hw)
+    }
+
+    /// Puts a simulated participant in the driver's place (before the first tick): from
+    /// then on θ_H, Z_H and the grip force are the participant's, steering by
+    /// [`Hardware::set_view`]'s views.
+    pub fn set_participant(&mut self, p: Participant) {
+        // The grip node's first sample: the participant's initial grip, settled.
+        let initial = crate::participant::ParticipantOptions::default().initial_grip;
+        self.truth.driver.grip_force_n = p.params().grip_force_n(initial);
+        self.participant = Some(p);
+    }
+
+    /// The simulated participant (`None`: the chapter-2 driver drives).
+    pub fn participant(&self) -> Option<&Participant> {
+        self.participant.as_ref()
+    }
+
+    /// What the participant sees from the next tick on (the newest world state the host
+    /// published; in lock-step, the previous step's).
+    pub fn set_view(&mut self, view: WorldView) {
+        self.view = view;
     }
 
     /// Hands a frame from the bus to the nodes (only the motor node listens). Frames with
@@ -178,7 +234,12 @@ impl Hardware {
             last.sensor_torque_nm,
             &mut emit,
         );
-        self.grip.tick(t, self.driver.grip_force_n(), &mut emit);
+        let grip_force_n = match &self.participant {
+            // The participant's grip during the last cycle.
+            Some(_) => self.truth.driver.grip_force_n,
+            None => self.driver.grip_force_n(),
+        };
+        self.grip.tick(t, grip_force_n, &mut emit);
         let bridge = self
             .motor
             .tick(t, last.state.current_a, last.current_limited, &mut emit);
@@ -195,7 +256,13 @@ impl Hardware {
             });
             self.next_impedance += 1;
         }
-        let sample = self.driver.step(t_s, dt_s);
+        let (sample, participant) = match &mut self.participant {
+            Some(p) => {
+                let s = p.step(t_s, dt_s, &self.view);
+                (s.driver_sample(), Some(s))
+            }
+            None => (self.driver.step(t_s, dt_s), None),
+        };
         let mut inputs = PlantInputs {
             bridge: match bridge {
                 BridgeOutput::Off => BridgeCommand::Coast,
@@ -213,6 +280,7 @@ impl Hardware {
             plant,
             driver: sample,
             bridge,
+            participant,
         };
     }
 

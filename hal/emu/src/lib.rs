@@ -31,7 +31,7 @@ pub use hardware::{DriverScenario, EmuError, Hardware, Truth};
 pub use nodes::{BridgeOutput, GripNode, MotorNode, MotorNodeCounters, SteeringNode};
 pub use participant::{
     Distribution, Participant, ParticipantError, ParticipantOptions, ParticipantParams,
-    ParticipantSample, Population, PopulationError, RunSetup, WorldView,
+    ParticipantSample, Population, PopulationError, RunSetup, StudyParticipantError, WorldView,
 };
 pub use physics::{
     BridgeCommand, EnergyLedger, EnergyTerms, Plant, PlantInputs, PlantOutputs, PlantParams,

@@ -1112,6 +1112,39 @@ fn relax(x: f64, target: f64, tau: f64, dt: f64) -> f64 {
     target + (x - target) * (-dt / tau).exp()
 }
 
+/// Why a study run's simulated participant cannot be set up ([`Participant::for_scenario`]).
+#[derive(Debug, thiserror::Error)]
+pub enum StudyParticipantError {
+    /// The scenario's `[study]` has no `simulated` participant (emulated hardware needs one).
+    #[error(
+        "scenario {0}: a study run on emulated hardware needs study.simulated = {{ population = \"seed-ch3\", index = 0, seed = 1 }} (who drives)"
+    )]
+    NotSimulated(String),
+    /// The population could not be had.
+    #[error("study.simulated.population: {0}")]
+    Population(#[from] PopulationError),
+    /// The drawn participant is not the one `study.participant` names.
+    #[error(
+        "study.participant = {named:?}, but study.simulated (population {population}, index {index}) is {drawn:?}"
+    )]
+    WrongId {
+        /// `study.participant`.
+        named: String,
+        /// The drawn participant's id.
+        drawn: String,
+        /// The population.
+        population: String,
+        /// The index.
+        index: usize,
+    },
+    /// The course or plan could not be had.
+    #[error(transparent)]
+    Study(#[from] rig_world::StudyError),
+    /// The participant could not be built for the run.
+    #[error(transparent)]
+    Participant(#[from] ParticipantError),
+}
+
 /// A simulated participant driving one run (see the module docs).
 #[derive(Debug, Clone)]
 pub struct Participant {
@@ -1231,6 +1264,52 @@ impl Participant {
             pending: None,
             activation: activation_of(opts.initial_grip),
         })
+    }
+
+    /// The simulated participant of `scenario`'s `[study]` (`None` for a chapter-2 scenario):
+    /// participant `index` of the population (shipped name, else a file relative to the
+    /// scenario's directory) drawn with its seed, on the study's course and plan, stepped
+    /// every `nodes.fast_cycle_s`.
+    pub fn for_scenario(
+        cfg: &rig_config::RigConfig,
+        scenario: &rig_config::Scenario,
+    ) -> Result<Option<Self>, StudyParticipantError> {
+        let Some(study) = &scenario.study else {
+            return Ok(None);
+        };
+        let sim = study
+            .simulated
+            .as_ref()
+            .ok_or_else(|| StudyParticipantError::NotSimulated(scenario.name.clone()))?;
+        let population = if rig_config::populations::names().contains(&sim.population.as_str()) {
+            Population::shipped(&sim.population)?
+        } else {
+            Population::load(&rig_config::StudyPart::resolve(
+                scenario.base_dir.as_deref(),
+                &sim.population,
+            ))?
+        };
+        let params = population.draw_one(sim.seed, sim.index);
+        if params.id != study.participant {
+            return Err(StudyParticipantError::WrongId {
+                named: study.participant.clone(),
+                drawn: params.id,
+                population: sim.population.clone(),
+                index: sim.index,
+            });
+        }
+        let files = rig_world::StudyFiles::load(cfg, scenario)?;
+        let run = RunSetup {
+            course: &files.course,
+            plan: &files.plan,
+            pursuit: &cfg.pursuit,
+            vehicle: &cfg.vehicle,
+        };
+        let opts = ParticipantOptions {
+            min_step_s: cfg.nodes.fast_cycle_s,
+            ..ParticipantOptions::default()
+        };
+        Ok(Some(Self::new(&params, &run, opts)?))
     }
 
     /// The participant's parameters.

@@ -394,8 +394,14 @@ pub struct ImpedanceCommand {
     pub policy: u8,
     /// The modulator is in its fallback (fixed safe impedance) and why ([`FallbackCode`]).
     pub fallback: u8,
+    /// The sharing scheme in force ([`SchemeCode`]; `None` for a fixed-impedance policy).
+    pub scheme: u8,
     /// Padding, zero.
-    pub reserved: [u8; 2],
+    pub reserved: [u8; 1],
+    /// `[w_1, w_2, w_3]` in force (Eq. 2.18: track the driver, track the automation, the
+    /// differential torque); the adaptive scheme moves them with the grip level. Zero for a
+    /// fixed-impedance policy.
+    pub weights: [f64; 3],
 }
 
 fields!(ImpedanceCommand {
@@ -411,8 +417,47 @@ fields!(ImpedanceCommand {
     iterations: u32,
     policy: u8,
     fallback: u8,
+    scheme: u8,
     reserved: skip,
+    weights: [f64; 0 1 2],
 });
+
+/// The sharing scheme an [`ImpedanceCommand`] was computed under (seed §2.4, §3.2.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum SchemeCode {
+    /// No scheme: a fixed-impedance policy.
+    None = 0,
+    /// Assistive.
+    Assistive = 1,
+    /// Active-Safety.
+    ActiveSafety = 2,
+    /// Adaptive (the weights follow the grip level).
+    Adaptive = 3,
+}
+
+impl SchemeCode {
+    /// From a code; `None` if unknown.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Some(match c {
+            0 => Self::None,
+            1 => Self::Assistive,
+            2 => Self::ActiveSafety,
+            3 => Self::Adaptive,
+            _ => return None,
+        })
+    }
+
+    /// A short name for logs and CSV files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Assistive => "assistive",
+            Self::ActiveSafety => "active-safety",
+            Self::Adaptive => "adaptive",
+        }
+    }
+}
 
 /// Which policy produced an [`ImpedanceCommand`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -518,6 +563,12 @@ impl ImpedanceCommand {
             field: "fallback",
             code: self.fallback,
         })?;
+        SchemeCode::from_code(self.scheme).ok_or(InvalidMessage::UnknownCode {
+            message: M,
+            field: "scheme",
+            code: self.scheme,
+        })?;
+
         Ok(())
     }
 }
@@ -609,6 +660,185 @@ fields!(RigState {
     sensor_seq: u64,
     impedance_seq: u64,
 });
+
+/// A side of the road at an obstacle, as carried in [`WorldState`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum SideCode {
+    /// No obstacle ahead.
+    None = 0,
+    /// Pass on the left.
+    Left = 1,
+    /// Pass on the right.
+    Right = 2,
+}
+
+impl SideCode {
+    /// From a code; `None` if unknown.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Some(match c {
+            0 => Self::None,
+            1 => Self::Left,
+            2 => Self::Right,
+            _ => return None,
+        })
+    }
+}
+
+/// The grip asked of the driver at an obstacle (Table 3.2), as carried in [`WorldState`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum GripRequestCode {
+    /// No obstacle ahead.
+    None = 0,
+    /// A low grip.
+    Low = 1,
+    /// A high grip.
+    High = 2,
+}
+
+impl GripRequestCode {
+    /// From a code; `None` if unknown.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Some(match c {
+            0 => Self::None,
+            1 => Self::Low,
+            2 => Self::High,
+            _ => return None,
+        })
+    }
+}
+
+/// `plant` → `modulator`, `rig-emu` (a simulated participant's view), recorder, display:
+/// the chapter-3 world after one 1 kHz cycle (seed §3.2; only in a study run, whose
+/// scenario has a `[study]` section). Positions in the course's frame (m, x east, y north,
+/// headings counterclockwise from +x); lateral offsets left positive.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_contract::WorldState")]
+pub struct WorldState {
+    /// Sequence number (= loop cycle, as [`RigState`]'s) and the cycle's time.
+    pub stamp: Stamp,
+    /// The vehicle's centre of gravity: x.
+    pub vehicle_x_m: f64,
+    /// The centre of gravity: y.
+    pub vehicle_y_m: f64,
+    /// The vehicle's heading ψ.
+    pub vehicle_heading_rad: f64,
+    /// The rear axle (what pure pursuit steers from): x.
+    pub rear_axle_x_m: f64,
+    /// The rear axle: y.
+    pub rear_axle_y_m: f64,
+    /// The rear axle's centreline station (the course position), m.
+    pub station_m: f64,
+    /// The centre of gravity's lateral offset from the centreline, m, left positive.
+    pub lateral_offset_m: f64,
+    /// δ: the road-wheel angle the vehicle steered with this cycle (θ_S / steering ratio).
+    pub road_wheel_angle_rad: f64,
+    /// θ_A: the automation's pure pursuit on its reference path, column angle.
+    pub automation_intent_rad: f64,
+    /// θ̂_H: the same law on the driver's instructed path (§3.2.3), column angle.
+    pub driver_intent_estimate_rad: f64,
+    /// The next obstacle's centre station, m (0 when there is none).
+    pub next_obstacle_station_m: f64,
+    /// Along-road distance from the rear axle to the next obstacle's centre, m (0: none).
+    pub next_obstacle_distance_m: f64,
+    /// The next obstacle's index along the road (0 = first); meaningful when
+    /// `has_next_obstacle`.
+    pub next_obstacle_index: u32,
+    /// An obstacle lies ahead.
+    pub has_next_obstacle: bool,
+    /// It is perceptible yet (within `course.visibility_m`).
+    pub next_obstacle_visible: bool,
+    /// The automation's side there ([`SideCode`]).
+    pub automation_side: u8,
+    /// The side asked of the driver ([`SideCode`]).
+    pub driver_side: u8,
+    /// The grip asked of the driver ([`GripRequestCode`]).
+    pub grip_request: u8,
+    /// Same intent (the two sides agree).
+    pub cooperative: bool,
+    /// The vehicle has passed the course's end.
+    pub finished: bool,
+    /// Padding, zero.
+    pub reserved: [u8; 5],
+}
+
+fields!(WorldState {
+    stamp: stamp,
+    vehicle_x_m: f64,
+    vehicle_y_m: f64,
+    vehicle_heading_rad: f64,
+    rear_axle_x_m: f64,
+    rear_axle_y_m: f64,
+    station_m: f64,
+    lateral_offset_m: f64,
+    road_wheel_angle_rad: f64,
+    automation_intent_rad: f64,
+    driver_intent_estimate_rad: f64,
+    next_obstacle_station_m: f64,
+    next_obstacle_distance_m: f64,
+    next_obstacle_index: u32,
+    has_next_obstacle: bool,
+    next_obstacle_visible: bool,
+    automation_side: u8,
+    driver_side: u8,
+    grip_request: u8,
+    cooperative: bool,
+    finished: bool,
+    reserved: skip,
+});
+
+impl WorldState {
+    /// Checks that every value is finite and every code known.
+    pub fn validate(&self) -> Result<(), InvalidMessage> {
+        const M: &str = "WorldState";
+        for (field, v) in [
+            ("vehicle_x_m", self.vehicle_x_m),
+            ("vehicle_y_m", self.vehicle_y_m),
+            ("vehicle_heading_rad", self.vehicle_heading_rad),
+            ("rear_axle_x_m", self.rear_axle_x_m),
+            ("rear_axle_y_m", self.rear_axle_y_m),
+            ("station_m", self.station_m),
+            ("lateral_offset_m", self.lateral_offset_m),
+            ("road_wheel_angle_rad", self.road_wheel_angle_rad),
+            ("next_obstacle_station_m", self.next_obstacle_station_m),
+            ("next_obstacle_distance_m", self.next_obstacle_distance_m),
+        ] {
+            finite(M, field, v)?;
+        }
+        in_range(
+            M,
+            "automation_intent_rad",
+            self.automation_intent_rad,
+            -100.0,
+            100.0,
+        )?;
+        in_range(
+            M,
+            "driver_intent_estimate_rad",
+            self.driver_intent_estimate_rad,
+            -100.0,
+            100.0,
+        )?;
+        for (field, code) in [
+            ("automation_side", self.automation_side),
+            ("driver_side", self.driver_side),
+        ] {
+            SideCode::from_code(code).ok_or(InvalidMessage::UnknownCode {
+                message: M,
+                field,
+                code,
+            })?;
+        }
+        GripRequestCode::from_code(self.grip_request).ok_or(InvalidMessage::UnknownCode {
+            message: M,
+            field: "grip_request",
+            code: self.grip_request,
+        })?;
+        Ok(())
+    }
+}
 
 /// Log2 histogram buckets of a timing quantity: bucket k counts values in [2^k, 2^(k+1)) µs,
 /// bucket 0 also counts values below 1 µs.

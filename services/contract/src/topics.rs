@@ -250,6 +250,19 @@ registry! {
         spec: data("rig/motor/safety", 1000),
         stream: SafetyState = 11, StreamRole::named("safety_state"),
     }
+    /// `plant` → `modulator`, `rig-emu`, recorder, display: the chapter-3 world (vehicle pose,
+    /// course position, θ_A and θ̂_H, the next obstacle with what the run plan asks there),
+    /// 1 kHz, only in a study run (a scenario with `[study]`). The emulator's simulated
+    /// participant reads it as a person reads the display: in lock-step the state of the
+    /// previous step (phase 0 runs before the plant's phase 2).
+    WORLD_STATE: WorldState {
+        spec: data("rig/world/state", 20),
+        check: validate,
+        stream: WorldState = 12, StreamRole {
+            stop_drain: true,
+            ..StreamRole::named("world_state")
+        },
+    }
     /// `rig up` → `rig estop`, `rig inject`, `rig reset`, `rig status`: what the running rig runs
     /// on (its bus, configuration, scenario, clock, hardware flag, the supervisor's pid).
     /// Published once before any service starts; the last one is kept (history 1) for the

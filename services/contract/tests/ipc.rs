@@ -124,7 +124,9 @@ impl Gen for ImpedanceCommand {
             iterations: 4 + i as u32,
             policy: PolicyCode::NmpcPc as u8,
             fallback: FallbackCode::StaleInput as u8,
-            reserved: [0; 2],
+            scheme: rig_contract::SchemeCode::Adaptive as u8,
+            reserved: [0; 1],
+            weights: [f(i, 9), f(i, 10), f(i, 11)],
         }
     }
 }

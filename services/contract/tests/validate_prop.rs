@@ -117,10 +117,12 @@ fn impedance() -> impl Strategy<Value = ImpedanceCommand> {
             any::<u32>(),
             0u8..8,
             0u8..8,
-            any::<[u8; 2]>(),
+            0u8..6,
+            any::<[u8; 1]>(),
         ),
+        (any_f64(), any_f64(), any_f64()),
     )
-        .prop_map(|(a, b)| ImpedanceCommand {
+        .prop_map(|(a, b, w)| ImpedanceCommand {
             stamp: a.0,
             damping_nms_per_rad: a.1,
             stiffness_nm_per_rad: a.2,
@@ -133,7 +135,9 @@ fn impedance() -> impl Strategy<Value = ImpedanceCommand> {
             iterations: b.4,
             policy: b.5,
             fallback: b.6,
-            reserved: b.7,
+            scheme: b.7,
+            reserved: b.8,
+            weights: [w.0, w.1, w.2],
         })
 }
 
@@ -206,14 +210,16 @@ proptest! {
 
     #[test]
     fn impedance_validation_accepts_exactly_the_finite_in_range_commands(c in impedance()) {
-        // gamma, kkt_norm, solve_ns, iterations are diagnostics: the plant never uses them.
+        // gamma, kkt_norm, solve_ns, iterations, weights are diagnostics: the plant never
+        // uses them.
         let ok = within(c.damping_nms_per_rad, 0.0, 1e4)
             && within(c.stiffness_nm_per_rad, 0.0, 1e5)
             && within(c.intent_rad, -100.0, 100.0)
             && c.intent_rate_rad_per_s.is_finite()
             && c.intent_accel_rad_per_s2.is_finite()
             && c.policy <= 2
-            && c.fallback <= 7;
+            && c.fallback <= 7
+            && c.scheme <= 3;
         prop_assert_eq!(c.validate().is_ok(), ok, "{:?}", c);
     }
 

@@ -16,6 +16,8 @@ use rig_can::socketcand::{ServerConfig, ServerError, ServerHandle, SocketcandSer
 use rig_can::vbus::{VbusOptions, VirtualBus};
 use rig_can::{BusError, CanBus, CanFrame};
 use rig_config::{BusSection, ConfigError, RigConfig};
+use rig_contract::ipc::Reader;
+use rig_contract::{WORLD_STATE, WorldState};
 use rig_core::Cycle;
 use rig_core::Ticker;
 use rig_emu::{DriverScenario, EmuError, Hardware, HardwarePorts, IntentProfile};
@@ -44,6 +46,9 @@ pub struct EmuOptions {
     pub driver: Option<DriverScenario>,
     /// Counters for the service heartbeat (cycles, frames sent), when run as a service.
     pub stats: Option<Arc<LiveStats>>,
+    /// The scenario, when run as a service: a study run's (`[study]`) simulated participant
+    /// replaces the driver and steers by the plant's `WORLD_STATE`.
+    pub scenario: Option<rig_config::Scenario>,
 }
 
 impl EmuOptions {
@@ -59,6 +64,49 @@ impl EmuOptions {
             road_torque_nm: 0.0,
             impedance: Vec::new(),
         })
+    }
+
+    /// The hardware of the run (with a study's participant, [`Hardware::for_scenario`]).
+    pub fn hardware(&self) -> Result<Hardware, EmuError> {
+        match &self.scenario {
+            Some(s) => Hardware::for_scenario(&self.config, s, &self.driver_scenario()),
+            None => Hardware::new(&self.config, &self.driver_scenario()),
+        }
+    }
+}
+
+/// Where the participant's views come from: the newest world state on `WORLD_STATE`.
+pub struct Views {
+    reader: Reader<WorldState>,
+    failed: bool,
+}
+
+impl Views {
+    /// The views of `shell`'s domain, if `hw` has a participant.
+    pub fn for_hardware(shell: &Shell, hw: &Hardware) -> Result<Option<Self>, ServiceError> {
+        if hw.participant().is_none() {
+            return Ok(None);
+        }
+        Ok(Some(Self {
+            reader: shell.reader(WORLD_STATE)?,
+            failed: false,
+        }))
+    }
+
+    /// Gives `hw` the newest world state received (the old view stays when none arrived;
+    /// an invalid one is ignored, a read error logged once).
+    pub fn update(&mut self, hw: &mut Hardware) {
+        match self.reader.latest() {
+            Ok(Some(w)) if w.validate().is_ok() => hw.set_view(crate::world_view(&w)),
+            Ok(_) => {}
+            Err(e) if !self.failed => {
+                self.failed = true;
+                tracing::error!(
+                    "rig-emu: the world state cannot be read ({e}); the participant steers by its last view"
+                );
+            }
+            Err(_) => {}
+        }
     }
 }
 
@@ -122,8 +170,22 @@ pub struct RunSummary {
 
 /// Runs the emulator until `stop` is set, the duration ends, or the bus fails.
 pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, ShellError> {
+    run_with(options, stop, None)
+}
+
+/// [`run`], as a service of the rig: with the shell, a study run's participant sees the
+/// newest world state every cycle.
+pub fn run_with(
+    options: &EmuOptions,
+    stop: Arc<AtomicBool>,
+    shell: Option<&Shell>,
+) -> Result<RunSummary, ShellError> {
     let cfg = &options.config;
-    let hw = Hardware::new(cfg, &options.driver_scenario())?;
+    let hw = options.hardware()?;
+    let views = match shell {
+        Some(sh) => Views::for_hardware(sh, &hw)?,
+        None => None,
+    };
     match &cfg.bus {
         BusSection::Virtual { name, .. } => {
             let domain = cfg.rig.domain.clone();
@@ -169,7 +231,7 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
                 "rig-emu: emulated steering, grip and motor nodes on virtual bus {domain}/{name} ({})",
                 cfg.rig.name
             );
-            drive(hw, bus, options, stop, server)
+            drive(hw, bus, options, stop, server, views)
         }
         BusSection::Socketcan { interface } => {
             let bus = SocketCanBus::open(interface).map_err(|e| ShellError::Bus {
@@ -186,7 +248,7 @@ pub fn run(options: &EmuOptions, stop: Arc<AtomicBool>) -> Result<RunSummary, Sh
                 None => None,
             };
             println!("rig-emu: emulated steering, grip and motor nodes on SocketCAN {interface}");
-            drive(hw, bus, options, stop, server)
+            drive(hw, bus, options, stop, server, views)
         }
         BusSection::Socketcand { .. } => Err(ShellError::Backend("socketcand".into())),
     }
@@ -230,6 +292,7 @@ fn drive<B: CanBus>(
     options: &EmuOptions,
     stop: Arc<AtomicBool>,
     mut server: Option<ServerHandle>,
+    mut views: Option<Views>,
 ) -> Result<RunSummary, ShellError> {
     let mut summary = RunSummary::default();
     let mut ticker = Ticker::new(Duration::from_nanos(hw.cycle_ns()));
@@ -259,6 +322,9 @@ fn drive<B: CanBus>(
                     break;
                 }
             }
+        }
+        if let Some(v) = &mut views {
+            v.update(&mut hw);
         }
         out.clear();
         hw.tick(&mut |f| out.push(f));
@@ -349,7 +415,7 @@ pub const LOCKSTEP_PHASE: u8 = rig_core::phase::phase_number(rig_contract::Servi
 /// service's are (`rig_can::AnyBus::open`); the nodes do not use the stamps.
 pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, ShellError> {
     let cfg = &options.config;
-    let hw = Hardware::new(cfg, &options.driver_scenario())?;
+    let hw = options.hardware()?;
     let bus_name = rig_service::describe_bus(&cfg.rig.domain, &cfg.bus);
     let open_err = |source: rig_core::Cause| ShellError::Bus {
         bus: bus_name.clone(),
@@ -430,6 +496,9 @@ fn lockstep_on<B: CanBus>(
     cfg: &RigConfig,
     shell: &Shell,
 ) -> Result<RunSummary, ShellError> {
+    // A study run's participant sees the world state of the previous step (the plant's
+    // phase 2 comes after this phase 0), as `rig_runner::InProcessRig` gives it.
+    let mut views = Views::for_hardware(shell, &hw)?;
     println!(
         "rig-emu: emulated steering, grip and motor nodes on {bus_name} ({}), lock-step phase {LOCKSTEP_PHASE}",
         cfg.rig.name
@@ -459,6 +528,9 @@ fn lockstep_on<B: CanBus>(
                             hw.cycle_ns()
                         ),
                     });
+                }
+                if let Some(v) = &mut views {
+                    v.update(&mut hw);
                 }
                 hw.cycle(t_ns, &mut ports)?;
                 ports.summary.cycles += 1;

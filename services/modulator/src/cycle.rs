@@ -4,7 +4,7 @@
 //! the rig state of the same step.
 
 use rig_contract::safety::FaultTracker;
-use rig_contract::{Fault, ImpedanceCommand, RigState, ServiceId};
+use rig_contract::{Fault, ImpedanceCommand, RigState, ServiceId, WorldState};
 use rig_core::Cycle;
 
 use crate::Modulator;
@@ -34,6 +34,8 @@ pub trait ModulatorPorts {
     type Error;
     /// The rig states received since the last cycle.
     fn states(&mut self, f: impl FnMut(&RigState)) -> Result<(), Self::Error>;
+    /// A study run's world states received since the last cycle (a chapter-2 run has none).
+    fn worlds(&mut self, f: impl FnMut(&WorldState)) -> Result<(), Self::Error>;
     /// Publishes the fallback fault's edge (before the command it belongs to).
     fn fault(&mut self, f: Fault) -> Result<(), Self::Error>;
     /// Publishes the cycle's impedance command.
@@ -43,9 +45,11 @@ pub trait ModulatorPorts {
 impl<P: ModulatorPorts> Cycle<P> for ModulatorCycle {
     type Error = P::Error;
 
-    /// Every rig state received at `t_ns`, the policy's step (a command when one is due),
+    /// Every world state and rig state received at `t_ns`, the policy's step (a command when one is due),
     /// the fallback fault's edge, then the command.
     fn cycle(&mut self, t_ns: u64, ports: &mut P) -> Result<(), P::Error> {
+        let m = &mut self.modulator;
+        ports.worlds(|w| m.on_world_state(w, t_ns))?;
         let m = &mut self.modulator;
         ports.states(|s| m.on_rig_state(s, t_ns))?;
         if let Some(c) = self.modulator.step(t_ns) {

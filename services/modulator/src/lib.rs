@@ -18,7 +18,9 @@ pub mod process;
 
 use rig_config::host::ModulatorPolicy;
 use rig_config::{IntentProfile, RigConfig, Scenario};
-use rig_contract::{FallbackCode, ImpedanceCommand, PolicyCode, RigState, Stamp};
+use rig_contract::{
+    FallbackCode, ImpedanceCommand, PolicyCode, RigState, SchemeCode, Stamp, WorldState,
+};
 
 /// Why the modulator could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -44,6 +46,12 @@ pub enum ModulatorError {
     /// The automation's intent profile is invalid.
     #[error(transparent)]
     Intent(#[from] rig_config::ConfigError),
+    /// A study run's driver has no intent profile for the NMPC's `scenario` driver model.
+    #[error(
+        "host.modulator.driver_model = \"scenario\" needs the driver's intent profile, which a \
+         study run ([study]) has none of: use \"measured\" (θ̂_H from the world's second pursuit)"
+    )]
+    StudyDriverModel,
 }
 
 /// What a policy decides at one update.
@@ -72,6 +80,27 @@ pub trait Policy {
     /// The modulator published its fallback `z_a` instead of this policy's output (stale
     /// input, non-finite output): the impedance in force is now `z_a`.
     fn on_fallback(&mut self, _z_a: [f64; 2]) {}
+    /// A study run's world before this update (θ_A, θ̂_H, the next obstacle): called before
+    /// every [`Policy::update`] of a study run.
+    fn on_world(&mut self, _world: &WorldState) {}
+    /// The sharing scheme and `[w_1, w_2, w_3]` of the last update (none for a policy
+    /// without weights).
+    fn scheme(&self) -> (SchemeCode, [f64; 3]) {
+        (SchemeCode::None, [0.0; 3])
+    }
+}
+
+/// Where θ_A comes from.
+#[derive(Debug, Clone)]
+enum IntentSource {
+    /// The scenario's profile, on the run's clock (chapter 2).
+    Profile(IntentProfile),
+    /// The world's pure pursuit ([`WorldState::automation_intent_rad`], a study run):
+    /// the newest world state and its receive time, and θ_A, θ̇_A at the last update.
+    World {
+        last: Option<(WorldState, u64)>,
+        prev: Option<(f64, f64, f64)>,
+    },
 }
 
 /// The seed's non-adaptive baseline: Z_A never changes.
@@ -99,7 +128,7 @@ impl Policy for FixedImpedance {
 /// The modulator.
 pub struct Modulator {
     policy: Box<dyn Policy + Send>,
-    intent: IntentProfile,
+    intent: IntentSource,
     period_ns: u64,
     stale_ns: u64,
     fallback: FixedImpedance,
@@ -133,8 +162,8 @@ impl Modulator {
     /// the driver's intent and impedance schedule.
     pub fn for_scenario(cfg: &RigConfig, scenario: &Scenario) -> Result<Self, ModulatorError> {
         let intent = scenario.automation.intent.clone();
-        match cfg.host.modulator.policy {
-            ModulatorPolicy::Fixed => Self::new(cfg, intent),
+        let mut m = match cfg.host.modulator.policy {
+            ModulatorPolicy::Fixed => Self::new(cfg, intent)?,
             ModulatorPolicy::Nmpc => {
                 intent.check("automation intent")?;
                 let p = nmpc::NmpcPolicy::new(cfg, scenario)?;
@@ -143,7 +172,31 @@ impl Modulator {
                     scheme = ?p.scheme_at(0.0),
                     "modulator: NMPC policy"
                 );
-                Ok(Self::with_policy(cfg, intent, Box::new(p)))
+                Self::with_policy(cfg, intent, Box::new(p))
+            }
+        };
+        if scenario.study.is_some() {
+            m.intent = IntentSource::World {
+                last: None,
+                prev: None,
+            };
+        }
+        Ok(m)
+    }
+
+    /// θ_A comes from the world (a study run): [`Modulator::on_world_state`].
+    pub fn follows_world(&self) -> bool {
+        matches!(self.intent, IntentSource::World { .. })
+    }
+
+    /// The latest world state (a study run), received at `now_ns`. An invalid one is
+    /// rejected (counted); a modulator of a chapter-2 run ignores world states.
+    pub fn on_world_state(&mut self, w: &WorldState, now_ns: u64) {
+        if let IntentSource::World { last, .. } = &mut self.intent {
+            if w.validate().is_ok() {
+                *last = Some((*w, now_ns));
+            } else {
+                self.rejected += 1;
             }
         }
     }
@@ -172,7 +225,7 @@ impl Modulator {
         let m = &cfg.host.modulator;
         Self {
             policy,
-            intent,
+            intent: IntentSource::Profile(intent),
             period_ns: secs_to_ns(m.period_s),
             stale_ns: secs_to_ns(m.rig_state_stale_after_s),
             fallback: FixedImpedance {
@@ -247,16 +300,50 @@ impl Modulator {
             .map_or(self.period_ns as f64 * 1e-9, |l| (now_ns - l) as f64 * 1e-9);
         self.last_update_ns = Some(now_ns);
 
-        let intent = self.intent.at(t_s);
-        // θ̈_A by a central difference of the profile (profiles give θ and θ̇ analytically).
-        let h = 1e-3;
-        let accel = (self.intent.at(t_s + h).rate_rad_per_s
-            - self.intent.at((t_s - h).max(0.0)).rate_rad_per_s)
-            / (t_s + h - (t_s - h).max(0.0));
+        let stale_ns = self.stale_ns;
+        let (intent, accel, world) = match &mut self.intent {
+            IntentSource::Profile(p) => {
+                // θ̈_A by a central difference of the profile (profiles give θ and θ̇
+                // analytically).
+                let h = 1e-3;
+                let accel = (p.at(t_s + h).rate_rad_per_s
+                    - p.at((t_s - h).max(0.0)).rate_rad_per_s)
+                    / (t_s + h - (t_s - h).max(0.0));
+                (p.at(t_s), accel, None)
+            }
+            IntentSource::World { last, prev } => {
+                let fresh = last.filter(|(_, rx)| now_ns.saturating_sub(*rx) <= stale_ns);
+                // θ_A of the newest world state (held when none is fresh); θ̇_A and θ̈_A by
+                // backward differences over the update period.
+                let angle = last.map_or(0.0, |(w, _)| w.automation_intent_rad);
+                let (rate, accel) = match *prev {
+                    Some((tp, ap, rp)) if t_s > tp => {
+                        let r = (angle - ap) / (t_s - tp);
+                        (r, (r - rp) / (t_s - tp))
+                    }
+                    _ => (0.0, 0.0),
+                };
+                *prev = Some((t_s, angle, rate));
+                (
+                    rig_config::Intent {
+                        angle_rad: angle,
+                        rate_rad_per_s: rate,
+                    },
+                    accel,
+                    Some(fresh.map(|(w, _)| w)),
+                )
+            }
+        };
+        let code = self.policy.code();
+        // A study run's policy needs a fresh world as much as a fresh state.
+        let world_missing = matches!(world, Some(None)) && code != PolicyCode::Fixed;
         let fresh = self
             .state
-            .filter(|(_, rx)| now_ns.saturating_sub(*rx) <= self.stale_ns);
-        let code = self.policy.code();
+            .filter(|(_, rx)| now_ns.saturating_sub(*rx) <= self.stale_ns)
+            .filter(|_| !world_missing);
+        if let Some(Some(w)) = &world {
+            self.policy.on_world(w);
+        }
         let mut solve_ns = 0u64;
         let (out, fallback) = match fresh {
             Some((state, _)) => {
@@ -324,6 +411,7 @@ impl Modulator {
         if fallback != FallbackCode::None {
             tracing::debug!(t_s, reason = fallback.name(), "modulator fallback");
         }
+        let (scheme, weights) = self.policy.scheme();
         Some(ImpedanceCommand {
             stamp: Stamp {
                 seq: 0,
@@ -340,7 +428,9 @@ impl Modulator {
             iterations: out.iterations,
             policy: code as u8,
             fallback: fallback as u8,
-            reserved: [0; 2],
+            scheme: scheme as u8,
+            reserved: [0; 1],
+            weights,
         })
     }
 

@@ -18,7 +18,7 @@ use rig_config::host::DriverModelSource;
 use rig_config::{
     ImpedanceStep, IntentProfile, NmpcVariant, RigConfig, Scenario, Scheme, Schemes, SharingScheme,
 };
-use rig_contract::{FallbackCode, PolicyCode, RigState};
+use rig_contract::{FallbackCode, PolicyCode, RigState, SchemeCode, WorldState};
 use rig_nmpc::{FallbackReason, Measurement, ModulatorOutput};
 
 /// The scheme schedule's entry type.
@@ -73,6 +73,8 @@ pub struct NmpcPolicy {
     sensor_stiffness: f64,
     z_a: [f64; 2],
     last: Option<ModulatorOutput>,
+    /// A study run's (θ_A, θ̂_H) from the world before this update.
+    world: Option<(f64, f64)>,
 }
 
 impl NmpcPolicy {
@@ -91,6 +93,9 @@ impl NmpcPolicy {
         let d = &cfg.driver;
         let driver = match m.driver_model {
             DriverModelSource::Measured => None,
+            DriverModelSource::Scenario if scenario.study.is_some() => {
+                return Err(ModulatorError::StudyDriverModel);
+            }
             DriverModelSource::Scenario => {
                 scenario.driver.intent.check("driver intent")?;
                 let first = scenario.driver.impedance.first().filter(|z| z.at_s <= 0.0);
@@ -136,6 +141,7 @@ impl NmpcPolicy {
                 cfg.automation.initial_stiffness_nm_per_rad,
             ],
             last: None,
+            world: None,
         })
     }
 
@@ -212,6 +218,10 @@ impl NmpcPolicy {
             }
         }
         let theta_a = &self.automation_intent;
+        // A study run: θ_A is the automation's pursuit now, held over the horizon (its
+        // higher level plans no further), and θ̂_H the world's second pursuit (§3.2.3).
+        let world = self.world;
+        let theta_a_at = |tau: f64| world.map_or_else(|| theta_a.at(tau).angle_rad, |w| w.0);
         match &mut self.driver {
             Some(d) => {
                 let target = d
@@ -237,17 +247,19 @@ impl NmpcPolicy {
                 self.nmpc
                     .set_driver_impedance(t, d.mean, self.sigma, gamma_h)?;
                 let theta_h = &d.intent;
-                self.nmpc.set_intents_with(t, |tau| {
-                    [theta_h.at(tau).angle_rad, theta_a.at(tau).angle_rad, 0.0]
-                })
+                self.nmpc
+                    .set_intents_with(t, |tau| [theta_h.at(tau).angle_rad, theta_a_at(tau), 0.0])
             }
             None => {
                 let z_h = [s.driver_damping_nms_per_rad, s.driver_stiffness_nm_per_rad];
                 let k_hat = z_h[1].max(self.min_stiffness);
-                let theta_h = self.wheel_angle(s) + s.sensor_torque_nm / k_hat;
+                let theta_h = match world {
+                    Some((_, h)) => h,
+                    None => self.wheel_angle(s) + s.sensor_torque_nm / k_hat,
+                };
                 self.nmpc.set_driver_impedance(t, z_h, self.sigma, None)?;
                 self.nmpc
-                    .set_intents_with(t, |tau| [theta_h, theta_a.at(tau).angle_rad, 0.0])
+                    .set_intents_with(t, |tau| [theta_h, theta_a_at(tau), 0.0])
             }
         }
     }
@@ -316,5 +328,19 @@ impl Policy for NmpcPolicy {
     fn on_fallback(&mut self, z_a: [f64; 2]) {
         self.z_a = z_a;
         self.nmpc.reset();
+    }
+
+    fn on_world(&mut self, w: &WorldState) {
+        self.world = Some((w.automation_intent_rad, w.driver_intent_estimate_rad));
+    }
+
+    fn scheme(&self) -> (SchemeCode, [f64; 3]) {
+        let code = match self.scheme {
+            None => SchemeCode::None,
+            Some(SharingScheme::Assistive) => SchemeCode::Assistive,
+            Some(SharingScheme::ActiveSafety) => SchemeCode::ActiveSafety,
+            Some(SharingScheme::Adaptive) => SchemeCode::Adaptive,
+        };
+        (code, self.weights)
     }
 }

@@ -13,7 +13,9 @@
 use crate::Modulator;
 use crate::cycle::{ModulatorCycle, ModulatorPorts};
 use rig_contract::ipc::{Reader, Writer};
-use rig_contract::{Fault, IMPEDANCE, ImpedanceCommand, RIG_STATE, RigState, ServiceId};
+use rig_contract::{
+    Fault, IMPEDANCE, ImpedanceCommand, RIG_STATE, RigState, ServiceId, WORLD_STATE, WorldState,
+};
 use rig_core::{Cycle, Ticker};
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, secs};
 
@@ -30,6 +32,8 @@ pub fn main() -> std::process::ExitCode {
 struct Io<'a> {
     shell: &'a Shell,
     states: Reader<RigState>,
+    /// A study run's world states (`None` in a chapter-2 run).
+    worlds: Option<Reader<WorldState>>,
     commands: Writer<ImpedanceCommand>,
     faults: Writer<Fault>,
     newest: bool,
@@ -40,6 +44,12 @@ impl ModulatorPorts for Io<'_> {
     type Error = ServiceError;
     fn states(&mut self, f: impl FnMut(&RigState)) -> Result<(), ServiceError> {
         rig_service::read_inputs(self.shell, &mut self.states, self.newest, f)
+    }
+    fn worlds(&mut self, f: impl FnMut(&WorldState)) -> Result<(), ServiceError> {
+        match &mut self.worlds {
+            Some(r) => rig_service::read_inputs(self.shell, r, self.newest, f),
+            None => Ok(()),
+        }
     }
     fn fault(&mut self, f: Fault) -> Result<(), ServiceError> {
         self.faults
@@ -69,6 +79,11 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
     let mut io = Io {
         shell: &shell,
         states: shell.reader(RIG_STATE)?,
+        worlds: if modulator.follows_world() {
+            Some(shell.reader(WORLD_STATE)?)
+        } else {
+            None
+        },
         commands: shell.writer(IMPEDANCE)?,
         faults: shell.writer(rig_contract::FAULT)?,
         newest: !shell.lockstep(),

@@ -3,7 +3,9 @@
 //! every input in lock-step); `rig-runner`'s in-process rig on the outputs of phase 1 and of
 //! the previous step.
 
-use rig_contract::{ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SensorSample};
+use rig_contract::{
+    ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SensorSample, WorldState,
+};
 use rig_core::Cycle;
 
 use crate::PlantLoop;
@@ -22,6 +24,8 @@ pub trait PlantPorts {
     fn request(&mut self, r: MotorCommandRequest) -> Result<(), Self::Error>;
     /// Publishes the cycle's rig state.
     fn state(&mut self, s: RigState) -> Result<(), Self::Error>;
+    /// Publishes a study run's world after the cycle.
+    fn world(&mut self, w: WorldState) -> Result<(), Self::Error>;
 }
 
 impl<P: PlantPorts> Cycle<P> for PlantLoop {
@@ -29,7 +33,7 @@ impl<P: PlantPorts> Cycle<P> for PlantLoop {
 
     /// Every input received at `t_ns` (the sample, the impedance commands, the motor status;
     /// rejected inputs are counted by the loop and never used), the step, then the request
-    /// and the state. The loop's faults and timing are drained by the caller afterwards.
+    /// and the state, then (a study run) the world. The loop's faults and timing are drained by the caller afterwards.
     fn cycle(&mut self, t_ns: u64, ports: &mut P) -> Result<(), P::Error> {
         ports.samples(|s| {
             let _ = self.on_sensor_sample(s, t_ns);
@@ -40,6 +44,10 @@ impl<P: PlantPorts> Cycle<P> for PlantLoop {
         ports.motor(|m| self.on_motor_status(m, t_ns))?;
         let out = self.step(t_ns);
         ports.request(out.request)?;
-        ports.state(out.state)
+        ports.state(out.state)?;
+        match out.world {
+            Some(w) => ports.world(w),
+            None => Ok(()),
+        }
     }
 }

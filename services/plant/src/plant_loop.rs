@@ -9,11 +9,12 @@ use crate::impedance::{
 };
 use crate::safety::PlantSafety;
 use crate::vehicle::Bicycle;
+use crate::world::StudyWorld;
 use rig_config::RigConfig;
 use rig_config::host::ImpedanceOutput;
 use rig_contract::messages::{
     ImpedanceCommand, InvalidMessage, LoopTiming, MotorCommandRequest, MotorModeCode, MotorStatus,
-    RigState, SensorSample, Stamp,
+    RigState, SensorSample, Stamp, WorldState,
 };
 
 /// Bit of `SensorSample::steering_status_bits` that says the encoder is faulty. A sample
@@ -53,6 +54,9 @@ pub struct PlantOutput {
     /// ([`PlantLoop::non_finite_cycles`]). [`RigState`] has no field for it; every one of
     /// its values is finite regardless (a non-finite one is reported as 0).
     pub non_finite: bool,
+    /// A study run's world after this cycle (`stamp` as `state`'s); `None` in a chapter-2
+    /// run.
+    pub world: Option<WorldState>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,6 +123,7 @@ pub struct PlantLoop {
     sensors_were_usable: bool,
     impedance_was_fresh: bool,
     safety: PlantSafety,
+    world: Option<StudyWorld>,
 }
 
 fn positive(name: &'static str, value: f64) -> Result<f64, PlantLoopError> {
@@ -275,7 +280,19 @@ impl PlantLoop {
             sensors_were_usable: false,
             impedance_was_fresh: false,
             safety,
+            world: None,
         })
+    }
+
+    /// Makes this a study run's loop: `world` steps after the vehicle every cycle, with the
+    /// cycle's θ_S (seed §3.2.3), and [`PlantOutput::world`] carries it.
+    pub fn set_world(&mut self, world: StudyWorld) {
+        self.world = Some(world);
+    }
+
+    /// The study run's world (`None` in a chapter-2 run).
+    pub fn world(&self) -> Option<&StudyWorld> {
+        self.world.as_ref()
     }
 
     /// A [`SensorSample`] arrived at `now_ns`. Invalid samples (non-finite or out-of-range
@@ -437,6 +454,17 @@ impl PlantLoop {
         self.vehicle.step(dt_s, self.vehicle_theta_s_rad, theta_s);
         self.vehicle_theta_s_rad = theta_s;
         let v = self.vehicle.state();
+        // (5b) The study's world: the kinematic vehicle on the course with θ_S held over
+        // the cycle, then θ_A, θ̂_H and the next obstacle.
+        let world = self.world.as_mut().map(|w| {
+            let sample = w.step(dt_s, theta_s);
+            let delta = if theta_s.is_finite() {
+                theta_s / w.steering_ratio()
+            } else {
+                0.0
+            };
+            sample.to_message(self.cycles, now_ns, delta)
+        });
 
         let motor_stale = self.motor_status.is_none_or(|r| {
             age_ns(now_ns, r.rx_ns) > self.p.motor_stale_ns || r.msg.motor_state_stale
@@ -533,6 +561,7 @@ impl PlantLoop {
             request,
             state,
             non_finite,
+            world,
         }
     }
 

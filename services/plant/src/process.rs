@@ -17,7 +17,7 @@ use rig_contract::ipc::{Reader, Writer};
 use rig_contract::{
     IMPEDANCE, ImpedanceCommand, LOOP_TIMING, LoopTiming, MOTOR_REQUEST, MOTOR_STATUS,
     MotorCommandRequest, MotorModeCode, MotorStatus, RIG_STATE, RigState, SENSOR_SAMPLE,
-    SensorSample, ServiceId, Stamp,
+    SensorSample, ServiceId, Stamp, WORLD_STATE, WorldState,
 };
 use rig_core::{Cycle, Ticker};
 use rig_service::{LockstepEvent, ServiceCli, ServiceError, Shell, read_inputs, timed};
@@ -39,6 +39,8 @@ struct Io {
     states: Writer<RigState>,
     timing: Writer<LoopTiming>,
     faults: Writer<rig_contract::Fault>,
+    /// A study run's world (`None` in a chapter-2 run).
+    worlds: Option<Writer<WorldState>>,
 }
 
 /// The plant's ports on iceoryx2: every message received since the last cycle (lock-step),
@@ -73,6 +75,13 @@ impl PlantPorts for IpcPorts<'_> {
             .publish(s)
             .map_err(|e| self.shell.ipc_error(e))?;
         self.shell.stats().published(2);
+        Ok(())
+    }
+    fn world(&mut self, w: WorldState) -> Result<(), ServiceError> {
+        if let Some(writer) = &mut self.io.worlds {
+            writer.publish(w).map_err(|e| self.shell.ipc_error(e))?;
+            self.shell.stats().published(1);
+        }
         Ok(())
     }
 }
@@ -137,6 +146,18 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
         what: "the 1 kHz loop",
         source: rig_core::cause(e),
     })?;
+    let world =
+        crate::world::StudyWorld::for_scenario(shell.config(), shell.scenario()).map_err(|e| {
+            ServiceError::Build {
+                service: shell.name(),
+                what: "the study's world",
+                source: rig_core::cause(e),
+            }
+        })?;
+    let study = world.is_some();
+    if let Some(w) = world {
+        plant.set_world(w);
+    }
     let mut io = Io {
         samples: shell.reader(SENSOR_SAMPLE)?,
         impedance: shell.reader(IMPEDANCE)?,
@@ -145,6 +166,11 @@ pub fn run(shell: Shell) -> Result<(), ServiceError> {
         states: shell.writer(RIG_STATE)?,
         timing: shell.writer(LOOP_TIMING)?,
         faults: shell.writer(rig_contract::FAULT)?,
+        worlds: if study {
+            Some(shell.writer(WORLD_STATE)?)
+        } else {
+            None
+        },
     };
     if shell.lockstep() {
         shell.run_lockstep(PHASE, |ev| match ev {

@@ -15,10 +15,13 @@
 //!    what the plan asks there.
 //!
 //! Pure and deterministic: no clock, no IPC, no allocation in [`StudyWorld::step`]; the same
-//! inputs give the same bits. The process wiring (contract topic, recording, the modulator's
-//! use of θ_A and θ̂_H, the participant's view) is issue #15's next step.
+//! inputs give the same bits. [`crate::PlantLoop`] runs it as the last phase of its cycle in
+//! a study run and publishes [`WorldSample::to_message`] on the `WORLD_STATE` topic, which the
+//! modulator (θ_A, θ̂_H), the emulator's simulated participant (its view), the recorder and
+//! the display read.
 
-use rig_config::{GripRequest, RigConfig, Side};
+use rig_config::{GripRequest, RigConfig, Scenario, Side};
+use rig_contract::{GripRequestCode, SideCode, Stamp, WorldState};
 use rig_world::{
     Course, KinematicBicycle, PathError, Pose, PurePursuit, PursuitError, ReferencePath, RunPlan,
     is_visible,
@@ -36,6 +39,57 @@ pub enum StudyWorldError {
     /// `[pursuit]` or `[vehicle]` out of range.
     #[error("pursuit: {0}")]
     Pursuit(#[from] PursuitError),
+    /// The scenario's course or plan could not be had.
+    #[error(transparent)]
+    Study(#[from] rig_world::StudyError),
+}
+
+fn side_code(s: Side) -> SideCode {
+    match s {
+        Side::Left => SideCode::Left,
+        Side::Right => SideCode::Right,
+    }
+}
+
+fn grip_code(g: GripRequest) -> GripRequestCode {
+    match g {
+        GripRequest::Low => GripRequestCode::Low,
+        GripRequest::High => GripRequestCode::High,
+    }
+}
+
+impl WorldSample {
+    /// The contract message of this sample: cycle `seq` at `t_ns`, the vehicle having
+    /// steered with road-wheel angle `road_wheel_rad`. A non-finite value is sent as 0 (the
+    /// world's values are finite for finite inputs; this keeps the message valid regardless).
+    pub fn to_message(&self, seq: u64, t_ns: u64, road_wheel_rad: f64) -> WorldState {
+        let f = |x: f64| if x.is_finite() { x } else { 0.0 };
+        let n = self.next_obstacle;
+        WorldState {
+            stamp: Stamp { seq, t_ns },
+            vehicle_x_m: f(self.pose.x),
+            vehicle_y_m: f(self.pose.y),
+            vehicle_heading_rad: f(self.pose.heading),
+            rear_axle_x_m: f(self.rear_axle.x),
+            rear_axle_y_m: f(self.rear_axle.y),
+            station_m: f(self.station_m),
+            lateral_offset_m: f(self.lateral_m),
+            road_wheel_angle_rad: f(road_wheel_rad),
+            automation_intent_rad: f(self.theta_a_rad).clamp(-100.0, 100.0),
+            driver_intent_estimate_rad: f(self.theta_h_estimate_rad).clamp(-100.0, 100.0),
+            next_obstacle_station_m: n.map_or(0.0, |o| f(o.station_m)),
+            next_obstacle_distance_m: n.map_or(0.0, |o| f(o.distance_m)),
+            next_obstacle_index: n.map_or(0, |o| o.index),
+            has_next_obstacle: n.is_some(),
+            next_obstacle_visible: n.is_some_and(|o| o.visible),
+            automation_side: n.map_or(SideCode::None, |o| side_code(o.automation_side)) as u8,
+            driver_side: n.map_or(SideCode::None, |o| side_code(o.human_side)) as u8,
+            grip_request: n.map_or(GripRequestCode::None, |o| grip_code(o.grip)) as u8,
+            cooperative: n.is_some_and(|o| o.cooperative),
+            finished: self.finished,
+            reserved: [0; 5],
+        }
+    }
 }
 
 /// What the plan asks at the next obstacle, and where it is.
@@ -81,7 +135,7 @@ pub struct WorldSample {
 }
 
 /// The chapter-3 world of one run (module docs).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct StudyWorld {
     course: Course,
     plan: RunPlan,
@@ -135,6 +189,24 @@ impl StudyWorld {
         };
         w.last = w.sample();
         Ok(w)
+    }
+
+    /// The world of `scenario`'s `[study]` (its course and plan, [`rig_world::StudyFiles`]);
+    /// `None` for a chapter-2 scenario.
+    pub fn for_scenario(
+        cfg: &RigConfig,
+        scenario: &Scenario,
+    ) -> Result<Option<Self>, StudyWorldError> {
+        if scenario.study.is_none() {
+            return Ok(None);
+        }
+        let files = rig_world::StudyFiles::load(cfg, scenario)?;
+        Ok(Some(Self::new(cfg, files.course, files.plan)?))
+    }
+
+    /// The steering ratio r_sw (θ_S = r_sw δ).
+    pub fn steering_ratio(&self) -> f64 {
+        self.steering_ratio
     }
 
     /// The course.

@@ -382,7 +382,7 @@ fn a_recording_without_the_safety_state_stream_still_reads_and_one_with_it_expor
     let dir = temp_dir("older");
     let old = dir.join("old.rigrec");
     let mut h = header();
-    h.streams.retain(|s| s.id != StreamId::SafetyState as u8);
+    h.streams.retain(|s| s.id < StreamId::SafetyState as u8);
     assert_eq!(h.streams.len(), 11);
     let mut w = RecordingWriter::create(&old, &h, 4096, false).unwrap();
     w.step(0, 0, false).unwrap();

@@ -23,7 +23,7 @@ use rig_can::CanFrame;
 use rig_config::{ConfigError, RigConfig, Scenario};
 use rig_contract::{
     Fault, ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SafetyCommand,
-    SafetyState, SensorSample, ServiceId,
+    SafetyState, SensorSample, ServiceId, WorldState,
 };
 use rig_core::Cycle;
 use rig_emu::{DriverScenario, EmuError, Hardware, Truth};
@@ -60,6 +60,9 @@ pub enum RunError {
     /// The modulator could not be built.
     #[error(transparent)]
     Modulator(#[from] ModulatorError),
+    /// A study run's world could not be built.
+    #[error("plant: {0}")]
+    World(Box<rig_plant::world::StudyWorldError>),
 }
 
 /// Everything one step produced.
@@ -75,6 +78,8 @@ pub struct StepRecord {
     pub motor: MotorStatus,
     /// The modulator's command, when one was due this step.
     pub impedance: Option<ImpedanceCommand>,
+    /// A study run's world after this step's plant cycle (`None` in a chapter-2 run).
+    pub world: Option<WorldState>,
     /// The emulated hardware's true state after this step.
     pub truth: Truth,
 }
@@ -87,6 +92,7 @@ struct Seqs {
     state: u64,
     impedance: u64,
     safety_state: u64,
+    world: u64,
 }
 
 /// The rig in one process.
@@ -104,6 +110,8 @@ pub struct InProcessRig {
     frames: Vec<CanFrame>,
     pending_impedance: Option<ImpedanceCommand>,
     pending_motor: Option<MotorStatus>,
+    /// The world state of the previous step: what the participant sees in phase 0.
+    pending_world: Option<WorldState>,
     seqs: Seqs,
     /// Faults published in earlier phases, not yet read by the motor driver.
     fault_queue: Vec<Fault>,
@@ -139,9 +147,15 @@ impl InProcessRig {
     }
 
     /// Builds the rig of a scenario with an explicit configuration (e.g. a changed policy).
-    pub fn with_config(cfg: RigConfig, scenario: &Scenario) -> Result<Self, RunError> {
-        let hw = Hardware::new(&cfg, &DriverScenario::from_scenario(scenario))?;
-        let plant = PlantLoop::new(&cfg).map_err(|e| RunError::Plant(e.to_string()))?;
+    pub fn with_config(mut cfg: RigConfig, scenario: &Scenario) -> Result<Self, RunError> {
+        scenario.apply_study(&mut cfg)?;
+        let hw = Hardware::for_scenario(&cfg, scenario, &DriverScenario::from_scenario(scenario))?;
+        let mut plant = PlantLoop::new(&cfg).map_err(|e| RunError::Plant(e.to_string()))?;
+        if let Some(w) = rig_plant::world::StudyWorld::for_scenario(&cfg, scenario)
+            .map_err(|e| RunError::World(Box::new(e)))?
+        {
+            plant.set_world(w);
+        }
         let mut modulator = Modulator::for_scenario(&cfg, scenario)?;
         modulator.set_start_ns(0);
         let step_ns = hw.cycle_ns();
@@ -164,6 +178,7 @@ impl InProcessRig {
             frames: Vec::with_capacity(16),
             pending_impedance: None,
             pending_motor: None,
+            pending_world: None,
             seqs: Seqs::default(),
             fault_queue: Vec::with_capacity(16),
             fault_log: Vec::new(),
@@ -259,6 +274,7 @@ impl InProcessRig {
         let mut state = RigState::default();
         let mut motor = MotorStatus::default();
         let mut impedance = None;
+        let mut world = None;
         // The faults the motor driver has not read yet: the modulator's of the previous step.
         let carried = std::mem::take(&mut self.fault_queue);
         let mut faults = Vec::new();
@@ -266,6 +282,10 @@ impl InProcessRig {
         for service in rig_core::phase::in_process() {
             match service {
                 ServiceId::Emulator => {
+                    // The participant sees the previous step's world (as the process does).
+                    if let Some(w) = &self.pending_world {
+                        self.hw.set_view(rig_emulator::world_view(w));
+                    }
                     self.frames.clear();
                     let mut ports = EmulatorPorts {
                         to_emulator: &mut self.to_emulator,
@@ -297,6 +317,8 @@ impl InProcessRig {
                         state_seq: &mut self.seqs.state,
                         request: &mut request,
                         state: &mut state,
+                        world_seq: &mut self.seqs.world,
+                        world: &mut world,
                     };
                     let Ok(()) = self.plant.cycle(t, &mut ports);
                     self.plant.drain_faults(|f| faults.push(f));
@@ -325,6 +347,7 @@ impl InProcessRig {
                 ServiceId::Modulator => {
                     let mut ports = ModulatorStepPorts {
                         state: &state,
+                        world: world.as_ref(),
                         faults: &mut faults,
                         seq: &mut self.seqs.impedance,
                         impedance: &mut impedance,
@@ -344,6 +367,7 @@ impl InProcessRig {
             }
         }
         self.pending_impedance = impedance;
+        self.pending_world = world;
         self.step += 1;
         StepRecord {
             sample,
@@ -351,6 +375,7 @@ impl InProcessRig {
             request,
             motor,
             impedance,
+            world,
             truth: *self.hw.truth(),
         }
     }

@@ -7,7 +7,7 @@ use std::convert::Infallible;
 use rig_can::CanFrame;
 use rig_contract::{
     Fault, ImpedanceCommand, MotorCommandRequest, MotorStatus, RigState, SafetyCommand,
-    SafetyState, SensorSample,
+    SafetyState, SensorSample, WorldState,
 };
 use rig_emu::HardwarePorts;
 use rig_modulator::cycle::ModulatorPorts;
@@ -78,6 +78,8 @@ pub(crate) struct PlantStepPorts<'a> {
     pub state_seq: &'a mut u64,
     pub request: &'a mut MotorCommandRequest,
     pub state: &'a mut RigState,
+    pub world_seq: &'a mut u64,
+    pub world: &'a mut Option<WorldState>,
 }
 
 impl PlantPorts for PlantStepPorts<'_> {
@@ -106,6 +108,11 @@ impl PlantPorts for PlantStepPorts<'_> {
     fn state(&mut self, mut s: RigState) -> Result<(), Infallible> {
         s.stamp.seq = next(self.state_seq);
         *self.state = s;
+        Ok(())
+    }
+    fn world(&mut self, mut w: WorldState) -> Result<(), Infallible> {
+        w.stamp.seq = next(self.world_seq);
+        *self.world = Some(w);
         Ok(())
     }
 }
@@ -181,6 +188,7 @@ impl MotorDriverPorts for MotorDriverStepPorts<'_> {
 /// Phase 4: this step's rig state in; the fallback fault and the command out.
 pub(crate) struct ModulatorStepPorts<'a> {
     pub state: &'a RigState,
+    pub world: Option<&'a WorldState>,
     pub faults: &'a mut Vec<Fault>,
     pub seq: &'a mut u64,
     pub impedance: &'a mut Option<ImpedanceCommand>,
@@ -190,6 +198,12 @@ impl ModulatorPorts for ModulatorStepPorts<'_> {
     type Error = Infallible;
     fn states(&mut self, mut f: impl FnMut(&RigState)) -> Result<(), Infallible> {
         f(self.state);
+        Ok(())
+    }
+    fn worlds(&mut self, mut f: impl FnMut(&WorldState)) -> Result<(), Infallible> {
+        if let Some(w) = self.world {
+            f(w);
+        }
         Ok(())
     }
     fn fault(&mut self, f: Fault) -> Result<(), Infallible> {

@@ -172,7 +172,11 @@ impl CommonArgs {
         let name = self.scenario.as_deref().unwrap_or(DEFAULT_SCENARIO);
         let mut scenario = Scenario::named_or_file(name).map_err(cfg_err)?;
         let mut config = match &self.config {
-            Some(path) => RigConfig::load(path).map_err(cfg_err)?,
+            Some(path) => {
+                let mut c = RigConfig::load(path).map_err(cfg_err)?;
+                scenario.apply_study(&mut c).map_err(cfg_err)?;
+                c
+            }
             None => scenario.rig_config(&scenario.name).map_err(cfg_err)?,
         };
         if let Some(d) = &self.domain {

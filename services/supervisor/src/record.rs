@@ -101,6 +101,10 @@ impl CsvFile {
 pub struct Recorder {
     states: CsvFile,
     motor: CsvFile,
+    impedance: CsvFile,
+    /// A study run's world (created with the first world state).
+    world: Option<CsvFile>,
+    dir: PathBuf,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -130,7 +134,24 @@ impl Recorder {
         Ok(Self {
             states: CsvFile::create::<RigState>(dir)?,
             motor: CsvFile::create::<MotorStatus>(dir)?,
+            impedance: CsvFile::create::<rig_contract::ImpedanceCommand>(dir)?,
+            world: None,
+            dir: dir.to_path_buf(),
         })
+    }
+    /// Appends an impedance command.
+    pub fn impedance(&mut self, c: &rig_contract::ImpedanceCommand) -> Result<(), RecordError> {
+        self.impedance.row(c)
+    }
+    /// Appends a study run's world state (the file is created with the first).
+    pub fn world(&mut self, w: &rig_contract::WorldState) -> Result<(), RecordError> {
+        if self.world.is_none() {
+            self.world = Some(CsvFile::create::<rig_contract::WorldState>(&self.dir)?);
+        }
+        match &mut self.world {
+            Some(f) => f.row(w),
+            None => Ok(()),
+        }
     }
     /// Appends a rig state.
     pub fn state(&mut self, s: &RigState) -> Result<(), RecordError> {
@@ -140,9 +161,13 @@ impl Recorder {
     pub fn motor(&mut self, m: &MotorStatus) -> Result<(), RecordError> {
         self.motor.row(m)
     }
-    /// Flushes both files.
+    /// Flushes every file.
     pub fn flush(&mut self) -> Result<(), RecordError> {
         self.states.flush()?;
+        self.impedance.flush()?;
+        if let Some(w) = &mut self.world {
+            w.flush()?;
+        }
         self.motor.flush()
     }
 }

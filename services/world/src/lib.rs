@@ -24,6 +24,7 @@ pub mod path;
 pub mod protocol;
 pub mod pursuit;
 pub mod rng;
+pub mod study;
 
 pub use course::{
     CHECK_STEP_M, Course, CourseError, CourseSpec, GenerateError, Obstacle, Projection, Segment,
@@ -41,3 +42,4 @@ pub use pursuit::{
     KinematicBicycle, PurePursuit, PursuitError, SimOptions, Steering, Trace, TraceSample, simulate,
 };
 pub use rig_config::{GripRequest, ProtocolCell, Side};
+pub use study::{StudyError, StudyFiles};

@@ -12,7 +12,7 @@ use clap::Parser;
 use rig_config::RigConfig;
 use rig_contract::ServiceId;
 use rig_emu::{DriverScenario, IntentProfile};
-use rig_emulator::process::{EmuOptions, run, run_lockstep};
+use rig_emulator::process::{EmuOptions, run, run_lockstep, run_with};
 use rig_service::{CommonArgs, Shell, force_virtual};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -139,6 +139,7 @@ fn options(cli: &Cli, service: Option<(RigConfig, DriverScenario)>) -> Result<Em
         status_every: seconds("status-every", cli.status_every)?,
         driver,
         stats: None,
+        scenario: None,
     })
 }
 
@@ -176,11 +177,12 @@ fn as_service(cli: &Cli) -> Result<(), String> {
     let shell = Shell::start(ServiceId::Emulator, resolved).map_err(|e| e.to_string())?;
     let mut options = options(cli, Some((config, driver)))?;
     options.stats = Some(shell.stats_arc());
+    options.scenario = Some(shell.scenario().clone());
     let result = if shell.lockstep() {
         run_lockstep(&options, &shell).map(|_| ())
     } else {
         shell.running();
-        run(&options, shell.stop_flag().arc()).map(|_| ())
+        run_with(&options, shell.stop_flag().arc(), Some(&shell)).map(|_| ())
     };
     shell.stopping_state();
     shell.finish();

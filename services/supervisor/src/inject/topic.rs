@@ -132,7 +132,7 @@ mod tests {
             damping_nms_per_rad: 2.0,
             stiffness_nm_per_rad: 30.0,
             intent_rad: 0.1,
-            reserved: [5, 6],
+            reserved: [5],
             ..ImpedanceCommand::default()
         };
         let nan = f64::from_bits(0x7ff8_0000_dead_beef);

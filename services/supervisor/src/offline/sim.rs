@@ -51,7 +51,8 @@ pub struct RunArgs {
     /// Simulated seconds to run [default: the scenario's duration].
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
-    /// Write rig_state.csv and motor_status.csv into DIR.
+    /// Write rig_state.csv, motor_status.csv, impedance.csv (and a study run's
+    /// world_state.csv) into DIR.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// The modulator's policy and scheme.
@@ -111,7 +112,11 @@ pub fn run(args: &RunArgs) -> Result<SimSummary, SupervisorError> {
         last_angle = r.state.column_angle_rad;
         if let Some(rec) = recorder.as_mut()
             && err.is_none()
-            && let Err(e) = rec.state(&r.state).and_then(|()| rec.motor(&r.motor))
+            && let Err(e) = rec
+                .state(&r.state)
+                .and_then(|()| rec.motor(&r.motor))
+                .and_then(|()| r.impedance.as_ref().map_or(Ok(()), |c| rec.impedance(c)))
+                .and_then(|()| r.world.as_ref().map_or(Ok(()), |w| rec.world(w)))
         {
             err = Some(e);
         }

@@ -1,0 +1,202 @@
+//! A chapter-3 study run (`--scenario study-run`, seed §3.2): the same streams in one
+//! process (`rig sim`) and as separate processes (`rig up`, lock-step), the recording enough
+//! to reproduce the vehicle's path, the scheme in force on the impedance topic, and a
+//! simulated participant alone (automation off) passing every obstacle on its instructed side.
+//! Timeouts bound a hang only; nothing asserts how fast anything ran.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use rig_config::Scenario;
+use rig_runner::InProcessRig;
+use rig_tests::{TestDomain, bin_path, shm_files};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rig-test-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A CSV file as columns (name → values; `true`/`false` as 1/0).
+fn columns(path: &Path) -> HashMap<String, Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let mut cols: HashMap<String, Vec<f64>> =
+        header.iter().map(|h| (h.clone(), Vec::new())).collect();
+    for l in lines {
+        for (h, v) in header.iter().zip(l.split(',')) {
+            let x = match v {
+                "true" => 1.0,
+                "false" => 0.0,
+                _ => v.parse::<f64>().unwrap(),
+            };
+            cols.get_mut(h).unwrap().push(x);
+        }
+    }
+    cols
+}
+
+const SECONDS: &str = "10";
+
+#[test]
+fn a_study_run_is_bit_identical_in_one_process_and_many_and_its_recording_reproduces_the_path() {
+    let domain = TestDomain::new("study");
+    let (rec, sim) = (tmp_dir("study-rec"), tmp_dir("study-sim"));
+    let out = Command::new(bin_path("rig"))
+        .args(["up", "--domain", domain.name(), "--no-socketcand"])
+        .args(["--scenario", "study-run", "--clock", "lock-step"])
+        .args(["--duration", SECONDS, "--record", rec.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "rig up failed: {stdout}");
+    assert!(stdout.contains("lock-step run completed"), "{stdout}");
+    assert!(
+        shm_files(domain.name()).is_empty(),
+        "left in /dev/shm: {:?}",
+        shm_files(domain.name())
+    );
+    let st = Command::new(bin_path("rig"))
+        .args(["sim", "--scenario", "study-run", "--duration", SECONDS])
+        .args(["--out", sim.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    for file in ["rig_state.csv", "world_state.csv"] {
+        let a = std::fs::read(rec.join(file)).unwrap();
+        assert_eq!(
+            a,
+            std::fs::read(sim.join(file)).unwrap(),
+            "{file}: multi-process and in-process study runs differ"
+        );
+    }
+
+    // The recording alone reproduces the vehicle's path: the plant's world stepped with the
+    // recorded θ_S at the recorded times gives the recorded poses, bit for bit.
+    let scenario = Scenario::shipped("study-run").unwrap();
+    let cfg = scenario.rig_config(&scenario.name).unwrap();
+    let files = rig_world::StudyFiles::load(&cfg, &scenario).unwrap();
+    let mut world = rig_plant::world::StudyWorld::new(&cfg, files.course, files.plan).unwrap();
+    let state = columns(&rec.join("rig_state.csv"));
+    let w = columns(&rec.join("world_state.csv"));
+    let n = w["seq"].len();
+    assert_eq!(n, 10_000, "one world state per cycle");
+    assert_eq!(state["seq"].len(), n);
+    let mut last_t = None;
+    for k in 0..n {
+        let t = w["t_ns"][k];
+        assert_eq!(state["t_ns"][k], t, "row {k}: the same cycle");
+        let dt = last_t.map_or(0.0, |l: f64| (t - l) * 1e-9);
+        last_t = Some(t);
+        let s = world.step(dt, state["column_angle_rad"][k]);
+        for (name, got) in [
+            ("vehicle_x_m", s.pose.x),
+            ("vehicle_y_m", s.pose.y),
+            ("vehicle_heading_rad", s.pose.heading),
+            ("station_m", s.station_m),
+        ] {
+            // The CSV writes shortest round-trip decimals: parsing gives the bits back.
+            assert_eq!(got.to_bits(), w[name][k].to_bits(), "row {k}: {name}");
+        }
+    }
+    // The vehicle moved along the course at the configured speed.
+    let travelled = w["station_m"][n - 1] - w["station_m"][0];
+    let want = cfg.vehicle.speed_m_per_s * 9.999;
+    assert!(
+        (travelled - want).abs() < 0.02 * want,
+        "travelled {travelled} m, expected about {want} m"
+    );
+    // The scheme in force is on the impedance topic: assistive, with its weights.
+    let imp = columns(&rec.join("impedance.csv"));
+    let wts = cfg
+        .nmpc
+        .schemes
+        .weights(rig_config::SharingScheme::Assistive);
+    assert!(!imp["scheme"].is_empty());
+    let code = f64::from(rig_contract::SchemeCode::Assistive as u8);
+    assert!(imp["scheme"].iter().all(|c| *c == code), "scheme in force");
+    for (col, want) in [
+        ("weights[0]", wts.track_driver),
+        ("weights[1]", wts.track_automation),
+        ("weights[2]", wts.differential_torque),
+    ] {
+        assert!(imp[col].iter().all(|w| *w == want), "{col} = {want}");
+    }
+    // θ_A on the impedance topic is the world's pursuit (what the plant then applies).
+    assert!(
+        imp["intent_rad"].iter().any(|a| a.abs() > 1e-3),
+        "θ_A never moved"
+    );
+    for d in [rec, sim] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+/// The study-run scenario with the automation switched off (a fixed zero impedance).
+fn participant_alone() -> Scenario {
+    let text = std::fs::read_to_string(
+        rig_tests::workspace_root().join("rig-config/scenarios/study-run.toml"),
+    )
+    .unwrap()
+    .replace(
+        "host.modulator.policy = \"nmpc\"",
+        "host.modulator.policy = \"fixed\"\nautomation.initial_damping_nms_per_rad = 0.0\nautomation.initial_stiffness_nm_per_rad = 0.0",
+    );
+    assert!(text.contains("initial_damping_nms_per_rad = 0.0"));
+    Scenario::from_toml_str(&text, "participant-alone").unwrap()
+}
+
+#[test]
+fn a_simulated_participant_alone_passes_every_obstacle_on_its_instructed_side() {
+    let scenario = participant_alone();
+    let cfg = scenario.rig_config(&scenario.name).unwrap();
+    let files = rig_world::StudyFiles::load(&cfg, &scenario).unwrap();
+    let course = files.course;
+    let obstacles = course.obstacles().to_vec();
+    let mut rig = InProcessRig::new(&scenario).unwrap();
+    // Closest approach of the vehicle's centre of gravity to each obstacle, with the lateral
+    // offset there.
+    let mut closest = vec![(f64::INFINITY, 0.0); obstacles.len()];
+    let mut finished = false;
+    rig.run(|r| {
+        let w = r
+            .world
+            .expect("a study run publishes its world every cycle");
+        assert!(r.state.automation_torque_nm.abs() < 1e-12);
+        for (i, o) in obstacles.iter().enumerate() {
+            let c = course.point_at(o.station_m);
+            let d = ((w.vehicle_x_m - c.x).powi(2) + (w.vehicle_y_m - c.y).powi(2)).sqrt();
+            if d < closest[i].0 {
+                closest[i] = (d, w.lateral_offset_m);
+            }
+        }
+        finished |= w.finished;
+    });
+    assert!(finished, "the run reached the course's end");
+    let clearance = course.obstacle_radius_m() + 0.5 * cfg.pursuit.footprint_width_m;
+    for (i, p) in files.plan.obstacles.iter().enumerate() {
+        let (d, lateral) = closest[i];
+        println!(
+            "obstacle {i}: asked {:?}, passed at {lateral:+.2} m, closest {d:.2} m",
+            p.human_side
+        );
+        let left = lateral > 0.0;
+        assert_eq!(
+            left,
+            p.human_side == rig_config::Side::Left,
+            "obstacle {i}: passed on the other side ({lateral:+.2} m)"
+        );
+        assert!(
+            d > clearance,
+            "obstacle {i}: {d:.2} m from its centre, clearance {clearance}"
+        );
+    }
+}
