@@ -64,6 +64,27 @@ pub struct Schemes {
     pub active_safety: SchemeWeights,
     /// `[nmpc.schemes.adaptive]`.
     pub adaptive: AdaptiveWeights,
+    /// Time constant of the first-order move of the weights when the scheme in force
+    /// changes (s); 0: the weights step and the solver re-initialises, as seed §2.4's
+    /// Fig. 2.9 switches. Above 0 the weights never step, so the continuation solver follows
+    /// the switch without a restart (issue #15: "the scheme switch is smooth").
+    #[serde(default)]
+    pub switch_time_constant_s: f64,
+}
+
+impl Validate for Schemes {
+    fn validate(&self, c: &mut Checker) {
+        c.section("assistive", |c| self.assistive.validate(c));
+        c.section("active-safety", |c| self.active_safety.validate(c));
+        c.section("adaptive", |c| self.adaptive.validate(c));
+        c.range(
+            "switch_time_constant_s",
+            self.switch_time_constant_s,
+            0.0,
+            10.0,
+            "not in seed: 0 steps (Fig. 2.9); a study run takes 0.2 s, twenty modulator periods",
+        );
+    }
 }
 
 /// The adaptive scheme's weights (seed §3.2.4.3): one set per grip level of `[grip]` (in its
@@ -242,11 +263,7 @@ impl Validate for Nmpc {
             3,
             "Hermite total degree 2 (6 terms) or 3 (10 terms), docs/nmpc.md",
         );
-        c.section("schemes", |c| {
-            c.section("assistive", |c| self.schemes.assistive.validate(c));
-            c.section("active-safety", |c| self.schemes.active_safety.validate(c));
-            c.section("adaptive", |c| self.schemes.adaptive.validate(c));
-        });
+        c.section("schemes", |c| self.schemes.validate(c));
         c.range(
             "input_penalty",
             self.input_penalty,

@@ -377,6 +377,36 @@ impl Scenario {
         Ok(cfg)
     }
 
+    /// The scenario with its study's relative files (course, plan, population, calibration
+    /// store) resolved against its directory, for a record of the run (a recording's
+    /// header) that is read from elsewhere.
+    pub fn with_absolute_paths(&self) -> Self {
+        let mut s = self.clone();
+        let base = s.base_dir.clone();
+        let abs = |f: &mut String| {
+            let p = StudyPart::resolve(base.as_deref(), f);
+            let p = std::fs::canonicalize(&p).unwrap_or(p);
+            *f = p.display().to_string();
+        };
+        if let Some(study) = &mut s.study {
+            if let Some(f) = &mut study.course.file {
+                abs(f);
+            }
+            if let Some(f) = &mut study.plan.file {
+                abs(f);
+            }
+            if let Some(sim) = &mut study.simulated
+                && !crate::populations::names().contains(&sim.population.as_str())
+            {
+                abs(&mut sim.population);
+            }
+            if let Some(f) = &mut study.calibrations {
+                abs(f);
+            }
+        }
+        s
+    }
+
     /// What a study run changes in its configuration: with `study.calibrations`, the
     /// participant's grip calibration (its file in the store) replaces
     /// `grip.calibration_*` (Eq. 3.3). Idempotent; nothing for a chapter-2 scenario. Fails
@@ -397,6 +427,14 @@ impl Scenario {
             ))?;
         }
         Ok(())
+    }
+
+    /// Checks the scenario's own rules again (after a command line changed it, e.g.
+    /// `--scheme adaptive`, which a study run allows only with a calibration store).
+    pub fn check(&self, origin: &str) -> Result<(), ConfigError> {
+        let mut c = Checker::new();
+        self.validate(&mut c);
+        c.finish(origin)
     }
 
     /// The scheme in force at `t_s`.

@@ -107,6 +107,16 @@ fn a_study_run_is_bit_identical_in_one_process_and_many_and_its_recording_reprod
             assert_eq!(got.to_bits(), w[name][k].to_bits(), "row {k}: {name}");
         }
     }
+    // The recording replays bit-identically (the plant's world phase included).
+    let replay = Command::new(bin_path("rig"))
+        .args(["replay", rec.to_str().unwrap(), "--verify"])
+        .output()
+        .unwrap();
+    assert!(
+        replay.status.success(),
+        "rig replay --verify: {}",
+        String::from_utf8_lossy(&replay.stdout)
+    );
     // The vehicle moved along the course at the configured speed.
     let travelled = w["station_m"][n - 1] - w["station_m"][0];
     let want = cfg.vehicle.speed_m_per_s * 9.999;
@@ -199,4 +209,126 @@ fn a_simulated_participant_alone_passes_every_obstacle_on_its_instructed_side() 
             "obstacle {i}: {d:.2} m from its centre, clearance {clearance}"
         );
     }
+}
+
+#[test]
+fn an_adaptive_study_run_needs_the_participants_grip_calibration_and_then_uses_it() {
+    let dir = tmp_dir("adaptive");
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(
+        rig_tests::workspace_root().join("rig-config/scenarios/study-run.toml"),
+    )
+    .unwrap()
+    .replace("scheme = \"assistive\"", "scheme = \"adaptive\"")
+    .replace("[study]\n", "[study]\ncalibrations = \"cal\"\n");
+    assert!(text.contains("calibrations = \"cal\"") && text.contains("\"adaptive\""));
+    let file = dir.join("adaptive.toml");
+    std::fs::write(&file, &text).unwrap();
+    // Without the calibration: refused, naming the participant and the store.
+    let out = Command::new(bin_path("rig"))
+        .args([
+            "sim",
+            "--scenario",
+            file.to_str().unwrap(),
+            "--duration",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "ran without a calibration");
+    assert!(err.contains("sim-001") && err.contains("cal"), "{err}");
+    // Without a store at all: refused at the scenario's check.
+    let no_store = text.replace("calibrations = \"cal\"\n", "");
+    let e = Scenario::from_toml_str(&no_store, "adaptive-without-store").unwrap_err();
+    assert!(e.to_string().contains("calibrations"), "{e}");
+    // The simulated participant's calibration, stored; then the run uses it.
+    let st = Command::new(bin_path("rig"))
+        .args(["participant", "calibrate", "--store"])
+        .arg(dir.join("cal"))
+        .args(["--population", "seed-ch3", "--index", "0", "--seed", "1"])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let scenario = Scenario::load(&file).unwrap();
+    let cfg = scenario.rig_config(&scenario.name).unwrap();
+    let p = rig_emu::Population::shipped("seed-ch3")
+        .unwrap()
+        .draw_one(1, 0);
+    let (relaxed, max) = p.calibration_n();
+    assert_eq!(
+        (cfg.grip.calibration_min_n, cfg.grip.calibration_max_n),
+        (relaxed, max)
+    );
+    let sim = dir.join("out");
+    let st = Command::new(bin_path("rig"))
+        .args([
+            "sim",
+            "--scenario",
+            file.to_str().unwrap(),
+            "--duration",
+            "5",
+        ])
+        .arg("--out")
+        .arg(&sim)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let imp = columns(&sim.join("impedance.csv"));
+    let code = f64::from(rig_contract::SchemeCode::Adaptive as u8);
+    assert!(imp["scheme"].iter().all(|c| *c == code));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--clock real-time`: the participant steers by the world states the plant publishes on
+/// the wall clock (the emulator reads the newest each cycle). What the run achieves in
+/// real time depends on the host (a noisy one trips the safety timeouts, docs/safety.md):
+/// only that the world flows from the plant to the participant and into the recording is
+/// asserted.
+#[test]
+fn a_real_time_study_run_feeds_the_world_to_the_participant_and_the_recording() {
+    let domain = TestDomain::new("study-rt");
+    let rec = tmp_dir("study-rt");
+    let out = Command::new(bin_path("rig"))
+        .args(["up", "--domain", domain.name(), "--no-socketcand"])
+        .args(["--scenario", "study-run", "--clock", "real-time"])
+        .args(["--duration", "3", "--record", rec.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "rig up failed: {stdout}");
+    assert!(stdout.contains("duration elapsed"), "{stdout}");
+    // The services' own lines go to the supervisor's stderr.
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    let seen: u64 = stderr
+        .split("the simulated participant saw ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no participant line: {stderr}"));
+    assert!(
+        seen > 100,
+        "the participant saw only {seen} world states in 3 s"
+    );
+    let w = columns(&rec.join("world_state.csv"));
+    let station = &w["station_m"];
+    assert!(
+        station.len() > 100,
+        "{} world states recorded",
+        station.len()
+    );
+    assert!(
+        station.windows(2).all(|p| p[1] >= p[0]),
+        "the vehicle went backwards"
+    );
+    assert!(
+        station[station.len() - 1] > station[0],
+        "the vehicle did not move"
+    );
+    assert!(
+        shm_files(domain.name()).is_empty(),
+        "left in /dev/shm: {:?}",
+        shm_files(domain.name())
+    );
+    let _ = std::fs::remove_dir_all(rec);
 }

@@ -79,6 +79,8 @@ impl EmuOptions {
 pub struct Views {
     reader: Reader<WorldState>,
     failed: bool,
+    last_seq: Option<u64>,
+    seen: u64,
 }
 
 impl Views {
@@ -90,6 +92,8 @@ impl Views {
         Ok(Some(Self {
             reader: shell.reader(WORLD_STATE)?,
             failed: false,
+            last_seq: None,
+            seen: 0,
         }))
     }
 
@@ -97,7 +101,13 @@ impl Views {
     /// an invalid one is ignored, a read error logged once).
     pub fn update(&mut self, hw: &mut Hardware) {
         match self.reader.latest() {
-            Ok(Some(w)) if w.validate().is_ok() => hw.set_view(crate::world_view(&w)),
+            Ok(Some(w)) if w.validate().is_ok() => {
+                if self.last_seq != Some(w.stamp.seq) {
+                    self.last_seq = Some(w.stamp.seq);
+                    self.seen += 1;
+                }
+                hw.set_view(crate::world_view(&w));
+            }
             Ok(_) => {}
             Err(e) if !self.failed => {
                 self.failed = true;
@@ -107,6 +117,19 @@ impl Views {
             }
             Err(_) => {}
         }
+    }
+
+    /// World states seen so far (each new one once).
+    pub fn seen(&self) -> u64 {
+        self.seen
+    }
+
+    /// Says how many world states the participant saw.
+    fn report(&self) {
+        println!(
+            "rig-emu: the simulated participant saw {} world states",
+            self.seen
+        );
     }
 }
 
@@ -377,6 +400,9 @@ fn drive<B: CanBus>(
             summary.frames_sent += 1;
         }
     }
+    if let Some(v) = &views {
+        v.report();
+    }
     if let Some(s) = server
         && let Err(e) = s.stop()
     {
@@ -542,6 +568,9 @@ fn lockstep_on<B: CanBus>(
         shell.stats().published(out.len() as u64);
         Ok(())
     })?;
+    if let Some(v) = &views {
+        v.report();
+    }
     println!(
         "rig-emu: stopped after {} lock-step cycles; {} frames sent, {} received, {} send errors; motor output zero",
         summary.cycles, summary.frames_sent, summary.frames_received, summary.send_errors

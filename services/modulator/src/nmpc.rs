@@ -178,44 +178,66 @@ impl NmpcPolicy {
     /// Sets the parameters of this update; `Err` names what was rejected.
     fn set_parameters(&mut self, t: f64, s: &RigState) -> Result<(), rig_nmpc::NmpcError> {
         let scheme = self.scheme_at(t);
+        let switch_tau = self.schemes.switch_time_constant_s;
         if self.scheme != Some(scheme) {
             let w = self.schemes.weights(scheme);
-            self.nmpc.set_weights(w)?;
-            self.weights = [w.track_driver, w.track_automation, w.differential_torque];
-            self.weights_t = Some(t);
-            if self.scheme.is_some() {
-                tracing::info!(
+            match self.scheme {
+                // The first update, or a step (seed Fig. 2.9): the scheme's weights at once,
+                // and the solver re-initialises on them.
+                None => {
+                    self.nmpc.set_weights(w)?;
+                    self.weights = [w.track_driver, w.track_automation, w.differential_torque];
+                    self.weights_t = Some(t);
+                }
+                Some(_) if switch_tau <= 0.0 => {
+                    self.nmpc.set_weights(w)?;
+                    self.weights = [w.track_driver, w.track_automation, w.differential_torque];
+                    self.weights_t = Some(t);
+                    tracing::info!(
+                        t_s = t,
+                        ?scheme,
+                        "scheme change: weights switched, re-initialising"
+                    );
+                    self.nmpc.reset();
+                }
+                // A smooth switch: the weights move first order below, no restart.
+                Some(_) => tracing::info!(
                     t_s = t,
                     ?scheme,
-                    "scheme change: weights switched, re-initialising"
-                );
-                self.nmpc.reset();
+                    tau_s = switch_tau,
+                    "scheme change: weights moving to the new scheme's"
+                ),
             }
             self.scheme = Some(scheme);
         }
-        if scheme == SharingScheme::Adaptive {
-            // First order towards the grip level's weights: no step for the solver to
-            // follow, so no restart (seed §3.2.4.3; `transition_time_constant_s`).
-            let target = self.schemes.adaptive_weights(usize::from(s.grip_level));
-            let target = [
-                target.track_driver,
-                target.track_automation,
-                target.differential_torque,
-            ];
-            let h = self.weights_t.map_or(0.0, |l| (t - l).max(0.0));
-            self.weights_t = Some(t);
-            let tau = self.schemes.adaptive.transition_time_constant_s;
+        // First order towards the weights in force: the adaptive scheme's grip level's
+        // (seed §3.2.4.3; `transition_time_constant_s`), or after a smooth switch the
+        // scheme's (`switch_time_constant_s`). No step for the solver to follow, so no
+        // restart.
+        let (target, tau) = match scheme {
+            SharingScheme::Adaptive => (
+                self.schemes.adaptive_weights(usize::from(s.grip_level)),
+                self.schemes.adaptive.transition_time_constant_s,
+            ),
+            other => (self.schemes.weights(other), switch_tau),
+        };
+        let target = [
+            target.track_driver,
+            target.track_automation,
+            target.differential_torque,
+        ];
+        let h = self.weights_t.map_or(0.0, |l| (t - l).max(0.0));
+        self.weights_t = Some(t);
+        if tau > 0.0 && h > 0.0 && self.weights != target {
             let share = 1.0 - (-h / tau).exp();
-            if share > 0.0 && self.weights != target {
-                for (w, g) in self.weights.iter_mut().zip(target) {
-                    *w += (g - *w) * share;
-                }
-                self.nmpc.set_weights(&rig_config::SchemeWeights {
-                    track_driver: self.weights[0],
-                    track_automation: self.weights[1],
-                    differential_torque: self.weights[2],
-                })?;
+            for (w, g) in self.weights.iter_mut().zip(target) {
+                *w += (g - *w) * share;
             }
+            self.nmpc.set_weights(&rig_config::SchemeWeights {
+                track_driver: self.weights[0],
+                track_automation: self.weights[1],
+                differential_torque: self.weights[2],
+            })?;
         }
         let theta_a = &self.automation_intent;
         // A study run: θ_A is the automation's pursuit now, held over the horizon (its

@@ -340,3 +340,52 @@ fn the_adaptive_scheme_follows_the_grip_level_smoothly() {
         }
     }
 }
+
+/// A scheme switch (`nmpc.schemes.switch_time_constant_s`): with 0 the weights step and the
+/// solver re-initialises (seed Fig. 2.9); above 0 they move first order to the new scheme's
+/// with no step and no restart, and the NMPC stays healthy; on the four-modes schedule
+/// (switches at 15, 30, 45 s) and two time constants.
+#[test]
+fn a_scheme_switch_steps_at_zero_and_is_smooth_with_a_time_constant() {
+    for tau in [0.0, 0.2, 0.05] {
+        let (s, mut c) = scenario("four-modes");
+        c.nmpc.schemes.switch_time_constant_s = tau;
+        c.check("switch").unwrap();
+        let ts = c.nmpc.sample_time_s;
+        let mut p = NmpcPolicy::new(&c, &s).unwrap();
+        let share = 1.0 - (-ts / tau).exp();
+        let mut prev = None::<[f64; 3]>;
+        let mut restarts_at = Vec::new();
+        for k in 0..3500u64 {
+            let t = k as f64 * ts;
+            let before = p.counters().restarts;
+            let st = state(k * 10 * MS, 0.05 * (t * 2.0).sin(), [0.5, 1.0]);
+            let out = p.update(t, ts, &st, 0.0);
+            assert!(out.fallback.is_none(), "τ {tau}, k {k}: {:?}", out.fallback);
+            if p.counters().restarts > before {
+                restarts_at.push(k);
+            }
+            let w = p.weights_in_force();
+            let g = c.nmpc.schemes.weights(p.scheme_at(t));
+            let target = [g.track_driver, g.track_automation, g.differential_torque];
+            if let Some(q) = prev {
+                for j in 0..3 {
+                    if tau == 0.0 {
+                        assert_eq!(w[j], target[j], "τ 0, k {k}: the scheme's weights");
+                    } else {
+                        let expect = q[j] + (target[j] - q[j]) * share;
+                        assert!((w[j] - expect).abs() < 1e-12, "τ {tau}, k {k} w{j}");
+                        assert!((w[j] - q[j]).abs() <= share + 1e-12, "a step");
+                    }
+                }
+            }
+            prev = Some(w);
+        }
+        if tau == 0.0 {
+            // The schedule's switches at 15 and 30 s (the first scheme is no switch).
+            assert_eq!(restarts_at, vec![1500, 3000], "restarts at the switches");
+        } else {
+            assert!(restarts_at.is_empty(), "τ {tau}: restarts {restarts_at:?}");
+        }
+    }
+}

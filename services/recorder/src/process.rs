@@ -69,7 +69,10 @@ pub fn bus_name(bus: &BusSection) -> String {
 
 /// The header of a run.
 pub fn header_of(resolved: &rig_service::Resolved) -> Result<Header, String> {
-    let scenario_toml = toml::to_string(&resolved.scenario).map_err(|e| e.to_string())?;
+    // A study's files with absolute paths: a replay of the recording finds them wherever
+    // it runs from.
+    let scenario_toml =
+        toml::to_string(&resolved.scenario.with_absolute_paths()).map_err(|e| e.to_string())?;
     let config_toml = resolved
         .config
         .to_toml_string()

@@ -56,6 +56,9 @@ pub enum SchemeArg {
     Assistive,
     /// The automation holds its own intent (w1 = 0, w2 = 0.8, w3 = 0.2).
     ActiveSafety,
+    /// The weights follow the driver's grip level (`[nmpc.schemes.adaptive]`, seed
+    /// §3.2.4.3); a study run needs the participant's grip calibration.
+    Adaptive,
 }
 
 /// How the automation modulates its impedance, chosen on the command line (the same for
@@ -85,6 +88,7 @@ impl ModulationArgs {
                 scheme: match s {
                     SchemeArg::Assistive => rig_config::Scheme::Assistive,
                     SchemeArg::ActiveSafety => rig_config::Scheme::ActiveSafety,
+                    SchemeArg::Adaptive => rig_config::Scheme::Adaptive,
                 },
             }];
         }
@@ -109,6 +113,7 @@ impl ModulationArgs {
                 match s {
                     SchemeArg::Assistive => "assistive",
                     SchemeArg::ActiveSafety => "active-safety",
+                    SchemeArg::Adaptive => "adaptive",
                 }
                 .into(),
             );
@@ -124,7 +129,7 @@ pub struct CommonArgs {
     #[arg(long, value_name = "DOMAIN")]
     pub domain: Option<String>,
     /// A shipped scenario (uncooperative-assistive, uncooperative-active-safety,
-    /// cooperative-assistive, cooperative-active-safety, four-modes) or a scenario file
+    /// cooperative-assistive, cooperative-active-safety, four-modes, study-run) or a scenario file
     /// [default: uncooperative-assistive].
     #[arg(long, value_name = "NAME|FILE")]
     pub scenario: Option<String>,
@@ -183,6 +188,7 @@ impl CommonArgs {
             config.rig.domain = d.clone();
         }
         self.modulation.apply(&mut scenario, &mut config);
+        scenario.check("command line").map_err(cfg_err)?;
         if !self.hardware {
             force_virtual(&mut config);
         }

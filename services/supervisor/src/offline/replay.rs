@@ -466,6 +466,9 @@ impl Replayer {
         } else {
             s.state.unwrap_or(state)
         };
+        if let Some(w) = &out.world {
+            self.modulator.on_world_state(w, t);
+        }
         self.modulator.on_rig_state(&input, t);
         let impedance = self.modulator.step(t).map(|mut c| {
             c.stamp.seq = self.seq_impedance;
@@ -590,8 +593,14 @@ pub fn run(
         Some(f) => modulator_config(&cfg, f)?,
         None => cfg.clone(),
     };
-    let plant =
+    let mut plant =
         PlantLoop::new(&cfg).map_err(|e| setup(recording, "building the plant")(e.to_string()))?;
+    // A study run's world: the plant's phase again, from the same course and plan.
+    if let Some(w) = rig_plant::world::StudyWorld::for_scenario(&cfg, &scenario)
+        .map_err(|e| setup(recording, "building the study's world")(e.to_string()))?
+    {
+        plant.set_world(w);
+    }
     let mut m = Modulator::for_scenario(&mod_cfg, &scenario).map_err(|e| {
         setup(modulator.unwrap_or(recording), "building the modulator")(e.to_string())
     })?;

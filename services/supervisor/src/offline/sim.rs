@@ -42,7 +42,7 @@ pub enum Reproduce {
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
     /// A shipped scenario (uncooperative-assistive, uncooperative-active-safety,
-    /// cooperative-assistive, cooperative-active-safety, four-modes) or a scenario file.
+    /// cooperative-assistive, cooperative-active-safety, four-modes, study-run) or a scenario file.
     #[arg(long, value_name = "NAME|FILE", default_value = DEFAULT_SCENARIO)]
     pub scenario: String,
     /// Rig configuration file (TOML) replacing the scenario's resolved configuration.
@@ -100,6 +100,7 @@ pub fn run(args: &RunArgs) -> Result<SimSummary, SupervisorError> {
         None => scenario.rig_config(&scenario.name).map_err(cfg_err)?,
     };
     args.modulation.apply(&mut scenario, &mut cfg);
+    scenario.check("command line").map_err(cfg_err)?;
     cfg.check("command line").map_err(cfg_err)?;
     let mut rig = InProcessRig::with_config(cfg, &scenario)?;
     let mut recorder = args.out.as_deref().map(Recorder::create).transpose()?;
