@@ -383,3 +383,44 @@ impl Drop for Proc {
         let _ = self.child.wait();
     }
 }
+
+/// A fresh temporary directory `<prefix>-<pid>-<tag>` (removed first if it exists).
+pub fn fresh_dir(prefix: &str, tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("{prefix}-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap_or_else(|e| panic!("cannot create {}: {e}", d.display()));
+    d
+}
+
+/// A finished command's stdout and stderr, in that order.
+pub fn output_text(o: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// `rig args`, which must exit 0; its output.
+pub fn rig_ok(args: &[&str]) -> String {
+    let o = run_rig(args);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "rig {args:?}: {}",
+        output_text(&o)
+    );
+    output_text(&o)
+}
+
+/// `rig args`, which must exit 1 (refused input); its output.
+pub fn rig_refused(args: &[&str]) -> String {
+    let o = run_rig(args);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "rig {args:?}: {}",
+        output_text(&o)
+    );
+    output_text(&o)
+}

@@ -5,33 +5,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use rig_tests::run_rig;
+use rig_tests::{rig_ok as ok, rig_refused as refused};
 
 fn tmp_dir(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("rig-course-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn text(o: &std::process::Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = run_rig(args);
-    assert_eq!(o.status.code(), Some(0), "rig {args:?}: {}", text(&o));
-    text(&o)
-}
-
-fn refused(args: &[&str]) -> String {
-    let o = run_rig(args);
-    assert_eq!(o.status.code(), Some(1), "rig {args:?}: {}", text(&o));
-    text(&o)
+    rig_tests::fresh_dir("rig-course", tag)
 }
 
 #[test]

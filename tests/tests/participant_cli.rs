@@ -10,31 +10,26 @@ use rig_config::{CalibrationMethod, CalibrationStore};
 use rig_emu::participant::Population;
 use rig_tests::run_rig;
 
+use rig_tests::{output_text as text, rig_ok as ok, rig_refused as refused};
+
+/// Enters a calibration of 5 N and 60 N for `id` into the store `s`.
+fn enter(s: &str, id: &str) -> String {
+    ok(&[
+        "participant",
+        "calibrate",
+        "--store",
+        s,
+        "--id",
+        id,
+        "--relaxed-n",
+        "5",
+        "--max-n",
+        "60",
+    ])
+}
+
 fn tmp_dir(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("rig-participant-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn text(o: &std::process::Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = run_rig(args);
-    assert_eq!(o.status.code(), Some(0), "rig {args:?}: {}", text(&o));
-    text(&o)
-}
-
-fn refused(args: &[&str]) -> String {
-    let o = run_rig(args);
-    assert_eq!(o.status.code(), Some(1), "rig {args:?}: {}", text(&o));
-    text(&o)
+    rig_tests::fresh_dir("rig-participant", tag)
 }
 
 #[test]
@@ -300,18 +295,7 @@ fn bad_values_are_refused_naming_the_field() {
 fn a_missing_calibration_is_refused_naming_the_id_and_the_store() {
     let d = tmp_dir("missing");
     let s = d.display().to_string();
-    ok(&[
-        "participant",
-        "calibrate",
-        "--store",
-        &s,
-        "--id",
-        "p1",
-        "--relaxed-n",
-        "5",
-        "--max-n",
-        "60",
-    ]);
+    enter(&s, "p1");
     let out = refused(&["participant", "show", "--store", &s, "--id", "p2"]);
     assert!(
         out.contains("no grip calibration for participant p2")
@@ -332,18 +316,7 @@ fn a_missing_calibration_is_refused_naming_the_id_and_the_store() {
 fn a_file_holding_another_participants_calibration_is_refused() {
     let d = tmp_dir("mismatch");
     let s = d.display().to_string();
-    ok(&[
-        "participant",
-        "calibrate",
-        "--store",
-        &s,
-        "--id",
-        "p1",
-        "--relaxed-n",
-        "5",
-        "--max-n",
-        "60",
-    ]);
+    enter(&s, "p1");
     std::fs::copy(d.join("p1.toml"), d.join("p2.toml")).unwrap();
     let out = refused(&["participant", "show", "--store", &s, "--id", "p2"]);
     assert!(

@@ -361,19 +361,20 @@ fn modulator_config_takes_only_the_modulators_tables_and_its_recording_verifies(
 }
 
 /// Byte offsets of the step markers (and whether each is the finish marker), and the
-/// offset of the end record.
-fn markers(file: &Path) -> (Vec<(u64, bool)>, u64) {
+/// offset of the end record, and the offset of every record after the header.
+fn records(file: &Path) -> (Vec<(u64, bool)>, u64, Vec<u64>) {
     let mut r = RecordingReader::open(file).unwrap();
     r.header().unwrap();
-    let (mut v, mut end) = (Vec::new(), 0);
+    let (mut v, mut end, mut all) = (Vec::new(), 0, Vec::new());
     while let Some(rec) = r.next_record().unwrap() {
+        all.push(r.record_offset());
         match rec {
             Record::Step { last, .. } => v.push((r.record_offset(), last)),
             Record::End(_) => end = r.record_offset(),
             _ => {}
         }
     }
-    (v, end)
+    (v, end, all)
 }
 
 #[test]
@@ -382,9 +383,17 @@ fn verify_compares_complete_steps_only_and_says_a_cut_recording_is_incomplete() 
     let run = record("rpcut", &root.0);
     let file = run.join(RECORDING_FILE);
     let bytes = std::fs::read(&file).unwrap();
-    let (steps, end) = markers(&file);
+    let (steps, end, all) = records(&file);
     assert_eq!(steps.len(), 1001);
     assert!(steps[1000].1 && end > steps[1000].0);
+    // A cut inside a message of step 300 (not at a record's boundary, whatever the sizes).
+    let in_300: Vec<u64> = all
+        .iter()
+        .copied()
+        .filter(|o| *o > steps[300].0 && *o < steps[301].0)
+        .collect();
+    assert!(in_300.len() >= 2, "step 300 has messages");
+    let inside_300 = in_300[in_300.len() / 2] + 3;
 
     let whole = rig(&["replay", s(&run), "--verify"]);
     assert_eq!(whole.status.code(), Some(0));
@@ -396,7 +405,7 @@ fn verify_compares_complete_steps_only_and_says_a_cut_recording_is_incomplete() 
     // record, just before the end record.
     let cuts: [(u64, u64, &str); 6] = [
         (steps[600].0 + 40, 600, "the file is cut"),
-        ((steps[300].0 + steps[301].0) / 2, 300, "the file is cut"),
+        (inside_300, 300, "the file is cut"),
         (steps[700].0, 699, "the run did not finish"),
         (steps[450].0 + 3, 449, "the file is cut"),
         (end - 1, 1000, "the file is cut"),

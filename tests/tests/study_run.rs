@@ -14,9 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn tmp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rig-test-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    rig_tests::fresh_dir("rig-study", tag)
 }
 
 /// A CSV file as columns (name → values; `true`/`false` as 1/0).
@@ -214,7 +212,6 @@ fn a_simulated_participant_alone_passes_every_obstacle_on_its_instructed_side() 
 #[test]
 fn an_adaptive_study_run_needs_the_participants_grip_calibration_and_then_uses_it() {
     let dir = tmp_dir("adaptive");
-    std::fs::create_dir_all(&dir).unwrap();
     let text = std::fs::read_to_string(
         rig_tests::workspace_root().join("rig-config/scenarios/study-run.toml"),
     )
@@ -238,6 +235,17 @@ fn an_adaptive_study_run_needs_the_participants_grip_calibration_and_then_uses_i
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "ran without a calibration");
     assert!(err.contains("sim-001") && err.contains("cal"), "{err}");
+    // `--scheme adaptive` on a study without a store: refused on the command line too.
+    let out = Command::new(bin_path("rig"))
+        .args(["sim", "--scenario", "study-run", "--scheme", "adaptive"])
+        .args(["--duration", "1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("study.calibrations"),
+        "{err}"
+    );
     // Without a store at all: refused at the scenario's check.
     let no_store = text.replace("calibrations = \"cal\"\n", "");
     let e = Scenario::from_toml_str(&no_store, "adaptive-without-store").unwrap_err();
