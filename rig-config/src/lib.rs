@@ -79,11 +79,29 @@ pub struct RigConfig {
     pub pursuit: PursuitSection,
     /// The protocol of seed Table 3.2 (§3.2.4): what each run's obstacles ask of the driver.
     pub protocol: ProtocolSection,
+    /// The per-obstacle metrics of seed §3.2.5 (Fig. 3.4).
+    pub metrics: MetricsSection,
     /// The host processes: staleness bounds, limits, loop periods (the rig's own choices).
     pub host: Host,
 }
 
 impl RigConfig {
+    /// A configuration recorded by an earlier build (a recording's header): the recorded
+    /// keys over the base preset ([`presets::DEFAULT`]), so a key this build added and the
+    /// recording lacks takes the preset's value instead of failing the whole read. Every
+    /// recorded key still counts, and a recorded value out of range is still refused.
+    pub fn from_recorded_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        table
+            .entry("preset")
+            .or_insert_with(|| toml::Value::String(presets::DEFAULT.into()));
+        let text = toml::to_string(&table).map_err(|e| ConfigError::Serialize(e.to_string()))?;
+        Self::from_toml_str(&text, origin)
+    }
+
     /// Parses a configuration from TOML text. `origin` names the text in errors (a file path,
     /// or `preset:NAME`). A top-level `preset = "NAME"` key starts from that preset and lets
     /// the text override any key of it.
@@ -175,6 +193,7 @@ impl Validate for RigConfig {
         c.section("course", |c| self.course.validate(c));
         c.section("pursuit", |c| self.pursuit.validate(c));
         c.section("protocol", |c| self.protocol.validate(c));
+        c.section("metrics", |c| self.metrics.validate(c));
         c.section("host", |c| {
             self.host.validate(c);
             c.section("safety", |c| self.check_safety_bounds(c));

@@ -608,3 +608,55 @@ impl Validate for ProtocolSection {
         }
     }
 }
+
+/// The per-obstacle performance metrics of seed §3.2.5 (Fig. 3.4): the window around each
+/// obstacle and the thresholds that define its points A and B.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetricsSection {
+    /// The window starts this far before the obstacle's centre, along the road (m).
+    pub window_before_m: f64,
+    /// ... and ends this far after it (m).
+    pub window_after_m: f64,
+    /// |lateral offset| from the centreline at which the vehicle counts as manoeuvring:
+    /// the first crossing in the window is point A, the last point B (m).
+    pub departure_m: f64,
+    /// Subtracted from the raw approach distance (obstacle centre − A) to give the safe
+    /// approach distance (m).
+    pub safe_approach_margin_m: f64,
+}
+
+const METRICS_SOURCE: &str = "§3.2.5 (line 1014-1019)";
+
+impl Validate for MetricsSection {
+    fn validate(&self, c: &mut Checker) {
+        c.range(
+            "window_before_m",
+            self.window_before_m,
+            1.0,
+            200.0,
+            "§3.2.5: 25 m before the obstacle",
+        );
+        c.range(
+            "window_after_m",
+            self.window_after_m,
+            1.0,
+            200.0,
+            "§3.2.5: 25 m after the obstacle",
+        );
+        c.range(
+            "departure_m",
+            self.departure_m,
+            0.01,
+            10.0,
+            "§3.2.5: one meter away from the road's centerline",
+        );
+        c.range(
+            "safe_approach_margin_m",
+            self.safe_approach_margin_m,
+            0.0,
+            200.0,
+            METRICS_SOURCE,
+        );
+    }
+}

@@ -42,7 +42,41 @@ fn columns(path: &Path) -> HashMap<String, Vec<f64>> {
     cols
 }
 
-const SECONDS: &str = "10";
+const SECONDS: &str = "20";
+
+/// The metrics' track sample of one in-process step of a study run.
+fn track_sample(r: &rig_runner::StepRecord) -> rig_study::TrackSample {
+    let w = r
+        .world
+        .expect("a study run publishes its world every cycle");
+    rig_study::TrackSample {
+        t_s: w.stamp.t_ns as f64 * 1e-9,
+        pose: rig_world::Pose {
+            x: w.vehicle_x_m,
+            y: w.vehicle_y_m,
+            heading: w.vehicle_heading_rad,
+        },
+        station_m: w.station_m,
+        lateral_m: w.lateral_offset_m,
+        differential_torque_nm: r.state.sensor_torque_nm,
+    }
+}
+
+/// The metrics of a track of `scenario`'s study.
+fn metrics_of(
+    cfg: &rig_config::RigConfig,
+    scenario: &Scenario,
+    track: &[rig_study::TrackSample],
+) -> Vec<rig_study::ObstacleMetrics> {
+    let files = rig_world::StudyFiles::load(cfg, scenario).unwrap();
+    rig_study::obstacle_metrics(
+        &files.course,
+        &files.plan,
+        &rig_study::MetricsGeometry::from_config(cfg),
+        track,
+    )
+    .unwrap()
+}
 
 #[test]
 fn a_study_run_is_bit_identical_in_one_process_and_many_and_its_recording_reproduces_the_path() {
@@ -86,7 +120,7 @@ fn a_study_run_is_bit_identical_in_one_process_and_many_and_its_recording_reprod
     let state = columns(&rec.join("rig_state.csv"));
     let w = columns(&rec.join("world_state.csv"));
     let n = w["seq"].len();
-    assert_eq!(n, 10_000, "one world state per cycle");
+    assert_eq!(n, 20_000, "one world state per cycle");
     assert_eq!(state["seq"].len(), n);
     let mut last_t = None;
     for k in 0..n {
@@ -117,10 +151,11 @@ fn a_study_run_is_bit_identical_in_one_process_and_many_and_its_recording_reprod
     );
     // The vehicle moved along the course at the configured speed.
     let travelled = w["station_m"][n - 1] - w["station_m"][0];
-    let want = cfg.vehicle.speed_m_per_s * 9.999;
+    let want = cfg.vehicle.speed_m_per_s * 19.999;
+    // Along the road, a little less than the path (the swerves around the obstacles).
     assert!(
-        (travelled - want).abs() < 0.02 * want,
-        "travelled {travelled} m, expected about {want} m"
+        travelled <= want + 0.05 && travelled > 0.95 * want,
+        "travelled {travelled} m along the road, the path is {want} m"
     );
     // The scheme in force is on the impedance topic: assistive, with its weights.
     let imp = columns(&rec.join("impedance.csv"));
@@ -143,6 +178,36 @@ fn a_study_run_is_bit_identical_in_one_process_and_many_and_its_recording_reprod
         imp["intent_rad"].iter().any(|a| a.abs() > 1e-3),
         "θ_A never moved"
     );
+    // `rig metrics` on the recording alone gives the metrics of the in-process run's track
+    // (the same streams), row for row.
+    let csv = rec.join("metrics.csv");
+    let st = Command::new(bin_path("rig"))
+        .args([
+            "metrics",
+            rec.to_str().unwrap(),
+            "--out",
+            csv.to_str().unwrap(),
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<&str> = text.lines().collect();
+    assert_eq!(rows[0], rig_study::CSV_HEADER);
+    let mut rig = InProcessRig::new(&Scenario {
+        duration_s: 20.0,
+        ..scenario.clone()
+    })
+    .unwrap();
+    let mut track = Vec::new();
+    rig.run(|r| track.push(track_sample(r)));
+    let m = metrics_of(&cfg, &scenario, &track);
+    assert!(m.len() >= 3, "20 s pass {} obstacles' windows", m.len());
+    assert_eq!(rows.len(), m.len() + 1);
+    let name = rec.to_str().unwrap();
+    for (row, o) in rows[1..].iter().zip(&m) {
+        assert_eq!(*row, rig_study::csv_row(name, "sim-001", "assistive", o));
+    }
     for d in [rec, sim] {
         let _ = std::fs::remove_dir_all(d);
     }
@@ -174,7 +239,9 @@ fn a_simulated_participant_alone_passes_every_obstacle_on_its_instructed_side() 
     // offset there.
     let mut closest = vec![(f64::INFINITY, 0.0); obstacles.len()];
     let mut finished = false;
+    let mut track = Vec::new();
     rig.run(|r| {
+        track.push(track_sample(r));
         let w = r
             .world
             .expect("a study run publishes its world every cycle");
@@ -189,6 +256,14 @@ fn a_simulated_participant_alone_passes_every_obstacle_on_its_instructed_side() 
         finished |= w.finished;
     });
     assert!(finished, "the run reached the course's end");
+    // The metrics agree: no hit, every obstacle passed on the instructed side.
+    let m = metrics_of(&cfg, &scenario, &track);
+    assert_eq!(m.len(), obstacles.len());
+    for (o, p) in m.iter().zip(&files.plan.obstacles) {
+        assert!(!o.hit, "obstacle {}: a hit", o.index);
+        assert_eq!(o.passed_side(), p.human_side, "obstacle {}", o.index);
+        assert!(o.rms_lateral_m.is_some() && o.safe_approach_m.is_some());
+    }
     let clearance = course.obstacle_radius_m() + 0.5 * cfg.pursuit.footprint_width_m;
     for (i, p) in files.plan.obstacles.iter().enumerate() {
         let (d, lateral) = closest[i];

@@ -44,7 +44,7 @@ pub mod offline;
 pub mod record;
 pub mod run;
 
-use offline::{course, participant, recording, replay, report, sim};
+use offline::{course, metrics, participant, recording, replay, report, sim};
 use run::{down, safety, status, up};
 
 use std::path::PathBuf;
@@ -186,6 +186,10 @@ pub enum Command {
     /// The participants' grip calibrations (G_f,min, G_f,max of Eq. 3.3) in a store, one
     /// file per participant id: `calibrate`, `show` (docs/participants.md).
     Participant(participant::ParticipantArgs),
+    /// The five per-obstacle metrics of seed §3.2.5 (hit, RMS lateral deviation, safe
+    /// approach distance, peak excursion, peak differential torque) from study recordings,
+    /// as CSV (docs/study.md).
+    Metrics(metrics::MetricsArgs),
 }
 
 /// `--domain` of `rig status` and `rig down`.
@@ -252,6 +256,7 @@ pub fn main() -> ExitCode {
         Command::Config(a) => config::config(&a),
         Command::Course(a) => course::course(&a),
         Command::Participant(a) => participant::participant(&a),
+        Command::Metrics(a) => metrics::metrics(&a),
     };
     match result {
         Ok(code) => code,

@@ -69,7 +69,10 @@ fn scenario_file(tag: &str) -> PathBuf {
         std::process::id()
     ));
     std::fs::write(&path, toml::to_string(&s).unwrap()).unwrap();
-    let back = Scenario::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut back = Scenario::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    // Where it was read from is no part of the file.
+    assert_eq!(back.base_dir.as_deref(), path.parent());
+    back.base_dir = None;
     assert_eq!(
         back,
         s,

@@ -3,6 +3,7 @@
 //! study's files: `rig course` (courses, run plans), `rig participant` (grip calibrations).
 
 pub mod course;
+pub mod metrics;
 pub mod participant;
 pub mod recording;
 pub mod replay;

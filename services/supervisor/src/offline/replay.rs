@@ -585,7 +585,7 @@ pub fn run(
         });
     }
     let origin = format!("{} (header)", recording.display());
-    let cfg = RigConfig::from_toml_str(&header.config_toml, &origin)
+    let cfg = RigConfig::from_recorded_toml(&header.config_toml, &origin)
         .map_err(|e| ReplayError::Config(e.to_string().trim_end().to_string()))?;
     let scenario = Scenario::from_toml_str(&header.scenario_toml, &origin)
         .map_err(|e| ReplayError::Config(e.to_string().trim_end().to_string()))?;
