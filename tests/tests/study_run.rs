@@ -49,17 +49,7 @@ fn track_sample(r: &rig_runner::StepRecord) -> rig_study::TrackSample {
     let w = r
         .world
         .expect("a study run publishes its world every cycle");
-    rig_study::TrackSample {
-        t_s: w.stamp.t_ns as f64 * 1e-9,
-        pose: rig_world::Pose {
-            x: w.vehicle_x_m,
-            y: w.vehicle_y_m,
-            heading: w.vehicle_heading_rad,
-        },
-        station_m: w.station_m,
-        lateral_m: w.lateral_offset_m,
-        differential_torque_nm: r.state.sensor_torque_nm,
-    }
+    rig_supervisor::offline::metrics::track_sample(&w, r.state.sensor_torque_nm)
 }
 
 /// The metrics of a track of `scenario`'s study.

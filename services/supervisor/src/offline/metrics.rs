@@ -33,6 +33,21 @@ fn failed(run: &Path, reason: impl std::fmt::Display) -> SupervisorError {
     }
 }
 
+/// The metrics' sample of one cycle: its world state and the rig state's τ_T.
+pub fn track_sample(w: &WorldState, differential_torque_nm: f64) -> TrackSample {
+    TrackSample {
+        t_s: w.stamp.t_ns as f64 * 1e-9,
+        pose: rig_world::Pose {
+            x: w.vehicle_x_m,
+            y: w.vehicle_y_m,
+            heading: w.vehicle_heading_rad,
+        },
+        station_m: w.station_m,
+        lateral_m: w.lateral_offset_m,
+        differential_torque_nm,
+    }
+}
+
 /// One run's metrics, its participant and the schemes in force.
 #[derive(Debug, Clone)]
 pub struct RunMetrics {
@@ -102,17 +117,7 @@ pub fn run_metrics(run: &Path) -> Result<RunMetrics, SupervisorError> {
                 ),
             )
         })?;
-        track.push(TrackSample {
-            t_s: w.stamp.t_ns as f64 * 1e-9,
-            pose: rig_world::Pose {
-                x: w.vehicle_x_m,
-                y: w.vehicle_y_m,
-                heading: w.vehicle_heading_rad,
-            },
-            station_m: w.station_m,
-            lateral_m: w.lateral_offset_m,
-            differential_torque_nm: tau,
-        });
+        track.push(track_sample(w, tau));
     }
     let obstacles = rig_study::obstacle_metrics(
         &files.course,
