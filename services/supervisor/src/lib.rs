@@ -44,7 +44,7 @@ pub mod offline;
 pub mod record;
 pub mod run;
 
-use offline::{course, metrics, participant, recording, replay, report, sim};
+use offline::{course, metrics, participant, recording, replay, report, sim, study};
 use run::{down, safety, status, up};
 
 use std::path::PathBuf;
@@ -190,6 +190,9 @@ pub enum Command {
     /// approach distance, peak excursion, peak differential torque) from study recordings,
     /// as CSV (docs/study.md).
     Metrics(metrics::MetricsArgs),
+    /// The chapter-3 study without hardware: participants × 3 schemes × 2 runs in lock-step,
+    /// in parallel, resumable, shardable; their metrics in one CSV (docs/study.md).
+    Study(study::StudyArgs),
 }
 
 /// `--domain` of `rig status` and `rig down`.
@@ -257,6 +260,7 @@ pub fn main() -> ExitCode {
         Command::Course(a) => course::course(&a),
         Command::Participant(a) => participant::participant(&a),
         Command::Metrics(a) => metrics::metrics(&a),
+        Command::Study(a) => study::study(&a),
     };
     match result {
         Ok(code) => code,
@@ -264,5 +268,17 @@ pub fn main() -> ExitCode {
             eprintln!("{e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod cli_tests {
+    /// clap's own consistency checks of every subcommand (a `required_unless` naming no
+    /// argument, clashing short options, ...), which otherwise fire only when that
+    /// subcommand is run.
+    #[test]
+    fn the_command_line_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
     }
 }

@@ -9,3 +9,4 @@ pub mod recording;
 pub mod replay;
 pub mod report;
 pub mod sim;
+pub mod study;

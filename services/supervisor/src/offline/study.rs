@@ -1,0 +1,498 @@
+//! `rig study`: the chapter-3 study without hardware (seed §3.2.1: participants × 3 schemes
+//! × 2 runs), each run a study run in one process in lock-step ([`InProcessRig`]), the runs
+//! in parallel over the cores, their metrics ([`rig_study`]) in one CSV (docs/study.md).
+//!
+//! The plan is a pure function of the options: participant p (0-based) of the population
+//! drawn with `--population-seed`; its scheme order a Fisher-Yates shuffle of [assistive,
+//! active-safety, adaptive] by SplitMix64 seeded from `--seed` and p; each scheme driven
+//! `--runs-per-scheme` times in a row; run r of the study (0-based, in that order) has the
+//! run plan of seed `--seed · 1 000 003 + r` on the course of `--course-seed`. The simulated
+//! participant's grip calibration is stored in `OUT/calibrations` (method `simulated`), as
+//! the adaptive scheme requires.
+//!
+//! Resumable: each finished run writes `OUT/runs/<run>.summary` (one line of `runs.csv`)
+//! and then `OUT/runs/<run>.csv` (its metrics rows), each to a temporary name, then renamed;
+//! a study started again skips the runs whose `.csv` exists. `--shard i/N` runs the runs r
+//! with r mod N = i; `rig study merge OUT...` (or the end of an unsharded study) joins the
+//! run files in plan order into `OUT/metrics.csv` and `OUT/runs.csv`, so shards merged equal
+//! the unsharded study byte for byte.
+//!
+//! `runs.csv` says per run whether the safe state latched (and why), whether the vehicle
+//! reached the course's end, how far it strayed from the centreline and how many obstacles
+//! were measured: a run that left the road has fewer metrics rows, and says so there.
+
+use crate::SupervisorError;
+use rig_config::calibration::{CalibrationMethod, CalibrationStore, GripCalibration};
+use rig_config::{Scenario, Scheme, SchemeStep, SimulatedParticipant, StudyPart, StudySource};
+use rig_emu::participant::Population;
+use rig_runner::InProcessRig;
+use rig_study::{CSV_HEADER, MetricsGeometry, csv_row};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+/// `rig study`'s options.
+#[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct StudyArgs {
+    /// Join shards' run files into metrics.csv.
+    #[command(subcommand)]
+    pub merge: Option<StudyCommand>,
+    /// The study's directory: runs/, calibrations/, metrics.csv (required but with `merge`).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Participants (seed §3.2.1: 27).
+    #[arg(long, default_value_t = 27)]
+    pub participants: usize,
+    /// Runs per scheme and participant (seed: 2).
+    #[arg(long, default_value_t = 2)]
+    pub runs_per_scheme: usize,
+    /// A shipped population or a population file.
+    #[arg(long, default_value = "seed-ch3")]
+    pub population: String,
+    /// The population's draw seed.
+    #[arg(long, default_value_t = 1)]
+    pub population_seed: u64,
+    /// The course's seed (one course for the whole study).
+    #[arg(long, default_value_t = 1)]
+    pub course_seed: u64,
+    /// The study's seed: scheme orders and run plans.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Simulated seconds per run [default: the study-run scenario's, the whole course].
+    #[arg(long, allow_hyphen_values = true)]
+    pub duration: Option<f64>,
+    /// Worker threads [default: the cores available].
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Run only the runs r with r mod N = i (`i/N`, 0 ≤ i < N); `rig study merge` joins them.
+    #[arg(long, value_name = "i/N")]
+    pub shard: Option<String>,
+}
+
+/// `rig study merge`.
+#[derive(Debug, clap::Subcommand)]
+pub enum StudyCommand {
+    /// Join the run files of one or more study directories (the shards of one study) into
+    /// `--into DIR/metrics.csv`.
+    Merge {
+        /// The shards' study directories.
+        #[arg(required = true, value_name = "DIR")]
+        dirs: Vec<PathBuf>,
+        /// Where metrics.csv goes.
+        #[arg(long, value_name = "DIR")]
+        into: PathBuf,
+        /// The study's run count (all shards' runs must be there).
+        #[arg(long)]
+        runs: usize,
+    },
+}
+
+fn setup(what: impl Into<String>, reason: impl std::fmt::Display) -> SupervisorError {
+    SupervisorError::Setup {
+        what: what.into(),
+        reason: reason.to_string(),
+    }
+}
+
+/// One run of the study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedRun {
+    /// Its index in the study (0-based).
+    pub index: usize,
+    /// The participant's index in the population.
+    pub participant: usize,
+    /// The participant's id.
+    pub id: String,
+    /// The scheme.
+    pub scheme: Scheme,
+    /// Which run of that scheme (0-based).
+    pub repetition: usize,
+    /// The run plan's seed.
+    pub plan_seed: u64,
+}
+
+impl PlannedRun {
+    /// The run's name (its file's stem): `r0007-sim-002-adaptive-1`.
+    pub fn name(&self) -> String {
+        format!(
+            "r{:04}-{}-{}-{}",
+            self.index,
+            self.id,
+            scheme_name(self.scheme),
+            self.repetition
+        )
+    }
+}
+
+fn scheme_name(s: Scheme) -> &'static str {
+    match s {
+        Scheme::Assistive => "assistive",
+        Scheme::ActiveSafety => "active-safety",
+        Scheme::Adaptive => "adaptive",
+    }
+}
+
+fn population(arg: &str) -> Result<Population, SupervisorError> {
+    let p = if rig_config::populations::names().contains(&arg) {
+        Population::shipped(arg)
+    } else {
+        Population::load(Path::new(arg))
+    };
+    p.map_err(|e| setup(format!("--population {arg}"), e))
+}
+
+/// The study's runs (module docs).
+pub fn plan(args: &StudyArgs, pop: &Population) -> Vec<PlannedRun> {
+    let mut runs = Vec::new();
+    for p in 0..args.participants {
+        let id = pop.draw_one(args.population_seed, p).id;
+        let mut order = [Scheme::Assistive, Scheme::ActiveSafety, Scheme::Adaptive];
+        let mixed = args.seed ^ (p as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        rig_world::rng::SplitMix64::new(mixed).shuffle(&mut order);
+        for scheme in order {
+            for repetition in 0..args.runs_per_scheme {
+                let index = runs.len();
+                runs.push(PlannedRun {
+                    index,
+                    participant: p,
+                    id: id.clone(),
+                    scheme,
+                    repetition,
+                    plan_seed: args.seed.wrapping_mul(1_000_003).wrapping_add(index as u64),
+                });
+            }
+        }
+    }
+    runs
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize), SupervisorError> {
+    let bad = || {
+        setup(
+            format!("--shard {s}"),
+            "expected i/N with 0 ≤ i < N, e.g. 0/4",
+        )
+    };
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.parse().map_err(|_| bad())?, n.parse().map_err(|_| bad())?);
+    if n == 0 || i >= n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// The scenario of one run: `study-run` with this participant, plan, scheme and the study's
+/// calibration store.
+fn scenario_of(
+    args: &StudyArgs,
+    run: &PlannedRun,
+    store: &Path,
+) -> Result<Scenario, SupervisorError> {
+    let mut s = Scenario::shipped("study-run").map_err(|e| setup("the study-run scenario", e))?;
+    s.name = format!("study-{}", run.name());
+    s.description = format!("rig study: {}", run.name());
+    if let Some(d) = args.duration {
+        s.duration_s = d;
+    }
+    s.automation.schemes = vec![SchemeStep {
+        at_s: 0.0,
+        scheme: run.scheme,
+    }];
+    s.study = Some(StudyPart {
+        participant: run.id.clone(),
+        course: StudySource {
+            seed: Some(args.course_seed),
+            file: None,
+        },
+        plan: StudySource {
+            seed: Some(run.plan_seed),
+            file: None,
+        },
+        simulated: Some(SimulatedParticipant {
+            population: args.population.clone(),
+            index: run.participant,
+            seed: args.population_seed,
+        }),
+        calibrations: Some(store.display().to_string()),
+    });
+    s.check(&s.name.clone())
+        .map_err(|e| setup(format!("run {}", run.name()), e))?;
+    Ok(s)
+}
+
+/// The header of `runs.csv`.
+pub const RUNS_HEADER: &str = "run,participant,scheme,repetition,plan_seed,obstacles_measured,hits,latched,latch_cause,finished,max_abs_lateral_m";
+
+/// Runs one run in one process; its metrics rows and its `runs.csv` row (no headers).
+fn run_one(
+    args: &StudyArgs,
+    run: &PlannedRun,
+    store: &Path,
+) -> Result<(String, String), SupervisorError> {
+    let scenario = scenario_of(args, run, store)?;
+    let fail = |e: &dyn std::fmt::Display| setup(format!("run {}", run.name()), e);
+    let cfg = scenario.rig_config(&scenario.name).map_err(|e| fail(&e))?;
+    let files = rig_world::StudyFiles::load(&cfg, &scenario).map_err(|e| fail(&e))?;
+    let mut rig = InProcessRig::with_config(cfg.clone(), &scenario).map_err(|e| fail(&e))?;
+    let mut track = Vec::with_capacity(usize::try_from(rig.steps_total()).unwrap_or(0));
+    let mut missing = false;
+    let (mut finished, mut stray) = (false, 0.0f64);
+    rig.run(|r| match &r.world {
+        Some(w) => {
+            finished |= w.finished;
+            stray = stray.max(w.lateral_offset_m.abs());
+            track.push(super::metrics::track_sample(w, r.state.sensor_torque_nm));
+        }
+        None => missing = true,
+    });
+    if missing {
+        return Err(fail(&"a study run without world states"));
+    }
+    let m = rig_study::obstacle_metrics(
+        &files.course,
+        &files.plan,
+        &MetricsGeometry::from_config(&cfg),
+        &track,
+    )
+    .map_err(|e| fail(&e))?;
+    let mut rows = String::new();
+    for o in &m {
+        rows.push_str(&csv_row(&run.name(), &run.id, scheme_name(run.scheme), o));
+        rows.push('\n');
+    }
+    let latched = rig.motor_driver().latched();
+    let summary = format!(
+        "{},{},{},{},{},{},{},{},{},{},{}\n",
+        run.name(),
+        run.id,
+        scheme_name(run.scheme),
+        run.repetition,
+        run.plan_seed,
+        m.len(),
+        m.iter().filter(|o| o.hit).count(),
+        u8::from(latched.is_some()),
+        latched.map_or(String::new(), |f| f
+            .fault_code()
+            .map_or("unknown", |c| c.name())
+            .to_string()),
+        u8::from(finished),
+        stray,
+    );
+    Ok((rows, summary))
+}
+
+fn run_file(dir: &Path, run: &PlannedRun) -> PathBuf {
+    dir.join("runs").join(format!("{}.csv", run.name()))
+}
+
+/// Stores every participant's calibration (simulated: its drawn relaxed and maximal grip).
+fn calibrate(
+    args: &StudyArgs,
+    pop: &Population,
+    store: &CalibrationStore,
+) -> Result<(), SupervisorError> {
+    for p in 0..args.participants {
+        let params = pop.draw_one(args.population_seed, p);
+        let (relaxed, max) = params.calibration_n();
+        let cal = GripCalibration {
+            participant: params.id.clone(),
+            relaxed_grip_n: relaxed,
+            max_grip_n: max,
+            method: CalibrationMethod::Simulated,
+            source: Some(format!(
+                "population {} seed {} index {p} (rig study)",
+                args.population, args.population_seed
+            )),
+        };
+        store
+            .save(&cal, true)
+            .map_err(|e| setup("storing the participants' calibrations", e))?;
+    }
+    Ok(())
+}
+
+/// Joins the run files of `dirs` for runs 0..`runs` in plan order into `into/metrics.csv`;
+/// fails naming the first run missing from every directory.
+pub fn merge(dirs: &[PathBuf], into: &Path, runs: usize) -> Result<usize, SupervisorError> {
+    let mut files: Vec<(usize, PathBuf)> = Vec::new();
+    for d in dirs {
+        let rd = d.join("runs");
+        let entries = std::fs::read_dir(&rd).map_err(|e| setup(format!("{}", rd.display()), e))?;
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().to_string();
+            if let Some(idx) = name
+                .strip_prefix('r')
+                .and_then(|s| s.get(..4))
+                .and_then(|s| s.parse::<usize>().ok())
+                && name.ends_with(".csv")
+            {
+                files.push((idx, e.path()));
+            }
+        }
+    }
+    files.sort();
+    files.dedup_by(|a, b| a.0 == b.0);
+    files.retain(|(_, f)| f.extension().is_some_and(|e| e == "csv"));
+    for r in 0..runs {
+        if files.get(r).map(|f| f.0) != Some(r) {
+            return Err(setup(
+                "rig study merge",
+                format!(
+                    "run {r} has no file in any of the directories given (a shard not run, or not finished)"
+                ),
+            ));
+        }
+    }
+    let mut text = String::from(CSV_HEADER);
+    text.push('\n');
+    let mut summary = String::from(RUNS_HEADER);
+    summary.push('\n');
+    let read = |f: &Path| std::fs::read_to_string(f).map_err(|e| setup(f.display().to_string(), e));
+    for (_, f) in files.iter().take(runs) {
+        text.push_str(&read(f)?);
+        summary.push_str(&read(&f.with_extension("summary"))?);
+    }
+    std::fs::create_dir_all(into).map_err(|e| setup(into.display().to_string(), e))?;
+    for (name, body) in [("metrics.csv", text), ("runs.csv", summary)] {
+        let out = into.join(name);
+        std::fs::write(&out, body).map_err(|e| setup(out.display().to_string(), e))?;
+    }
+    Ok(runs)
+}
+
+/// `rig study`.
+pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
+    if let Some(StudyCommand::Merge { dirs, into, runs }) = &args.merge {
+        let n = merge(dirs, into, *runs)?;
+        eprintln!(
+            "rig study merge: {n} runs into {}",
+            into.join("metrics.csv").display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let Some(out) = &args.out else {
+        return Err(setup("rig study", "--out DIR is required"));
+    };
+    if args.participants == 0 || args.runs_per_scheme == 0 {
+        return Err(setup(
+            "rig study",
+            "--participants and --runs-per-scheme must be at least 1",
+        ));
+    }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(setup(
+            format!("--duration {d}"),
+            "expected a positive number of seconds",
+        ));
+    }
+    let pop = population(&args.population)?;
+    let all = plan(args, &pop);
+    let shard = args.shard.as_deref().map(parse_shard).transpose()?;
+    let mine: Vec<&PlannedRun> = all
+        .iter()
+        .filter(|r| shard.is_none_or(|(i, n)| r.index % n == i))
+        .collect();
+    let runs_dir = out.join("runs");
+    std::fs::create_dir_all(&runs_dir).map_err(|e| setup(runs_dir.display().to_string(), e))?;
+    let store_dir = std::fs::canonicalize(out)
+        .map_err(|e| setup(out.display().to_string(), e))?
+        .join("calibrations");
+    calibrate(args, &pop, &CalibrationStore::new(&store_dir))?;
+    let todo: Vec<&PlannedRun> = mine
+        .iter()
+        .copied()
+        .filter(|r| !run_file(out, r).exists())
+        .collect();
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if jobs == 0 {
+        return Err(setup("--jobs 0", "expected at least one worker"));
+    }
+    eprintln!(
+        "rig study: {} runs{}, {} done before, {} to run on {jobs} threads",
+        mine.len(),
+        shard.map_or(String::new(), |(i, n)| format!(
+            " (shard {i}/{n} of {})",
+            all.len()
+        )),
+        mine.len() - todo.len(),
+        todo.len()
+    );
+    let start = Instant::now();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let first_error: Mutex<Option<SupervisorError>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(todo.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    if first_error.lock().map_or(true, |g| g.is_some()) {
+                        return;
+                    }
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(run) = todo.get(k) else { return };
+                    let result = run_one(args, run, &store_dir).and_then(|(rows, summary)| {
+                        // The summary first: the metrics file marks the run done.
+                        let file = run_file(out, run);
+                        for (path, body) in
+                            [(file.with_extension("summary"), summary), (file, rows)]
+                        {
+                            let tmp = path.with_extension("tmp");
+                            std::fs::write(&tmp, body)
+                                .and_then(|()| std::fs::rename(&tmp, &path))
+                                .map_err(|e| setup(path.display().to_string(), e))?;
+                        }
+                        Ok(())
+                    });
+                    match result {
+                        Ok(()) => {
+                            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                            let el = start.elapsed().as_secs_f64();
+                            let eta = el / n as f64 * (todo.len() - n) as f64;
+                            eprintln!(
+                                "rig study: {n}/{} runs, {el:.0} s, ETA {eta:.0} s ({})",
+                                todo.len(),
+                                run.name()
+                            );
+                        }
+                        Err(e) => {
+                            if let Ok(mut g) = first_error.lock() {
+                                g.get_or_insert(e);
+                            }
+                            return;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = first_error.into_inner().ok().flatten() {
+        return Err(e);
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let simulated: f64 = todo.len() as f64
+        * args
+            .duration
+            .unwrap_or_else(|| Scenario::shipped("study-run").map_or(0.0, |s| s.duration_s));
+    eprintln!(
+        "rig study: {} runs in {wall:.1} s: {simulated:.0} s of driving, {:.0}× real time",
+        todo.len(),
+        simulated / wall.max(1e-9)
+    );
+    if shard.is_none() {
+        merge(std::slice::from_ref(out), out, all.len())?;
+        eprintln!("rig study: {}", out.join("metrics.csv").display());
+    } else {
+        eprintln!(
+            "rig study: shard done; `rig study merge DIR... --into OUT --runs {}` joins the shards",
+            all.len()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

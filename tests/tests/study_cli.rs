@@ -1,0 +1,184 @@
+//! `rig study` (issue #16 item 2-3): the same options give the same metrics byte for byte;
+//! shards merged give the unsharded study's file; a killed study, started again, runs only
+//! what it had not finished and ends with the same file; bad options are refused naming
+//! them. Timeouts bound a hang only; the speed is `rig study`'s own report, not asserted.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use rig_tests::{bin_path, fresh_dir, rig_refused};
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// A small study: 2 participants × 3 schemes × 1 run, 10 s each (past the first obstacle's
+/// window).
+const SMALL: [&str; 6] = [
+    "--participants",
+    "2",
+    "--runs-per-scheme",
+    "1",
+    "--duration",
+    "10",
+];
+
+/// `rig study --out OUT` of [`SMALL`] on 2 threads, plus `extra`; its standard error.
+fn study(out: &Path, extra: &[&str]) -> String {
+    let o = Command::new(bin_path("rig"))
+        .arg("study")
+        .arg("--out")
+        .arg(out)
+        .args(SMALL)
+        .args(["--jobs", "2"])
+        .args(extra)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(o.status.success(), "rig study: {err}");
+    err
+}
+
+fn metrics(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
+}
+
+#[test]
+fn a_study_is_deterministic_and_its_shards_merge_into_the_same_file() {
+    let d = fresh_dir("rig-study-cli", "det");
+    let (a, b) = (d.join("a"), d.join("b"));
+    study(&a, &[]);
+    study(&b, &[]);
+    let m = metrics(&a);
+    assert_eq!(m, metrics(&b), "the same options, another file");
+    let rows: Vec<&str> = m.lines().collect();
+    assert_eq!(rows[0], rig_study::CSV_HEADER);
+    // 6 runs, 2 per scheme; a run's rows are the obstacles it measured (runs.csv says).
+    let runs = std::fs::read_to_string(a.join("runs.csv")).unwrap();
+    let summary: Vec<Vec<&str>> = runs
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(summary.len(), 6, "{runs}");
+    for scheme in ["assistive", "active-safety", "adaptive"] {
+        assert_eq!(
+            summary.iter().filter(|r| r[2] == scheme).count(),
+            2,
+            "{runs}"
+        );
+    }
+    let measured: usize = summary.iter().map(|r| r[5].parse::<usize>().unwrap()).sum();
+    assert_eq!(rows.len() - 1, measured, "{m}\n{runs}");
+    assert!(measured >= 4, "10 s runs pass the first obstacle: {runs}");
+    assert_eq!(runs, std::fs::read_to_string(b.join("runs.csv")).unwrap());
+    // Shards 0/2 and 1/2, merged.
+    let (s0, s1, merged) = (d.join("s0"), d.join("s1"), d.join("merged"));
+    study(&s0, &["--shard", "0/2"]);
+    study(&s1, &["--shard", "1/2"]);
+    assert!(
+        !s0.join("metrics.csv").exists(),
+        "a shard writes no metrics.csv"
+    );
+    let st = Command::new(bin_path("rig"))
+        .args(["study", "merge"])
+        .args([&s0, &s1])
+        .arg("--into")
+        .arg(&merged)
+        .args(["--runs", "6"])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    assert_eq!(
+        metrics(&merged),
+        m,
+        "shards merged differ from the unsharded study"
+    );
+    assert_eq!(
+        std::fs::read_to_string(merged.join("runs.csv")).unwrap(),
+        runs
+    );
+    // One shard alone cannot be merged into the whole study.
+    let o = rig_refused(&[
+        "study",
+        "merge",
+        s0.to_str().unwrap(),
+        "--into",
+        merged.to_str().unwrap(),
+        "--runs",
+        "6",
+    ]);
+    assert!(o.contains("run 1 has no file"), "{o}");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn a_killed_study_resumes_where_it_stopped_and_ends_the_same() {
+    let d = fresh_dir("rig-study-cli", "kill");
+    let (whole, killed) = (d.join("whole"), d.join("killed"));
+    study(&whole, &[]);
+    // One worker, killed (SIGKILL) once its first run is written.
+    let mut child = Command::new(bin_path("rig"))
+        .arg("study")
+        .arg("--out")
+        .arg(&killed)
+        .args(SMALL)
+        .args(["--jobs", "1"])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let runs = killed.join("runs");
+    let count = || {
+        std::fs::read_dir(&runs).map_or(0, |e| {
+            e.flatten()
+                .filter(|f| f.file_name().to_string_lossy().ends_with(".csv"))
+                .count()
+        })
+    };
+    let t0 = Instant::now();
+    while count() == 0 && t0.elapsed() < Duration::from_secs(240) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let before = count();
+    assert!((1..6).contains(&before), "killed after {before} of 6 runs");
+    assert!(!killed.join("metrics.csv").exists());
+    let err = study(&killed, &[]);
+    assert!(
+        err.contains(&format!("{before} done before, {} to run", 6 - before)),
+        "{err}"
+    );
+    assert_eq!(
+        metrics(&killed),
+        metrics(&whole),
+        "the resumed study differs"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn bad_study_options_are_refused_naming_them() {
+    let d = fresh_dir("rig-study-cli", "bad");
+    let out = d.join("o");
+    let o = out.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["study", "--out", o, "--shard", "2/2"], "--shard 2/2"),
+        (vec!["study", "--out", o, "--shard", "x"], "--shard x"),
+        (
+            vec!["study", "--out", o, "--duration", "-1"],
+            "--duration -1",
+        ),
+        (
+            vec!["study", "--out", o, "--participants", "0"],
+            "--participants",
+        ),
+        (
+            vec!["study", "--out", o, "--population", "nobody"],
+            "--population nobody",
+        ),
+        (vec!["study", "--out", o, "--jobs", "0"], "--jobs 0"),
+    ] {
+        let text = rig_refused(&args);
+        assert!(text.contains(needle), "{args:?}: {text}");
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}
