@@ -212,6 +212,14 @@ fn participant_alone() -> Scenario {
     .replace(
         "host.modulator.policy = \"nmpc\"",
         "host.modulator.policy = \"fixed\"\nautomation.initial_damping_nms_per_rad = 0.0\nautomation.initial_stiffness_nm_per_rad = 0.0",
+    )
+    .replace(
+        "automation.min_damping_nms_per_rad = 0.2",
+        "automation.min_damping_nms_per_rad = 0.0",
+    )
+    .replace(
+        "host.plant.fallback_damping_nms_per_rad = 0.2",
+        "host.plant.fallback_damping_nms_per_rad = 0.0",
     );
     assert!(text.contains("initial_damping_nms_per_rad = 0.0"));
     Scenario::from_toml_str(&text, "participant-alone").unwrap()
