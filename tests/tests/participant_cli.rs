@@ -12,6 +12,30 @@ use rig_tests::run_rig;
 
 use rig_tests::{output_text as text, rig_ok as ok, rig_refused as refused};
 
+/// `rig participant calibrate --store STORE --population P --index I --seed S`, plus `extra`.
+fn simulated<'a>(
+    store: &'a str,
+    population: &'a str,
+    index: &'a str,
+    seed: &'a str,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut v = vec![
+        "participant",
+        "calibrate",
+        "--store",
+        store,
+        "--population",
+        population,
+        "--index",
+        index,
+        "--seed",
+        seed,
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
 /// Enters a calibration of 5 N and 60 N for `id` into the store `s`.
 fn enter(s: &str, id: &str) -> String {
     ok(&[
@@ -76,18 +100,7 @@ fn entered_and_simulated_calibrations_are_written_and_shown() {
     let drawn = Population::shipped("seed-ch3").unwrap().draw_one(7, 2);
     assert_eq!(drawn.id, "sim-003");
     let (relaxed, max) = drawn.calibration_n();
-    let out = ok(&[
-        "participant",
-        "calibrate",
-        "--store",
-        &s,
-        "--population",
-        "seed-ch3",
-        "--index",
-        "2",
-        "--seed",
-        "7",
-    ]);
+    let out = ok(&simulated(&s, "seed-ch3", "2", "7", &[]));
     assert!(out.contains("sim-003.toml"), "{out}");
     let c = store.load("sim-003").unwrap();
     assert_eq!(c.method, CalibrationMethod::Simulated);
@@ -112,40 +125,20 @@ fn entered_and_simulated_calibrations_are_written_and_shown() {
         .save(&pop_file)
         .unwrap();
     let p = pop_file.display().to_string();
-    ok(&[
-        "participant",
-        "calibrate",
-        "--store",
+    ok(&simulated(
         &d.join("other").display().to_string(),
-        "--id",
-        "sim-003",
-        "--population",
         &p,
-        "--index",
         "2",
-        "--seed",
         "7",
-    ]);
+        &["--id", "sim-003"],
+    ));
     let c = CalibrationStore::new(d.join("other"))
         .load("sim-003")
         .unwrap();
     assert_eq!(c.max_grip_n.to_bits(), max.to_bits());
     assert!(c.source.unwrap().contains("pop.toml"));
     // Another --id than the drawn participant's is refused, naming both.
-    let out = refused(&[
-        "participant",
-        "calibrate",
-        "--store",
-        &s,
-        "--id",
-        "p1",
-        "--population",
-        &p,
-        "--index",
-        "2",
-        "--seed",
-        "7",
-    ]);
+    let out = refused(&simulated(&s, &p, "2", "7", &["--id", "p1"]));
     assert!(out.contains("--id p1") && out.contains("sim-003"), "{out}");
     assert!(!store_dir.join("p1.toml").exists());
 
@@ -169,18 +162,7 @@ fn entered_and_simulated_calibrations_are_written_and_shown() {
         "{out}"
     );
     assert_eq!(std::fs::read(store_dir.join("P07.toml")).unwrap(), before);
-    let out = refused(&[
-        "participant",
-        "calibrate",
-        "--store",
-        &s,
-        "--population",
-        "seed-ch3",
-        "--index",
-        "2",
-        "--seed",
-        "8",
-    ]);
+    let out = refused(&simulated(&s, "seed-ch3", "2", "8", &[]));
     assert!(
         out.contains("sim-003.toml") && out.contains("exists already"),
         "{out}"
@@ -243,18 +225,7 @@ fn bad_values_are_refused_naming_the_field() {
             "{out}"
         );
     }
-    let out = refused(&[
-        "participant",
-        "calibrate",
-        "--store",
-        &s,
-        "--population",
-        "nobody",
-        "--index",
-        "0",
-        "--seed",
-        "1",
-    ]);
+    let out = refused(&simulated(&s, "nobody", "0", "1", &[]));
     assert!(
         out.contains("--population nobody") && out.contains("seed-ch3"),
         "{out}"
