@@ -29,6 +29,8 @@
 //!
 //! Pure and deterministic: the same track gives the same bits.
 
+pub mod stats;
+
 use rig_config::{GripRequest, MetricsSection, RigConfig, Side};
 use rig_world::{Course, Pose, Rect, RunPlan, Vec2};
 
