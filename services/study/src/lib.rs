@@ -29,6 +29,7 @@
 //!
 //! Pure and deterministic: the same track gives the same bits.
 
+pub mod analysis;
 pub mod stats;
 
 use rig_config::{GripRequest, MetricsSection, RigConfig, Side};
