@@ -2,6 +2,7 @@
 //! `rig export` (and the export after `rig up --record`), `rig replay`, `rig report`; and the
 //! study's files: `rig course` (courses, run plans), `rig participant` (grip calibrations).
 
+pub mod analysis;
 pub mod course;
 pub mod metrics;
 pub mod participant;

@@ -88,6 +88,17 @@ pub enum StudyCommand {
         #[arg(long)]
         runs: usize,
     },
+    /// The statistics of seed §3.2.6 on a study's metrics (or a `rig metrics` CSV): Tables
+    /// 3.3-3.7, repeated-measures ANOVAs with Holm post-hoc tests, the hits' logistic
+    /// regression, into `report.md`, `tables.csv`, `tests.csv`.
+    Analyze {
+        /// A study directory (its metrics.csv) or a metrics CSV.
+        #[arg(value_name = "STUDY|CSV")]
+        input: PathBuf,
+        /// Where the analysis goes [default: STUDY/analysis, or CSV-STEM-analysis beside it].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
 }
 
 fn setup(what: impl Into<String>, reason: impl std::fmt::Display) -> SupervisorError {
@@ -371,6 +382,11 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
             "rig study merge: {n} runs into {}",
             into.join("metrics.csv").display()
         );
+        return Ok(ExitCode::SUCCESS);
+    }
+    if let Some(StudyCommand::Analyze { input, out }) = &args.merge {
+        let report = super::analysis::analyze(input, out.as_deref())?;
+        eprintln!("rig study analyze: {}", report.display());
         return Ok(ExitCode::SUCCESS);
     }
     let Some(out) = &args.out else {
