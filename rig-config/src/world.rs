@@ -624,6 +624,10 @@ pub struct MetricsSection {
     /// Subtracted from the raw approach distance (obstacle centre − A) to give the safe
     /// approach distance (m).
     pub safe_approach_margin_m: f64,
+    /// The step of the obstacle-frame profiles `rig study` writes (`runs/<run>.profile.csv`,
+    /// Fig. 3.5 and 3.9's analogues): the track resampled every this many metres of station
+    /// from `window_before_m` before the obstacle's centre to `window_after_m` after it (m).
+    pub profile_step_m: f64,
 }
 
 const METRICS_SOURCE: &str = "§3.2.5 (line 1014-1019)";
@@ -657,6 +661,13 @@ impl Validate for MetricsSection {
             0.0,
             200.0,
             METRICS_SOURCE,
+        );
+        c.range(
+            "profile_step_m",
+            self.profile_step_m,
+            0.01,
+            10.0,
+            "not in seed: the resampling step of the obstacle-frame profiles (Fig. 3.5, 3.9)",
         );
     }
 }

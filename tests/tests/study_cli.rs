@@ -1,7 +1,10 @@
-//! `rig study` (issue #16 item 2-3): the same options give the same metrics byte for byte;
-//! shards merged give the unsharded study's file; a killed study, started again, runs only
-//! what it had not finished and ends with the same file; bad options are refused naming
-//! them. Timeouts bound a hang only; the speed is `rig study`'s own report, not asserted.
+//! `rig study` (issue #16 item 2-3): the same options give the same metrics and profiles
+//! byte for byte (with or without `--keep-recordings`); shards merged give the unsharded
+//! study's files; a killed study, started again, runs only what it had not finished and ends
+//! with the same files; a kept recording gives its run's metrics under `rig metrics`;
+//! `rig study plot` draws the figures and refuses a missing or malformed profiles.csv
+//! naming it; bad options are refused naming them. Timeouts bound a hang only; the speed is
+//! `rig study`'s own report, not asserted.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -41,14 +44,21 @@ fn metrics(dir: &Path) -> String {
     std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
 }
 
+fn profiles(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("profiles.csv")).unwrap()
+}
+
 #[test]
 fn a_study_is_deterministic_and_its_shards_merge_into_the_same_file() {
     let d = fresh_dir("rig-study-cli", "det");
     let (a, b) = (d.join("a"), d.join("b"));
-    study(&a, &[]);
+    study(&a, &["--keep-recordings"]);
     study(&b, &[]);
     let m = metrics(&a);
     assert_eq!(m, metrics(&b), "the same options, another file");
+    let p = profiles(&a);
+    assert_eq!(p, profiles(&b), "the same options, other profiles");
+    assert!(!b.join("recordings").exists(), "no recordings unless asked");
     let rows: Vec<&str> = m.lines().collect();
     assert_eq!(rows[0], rig_study::CSV_HEADER);
     // 6 runs, 2 per scheme; a run's rows are the obstacles it measured (runs.csv says).
@@ -70,6 +80,71 @@ fn a_study_is_deterministic_and_its_shards_merge_into_the_same_file() {
     assert_eq!(rows.len() - 1, measured, "{m}\n{runs}");
     assert!(measured >= 4, "10 s runs pass the first obstacle: {runs}");
     assert_eq!(runs, std::fs::read_to_string(b.join("runs.csv")).unwrap());
+    // The profiles: every measured obstacle's, at offsets from -25 m to 25 m every 0.5 m.
+    let prow: Vec<Vec<&str>> = p.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(p.lines().next(), Some(rig_study::PROFILE_CSV_HEADER));
+    for r in rows.iter().skip(1) {
+        let c: Vec<&str> = r.split(',').collect();
+        let of: Vec<&Vec<&str>> = prow
+            .iter()
+            .filter(|q| q[0] == c[0] && q[3] == c[3])
+            .collect();
+        assert!(
+            !of.is_empty() && of.len() <= 101,
+            "run {} obstacle {}: {} profile rows",
+            c[0],
+            c[3],
+            of.len()
+        );
+        assert_eq!(of.last().unwrap()[6], "25");
+        // The plan's cells as in metrics.csv (cooperative, grip).
+        assert!(of.iter().all(|q| q[4] == c[5] && q[5] == c[6]), "{r}");
+    }
+    let pairs: std::collections::BTreeSet<(&str, &str)> =
+        prow.iter().map(|q| (q[0], q[3])).collect();
+    assert_eq!(pairs.len(), measured, "profiled obstacles = measured ones");
+    // A kept recording gives its run's metrics rows (the run column aside: rig metrics
+    // names the run by its path).
+    let first = &summary[0][0];
+    let rec = a.join("recordings").join(first);
+    let o = Command::new(bin_path("rig"))
+        .arg("metrics")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let tail = |l: &str| l.split_once(',').unwrap().1.to_string();
+    let got: Vec<String> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .skip(1)
+        .map(tail)
+        .collect();
+    let want: Vec<String> = rows
+        .iter()
+        .skip(1)
+        .filter(|l| l.starts_with(&format!("{first},")))
+        .map(|l| tail(l))
+        .collect();
+    assert!(!want.is_empty());
+    assert_eq!(got, want, "rig metrics on the kept recording of {first}");
+    // The figures.
+    let figs = d.join("figs");
+    let st = Command::new(bin_path("rig"))
+        .args(["study", "plot"])
+        .arg(&a)
+        .arg("--out")
+        .arg(&figs)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    for f in ["fig3-5-lateral.png", "fig3-9-torque.png"] {
+        let img = image::open(figs.join(f)).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (1600, 1200), "{f}");
+        assert!(
+            img.pixels().filter(|p| p.0 != [255, 255, 255]).count() > 10_000,
+            "{f} is blank"
+        );
+    }
     // Shards 0/2 and 1/2, merged.
     let (s0, s1, merged) = (d.join("s0"), d.join("s1"), d.join("merged"));
     study(&s0, &["--shard", "0/2"]);
@@ -95,6 +170,11 @@ fn a_study_is_deterministic_and_its_shards_merge_into_the_same_file() {
     assert_eq!(
         std::fs::read_to_string(merged.join("runs.csv")).unwrap(),
         runs
+    );
+    assert_eq!(
+        profiles(&merged),
+        p,
+        "shards' profiles merged differ from the unsharded study's"
     );
     // One shard alone cannot be merged into the whole study.
     let o = rig_refused(&[
@@ -129,7 +209,10 @@ fn a_killed_study_resumes_where_it_stopped_and_ends_the_same() {
     let count = || {
         std::fs::read_dir(&runs).map_or(0, |e| {
             e.flatten()
-                .filter(|f| f.file_name().to_string_lossy().ends_with(".csv"))
+                .filter(|f| {
+                    let n = f.file_name().to_string_lossy().to_string();
+                    n.ends_with(".csv") && !n.ends_with(".profile.csv")
+                })
                 .count()
         })
     };
@@ -152,6 +235,35 @@ fn a_killed_study_resumes_where_it_stopped_and_ends_the_same() {
         metrics(&whole),
         "the resumed study differs"
     );
+    assert_eq!(
+        profiles(&killed),
+        profiles(&whole),
+        "the resumed study's profiles differ"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn study_plot_refuses_a_missing_or_malformed_profiles_file_naming_it() {
+    let d = fresh_dir("rig-study-cli", "plot");
+    let figs = d.join("figs");
+    let (dir, figs_s) = (d.to_str().unwrap(), figs.to_str().unwrap());
+    let o = rig_refused(&["study", "plot", dir, "--out", figs_s]);
+    assert!(o.contains("profiles.csv"), "{o}");
+    std::fs::write(
+        d.join("profiles.csv"),
+        format!(
+            "{}\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,-25,0.1,0.2,3\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,-24.5,NaN,0.2,3\n",
+            rig_study::PROFILE_CSV_HEADER
+        ),
+    )
+    .unwrap();
+    let o = rig_refused(&["study", "plot", dir, "--out", figs_s]);
+    assert!(o.contains("profiles.csv line 3") && o.contains("lateral_m"), "{o}");
+    std::fs::write(d.join("profiles.csv"), "run,offset_m\n1,2\n").unwrap();
+    let o = rig_refused(&["study", "plot", dir, "--out", figs_s]);
+    assert!(o.contains("profiles.csv line 1") && o.contains("header"), "{o}");
+    assert!(!o.contains("panicked"), "{o}");
     std::fs::remove_dir_all(&d).unwrap();
 }
 

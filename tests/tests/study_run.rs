@@ -49,7 +49,11 @@ fn track_sample(r: &rig_runner::StepRecord) -> rig_study::TrackSample {
     let w = r
         .world
         .expect("a study run publishes its world every cycle");
-    rig_supervisor::offline::metrics::track_sample(&w, r.state.sensor_torque_nm)
+    rig_supervisor::offline::metrics::track_sample(
+        &w,
+        r.state.sensor_torque_nm,
+        r.sample.grip_force_n,
+    )
 }
 
 /// The metrics of a track of `scenario`'s study.

@@ -27,10 +27,18 @@
 //! gives no metrics for that obstacle ([`MetricsError::NotReached`] is not an error of the
 //! whole run: the obstacle is reported as not reached).
 //!
+//! [`profile`] resamples the track at fixed offsets from each obstacle (Fig. 3.5, 3.9).
+//!
 //! Pure and deterministic: the same track gives the same bits.
 
 pub mod analysis;
+pub mod profile;
 pub mod stats;
+
+pub use profile::{
+    ObstacleProfile, PROFILE_CSV_HEADER, ProfilePoint, ProfileWindow, obstacle_profiles,
+    profile_csv_rows,
+};
 
 use rig_config::{GripRequest, MetricsSection, RigConfig, Side};
 use rig_world::{Course, Pose, Rect, RunPlan, Vec2};
@@ -48,6 +56,8 @@ pub struct TrackSample {
     pub lateral_m: f64,
     /// τ_T, the differential (torque-sensor) torque, N·m.
     pub differential_torque_nm: f64,
+    /// The measured grip force, N (the sensor sample the cycle's rig state used).
+    pub grip_force_n: f64,
 }
 
 /// The five metrics of one obstacle (seed §3.2.5), with what the run plan asked there.
@@ -175,7 +185,7 @@ impl MetricsGeometry {
     }
 }
 
-fn check(track: &[TrackSample]) -> Result<(), MetricsError> {
+pub(crate) fn check(track: &[TrackSample]) -> Result<(), MetricsError> {
     for (index, s) in track.iter().enumerate() {
         for (field, v) in [
             ("t_s", s.t_s),
@@ -185,6 +195,7 @@ fn check(track: &[TrackSample]) -> Result<(), MetricsError> {
             ("station_m", s.station_m),
             ("lateral_m", s.lateral_m),
             ("differential_torque_nm", s.differential_torque_nm),
+            ("grip_force_n", s.grip_force_n),
         ] {
             if !v.is_finite() {
                 return Err(MetricsError::NotFinite { index, field });

@@ -331,7 +331,7 @@ pub fn rm_anova(
         let mut ss = 0.0;
         let mut u = e;
         loop {
-            let sign = if (e.count_ones() - u.count_ones()) % 2 == 0 {
+            let sign = if (e.count_ones() - u.count_ones()).is_multiple_of(2) {
                 1.0
             } else {
                 -1.0

@@ -3,6 +3,8 @@
 //! the published F and p values must come out of rows → cells → ANOVA; hand-counted tables;
 //! bad CSVs refused naming the line and column.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use rig_study::analysis::{
     self, Metric, SCHEMES, analyse, hit_table, parse_metrics, report_markdown, table, tables_csv,
     tests_csv,

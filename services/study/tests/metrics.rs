@@ -36,6 +36,7 @@ fn track(course: &Course, to_m: f64, lat: impl Fn(f64) -> f64) -> Vec<TrackSampl
                 station_m: s,
                 lateral_m: d,
                 differential_torque_nm: 0.1 * d,
+                grip_force_n: 5.0,
             }
         })
         .collect()

@@ -12,6 +12,8 @@
 //!   data = sleep, paired = TRUE)`: t = −4.0621, df = 9, p = 0.002833.
 //! * Holm: the adjusted p of (0.01, 0.04, 0.03, 0.005) are (0.03, 0.06, 0.06, 0.02).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use nalgebra::DMatrix;
 use rig_study::stats::{StatsError, holm, likelihood_ratio, logistic, mean_se, paired_t, rm_anova};
 

@@ -6,7 +6,7 @@
 use crate::SupervisorError;
 use crate::offline::recording::recording_path;
 use rig_config::{RigConfig, Scenario};
-use rig_contract::{ImpedanceCommand, RigState, SchemeCode, WorldState};
+use rig_contract::{ImpedanceCommand, RigState, SchemeCode, SensorSample, WorldState};
 use rig_recorder::{Record, RecordingReader};
 use rig_study::{CSV_HEADER, MetricsGeometry, ObstacleMetrics, TrackSample, csv_row};
 use std::collections::{BTreeSet, HashMap};
@@ -33,8 +33,10 @@ fn failed(run: &Path, reason: impl std::fmt::Display) -> SupervisorError {
     }
 }
 
-/// The metrics' sample of one cycle: its world state and the rig state's τ_T.
-pub fn track_sample(w: &WorldState, differential_torque_nm: f64) -> TrackSample {
+/// The metrics' sample of one cycle: its world state, the rig state's τ_T and the grip
+/// force of the sensor sample that rig state used (`RigState::sensor_seq`; the rig state
+/// itself carries only the normalised grip).
+pub fn track_sample(w: &WorldState, differential_torque_nm: f64, grip_force_n: f64) -> TrackSample {
     TrackSample {
         t_s: w.stamp.t_ns as f64 * 1e-9,
         pose: rig_world::Pose {
@@ -45,6 +47,7 @@ pub fn track_sample(w: &WorldState, differential_torque_nm: f64) -> TrackSample 
         station_m: w.station_m,
         lateral_m: w.lateral_offset_m,
         differential_torque_nm,
+        grip_force_n,
     }
 }
 
@@ -80,7 +83,9 @@ pub fn run_metrics(run: &Path) -> Result<RunMetrics, SupervisorError> {
     })?;
     let files = rig_world::StudyFiles::of(&cfg, study, None).map_err(|e| failed(run, e))?;
     let mut worlds: Vec<WorldState> = Vec::new();
-    let mut torque: HashMap<u64, f64> = HashMap::new();
+    // Per cycle time: τ_T and the sequence number of the sensor sample used.
+    let mut torque: HashMap<u64, (f64, u64)> = HashMap::new();
+    let mut grip: HashMap<u64, f64> = HashMap::new();
     let mut schemes = BTreeSet::new();
     while let Some(rec) = r.next_record().map_err(|e| failed(run, e))? {
         if let Record::Message { stream, values, .. } = rec {
@@ -93,7 +98,12 @@ pub fn run_metrics(run: &Path) -> Result<RunMetrics, SupervisorError> {
                 .decode_as::<RigState>(stream, &values)
                 .map_err(|e| failed(run, e))?
             {
-                torque.insert(s.stamp.t_ns, s.sensor_torque_nm);
+                torque.insert(s.stamp.t_ns, (s.sensor_torque_nm, s.sensor_seq));
+            } else if let Some(s) = r
+                .decode_as::<SensorSample>(stream, &values)
+                .map_err(|e| failed(run, e))?
+            {
+                grip.insert(s.stamp.seq, s.grip_force_n);
             } else if let Some(c) = r
                 .decode_as::<ImpedanceCommand>(stream, &values)
                 .map_err(|e| failed(run, e))?
@@ -108,7 +118,7 @@ pub fn run_metrics(run: &Path) -> Result<RunMetrics, SupervisorError> {
     let mut track = Vec::with_capacity(worlds.len());
     for w in &worlds {
         // The plant publishes the state and the world of a cycle together, with its time.
-        let tau = torque.get(&w.stamp.t_ns).copied().ok_or_else(|| {
+        let (tau, sensor_seq) = torque.get(&w.stamp.t_ns).copied().ok_or_else(|| {
             failed(
                 run,
                 format!(
@@ -117,7 +127,21 @@ pub fn run_metrics(run: &Path) -> Result<RunMetrics, SupervisorError> {
                 ),
             )
         })?;
-        track.push(track_sample(w, tau));
+        // A cycle before any sensor sample used none (the plant's sequence 0): no grip.
+        let force = match grip.get(&sensor_seq) {
+            Some(f) => *f,
+            None if sensor_seq == 0 => 0.0,
+            None => {
+                return Err(failed(
+                    run,
+                    format!(
+                        "world state seq {}: its cycle's rig state used sensor sample seq {sensor_seq}, which the recording does not hold",
+                        w.stamp.seq
+                    ),
+                ));
+            }
+        };
+        track.push(track_sample(w, tau, force));
     }
     let obstacles = rig_study::obstacle_metrics(
         &files.course,

@@ -11,3 +11,5 @@ pub mod replay;
 pub mod report;
 pub mod sim;
 pub mod study;
+pub mod study_plot;
+pub mod study_record;

@@ -26,7 +26,11 @@ use rig_config::calibration::{CalibrationMethod, CalibrationStore, GripCalibrati
 use rig_config::{Scenario, Scheme, SchemeStep, SimulatedParticipant, StudyPart, StudySource};
 use rig_emu::participant::Population;
 use rig_runner::InProcessRig;
-use rig_study::{CSV_HEADER, MetricsGeometry, csv_row};
+use super::study_record::StudyRecording;
+use rig_study::{
+    CSV_HEADER, MetricsGeometry, PROFILE_CSV_HEADER, ProfileWindow, csv_row, profile_csv_rows,
+};
+use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
@@ -37,9 +41,9 @@ use std::time::Instant;
 #[derive(Debug, clap::Args)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct StudyArgs {
-    /// Join shards' run files into metrics.csv.
+    /// `merge` (join shards) or `plot` (draw the figures).
     #[command(subcommand)]
-    pub merge: Option<StudyCommand>,
+    pub command: Option<StudyCommand>,
     /// The study's directory: runs/, calibrations/, metrics.csv (required but with `merge`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -70,13 +74,17 @@ pub struct StudyArgs {
     /// Run only the runs r with r mod N = i (`i/N`, 0 ≤ i < N); `rig study merge` joins them.
     #[arg(long, value_name = "i/N")]
     pub shard: Option<String>,
+    /// Keep each run's recording (`OUT/recordings/<run>/run.rigrec`, which `rig metrics`,
+    /// `rig export` and `rig report` read) besides its metrics.
+    #[arg(long)]
+    pub keep_recordings: bool,
 }
 
 /// `rig study merge`.
 #[derive(Debug, clap::Subcommand)]
 pub enum StudyCommand {
     /// Join the run files of one or more study directories (the shards of one study) into
-    /// `--into DIR/metrics.csv`.
+    /// `--into DIR/metrics.csv`, `runs.csv` and `profiles.csv`.
     Merge {
         /// The shards' study directories.
         #[arg(required = true, value_name = "DIR")]
@@ -98,6 +106,16 @@ pub enum StudyCommand {
         /// Where the analysis goes [default: STUDY/analysis, or CSV-STEM-analysis beside it].
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
+    },
+    /// Draw the obstacle-frame figures (Fig. 3.5 and 3.9's analogues) from `DIR/profiles.csv`
+    /// into `--out FIGDIR` (docs/study.md).
+    Plot {
+        /// A study's directory (holding profiles.csv).
+        #[arg(value_name = "DIR")]
+        dir: PathBuf,
+        /// Where the PNGs go.
+        #[arg(long, value_name = "FIGDIR")]
+        out: PathBuf,
     },
 }
 
@@ -237,28 +255,55 @@ fn scenario_of(
 /// The header of `runs.csv`.
 pub const RUNS_HEADER: &str = "run,participant,scheme,repetition,plan_seed,obstacles_measured,hits,latched,latch_cause,finished,max_abs_lateral_m";
 
-/// Runs one run in one process; its metrics rows and its `runs.csv` row (no headers).
+/// What one run gives: its metrics rows, its `runs.csv` row and its profile rows (no
+/// headers).
+struct RunFiles {
+    rows: String,
+    summary: String,
+    profile: String,
+}
+
+/// Runs one run in one process (with `--keep-recordings`, writing its recording under
+/// `recordings`).
 fn run_one(
     args: &StudyArgs,
     run: &PlannedRun,
     store: &Path,
-) -> Result<(String, String), SupervisorError> {
+    recordings: Option<&Path>,
+) -> Result<RunFiles, SupervisorError> {
     let scenario = scenario_of(args, run, store)?;
     let fail = |e: &dyn std::fmt::Display| setup(format!("run {}", run.name()), e);
     let cfg = scenario.rig_config(&scenario.name).map_err(|e| fail(&e))?;
     let files = rig_world::StudyFiles::load(&cfg, &scenario).map_err(|e| fail(&e))?;
     let mut rig = InProcessRig::with_config(cfg.clone(), &scenario).map_err(|e| fail(&e))?;
     let mut track = Vec::with_capacity(usize::try_from(rig.steps_total()).unwrap_or(0));
+    let mut recording = recordings
+        .map(|d| StudyRecording::create(&d.join(run.name()), &cfg, &scenario))
+        .transpose()?;
     let mut missing = false;
     let (mut finished, mut stray) = (false, 0.0f64);
-    rig.run(|r| match &r.world {
-        Some(w) => {
-            finished |= w.finished;
-            stray = stray.max(w.lateral_offset_m.abs());
-            track.push(super::metrics::track_sample(w, r.state.sensor_torque_nm));
+    rig.run(|r| {
+        if let Some(rec) = recording.as_mut() {
+            rec.step(r);
         }
-        None => missing = true,
+        match &r.world {
+            Some(w) => {
+                finished |= w.finished;
+                stray = stray.max(w.lateral_offset_m.abs());
+                // The sensor sample of this step is the one the plant used (its rig state's
+                // sensor_seq).
+                track.push(super::metrics::track_sample(
+                    w,
+                    r.state.sensor_torque_nm,
+                    r.sample.grip_force_n,
+                ));
+            }
+            None => missing = true,
+        }
     });
+    if let Some(rec) = recording {
+        rec.finish()?;
+    }
     if missing {
         return Err(fail(&"a study run without world states"));
     }
@@ -273,6 +318,22 @@ fn run_one(
     for o in &m {
         rows.push_str(&csv_row(&run.name(), &run.id, scheme_name(run.scheme), o));
         rows.push('\n');
+    }
+    let profiles = rig_study::obstacle_profiles(
+        &files.course,
+        &files.plan,
+        &ProfileWindow::from_config(&cfg),
+        &track,
+    )
+    .map_err(|e| fail(&e))?;
+    let mut profile = String::new();
+    for p in &profiles {
+        profile.push_str(&profile_csv_rows(
+            &run.name(),
+            &run.id,
+            scheme_name(run.scheme),
+            p,
+        ));
     }
     let latched = rig.motor_driver().latched();
     let summary = format!(
@@ -292,11 +353,32 @@ fn run_one(
         u8::from(finished),
         stray,
     );
-    Ok((rows, summary))
+    Ok(RunFiles {
+        rows,
+        summary,
+        profile,
+    })
 }
 
+/// A run's metrics file, which marks it done.
 fn run_file(dir: &Path, run: &PlannedRun) -> PathBuf {
     dir.join("runs").join(format!("{}.csv", run.name()))
+}
+
+/// The profile file beside a run's metrics file `metrics` (`<run>.csv`).
+fn profile_file(metrics: &Path) -> PathBuf {
+    metrics.with_extension(PROFILE_EXTENSION)
+}
+
+/// The profile files' extension after the run's name.
+const PROFILE_EXTENSION: &str = "profile.csv";
+
+/// Writes `body` to `path` through a temporary name.
+fn write_atomically(path: &Path, body: &str) -> Result<(), SupervisorError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, body)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| setup(path.display().to_string(), e))
 }
 
 /// Stores every participant's calibration (simulated: its drawn relaxed and maximal grip).
@@ -325,8 +407,8 @@ fn calibrate(
     Ok(())
 }
 
-/// Joins the run files of `dirs` for runs 0..`runs` in plan order into `into/metrics.csv`;
-/// fails naming the first run missing from every directory.
+/// Joins the run files of `dirs` for runs 0..`runs` in plan order into `into/metrics.csv`,
+/// `runs.csv` and `profiles.csv`; fails naming the first run missing from every directory.
 pub fn merge(dirs: &[PathBuf], into: &Path, runs: usize) -> Result<usize, SupervisorError> {
     let mut files: Vec<(usize, PathBuf)> = Vec::new();
     for d in dirs {
@@ -339,6 +421,7 @@ pub fn merge(dirs: &[PathBuf], into: &Path, runs: usize) -> Result<usize, Superv
                 .and_then(|s| s.get(..4))
                 .and_then(|s| s.parse::<usize>().ok())
                 && name.ends_with(".csv")
+                && !name.ends_with(&format!(".{PROFILE_EXTENSION}"))
             {
                 files.push((idx, e.path()));
             }
@@ -361,13 +444,20 @@ pub fn merge(dirs: &[PathBuf], into: &Path, runs: usize) -> Result<usize, Superv
     text.push('\n');
     let mut summary = String::from(RUNS_HEADER);
     summary.push('\n');
+    let mut profiles = String::from(PROFILE_CSV_HEADER);
+    profiles.push('\n');
     let read = |f: &Path| std::fs::read_to_string(f).map_err(|e| setup(f.display().to_string(), e));
     for (_, f) in files.iter().take(runs) {
         text.push_str(&read(f)?);
         summary.push_str(&read(&f.with_extension("summary"))?);
+        profiles.push_str(&read(&profile_file(f))?);
     }
     std::fs::create_dir_all(into).map_err(|e| setup(into.display().to_string(), e))?;
-    for (name, body) in [("metrics.csv", text), ("runs.csv", summary)] {
+    for (name, body) in [
+        ("metrics.csv", text),
+        ("runs.csv", summary),
+        ("profiles.csv", profiles),
+    ] {
         let out = into.join(name);
         std::fs::write(&out, body).map_err(|e| setup(out.display().to_string(), e))?;
     }
@@ -376,13 +466,23 @@ pub fn merge(dirs: &[PathBuf], into: &Path, runs: usize) -> Result<usize, Superv
 
 /// `rig study`.
 pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
-    if let Some(StudyCommand::Merge { dirs, into, runs }) = &args.merge {
-        let n = merge(dirs, into, *runs)?;
-        eprintln!(
-            "rig study merge: {n} runs into {}",
-            into.join("metrics.csv").display()
-        );
-        return Ok(ExitCode::SUCCESS);
+    match &args.command {
+        Some(StudyCommand::Merge { dirs, into, runs }) => {
+            let n = merge(dirs, into, *runs)?;
+            eprintln!(
+                "rig study merge: {n} runs into {} (and runs.csv, profiles.csv)",
+                into.join("metrics.csv").display()
+            );
+            return Ok(ExitCode::SUCCESS);
+        }
+        Some(StudyCommand::Plot { dir, out }) => {
+            let written = super::study_plot::plot_study(dir, out)?;
+            for f in &written {
+                eprintln!("rig study plot: {}", f.display());
+            }
+            return Ok(ExitCode::SUCCESS);
+        }
+        None => {}
     }
     if let Some(StudyCommand::Analyze { input, out }) = &args.merge {
         let report = super::analysis::analyze(input, out.as_deref())?;
@@ -415,9 +515,9 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
         .collect();
     let runs_dir = out.join("runs");
     std::fs::create_dir_all(&runs_dir).map_err(|e| setup(runs_dir.display().to_string(), e))?;
-    let store_dir = std::fs::canonicalize(out)
-        .map_err(|e| setup(out.display().to_string(), e))?
-        .join("calibrations");
+    let out_abs = std::fs::canonicalize(out).map_err(|e| setup(out.display().to_string(), e))?;
+    let store_dir = out_abs.join("calibrations");
+    let recordings_dir = args.keep_recordings.then(|| out_abs.join("recordings"));
     calibrate(args, &pop, &CalibrationStore::new(&store_dir))?;
     let todo: Vec<&PlannedRun> = mine
         .iter()
@@ -442,7 +542,7 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
     );
     let start = Instant::now();
     let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
+    let progress = Mutex::new(Progress::new(todo.len()));
     let first_error: Mutex<Option<SupervisorError>> = Mutex::new(None);
     std::thread::scope(|scope| {
         for _ in 0..jobs.min(todo.len().max(1)) {
@@ -453,29 +553,20 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
                     }
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(run) = todo.get(k) else { return };
-                    let result = run_one(args, run, &store_dir).and_then(|(rows, summary)| {
-                        // The summary first: the metrics file marks the run done.
-                        let file = run_file(out, run);
-                        for (path, body) in
-                            [(file.with_extension("summary"), summary), (file, rows)]
-                        {
-                            let tmp = path.with_extension("tmp");
-                            std::fs::write(&tmp, body)
-                                .and_then(|()| std::fs::rename(&tmp, &path))
-                                .map_err(|e| setup(path.display().to_string(), e))?;
-                        }
-                        Ok(())
-                    });
+                    let result = run_one(args, run, &store_dir, recordings_dir.as_deref())
+                        .and_then(|f| {
+                            // The summary and the profile first: the metrics file marks the
+                            // run done.
+                            let file = run_file(out, run);
+                            write_atomically(&file.with_extension("summary"), &f.summary)?;
+                            write_atomically(&profile_file(&file), &f.profile)?;
+                            write_atomically(&file, &f.rows)
+                        });
                     match result {
                         Ok(()) => {
-                            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-                            let el = start.elapsed().as_secs_f64();
-                            let eta = el / n as f64 * (todo.len() - n) as f64;
-                            eprintln!(
-                                "rig study: {n}/{} runs, {el:.0} s, ETA {eta:.0} s ({})",
-                                todo.len(),
-                                run.name()
-                            );
+                            if let Ok(mut p) = progress.lock() {
+                                p.done(start.elapsed().as_secs_f64(), &run.name());
+                            }
                         }
                         Err(e) => {
                             if let Ok(mut g) = first_error.lock() {
@@ -503,7 +594,10 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
     );
     if shard.is_none() {
         merge(std::slice::from_ref(out), out, all.len())?;
-        eprintln!("rig study: {}", out.join("metrics.csv").display());
+        eprintln!(
+            "rig study: {} (and runs.csv, profiles.csv)",
+            out.join("metrics.csv").display()
+        );
     } else {
         eprintln!(
             "rig study: shard done; `rig study merge DIR... --into OUT --runs {}` joins the shards",
@@ -511,4 +605,84 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The progress on standard error: on a terminal one bar redrawn in place,
+/// `[#####-----] n/N runs, elapsed, ETA`; otherwise (a log, a test) the same as one line per
+/// finished run.
+struct Progress {
+    total: usize,
+    done: usize,
+    tty: bool,
+}
+
+impl Progress {
+    fn new(total: usize) -> Self {
+        Self {
+            total,
+            done: 0,
+            tty: std::io::stderr().is_terminal(),
+        }
+    }
+
+    /// One more run done, `elapsed_s` after the start.
+    fn done(&mut self, elapsed_s: f64, run: &str) {
+        self.done += 1;
+        let line = progress_line(self.done, self.total, elapsed_s, run);
+        if self.tty {
+            // Cleared to the line's end: a shorter line leaves nothing of the last.
+            eprint!("\r{line}\x1b[K");
+            if self.done == self.total {
+                eprintln!();
+            }
+        } else {
+            eprintln!("{line}");
+        }
+    }
+}
+
+/// `rig study: [#####-----] n/N runs, 12 s, ETA 30 s (run)`.
+fn progress_line(done: usize, total: usize, elapsed_s: f64, run: &str) -> String {
+    const WIDTH: usize = 30;
+    let filled = (done * WIDTH / total.max(1)).min(WIDTH);
+    let bar = "#".repeat(filled) + &"-".repeat(WIDTH - filled);
+    let eta = elapsed_s / done.max(1) as f64 * total.saturating_sub(done) as f64;
+    format!(
+        "rig study: [{bar}] {done}/{total} runs, {} elapsed, ETA {} ({run})",
+        clock(elapsed_s),
+        clock(eta)
+    )
+}
+
+/// Seconds as `42 s`, `3 min 05 s` or `1 h 02 min`.
+fn clock(s: f64) -> String {
+    let s = if s.is_finite() { s.max(0.0).round() as u64 } else { 0 };
+    match s {
+        0..60 => format!("{s} s"),
+        60..3600 => format!("{} min {:02} s", s / 60, s % 60),
+        _ => format!("{} h {:02} min", s / 3600, s % 3600 / 60),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_progress_line_is_a_bar_with_counts_and_times() {
+        assert_eq!(
+            progress_line(3, 6, 12.4, "r0002"),
+            "rig study: [###############---------------] 3/6 runs, 12 s elapsed, ETA 12 s (r0002)"
+        );
+        assert!(progress_line(6, 6, 125.0, "x").contains("[##############################] 6/6 runs, 2 min 05 s elapsed, ETA 0 s"));
+        assert_eq!(clock(3725.0), "1 h 02 min");
+    }
+
+    #[test]
+    fn profile_files_sit_beside_the_metrics_files() {
+        assert_eq!(
+            profile_file(Path::new("o/runs/r0001-sim-000-adaptive-0.csv")),
+            Path::new("o/runs/r0001-sim-000-adaptive-0.profile.csv")
+        );
+    }
 }
