@@ -2,9 +2,10 @@
 //! byte for byte (with or without `--keep-recordings`); shards merged give the unsharded
 //! study's files; a killed study, started again, runs only what it had not finished and ends
 //! with the same files; a kept recording gives its run's metrics under `rig metrics`;
-//! `rig study plot` draws the figures and refuses a missing or malformed profiles.csv
-//! naming it; bad options are refused naming them. Timeouts bound a hang only; the speed is
-//! `rig study`'s own report, not asserted.
+//! `rig study plot` draws the figures and the tables' bar charts and refuses a missing or
+//! malformed profiles.csv (or a missing metrics.csv) naming it; bad options are refused
+//! naming them. Timeouts bound a hang only; the speed is `rig study`'s own report, not
+//! asserted.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -145,6 +146,21 @@ fn a_study_is_deterministic_and_its_shards_merge_into_the_same_file() {
             "{f} is blank"
         );
     }
+    // And the tables' bar charts, from metrics.csv.
+    for f in [
+        "table3-3-rms-lateral-m.png",
+        "table3-4-peak-differential-torque-nm.png",
+        "table3-5-hits.png",
+        "table3-6-safe-approach-m.png",
+        "table3-7-peak-excursion-m.png",
+    ] {
+        let img = image::open(figs.join(f)).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (900, 600), "{f}");
+        assert!(
+            img.pixels().filter(|p| p.0 != [255, 255, 255]).count() > 5_000,
+            "{f} is blank"
+        );
+    }
     // Shards 0/2 and 1/2, merged.
     let (s0, s1, merged) = (d.join("s0"), d.join("s1"), d.join("merged"));
     study(&s0, &["--shard", "0/2"]);
@@ -259,11 +275,28 @@ fn study_plot_refuses_a_missing_or_malformed_profiles_file_naming_it() {
     )
     .unwrap();
     let o = rig_refused(&["study", "plot", dir, "--out", figs_s]);
-    assert!(o.contains("profiles.csv line 3") && o.contains("lateral_m"), "{o}");
+    assert!(
+        o.contains("profiles.csv line 3") && o.contains("lateral_m"),
+        "{o}"
+    );
     std::fs::write(d.join("profiles.csv"), "run,offset_m\n1,2\n").unwrap();
     let o = rig_refused(&["study", "plot", dir, "--out", figs_s]);
-    assert!(o.contains("profiles.csv line 1") && o.contains("header"), "{o}");
+    assert!(
+        o.contains("profiles.csv line 1") && o.contains("header"),
+        "{o}"
+    );
     assert!(!o.contains("panicked"), "{o}");
+    // Good profiles, but no metrics.csv for the tables' charts.
+    std::fs::write(
+        d.join("profiles.csv"),
+        format!(
+            "{}\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,-25,0.1,0.2,3\n",
+            rig_study::PROFILE_CSV_HEADER
+        ),
+    )
+    .unwrap();
+    let o = rig_refused(&["study", "plot", dir, "--out", figs_s]);
+    assert!(o.contains("metrics.csv"), "{o}");
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -10,7 +10,7 @@
 use rig_config::RigConfig;
 use rig_study::{
     MetricsError, PROFILE_CSV_HEADER, ProfileWindow, TrackSample, obstacle_profiles,
-    profile_csv_rows, profile::resample,
+    profile::resample, profile_csv_rows,
 };
 use rig_world::{Course, Pose, RunPlan};
 
@@ -63,14 +63,7 @@ fn the_offsets_are_whole_steps_across_the_window() {
     let o = w.offsets();
     assert_eq!(o.len(), 6, "{o:?}");
     assert!((o[0] + 0.9).abs() < 1e-12 && (o[5] - 0.6).abs() < 1e-12);
-    assert!(
-        ProfileWindow {
-            step_m: 0.0,
-            ..w
-        }
-        .offsets()
-        .is_empty()
-    );
+    assert!(ProfileWindow { step_m: 0.0, ..w }.offsets().is_empty());
 }
 
 #[test]

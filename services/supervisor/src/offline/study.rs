@@ -21,12 +21,12 @@
 //! reached the course's end, how far it strayed from the centreline and how many obstacles
 //! were measured: a run that left the road has fewer metrics rows, and says so there.
 
+use super::study_record::StudyRecording;
 use crate::SupervisorError;
 use rig_config::calibration::{CalibrationMethod, CalibrationStore, GripCalibration};
 use rig_config::{Scenario, Scheme, SchemeStep, SimulatedParticipant, StudyPart, StudySource};
 use rig_emu::participant::Population;
 use rig_runner::InProcessRig;
-use super::study_record::StudyRecording;
 use rig_study::{
     CSV_HEADER, MetricsGeometry, PROFILE_CSV_HEADER, ProfileWindow, csv_row, profile_csv_rows,
 };
@@ -482,12 +482,12 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
             }
             return Ok(ExitCode::SUCCESS);
         }
+        Some(StudyCommand::Analyze { input, out }) => {
+            let report = super::analysis::analyze(input, out.as_deref())?;
+            eprintln!("rig study analyze: {}", report.display());
+            return Ok(ExitCode::SUCCESS);
+        }
         None => {}
-    }
-    if let Some(StudyCommand::Analyze { input, out }) = &args.merge {
-        let report = super::analysis::analyze(input, out.as_deref())?;
-        eprintln!("rig study analyze: {}", report.display());
-        return Ok(ExitCode::SUCCESS);
     }
     let Some(out) = &args.out else {
         return Err(setup("rig study", "--out DIR is required"));
@@ -656,7 +656,11 @@ fn progress_line(done: usize, total: usize, elapsed_s: f64, run: &str) -> String
 
 /// Seconds as `42 s`, `3 min 05 s` or `1 h 02 min`.
 fn clock(s: f64) -> String {
-    let s = if s.is_finite() { s.max(0.0).round() as u64 } else { 0 };
+    let s = if s.is_finite() {
+        s.max(0.0).round() as u64
+    } else {
+        0
+    };
     match s {
         0..60 => format!("{s} s"),
         60..3600 => format!("{} min {:02} s", s / 60, s % 60),
@@ -674,7 +678,10 @@ mod tests {
             progress_line(3, 6, 12.4, "r0002"),
             "rig study: [###############---------------] 3/6 runs, 12 s elapsed, ETA 12 s (r0002)"
         );
-        assert!(progress_line(6, 6, 125.0, "x").contains("[##############################] 6/6 runs, 2 min 05 s elapsed, ETA 0 s"));
+        assert!(
+            progress_line(6, 6, 125.0, "x")
+                .contains("[##############################] 6/6 runs, 2 min 05 s elapsed, ETA 0 s")
+        );
         assert_eq!(clock(3725.0), "1 h 02 min");
     }
 

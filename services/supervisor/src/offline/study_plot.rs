@@ -10,7 +10,11 @@
 //! * `fig3-9-torque.png`, Fig. 3.9's analogue: the same with τ_T, the obstacle a thick red
 //!   line at offset 0;
 //!
-//! and [`bar_chart`] draws grouped bars with error bars (Fig. 3.6-3.8, 3.10-3.20's kind).
+//!
+//! and from `DIR/metrics.csv`, with [`bar_chart`] (grouped bars with error bars, Fig.
+//! 3.6-3.8's kind), the bar charts of the tables `rig study analyze` writes
+//! ([`table_charts`]): `table3-3-rms-lateral-m.png`, `table3-4-peak-differential-torque-nm.png`,
+//! `table3-5-hits.png`, `table3-6-safe-approach-m.png`, `table3-7-peak-excursion-m.png`.
 //!
 //! Drawn as `rig sim chapter2` and `rig report` draw ([`rig_repro::plot`]): plotters' bitmap
 //! backend into a buffer, text with ab_glyph from a TrueType font found at run time;
@@ -21,6 +25,7 @@ use ab_glyph::FontVec;
 use plotters::prelude::*;
 use rig_repro::plot::{Anchor, Canvas, FONT_CANDIDATES, FONT_ENV, find_font, fmt_tick, ticks};
 use rig_study::PROFILE_CSV_HEADER;
+use rig_study::analysis;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -351,7 +356,10 @@ fn panel<DB: DrawingBackend>(
     }
     if lo < 0.0 && hi > 0.0 {
         chart
-            .draw_series(LineSeries::new([(x0, 0.0), (x1, 0.0)], RGBColor(160, 160, 160)))
+            .draw_series(LineSeries::new(
+                [(x0, 0.0), (x1, 0.0)],
+                RGBColor(160, 160, 160),
+            ))
             .map_err(|e| err(e.to_string()))?;
     }
     for (b, color) in bands {
@@ -364,7 +372,10 @@ fn panel<DB: DrawingBackend>(
                 .chain(with_band.iter().rev().map(|p| (p.0, p.2)))
                 .collect();
             chart
-                .draw_series(std::iter::once(Polygon::new(poly, color.mix(0.22).filled())))
+                .draw_series(std::iter::once(Polygon::new(
+                    poly,
+                    color.mix(0.22).filled(),
+                )))
                 .map_err(|e| err(e.to_string()))?;
         }
     }
@@ -379,7 +390,11 @@ fn panel<DB: DrawingBackend>(
     match obstacle {
         Some(ProfileFigure::Lateral) => {
             chart
-                .draw_series(std::iter::once(Circle::new((0.0, 0.0), 7, OBSTACLE.filled())))
+                .draw_series(std::iter::once(Circle::new(
+                    (0.0, 0.0),
+                    7,
+                    OBSTACLE.filled(),
+                )))
                 .map_err(|e| err(e.to_string()))?;
         }
         Some(ProfileFigure::Torque) => {
@@ -406,7 +421,14 @@ fn panel<DB: DrawingBackend>(
     }
     for &t in &xt {
         let (px, py) = at(t, lo);
-        texts.push((fmt_tick(t), px, py + 11.0, FONT_PX, Anchor::Center, BLACK_RGB));
+        texts.push((
+            fmt_tick(t),
+            px,
+            py + 11.0,
+            FONT_PX,
+            Anchor::Center,
+            BLACK_RGB,
+        ));
     }
     let (px, py) = at(x0, hi);
     texts.push((title, px, py - 12.0, FONT_PX, Anchor::Left, BLACK_RGB));
@@ -444,7 +466,7 @@ pub fn profile_figure(
 ) -> Result<(), PlotError> {
     let (w, h) = PROFILE_SIZE;
     let mut buf = vec![255u8; (w * h * 3) as usize];
-    let cell = |coop: bool, grip: &str, scheme: &str| {
+    let cell = |coop: bool, grip: &'static str, scheme: &'static str| {
         rows.iter()
             .filter(move |r| r.cooperative == coop && r.grip == grip && r.scheme == scheme)
     };
@@ -456,9 +478,11 @@ pub fn profile_figure(
         bands.push(COLUMNS.map(|s| band(cell(coop, grip, s), value)));
         grips.push(COLUMNS.map(|s| band(cell(coop, grip, s), |r| r.grip_force_n)));
     }
-    let x = rows.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, r| {
-        (a.0.min(r.offset_m), a.1.max(r.offset_m))
-    });
+    let x = rows
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, r| {
+            (a.0.min(r.offset_m), a.1.max(r.offset_m))
+        });
     let x = if x.1 > x.0 { x } else { (x.0 - 1.0, x.0 + 1.0) };
     let y = range_of(&bands.iter().flatten().collect::<Vec<_>>());
     let yg = range_of(&grips.iter().flatten().collect::<Vec<_>>());
@@ -484,8 +508,7 @@ pub fn profile_figure(
                         &mut texts,
                     )?;
                 } else {
-                    let g: Vec<(&Band, RGBColor)> =
-                        grips[i].iter().zip(PALETTE).collect();
+                    let g: Vec<(&Band, RGBColor)> = grips[i].iter().zip(PALETTE).collect();
                     panel(
                         area,
                         path,
@@ -561,7 +584,12 @@ pub struct Group {
 /// them, the title above, `y_label` on the left. Refuses no groups, a group without bars and
 /// non-finite values or errors (naming the group and the bar). Without a font the chart has
 /// no text (a warning says so).
-pub fn bar_chart(path: &Path, title: &str, y_label: &str, groups: &[Group]) -> Result<(), PlotError> {
+pub fn bar_chart(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    groups: &[Group],
+) -> Result<(), PlotError> {
     let data = |reason: String| PlotError::Data {
         path: path.to_path_buf(),
         reason,
@@ -591,7 +619,11 @@ pub fn bar_chart(path: &Path, title: &str, y_label: &str, groups: &[Group]) -> R
     }
     let pad = 0.08 * (hi - lo).max(1e-9);
     let (lo, hi) = (if lo < 0.0 { lo - pad } else { 0.0 }, hi + pad);
-    let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 1.0, lo + 1.0) };
+    let (lo, hi) = if hi > lo {
+        (lo, hi)
+    } else {
+        (lo - 1.0, lo + 1.0)
+    };
     let err = draw_err(path);
     let font = font_or_warn();
     let (w, h) = BAR_SIZE;
@@ -662,7 +694,14 @@ pub fn bar_chart(path: &Path, title: &str, y_label: &str, groups: &[Group]) -> R
         }
         for (gi, g) in groups.iter().enumerate() {
             let (px, py) = at(gi as f64 + 0.5, lo);
-            texts.push((g.label.clone(), px, py + 14.0, FONT_PX, Anchor::Center, BLACK_RGB));
+            texts.push((
+                g.label.clone(),
+                px,
+                py + 14.0,
+                FONT_PX,
+                Anchor::Center,
+                BLACK_RGB,
+            ));
         }
         // The legend, right of the plot: a swatch per bar label.
         let (lx, ly) = at(n, hi);
@@ -728,7 +767,113 @@ pub fn plot_study(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, SupervisorErro
         profile_figure(&path, &rows, which, font.as_ref()).map_err(fail)?;
         written.push(path);
     }
+    let metrics = dir.join("metrics.csv");
+    let name = metrics.display().to_string();
+    let text = std::fs::read_to_string(&metrics).map_err(|e| SupervisorError::Setup {
+        what: "rig study plot".into(),
+        reason: format!("cannot read {name}: {e}"),
+    })?;
+    let parsed = analysis::parse_metrics(&name, &text).map_err(|e| SupervisorError::Setup {
+        what: "rig study plot".into(),
+        reason: e.to_string(),
+    })?;
+    for (file, title, y_label, groups) in table_charts(&parsed) {
+        let path = out.join(file);
+        bar_chart(&path, &title, y_label, &groups).map_err(fail)?;
+        written.push(path);
+    }
     Ok(written)
+}
+
+/// The bar charts of Tables 3.3-3.7's analogues (`rig study analyze`'s tables): per table a
+/// file name, a title, the y label and 5 groups (the 4 intent × impedance cells and the
+/// total) of 3 bars (the schemes, the seed's order). The continuous metrics' bars are the
+/// means with ± 1 standard error over participants (of their per-participant cell means,
+/// as in the tables; a cell nobody has is drawn as 0 without an error bar); the hits' bars
+/// are the percentage of obstacles hit with ± 1 binomial standard error over obstacles,
+/// `100·sqrt(p(1 − p)/n)`.
+pub fn table_charts(rows: &[analysis::Row]) -> Vec<(String, String, &'static str, Vec<Group>)> {
+    let group_labels: Vec<String> = analysis::MODES
+        .iter()
+        .map(|&m| analysis::mode_title(m).to_string())
+        .chain(std::iter::once("total".to_string()))
+        .collect();
+    let bars = |cells: [(f64, f64); 3]| -> Vec<Bar> {
+        analysis::SCHEME_TITLES
+            .iter()
+            .zip(cells)
+            .map(|(t, (value, error))| Bar {
+                label: (*t).to_string(),
+                value,
+                error,
+            })
+            .collect()
+    };
+    let mut out = Vec::new();
+    let tables = ["3-3", "3-4", "3-6", "3-7"];
+    for (metric, table_no) in analysis::Metric::ALL.into_iter().zip(tables) {
+        let t = analysis::table(rows, metric);
+        let cell = |c: &analysis::TableCell| {
+            c.stat.map_or((0.0, 0.0), |m| {
+                (m.mean, if m.se.is_finite() { m.se } else { 0.0 })
+            })
+        };
+        let groups = t
+            .modes
+            .iter()
+            .chain(std::iter::once(&t.total))
+            .zip(&group_labels)
+            .map(|(row, label)| Group {
+                label: label.clone(),
+                bars: bars([cell(&row[0]), cell(&row[1]), cell(&row[2])]),
+            })
+            .collect();
+        let (title, unit) = metric
+            .title()
+            .split_once(", ")
+            .map_or((metric.title(), ""), |(a, b)| (a, b));
+        let unit = unit.split(' ').next().unwrap_or("");
+        out.push((
+            format!("table{table_no}-{}.png", metric.name().replace('_', "-")),
+            format!("{title} (Table {}), mean ± SE", table_no.replace('-', ".")),
+            unit_label(unit),
+            groups,
+        ));
+    }
+    let h = analysis::hit_table(rows);
+    let rate = |(hits, n): (usize, usize)| {
+        if n == 0 {
+            return (0.0, 0.0);
+        }
+        let p = hits as f64 / n as f64;
+        (100.0 * p, 100.0 * (p * (1.0 - p) / n as f64).sqrt())
+    };
+    let groups = h
+        .modes
+        .iter()
+        .chain(std::iter::once(&h.total))
+        .zip(&group_labels)
+        .map(|(row, label)| Group {
+            label: label.clone(),
+            bars: bars([rate(row[0]), rate(row[1]), rate(row[2])]),
+        })
+        .collect();
+    out.push((
+        "table3-5-hits.png".to_string(),
+        "Obstacles hit (Table 3.5), % ± binomial SE".to_string(),
+        "%",
+        groups,
+    ));
+    out
+}
+
+/// The y label of a metric's unit as `Metric::title` spells it.
+fn unit_label(unit: &str) -> &'static str {
+    match unit {
+        "m" => "m",
+        "N·m" => "N·m",
+        _ => "",
+    }
 }
 
 #[cfg(test)]
@@ -817,7 +962,10 @@ mod tests {
         let p = d.join("profiles.csv");
         std::fs::write(&p, format!("{PROFILE_CSV_HEADER}\nr,p,assistive,0,1,high,0,1,2,3\nr,p,assistive,0,1,high,0,x,2,3\n")).unwrap();
         let e = read_profiles(&p).unwrap_err().to_string();
-        assert!(e.contains("profiles.csv line 3") && e.contains("lateral_m `x`"), "{e}");
+        assert!(
+            e.contains("profiles.csv line 3") && e.contains("lateral_m `x`"),
+            "{e}"
+        );
         std::fs::write(&p, "a,b\n").unwrap();
         let e = read_profiles(&p).unwrap_err().to_string();
         assert!(e.contains("line 1") && e.contains("header"), "{e}");

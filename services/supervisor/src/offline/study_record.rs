@@ -58,7 +58,11 @@ fn failed(path: &Path, e: impl std::fmt::Display) -> SupervisorError {
 
 impl StudyRecording {
     /// Starts `dir/run.rigrec` (through a temporary name) for `scenario` run with `cfg`.
-    pub fn create(dir: &Path, cfg: &RigConfig, scenario: &Scenario) -> Result<Self, SupervisorError> {
+    pub fn create(
+        dir: &Path,
+        cfg: &RigConfig,
+        scenario: &Scenario,
+    ) -> Result<Self, SupervisorError> {
         std::fs::create_dir_all(dir).map_err(|e| failed(dir, e))?;
         let file = dir.join(RECORDING_FILE);
         let tmp = dir.join(format!("{RECORDING_FILE}.partial"));
@@ -66,7 +70,10 @@ impl StudyRecording {
             toml::to_string(&scenario.with_absolute_paths()).map_err(|e| failed(&file, e))?;
         let config_toml = cfg.to_toml_string().map_err(|e| failed(&file, e))?;
         let mut versions = rig_recorder::versions();
-        versions.push(("writer".into(), "rig study --keep-recordings (in-process)".into()));
+        versions.push((
+            "writer".into(),
+            "rig study --keep-recordings (in-process)".into(),
+        ));
         let step_ns = rig_core::secs_to_ns(cfg.host.plant.period_s);
         let header = Header {
             format_version: rig_recorder::format::FORMAT_VERSION,
@@ -82,8 +89,8 @@ impl StudyRecording {
             config_toml,
             streams: rig_recorder::all_streams(),
         };
-        let w = RecordingWriter::create(&tmp, &header, 1 << 20, false)
-            .map_err(|e| failed(&tmp, e))?;
+        let w =
+            RecordingWriter::create(&tmp, &header, 1 << 20, false).map_err(|e| failed(&tmp, e))?;
         let mut order = vec![
             (SensorSample::STREAM as u8, Kind::Sample, 0),
             (MotorCommandRequest::STREAM as u8, Kind::Request, 0),
