@@ -375,17 +375,48 @@ pub struct MetricAnova {
     pub metric: Metric,
     /// Participants with a value in all 12 cells (the ANOVA's subjects).
     pub subjects: usize,
-    /// Participants left out for an empty cell.
+    /// Participants left out of the 3-factor ANOVA (a cell without the metric).
     pub left_out: Vec<String>,
     /// The ANOVA, or why it could not be done.
     pub anova: Result<stats::RmAnova, StatsError>,
-    /// Paired t-tests of the schemes (per subject the mean of its 4 cells of a scheme).
+    /// Participants with a value in every scheme (the scheme-only ANOVA's and the post-hoc
+    /// tests' subjects).
+    pub scheme_subjects: usize,
+    /// The one-factor (scheme) repeated-measures ANOVA on each participant's scheme total (the
+    /// mean over all its obstacles of a scheme that have the metric: the tables' "total"
+    /// values), which keeps the participants the 3-factor design has to leave out.
+    pub scheme_anova: Result<stats::RmAnova, StatsError>,
+    /// Paired t-tests of the schemes on the same scheme totals (Fig. 3.6, 3.12, 3.15, 3.18's
+    /// comparisons "for each shared control scheme containing all interaction modes"), Holm
+    /// over the three pairs.
     pub pairwise: Vec<Pairwise>,
 }
 
 const PAIRS: [(usize, usize); 3] = [(1, 0), (1, 2), (0, 2)];
 
-/// The ANOVA of `metric` (factors scheme × intent × grip, within subjects).
+/// Per participant (sorted by id) the mean of `metric` over all its obstacles of each scheme
+/// (None: no obstacle of that scheme has the metric).
+pub fn scheme_totals(rows: &[Row], metric: Metric) -> BTreeMap<String, [Option<f64>; 3]> {
+    let mut acc: BTreeMap<String, [(f64, usize); 3]> = BTreeMap::new();
+    for r in rows {
+        if let Some(v) = metric.of(r) {
+            let e = acc.entry(r.participant.clone()).or_insert([(0.0, 0); 3]);
+            e[r.scheme].0 += v;
+            e[r.scheme].1 += 1;
+        }
+    }
+    acc.into_iter()
+        .map(|(p, cells)| {
+            (
+                p,
+                cells.map(|(s, n)| if n > 0 { Some(s / n as f64) } else { None }),
+            )
+        })
+        .collect()
+}
+
+/// The ANOVAs of `metric`: scheme × intent × grip within subjects on the cell means, scheme
+/// alone on the scheme totals, and the post-hoc pairs on the scheme totals.
 pub fn metric_anova(rows: &[Row], metric: Metric) -> MetricAnova {
     let cm = cell_means(rows, metric);
     let mut left_out = Vec::new();
@@ -398,12 +429,17 @@ pub fn metric_anova(rows: &[Row], metric: Metric) -> MetricAnova {
         }
     }
     let anova = stats::rm_anova(&["scheme", "intent", "grip"], &[3, 2, 2], &data);
-    let scheme_mean = |row: &Vec<f64>, s: usize| row[s * 4..s * 4 + 4].iter().sum::<f64>() / 4.0;
+    let totals: Vec<Vec<f64>> = scheme_totals(rows, metric)
+        .into_values()
+        .filter(|t| t.iter().all(Option::is_some))
+        .map(|t| t.map(|c| c.unwrap_or(f64::NAN)).to_vec())
+        .collect();
+    let scheme_anova = stats::rm_anova(&["scheme"], &[3], &totals);
     let mut pairwise = Vec::new();
     let mut ps = Vec::new();
     for (a, b) in PAIRS {
-        let xa: Vec<f64> = data.iter().map(|r| scheme_mean(r, a)).collect();
-        let xb: Vec<f64> = data.iter().map(|r| scheme_mean(r, b)).collect();
+        let xa: Vec<f64> = totals.iter().map(|r| r[a]).collect();
+        let xb: Vec<f64> = totals.iter().map(|r| r[b]).collect();
         if let Ok(t) = stats::paired_t(&xa, &xb) {
             ps.push(t.p);
             pairwise.push(Pairwise {
@@ -425,6 +461,8 @@ pub fn metric_anova(rows: &[Row], metric: Metric) -> MetricAnova {
         subjects: data.len(),
         left_out,
         anova,
+        scheme_subjects: totals.len(),
+        scheme_anova,
         pairwise,
     }
 }
@@ -623,6 +661,33 @@ pub fn tables_csv(a: &Analysis) -> String {
     out
 }
 
+/// An ANOVA's effects as a markdown table, or why it was not computed.
+fn anova_table(o: &mut String, anova: &Result<stats::RmAnova, StatsError>) {
+    match anova {
+        Ok(r) => {
+            let _ = writeln!(o, "| effect | F | df | p | GG ε | p (GG) | partial η² |");
+            let _ = writeln!(o, "|---|---|---|---|---|---|---|");
+            for e in &r.effects {
+                let _ = writeln!(
+                    o,
+                    "| {} | {:.3} | {}, {} | {} | {:.3} | {} | {:.3} |",
+                    e.name,
+                    e.f,
+                    e.df,
+                    e.df_error,
+                    fmt_p(e.p),
+                    e.gg_epsilon,
+                    fmt_p(e.p_gg),
+                    e.partial_eta_sq
+                );
+            }
+        }
+        Err(e) => {
+            let _ = writeln!(o, "Not computed: {e}.");
+        }
+    }
+}
+
 /// The ANOVAs, post-hoc tests and the regression as CSV:
 /// `analysis,metric,term,df,df_error,statistic,p,p_adjusted,effect,epsilon`.
 pub fn tests_csv(a: &Analysis) -> String {
@@ -646,6 +711,23 @@ pub fn tests_csv(a: &Analysis) -> String {
                 );
             }
         }
+        if let Ok(r) = &ma.scheme_anova {
+            for e in &r.effects {
+                let _ = writeln!(
+                    out,
+                    "rm-anova-scheme-totals,{},{},{},{},{},{},{},{},{}",
+                    ma.metric.name(),
+                    e.name,
+                    e.df,
+                    e.df_error,
+                    e.f,
+                    e.p,
+                    e.p_gg,
+                    e.partial_eta_sq,
+                    e.gg_epsilon
+                );
+            }
+        }
         for pw in &ma.pairwise {
             let _ = writeln!(
                 out,
@@ -653,7 +735,7 @@ pub fn tests_csv(a: &Analysis) -> String {
                 ma.metric.name(),
                 SCHEMES[pw.a],
                 SCHEMES[pw.b],
-                ma.subjects.saturating_sub(1),
+                ma.scheme_subjects.saturating_sub(1),
                 pw.statistic,
                 pw.p,
                 pw.p_holm,
@@ -765,33 +847,17 @@ pub fn report_markdown(a: &Analysis, source: &str) -> String {
                 ma.left_out.join(", ")
             );
         }
-        match &ma.anova {
-            Ok(r) => {
-                let _ = writeln!(o, "| effect | F | df | p | GG ε | p (GG) | partial η² |");
-                let _ = writeln!(o, "|---|---|---|---|---|---|---|");
-                for e in &r.effects {
-                    let _ = writeln!(
-                        o,
-                        "| {} | {:.3} | {}, {} | {} | {:.3} | {} | {:.3} |",
-                        e.name,
-                        e.f,
-                        e.df,
-                        e.df_error,
-                        fmt_p(e.p),
-                        e.gg_epsilon,
-                        fmt_p(e.p_gg),
-                        e.partial_eta_sq
-                    );
-                }
-            }
-            Err(e) => {
-                let _ = writeln!(o, "Not computed: {e}.");
-            }
-        }
+        anova_table(&mut o, &ma.anova);
+        let _ = writeln!(
+            o,
+            "\nScheme alone, on each participant's scheme total (the mean over all its obstacles of a scheme; {} participant(s)):\n",
+            ma.scheme_subjects
+        );
+        anova_table(&mut o, &ma.scheme_anova);
         if !ma.pairwise.is_empty() {
             let _ = writeln!(
                 o,
-                "\nPost-hoc (paired t on each subject's scheme mean, Holm over the 3 pairs):\n"
+                "\nPost-hoc (paired t on the same scheme totals, Holm over the 3 pairs):\n"
             );
             let _ = writeln!(o, "| pair | difference | t | p | p (Holm) | d_z |");
             let _ = writeln!(o, "|---|---|---|---|---|---|");

@@ -74,6 +74,18 @@ fn the_reference_anova_comes_out_of_the_rows() {
         assert!((e.f - f).abs() < 1e-6, "{name}: F {} vs {f}", e.f);
         assert!((e.p - p).abs() < 1e-8, "{name}: p {} vs {p}", e.p);
     }
+    // Scheme alone on the scheme totals: with every cell equally filled the totals are the
+    // marginal means, whose one-way F and p are the 3-factor design's scheme effect.
+    assert_eq!(ma.scheme_subjects, 8);
+    let one = ma.scheme_anova.as_ref().unwrap();
+    assert_eq!(one.effects.len(), 1);
+    assert_eq!((one.effects[0].df, one.effects[0].df_error), (2.0, 14.0));
+    assert!(
+        (one.effects[0].f - 8.4985785).abs() < 1e-6,
+        "{}",
+        one.effects[0].f
+    );
+    assert!((one.effects[0].p - 0.003833921).abs() < 1e-8);
     // Post-hoc: three pairs, Holm-adjusted p ≥ the raw p, monotone in the raw p.
     assert_eq!(ma.pairwise.len(), 3);
     for pw in &ma.pairwise {
@@ -83,6 +95,9 @@ fn the_reference_anova_comes_out_of_the_rows() {
     let rms = analysis::metric_anova(&rows, Metric::RmsLateral);
     assert_eq!(rms.left_out, vec!["sim-000".to_string()]);
     assert_eq!(rms.subjects, 7);
+    // ... but not of the scheme totals, where it has the obstacles of its other cells.
+    assert_eq!(rms.scheme_subjects, 8);
+    assert!(rms.scheme_anova.is_ok() && rms.pairwise.len() == 3);
 }
 
 #[test]
@@ -135,15 +150,23 @@ fn the_report_and_csvs_carry_every_table_and_test() {
     assert!(tables.contains("hit,uncooperative-low impedance,adaptive,0.125,,,16,2"));
     let tests = tests_csv(&a);
     // Safe approach (5 everywhere) and peak excursion (2.5 in every cell) have no error
-    // variance: two ANOVAs of seven effects, the other two not computed, and said so.
+    // variance: two ANOVAs of seven effects, the other two not computed, and said so (for
+    // the 3-factor and the scheme-only ANOVA).
     assert_eq!(
         tests.lines().filter(|l| l.starts_with("rm-anova,")).count(),
         2 * 7
     );
     assert_eq!(
-        md.matches("Not computed: repeated-measures ANOVA: effect")
+        tests
+            .lines()
+            .filter(|l| l.starts_with("rm-anova-scheme-totals,"))
             .count(),
         2
+    );
+    assert_eq!(
+        md.matches("Not computed: repeated-measures ANOVA: effect")
+            .count(),
+        4
     );
     assert!(tests.contains("logistic-lr,hit,scheme,2,"));
 }
