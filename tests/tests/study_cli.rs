@@ -97,9 +97,13 @@ fn a_study_is_deterministic_and_its_shards_merge_into_the_same_file() {
             c[3],
             of.len()
         );
-        assert_eq!(of.last().unwrap()[6], "25");
-        // The plan's cells as in metrics.csv (cooperative, grip).
-        assert!(of.iter().all(|q| q[4] == c[5] && q[5] == c[6]), "{r}");
+        assert_eq!(of.last().unwrap()[7], "25");
+        // The plan's cells as in metrics.csv (cooperative, grip, the participant's side).
+        assert!(
+            of.iter()
+                .all(|q| q[4] == c[5] && q[5] == c[6] && q[6] == c[7]),
+            "{r}"
+        );
     }
     let pairs: std::collections::BTreeSet<(&str, &str)> =
         prow.iter().map(|q| (q[0], q[3])).collect();
@@ -269,7 +273,7 @@ fn study_plot_refuses_a_missing_or_malformed_profiles_file_naming_it() {
     std::fs::write(
         d.join("profiles.csv"),
         format!(
-            "{}\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,-25,0.1,0.2,3\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,-24.5,NaN,0.2,3\n",
+            "{}\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,left,-25,0.1,0.2,3\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,right,-24.5,NaN,0.2,3\n",
             rig_study::PROFILE_CSV_HEADER
         ),
     )
@@ -290,7 +294,7 @@ fn study_plot_refuses_a_missing_or_malformed_profiles_file_naming_it() {
     std::fs::write(
         d.join("profiles.csv"),
         format!(
-            "{}\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,-25,0.1,0.2,3\n",
+            "{}\nr0000-sim-000-assistive-0,sim-000,assistive,0,1,high,left,-25,0.1,0.2,3\n",
             rig_study::PROFILE_CSV_HEADER
         ),
     )

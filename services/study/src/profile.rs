@@ -13,7 +13,7 @@
 //! Pure and deterministic: the same track gives the same bits.
 
 use crate::{MetricsError, TrackSample, check};
-use rig_config::{GripRequest, RigConfig};
+use rig_config::{GripRequest, RigConfig, Side};
 use rig_world::{Course, RunPlan};
 
 /// The window and step of the profiles.
@@ -74,6 +74,9 @@ pub struct ObstacleProfile {
     pub cooperative: bool,
     /// The grip asked of the driver.
     pub grip: GripRequest,
+    /// The side the participant was asked to pass on (the figures mirror the lateral offset
+    /// and τ_T so that it is positive).
+    pub human_side: Side,
     /// The points, in increasing offset.
     pub points: Vec<ProfilePoint>,
 }
@@ -151,6 +154,7 @@ pub fn obstacle_profiles(
             station_m: o.station_m,
             cooperative: p.cooperative,
             grip: p.grip,
+            human_side: p.human_side,
             points: resample(&track[from..], o.station_m, &offsets),
         });
     }
@@ -158,7 +162,7 @@ pub fn obstacle_profiles(
 }
 
 /// The header of [`profile_csv_rows`]' rows.
-pub const PROFILE_CSV_HEADER: &str = "run,participant,scheme,obstacle,cooperative,grip,offset_m,lateral_m,differential_torque_nm,grip_force_n";
+pub const PROFILE_CSV_HEADER: &str = "run,participant,scheme,obstacle,cooperative,grip,human_side,offset_m,lateral_m,differential_torque_nm,grip_force_n";
 
 /// The CSV rows of one obstacle's profile, each ending in a newline (floats in shortest
 /// round-trip form).
@@ -167,10 +171,14 @@ pub fn profile_csv_rows(run: &str, participant: &str, scheme: &str, p: &Obstacle
         GripRequest::High => "high",
         GripRequest::Low => "low",
     };
+    let side = match p.human_side {
+        Side::Left => "left",
+        Side::Right => "right",
+    };
     let mut s = String::new();
     for q in &p.points {
         s.push_str(&format!(
-            "{run},{participant},{scheme},{},{},{grip},{},{},{},{}\n",
+            "{run},{participant},{scheme},{},{},{grip},{side},{},{},{},{}\n",
             p.index,
             u8::from(p.cooperative),
             q.offset_m,

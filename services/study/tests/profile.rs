@@ -93,7 +93,23 @@ fn a_linear_track_resamples_exactly_at_every_obstacle() {
     assert_eq!(rows.lines().count(), 101);
     let first: Vec<&str> = rows.lines().next().unwrap().split(',').collect();
     assert_eq!(first.len(), PROFILE_CSV_HEADER.split(',').count());
-    assert_eq!(first[6], "-25");
+    assert_eq!(first[7], "-25");
+    // The plan's side of the participant, which the figures mirror by.
+    let side = match plan.obstacles[0].human_side {
+        rig_config::Side::Left => "left",
+        rig_config::Side::Right => "right",
+    };
+    assert_eq!(
+        (first[5], first[6]),
+        (grip_name(plan.obstacles[0].grip), side)
+    );
+}
+
+fn grip_name(g: rig_config::GripRequest) -> &'static str {
+    match g {
+        rig_config::GripRequest::High => "high",
+        rig_config::GripRequest::Low => "low",
+    }
 }
 
 #[test]

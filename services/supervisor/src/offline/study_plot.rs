@@ -100,6 +100,10 @@ pub struct ProfileRow {
     pub cooperative: bool,
     /// `high` or `low`.
     pub grip: String,
+    /// +1 when the participant was asked to pass on the left, −1 on the right: the figures
+    /// draw `side_sign · lateral_m` and `side_sign · differential_torque_nm`, so that the
+    /// participant's side is up in every pass (left and right passes would cancel in a mean).
+    pub side_sign: f64,
     /// m.
     pub offset_m: f64,
     /// m.
@@ -139,8 +143,8 @@ pub fn read_profiles(path: &Path) -> Result<Vec<ProfileRow>, PlotError> {
             continue;
         }
         let f: Vec<&str> = l.split(',').collect();
-        if f.len() != 10 {
-            return Err(bad(n, format!("{} fields, expected 10", f.len())));
+        if f.len() != 11 {
+            return Err(bad(n, format!("{} fields, expected 11", f.len())));
         }
         let num = |k: usize, name: &str| -> Result<f64, PlotError> {
             f[k].parse::<f64>()
@@ -162,6 +166,11 @@ pub fn read_profiles(path: &Path) -> Result<Vec<ProfileRow>, PlotError> {
         if f[5] != "high" && f[5] != "low" {
             return Err(bad(n, format!("grip `{}`, expected high or low", f[5])));
         }
+        let side_sign = match f[6] {
+            "left" => 1.0,
+            "right" => -1.0,
+            x => return Err(bad(n, format!("human_side `{x}`, expected left or right"))),
+        };
         rows.push(ProfileRow {
             run: f[0].to_string(),
             scheme: f[2].to_string(),
@@ -170,10 +179,11 @@ pub fn read_profiles(path: &Path) -> Result<Vec<ProfileRow>, PlotError> {
                 .map_err(|_| bad(n, format!("obstacle `{}` is not an index", f[3])))?,
             cooperative,
             grip: f[5].to_string(),
-            offset_m: num(6, "offset_m")?,
-            lateral_m: num(7, "lateral_m")?,
-            differential_torque_nm: num(8, "differential_torque_nm")?,
-            grip_force_n: num(9, "grip_force_n")?,
+            side_sign,
+            offset_m: num(7, "offset_m")?,
+            lateral_m: num(8, "lateral_m")?,
+            differential_torque_nm: num(9, "differential_torque_nm")?,
+            grip_force_n: num(10, "grip_force_n")?,
         });
     }
     if rows.is_empty() {
@@ -251,8 +261,8 @@ impl ProfileFigure {
 
     fn value(self) -> fn(&ProfileRow) -> f64 {
         match self {
-            ProfileFigure::Lateral => |r| r.lateral_m,
-            ProfileFigure::Torque => |r| r.differential_torque_nm,
+            ProfileFigure::Lateral => |r| r.side_sign * r.lateral_m,
+            ProfileFigure::Torque => |r| r.side_sign * r.differential_torque_nm,
         }
     }
 
@@ -269,8 +279,10 @@ impl ProfileFigure {
 
     fn y_label(self) -> &'static str {
         match self {
-            ProfileFigure::Lateral => "lateral offset [m]",
-            ProfileFigure::Torque => "τ_T [N·m]",
+            ProfileFigure::Lateral => {
+                "lateral offset towards the participant's instructed side [m]"
+            }
+            ProfileFigure::Torque => "τ_T, mirrored like the lateral offset [N·m]",
         }
     }
 }
@@ -793,11 +805,16 @@ pub fn plot_study(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, SupervisorErro
 /// are the percentage of obstacles hit with ± 1 binomial standard error over obstacles,
 /// `100·sqrt(p(1 − p)/n)`.
 pub fn table_charts(rows: &[analysis::Row]) -> Vec<(String, String, &'static str, Vec<Group>)> {
-    let group_labels: Vec<String> = analysis::MODES
-        .iter()
-        .map(|&m| analysis::mode_title(m).to_string())
-        .chain(std::iter::once("total".to_string()))
-        .collect();
+    // Short enough to fit under a group of three bars.
+    let group_labels: Vec<String> = [
+        "coop., high Z",
+        "coop., low Z",
+        "uncoop., high Z",
+        "uncoop., low Z",
+        "total",
+    ]
+    .map(String::from)
+    .to_vec();
     let bars = |cells: [(f64, f64); 3]| -> Vec<Bar> {
         analysis::SCHEME_TITLES
             .iter()
@@ -835,7 +852,10 @@ pub fn table_charts(rows: &[analysis::Row]) -> Vec<(String, String, &'static str
         let unit = unit.split(' ').next().unwrap_or("");
         out.push((
             format!("table{table_no}-{}.png", metric.name().replace('_', "-")),
-            format!("{title} (Table {}), mean ± SE", table_no.replace('-', ".")),
+            format!(
+                "{title} (Table {}), mean ± SE; Z: the impedance asked",
+                table_no.replace('-', ".")
+            ),
             unit_label(unit),
             groups,
         ));
@@ -860,7 +880,7 @@ pub fn table_charts(rows: &[analysis::Row]) -> Vec<(String, String, &'static str
         .collect();
     out.push((
         "table3-5-hits.png".to_string(),
-        "Obstacles hit (Table 3.5), % ± binomial SE".to_string(),
+        "Obstacles hit (Table 3.5), % ± binomial SE; Z: the impedance asked".to_string(),
         "%",
         groups,
     ));
@@ -937,6 +957,7 @@ mod tests {
             obstacle: 0,
             cooperative: true,
             grip: "high".into(),
+            side_sign: 1.0,
             offset_m: off,
             lateral_m: lat,
             differential_torque_nm: 0.0,
@@ -960,7 +981,7 @@ mod tests {
     fn a_malformed_profiles_file_is_refused_naming_the_line() {
         let d = dir("bad");
         let p = d.join("profiles.csv");
-        std::fs::write(&p, format!("{PROFILE_CSV_HEADER}\nr,p,assistive,0,1,high,0,1,2,3\nr,p,assistive,0,1,high,0,x,2,3\n")).unwrap();
+        std::fs::write(&p, format!("{PROFILE_CSV_HEADER}\nr,p,assistive,0,1,high,left,0,1,2,3\nr,p,assistive,0,1,high,left,0,x,2,3\n")).unwrap();
         let e = read_profiles(&p).unwrap_err().to_string();
         assert!(
             e.contains("profiles.csv line 3") && e.contains("lateral_m `x`"),
