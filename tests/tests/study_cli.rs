@@ -325,9 +325,68 @@ fn bad_study_options_are_refused_naming_them() {
             "--population nobody",
         ),
         (vec!["study", "--out", o, "--jobs", "0"], "--jobs 0"),
+        (vec!["study", "--out", o, "--set", "nmpc"], "--set nmpc"),
+        (
+            vec!["study", "--out", o, "--set", "nmpc.horizon_stepz=20"],
+            "horizon_stepz",
+        ),
+        (
+            vec!["study", "--out", o, "--set", "nmpc.horizon_steps=fast"],
+            "not a TOML value",
+        ),
+        (
+            vec!["study", "--out", o, "--set", "nmpc.horizon_steps=0"],
+            "nmpc.horizon_steps = 0",
+        ),
     ] {
         let text = rig_refused(&args);
         assert!(text.contains(needle), "{args:?}: {text}");
+        assert!(!text.contains("panicked"), "{args:?}: {text}");
     }
+    // A refused option wrote nothing.
+    assert!(!out.exists(), "a refused study left {}", out.display());
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn set_changes_every_run_and_a_resume_with_other_options_is_refused() {
+    let d = fresh_dir("rig-study-cli", "set");
+    let (base, cf) = (d.join("base"), d.join("cf"));
+    study(&base, &[]);
+    // Another NMPC horizon: the same plan, other metrics; study.toml records it.
+    let set = [
+        "--set",
+        "nmpc.horizon_steps=20",
+        "--set",
+        "nmpc.control_horizon_steps=20",
+    ];
+    study(&cf, &set);
+    let (mb, mc) = (metrics(&base), metrics(&cf));
+    assert_ne!(mb, mc, "--set changed nothing");
+    let key = |m: &str| -> Vec<String> {
+        m.lines()
+            .map(|l| l.split(',').take(9).collect::<Vec<_>>().join(","))
+            .collect()
+    };
+    assert_eq!(key(&mb), key(&mc), "--set changed the plan");
+    let manifest = std::fs::read_to_string(cf.join("study.toml")).unwrap();
+    assert!(
+        manifest.contains(r#"set = ["nmpc.horizon_steps=20", "nmpc.control_horizon_steps=20"]"#),
+        "{manifest}"
+    );
+    // The same directory with other options is refused naming study.toml, and the study
+    // in it is left as it was.
+    let cf_s = cf.to_str().unwrap();
+    let mut args = vec!["study", "--out", cf_s];
+    args.extend(SMALL);
+    let text = rig_refused(&args);
+    assert!(
+        text.contains("study.toml") && text.contains("other options"),
+        "{text}"
+    );
+    assert_eq!(metrics(&cf), mc);
+    // ... and with the same options it resumes (nothing to run).
+    let err = study(&cf, &set);
+    assert!(err.contains("6 done before, 0 to run"), "{err}");
     std::fs::remove_dir_all(&d).unwrap();
 }

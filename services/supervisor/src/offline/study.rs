@@ -78,6 +78,11 @@ pub struct StudyArgs {
     /// `rig export` and `rig report` read) besides its metrics.
     #[arg(long)]
     pub keep_recordings: bool,
+    /// Overrides of every run's configuration, `KEY=VALUE` with a TOML value, applied after
+    /// the study-run scenario's own `[config]` (a counterfactual study): `--set
+    /// nmpc.horizon_steps=50`, `--set 'host.modulator.policy="fixed"'`. Repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 /// `rig study merge`.
@@ -247,9 +252,119 @@ fn scenario_of(
         }),
         calibrations: Some(store.display().to_string()),
     });
+    for kv in &args.set {
+        apply_set(&mut s.config, kv)?;
+    }
     s.check(&s.name.clone())
         .map_err(|e| setup(format!("run {}", run.name()), e))?;
     Ok(s)
+}
+
+/// Puts `--set KEY=VALUE` into a scenario's `[config]` table (KEY dotted, VALUE TOML).
+pub fn apply_set(config: &mut toml::Table, kv: &str) -> Result<(), SupervisorError> {
+    let what = || format!("--set {kv}");
+    let (key, value) = kv
+        .split_once('=')
+        .ok_or_else(|| setup(what(), "expected KEY=VALUE, e.g. nmpc.horizon_steps=50"))?;
+    let (key, value) = (key.trim(), value.trim());
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| {
+        p.is_empty()
+            || !p
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    }) {
+        return Err(setup(
+            what(),
+            format!(
+                "`{key}` is not a dotted configuration key (letters, digits, _ and - between dots)"
+            ),
+        ));
+    }
+    let value: toml::Value = format!("v = {value}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .ok_or_else(|| {
+            setup(
+                what(),
+                format!("`{value}` is not a TOML value (a string needs quotes: '\"fixed\"')"),
+            )
+        })?;
+    let mut table = config;
+    for (i, part) in parts.iter().enumerate() {
+        if i + 1 == parts.len() {
+            table.insert((*part).to_string(), value);
+            return Ok(());
+        }
+        let entry = table
+            .entry((*part).to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        table = match entry {
+            toml::Value::Table(t) => t,
+            _ => {
+                return Err(setup(
+                    what(),
+                    format!("`{}` is a value, not a section", parts[..=i].join(".")),
+                ));
+            }
+        };
+    }
+    Ok(())
+}
+
+/// The options that decide a study's runs, as `OUT/study.toml` records them: a study started
+/// again in the same directory with other options is refused (its runs would not be one
+/// study's).
+fn manifest(args: &StudyArgs) -> String {
+    let q = |s: &str| toml::Value::String(s.to_string()).to_string();
+    let mut m =
+        String::from("# rig study's options for this directory (a resume must give the same)\n");
+    m.push_str(&format!("participants = {}\n", args.participants));
+    m.push_str(&format!("runs_per_scheme = {}\n", args.runs_per_scheme));
+    m.push_str(&format!("population = {}\n", q(&args.population)));
+    m.push_str(&format!("population_seed = {}\n", args.population_seed));
+    m.push_str(&format!("course_seed = {}\n", args.course_seed));
+    m.push_str(&format!("seed = {}\n", args.seed));
+    match args.duration {
+        Some(d) => m.push_str(&format!("duration_s = {d:?}\n")),
+        None => m.push_str("duration_s = \"the scenario's\"\n"),
+    }
+    m.push_str(&format!(
+        "shard = {}\n",
+        q(args.shard.as_deref().unwrap_or("none"))
+    ));
+    let sets: Vec<String> = args.set.iter().map(|s| q(s)).collect();
+    m.push_str(&format!("set = [{}]\n", sets.join(", ")));
+    m
+}
+
+/// Writes `OUT/study.toml`, or checks it against `args` when the directory has one.
+fn check_manifest(out: &Path, args: &StudyArgs) -> Result<(), SupervisorError> {
+    let path = out.join("study.toml");
+    let want = manifest(args);
+    match std::fs::read_to_string(&path) {
+        Ok(have) if have == want => Ok(()),
+        Ok(have) => {
+            let differ: Vec<String> = have
+                .lines()
+                .zip(want.lines())
+                .filter(|(a, b)| a != b)
+                .map(|(a, b)| format!("`{a}` there, `{b}` now"))
+                .collect();
+            Err(setup(
+                path.display().to_string(),
+                format!(
+                    "this directory holds a study with other options ({}): give the same options to resume it, or another --out",
+                    differ.join("; ")
+                ),
+            ))
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            std::fs::write(&path, want).map_err(|e| setup(path.display().to_string(), e))
+        }
+        Err(e) => Err(setup(path.display().to_string(), e)),
+    }
 }
 
 /// The header of `runs.csv`.
@@ -513,10 +628,33 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
         .iter()
         .filter(|r| shard.is_none_or(|(i, n)| r.index % n == i))
         .collect();
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if jobs == 0 {
+        return Err(setup("--jobs 0", "expected at least one worker"));
+    }
+    // Bad --set keys or values are refused before anything is written (the first run's
+    // configuration is every run's but for participant, plan and scheme; assistive, which
+    // needs no calibration yet).
+    if let Some(first) = all.first() {
+        let probe = PlannedRun {
+            scheme: Scheme::Assistive,
+            ..first.clone()
+        };
+        let mut sc = scenario_of(args, &probe, &out.join("calibrations"))?;
+        if let Some(st) = sc.study.as_mut() {
+            // Checked without the participant's grip calibration: none is stored yet.
+            st.calibrations = None;
+        }
+        sc.rig_config(&sc.name)
+            .map_err(|e| setup("rig study --set", e))?;
+    }
     let runs_dir = out.join("runs");
     std::fs::create_dir_all(&runs_dir).map_err(|e| setup(runs_dir.display().to_string(), e))?;
     let out_abs = std::fs::canonicalize(out).map_err(|e| setup(out.display().to_string(), e))?;
     let store_dir = out_abs.join("calibrations");
+    check_manifest(out, args)?;
     let recordings_dir = args.keep_recordings.then(|| out_abs.join("recordings"));
     calibrate(args, &pop, &CalibrationStore::new(&store_dir))?;
     let todo: Vec<&PlannedRun> = mine
@@ -524,12 +662,6 @@ pub fn study(args: &StudyArgs) -> Result<ExitCode, SupervisorError> {
         .copied()
         .filter(|r| !run_file(out, r).exists())
         .collect();
-    let jobs = args
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    if jobs == 0 {
-        return Err(setup("--jobs 0", "expected at least one worker"));
-    }
     eprintln!(
         "rig study: {} runs{}, {} done before, {} to run on {jobs} threads",
         mine.len(),
