@@ -779,7 +779,7 @@ pub fn report_markdown(a: &Analysis, source: &str) -> String {
     let _ = writeln!(
         o,
         "{} participants, {} runs, {} obstacles. Means and standard errors over participants \
-         (each participant's value in a cell: the mean over its obstacles there, both runs).\n",
+         (each participant's value in a cell: the mean over its obstacles there in all its runs).\n",
         a.participants, a.runs, a.obstacles
     );
     let header = |o: &mut String, title: &str| {
