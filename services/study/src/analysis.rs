@@ -694,28 +694,15 @@ pub fn tests_csv(a: &Analysis) -> String {
     let mut out =
         String::from("analysis,metric,term,df,df_error,statistic,p,p_adjusted,effect,epsilon\n");
     for ma in &a.anovas {
-        if let Ok(r) = &ma.anova {
+        for (label, anova) in [
+            ("rm-anova", &ma.anova),
+            ("rm-anova-scheme-totals", &ma.scheme_anova),
+        ] {
+            let Ok(r) = anova else { continue };
             for e in &r.effects {
                 let _ = writeln!(
                     out,
-                    "rm-anova,{},{},{},{},{},{},{},{},{}",
-                    ma.metric.name(),
-                    e.name,
-                    e.df,
-                    e.df_error,
-                    e.f,
-                    e.p,
-                    e.p_gg,
-                    e.partial_eta_sq,
-                    e.gg_epsilon
-                );
-            }
-        }
-        if let Ok(r) = &ma.scheme_anova {
-            for e in &r.effects {
-                let _ = writeln!(
-                    out,
-                    "rm-anova-scheme-totals,{},{},{},{},{},{},{},{},{}",
+                    "{label},{},{},{},{},{},{},{},{},{}",
                     ma.metric.name(),
                     e.name,
                     e.df,

@@ -185,7 +185,23 @@ impl MetricsGeometry {
     }
 }
 
-pub(crate) fn check(track: &[TrackSample]) -> Result<(), MetricsError> {
+/// Checks that `plan` is `course`'s and `track` is finite; the track's last station.
+pub(crate) fn checked_last_station(
+    course: &Course,
+    plan: &RunPlan,
+    track: &[TrackSample],
+) -> Result<f64, MetricsError> {
+    if plan.obstacles.len() != course.obstacles().len() {
+        return Err(MetricsError::Plan {
+            plan: plan.obstacles.len(),
+            course: course.obstacles().len(),
+        });
+    }
+    check(track)?;
+    Ok(track.iter().map(|s| s.station_m).fold(f64::MIN, f64::max))
+}
+
+fn check(track: &[TrackSample]) -> Result<(), MetricsError> {
     for (index, s) in track.iter().enumerate() {
         for (field, v) in [
             ("t_s", s.t_s),
@@ -214,14 +230,7 @@ pub fn obstacle_metrics(
     geometry: &MetricsGeometry,
     track: &[TrackSample],
 ) -> Result<Vec<ObstacleMetrics>, MetricsError> {
-    if plan.obstacles.len() != course.obstacles().len() {
-        return Err(MetricsError::Plan {
-            plan: plan.obstacles.len(),
-            course: course.obstacles().len(),
-        });
-    }
-    check(track)?;
-    let last_station = track.iter().map(|s| s.station_m).fold(f64::MIN, f64::max);
+    let last_station = checked_last_station(course, plan, track)?;
     let radius = course.obstacle_radius_m();
     let mut out = Vec::with_capacity(plan.obstacles.len());
     for (o, p) in course.obstacles().iter().zip(&plan.obstacles) {

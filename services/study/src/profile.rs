@@ -12,7 +12,7 @@
 //!
 //! Pure and deterministic: the same track gives the same bits.
 
-use crate::{MetricsError, TrackSample, check};
+use crate::{MetricsError, TrackSample, checked_last_station};
 use rig_config::{GripRequest, RigConfig, Side};
 use rig_world::{Course, RunPlan};
 
@@ -130,14 +130,7 @@ pub fn obstacle_profiles(
     window: &ProfileWindow,
     track: &[TrackSample],
 ) -> Result<Vec<ObstacleProfile>, MetricsError> {
-    if plan.obstacles.len() != course.obstacles().len() {
-        return Err(MetricsError::Plan {
-            plan: plan.obstacles.len(),
-            course: course.obstacles().len(),
-        });
-    }
-    check(track)?;
-    let last_station = track.iter().map(|s| s.station_m).fold(f64::MIN, f64::max);
+    let last_station = checked_last_station(course, plan, track)?;
     let offsets = window.offsets();
     let mut out = Vec::new();
     for (o, p) in course.obstacles().iter().zip(&plan.obstacles) {
