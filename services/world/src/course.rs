@@ -183,8 +183,32 @@ pub enum GenerateError {
 pub struct Course {
     spec: CourseSpec,
     starts: Vec<(f64, Pose)>,
+    /// `starts[i].1.forward()`: the unit vector of each segment's start heading (a straight
+    /// segment's heading throughout), computed once for [`Course::offset_point_cached`].
+    start_forward: Vec<Vec2>,
     length_m: f64,
     min_radius_m: f64,
+}
+
+/// The segment of the last station looked up through it (see
+/// [`Course::offset_point_cached`]): segment `index` holds the stations in `[lo, hi)`.
+/// A miss (the initial state) looks the segment up as [`Course::pose_at`] does.
+#[derive(Debug, Clone, Copy)]
+pub struct SegmentCursor {
+    index: usize,
+    lo: f64,
+    hi: f64,
+}
+
+impl Default for SegmentCursor {
+    fn default() -> Self {
+        // An empty interval: the first lookup misses.
+        Self {
+            index: 0,
+            lo: f64::INFINITY,
+            hi: f64::NEG_INFINITY,
+        }
+    }
 }
 
 impl Course {
@@ -320,9 +344,11 @@ impl Course {
             }
             prev = v;
         }
+        let start_forward = starts.iter().map(|(_, p)| p.forward()).collect();
         let course = Course {
             spec,
             starts,
+            start_forward,
             length_m: s,
             min_radius_m: min_radius,
         };
@@ -463,6 +489,46 @@ impl Course {
     /// The point `lateral_m` to the left of the centreline at station `s`.
     pub fn offset_point(&self, s: f64, lateral_m: f64) -> Vec2 {
         let p = self.pose_at(s);
+        p.position() + p.left() * lateral_m
+    }
+
+    /// [`Course::offset_point`], bit for bit, for many stations close together (a search
+    /// along the road): the segment is looked up through `cursor` (the last lookup's
+    /// segment when `s` is still on it), a straight segment's heading vector is the one
+    /// computed with the course, and on a turn the left vector is not formed for a zero
+    /// offset (it would add ±0 to non-zero coordinates).
+    pub fn offset_point_cached(&self, s: f64, lateral_m: f64, cursor: &mut SegmentCursor) -> Vec2 {
+        // Stations outside the course (or NaN): the plain path.
+        if !(s > 0.0 && s < self.length_m) {
+            return self.offset_point(s, lateral_m);
+        }
+        let i = if cursor.lo <= s && s < cursor.hi {
+            cursor.index
+        } else {
+            // starts ascends (every length > 0), so `segment_at(s)` is the segment whose
+            // [start, next start) holds s.
+            let i = self.segment_at(s);
+            *cursor = SegmentCursor {
+                index: i,
+                lo: self.starts[i].0,
+                hi: self.starts.get(i + 1).map_or(f64::INFINITY, |n| n.0),
+            };
+            i
+        };
+        let (s0, p0) = self.starts[i];
+        let seg = &self.spec.segments[i];
+        let t = s - s0;
+        if seg.curvature_per_m == 0.0 {
+            // Segment::advance on a straight, and the left vector of its (unchanged) heading.
+            let f = self.start_forward[i];
+            let p = Vec2::new(p0.x + t * f.x, p0.y + t * f.y);
+            return p + Vec2::new(-f.y, f.x) * lateral_m;
+        }
+        let p = seg.advance(p0, t);
+        if lateral_m == 0.0 && p.x != 0.0 && p.y != 0.0 && p.heading.is_finite() {
+            // x + (±0) = x for x ≠ 0: the sum below, without its sine and cosine.
+            return p.position();
+        }
         p.position() + p.left() * lateral_m
     }
 

@@ -16,7 +16,7 @@
 //! obstacle the arc is concave (it bends around it). With a = b it is symmetric and its
 //! apex is at the obstacle.
 
-use crate::course::Course;
+use crate::course::{Course, SegmentCursor};
 use crate::geometry::Vec2;
 use rig_config::{ArcShape, PursuitSection, Side};
 
@@ -106,6 +106,37 @@ pub enum PathError {
         end_m: f64,
         start_m: f64,
     },
+}
+
+/// The arc of the last station looked up through it: arc `index` (or none, past the
+/// last) is the first ending at or after every station in `(lo, hi]`.
+#[derive(Debug, Clone, Copy)]
+struct ArcCursor {
+    index: usize,
+    lo: f64,
+    hi: f64,
+}
+
+/// Lookups of [`ReferencePath::point_at_cached`] kept between calls on one path (start each
+/// search with `PathCursor::default()`).
+#[derive(Debug, Clone, Copy)]
+pub struct PathCursor {
+    arc: ArcCursor,
+    segment: SegmentCursor,
+}
+
+impl Default for PathCursor {
+    fn default() -> Self {
+        Self {
+            // An empty interval: the first lookup misses.
+            arc: ArcCursor {
+                index: 0,
+                lo: f64::INFINITY,
+                hi: f64::NEG_INFINITY,
+            },
+            segment: SegmentCursor::default(),
+        }
+    }
 }
 
 /// The centreline with an arc around each obstacle (or none: the lane-keeping path).
@@ -225,6 +256,34 @@ impl ReferencePath {
     /// straight continuation).
     pub fn point_at(&self, s: f64) -> Vec2 {
         self.course.offset_point(s, self.offset_at(s))
+    }
+
+    /// [`Self::point_at`], bit for bit, for many stations close together (a search along
+    /// the path): the arc and the course's segment are looked up through `cursor`.
+    pub fn point_at_cached(&self, s: f64, cursor: &mut PathCursor) -> Vec2 {
+        let c = &mut cursor.arc;
+        // The arc lookup of `offset_at`: the first arc ending at or after s. The arcs
+        // ascend (they do not overlap, each ends after it starts), so that is arc i exactly
+        // when s lies in (end of arc i−1, end of arc i].
+        let i = if c.lo < s && s <= c.hi {
+            c.index
+        } else {
+            let i = self.arcs.partition_point(|a| a.end_m < s);
+            *c = ArcCursor {
+                index: i,
+                lo: i
+                    .checked_sub(1)
+                    .and_then(|j| self.arcs.get(j))
+                    .map_or(f64::NEG_INFINITY, |a| a.end_m),
+                hi: self.arcs.get(i).map_or(f64::INFINITY, |a| a.end_m),
+            };
+            i
+        };
+        let d = match self.arcs.get(i) {
+            Some(a) if a.start_m <= s => a.offset_at(s),
+            _ => 0.0,
+        };
+        self.course.offset_point_cached(s, d, &mut cursor.segment)
     }
 
     /// The path sampled every `step_m` from the start to the end of the course.

@@ -32,7 +32,7 @@
 
 use crate::course::{Course, wrap_angle};
 use crate::geometry::{Pose, Rect, Vec2};
-use crate::path::ReferencePath;
+use crate::path::{PathCursor, ReferencePath};
 use rig_config::{PursuitSection, Vehicle};
 
 /// Why a pursuit controller, a vehicle or a simulation cannot be set up.
@@ -108,9 +108,40 @@ impl PurePursuit {
     /// The goal point's station: the first station at or after `from_m` whose path point is
     /// L_d from `rear` (the path point at `from_m` if it already is farther).
     pub fn goal_station(&self, path: &ReferencePath, rear: Vec2, from_m: f64) -> f64 {
+        self.goal_search(path, rear, from_m, &mut PathCursor::default())
+    }
+
+    /// [`Self::goal_station`] with the path's lookups through `cursor`.
+    fn goal_search(
+        &self,
+        path: &ReferencePath,
+        rear: Vec2,
+        from_m: f64,
+        cursor: &mut PathCursor,
+    ) -> f64 {
         let ld = self.look_ahead_m;
-        let dist = |s: f64| (path.point_at(s) - rear).norm();
-        if dist(from_m) >= ld {
+        // `|g − r| ≥ L_d` exactly as `hypot(..) >= ld` decides it, without the hypot when
+        // the squared distance settles it: with q = dx² + dy² rounded (within 2.001 u of the
+        // true square, u = 2⁻⁵³, when q is a normal number far from overflow) and hypot within
+        // a few ulps of the true length (glibc: at most 1 ulp), q above ld²·(1 + 10⁻¹²) puts
+        // the hypot above ld and q below ld²·(1 − 10⁻¹²) puts it below, with a margin of
+        // about 10³ ulps either way. Only q within that band (or not normal) needs the hypot.
+        let ld2 = ld * ld;
+        let (above, below) = (ld2 * (1.0 + 1e-12), ld2 * (1.0 - 1e-12));
+        let mut far_enough = |s: f64| {
+            let d = path.point_at_cached(s, cursor) - rear;
+            let q = d.x * d.x + d.y * d.y;
+            if (1e-290..=1e290).contains(&q) {
+                if q >= above {
+                    return true;
+                }
+                if q <= below {
+                    return false;
+                }
+            }
+            d.norm() >= ld
+        };
+        if far_enough(from_m) {
             return from_m;
         }
         let step = ld / 8.0;
@@ -119,17 +150,24 @@ impl PurePursuit {
         // anyway (a path point is at most `ld + |step|` farther per step).
         for _ in 0..4096 {
             hi += step;
-            if dist(hi) >= ld {
+            if far_enough(hi) {
                 break;
             }
             lo = hi;
         }
         for _ in 0..48 {
             let mid = 0.5 * (lo + hi);
-            if dist(mid) >= ld {
+            let (was_lo, was_hi) = (lo.to_bits(), hi.to_bits());
+            if far_enough(mid) {
                 hi = mid;
             } else {
                 lo = mid;
+            }
+            // A halving that changed nothing (the bracket is down to adjacent floats) is a
+            // fixed point: every further one would compute the same midpoint and again
+            // change nothing, so stopping here gives the same `hi`.
+            if lo.to_bits() == was_lo && hi.to_bits() == was_hi {
+                break;
             }
         }
         hi
@@ -142,8 +180,9 @@ impl PurePursuit {
             .course()
             .project_near(rear.position(), hint_m, window_m)
             .station_m;
-        let goal_station = self.goal_station(path, rear.position(), station);
-        let goal = path.point_at(goal_station);
+        let mut cursor = PathCursor::default();
+        let goal_station = self.goal_search(path, rear.position(), station, &mut cursor);
+        let goal = path.point_at_cached(goal_station, &mut cursor);
         let d = goal - rear.position();
         let l = d.norm().max(1e-9);
         let alpha = wrap_angle(d.y.atan2(d.x) - rear.heading);
