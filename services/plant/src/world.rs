@@ -148,7 +148,42 @@ pub struct StudyWorld {
     hint_m: f64,
     /// ± search window of the projection, m.
     window_m: f64,
+    /// Per arc (index in both paths), whether the driver's path has the automation's arc
+    /// bit for bit (the same side); `None` when the two paths' arcs are not at the same
+    /// stations (then the driver's pursuit always runs on its own).
+    same_arcs: Option<Vec<bool>>,
     last: WorldSample,
+}
+
+/// The bits of an arc.
+fn arc_bits(a: &rig_world::AvoidArc) -> [u64; 9] {
+    [
+        a.obstacle_m.to_bits(),
+        a.side.sign().to_bits(),
+        a.start_m.to_bits(),
+        a.end_m.to_bits(),
+        a.shape.before_m.to_bits(),
+        a.shape.after_m.to_bits(),
+        a.shape.centre_u.to_bits(),
+        a.shape.k.to_bits(),
+        a.shape.rho2.to_bits(),
+    ]
+}
+
+/// [`StudyWorld::same_arcs`] of two paths on one course.
+fn same_arcs(a: &ReferencePath, b: &ReferencePath) -> Option<Vec<bool>> {
+    let (x, y) = (a.arcs(), b.arcs());
+    let aligned = a.course() == b.course()
+        && x.len() == y.len()
+        && x.iter().zip(y).all(|(p, q)| {
+            p.start_m.to_bits() == q.start_m.to_bits() && p.end_m.to_bits() == q.end_m.to_bits()
+        });
+    aligned.then(|| {
+        x.iter()
+            .zip(y)
+            .map(|(p, q)| p == q && arc_bits(p) == arc_bits(q))
+            .collect()
+    })
 }
 
 impl StudyWorld {
@@ -166,6 +201,7 @@ impl StudyWorld {
         // A cycle moves the vehicle by speed·dt ≪ the window; 5 m covers any loop period
         // the configuration allows (≤ 0.1 s at ≤ 50 m/s).
         let window_m = 5.0_f64.max(2.0 * car.speed_m_per_s() * cfg.host.plant.period_s);
+        let same_arcs = same_arcs(&automation_path, &human_path);
         let mut w = Self {
             course,
             plan,
@@ -176,6 +212,7 @@ impl StudyWorld {
             steering_ratio: cfg.vehicle.steering_ratio,
             hint_m: 0.0,
             window_m,
+            same_arcs,
             last: WorldSample {
                 pose: start,
                 rear_axle: start,
@@ -248,15 +285,46 @@ impl StudyWorld {
         self.last
     }
 
+    /// Whether the two paths have the same offset at every station of `[lo, hi]`: their
+    /// arcs are at the same stations (so the arc a station falls in is the same index in
+    /// both), and every arc that reaches into the span is the same arc.
+    fn paths_agree(&self, [lo, hi]: [f64; 2]) -> bool {
+        let Some(same) = &self.same_arcs else {
+            return false;
+        };
+        lo <= hi
+            && self
+                .automation_path
+                .arcs()
+                .iter()
+                .zip(same)
+                .all(|(arc, same)| *same || arc.end_m < lo || arc.start_m > hi)
+    }
+
     fn sample(&mut self) -> WorldSample {
         let rear = self.car.rear_axle();
-        let a = self
-            .pursuit
-            .steer(&self.automation_path, rear, self.hint_m, self.window_m);
+        let (a, span) = self.pursuit.steer_from(
+            &self.automation_path,
+            rear,
+            self.automation_path
+                .course()
+                .project_near(rear.position(), self.hint_m, self.window_m)
+                .station_m,
+        );
         self.hint_m = a.station_m;
-        let h = self
-            .pursuit
-            .steer(&self.human_path, rear, self.hint_m, self.window_m);
+        let h_station = self
+            .human_path
+            .course()
+            .project_near(rear.position(), self.hint_m, self.window_m)
+            .station_m;
+        // The driver's pursuit is the automation's when it starts from the same station and
+        // its path has the same arcs over every station the automation's search used (the
+        // same course, the same points there): then it would compute the same values.
+        let h = if h_station.to_bits() == a.station_m.to_bits() && self.paths_agree(span) {
+            a
+        } else {
+            self.pursuit.steer_from(&self.human_path, rear, h_station).0
+        };
         let cg = self
             .course
             .project_near(self.car.pose.position(), self.hint_m, self.window_m);

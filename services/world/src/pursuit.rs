@@ -109,16 +109,18 @@ impl PurePursuit {
     /// L_d from `rear` (the path point at `from_m` if it already is farther).
     pub fn goal_station(&self, path: &ReferencePath, rear: Vec2, from_m: f64) -> f64 {
         self.goal_search(path, rear, from_m, &mut PathCursor::default())
+            .0
     }
 
-    /// [`Self::goal_station`] with the path's lookups through `cursor`.
+    /// [`Self::goal_station`] with the path's lookups through `cursor`, and the last station
+    /// of the bracket walk: every station the search looks at lies from `from_m` to it.
     fn goal_search(
         &self,
         path: &ReferencePath,
         rear: Vec2,
         from_m: f64,
         cursor: &mut PathCursor,
-    ) -> f64 {
+    ) -> (f64, f64) {
         let ld = self.look_ahead_m;
         // `|g − r| ≥ L_d` exactly as `hypot(..) >= ld` decides it, without the hypot when
         // the squared distance settles it: with q = dx² + dy² rounded (within 2.001 u of the
@@ -142,7 +144,7 @@ impl PurePursuit {
             d.norm() >= ld
         };
         if far_enough(from_m) {
-            return from_m;
+            return (from_m, from_m);
         }
         let step = ld / 8.0;
         let (mut lo, mut hi) = (from_m, from_m);
@@ -155,6 +157,7 @@ impl PurePursuit {
             }
             lo = hi;
         }
+        let walked = hi;
         for _ in 0..48 {
             let mid = 0.5 * (lo + hi);
             let (was_lo, was_hi) = (lo.to_bits(), hi.to_bits());
@@ -170,7 +173,7 @@ impl PurePursuit {
                 break;
             }
         }
-        hi
+        (hi, walked)
     }
 
     /// One step of the law for the rear axle's pose; `hint_m` is the rear axle's station of
@@ -180,22 +183,38 @@ impl PurePursuit {
             .course()
             .project_near(rear.position(), hint_m, window_m)
             .station_m;
+        self.steer_from(path, rear, station).0
+    }
+
+    /// [`Self::steer`] from the rear axle's station `station_m` (the projection done), and
+    /// the span of stations `[from, to]` whose path points it used: a path with the same
+    /// course and the same offset at every station of the span gives the same steering.
+    pub fn steer_from(
+        &self,
+        path: &ReferencePath,
+        rear: Pose,
+        station_m: f64,
+    ) -> (Steering, [f64; 2]) {
         let mut cursor = PathCursor::default();
-        let goal_station = self.goal_search(path, rear.position(), station, &mut cursor);
+        let (goal_station, walked) =
+            self.goal_search(path, rear.position(), station_m, &mut cursor);
         let goal = path.point_at_cached(goal_station, &mut cursor);
         let d = goal - rear.position();
         let l = d.norm().max(1e-9);
         let alpha = wrap_angle(d.y.atan2(d.x) - rear.heading);
         let kappa = 2.0 * alpha.sin() / l;
         let delta = (kappa * self.wheelbase_m).atan();
-        Steering {
-            road_wheel_angle_rad: delta,
-            column_angle_rad: self.column_angle(delta),
-            curvature_per_m: kappa,
-            goal,
-            goal_station_m: goal_station,
-            station_m: station,
-        }
+        (
+            Steering {
+                road_wheel_angle_rad: delta,
+                column_angle_rad: self.column_angle(delta),
+                curvature_per_m: kappa,
+                goal,
+                goal_station_m: goal_station,
+                station_m,
+            },
+            [station_m, walked],
+        )
     }
 }
 
