@@ -1221,9 +1221,7 @@ impl Participant {
         let mut paths = Vec::with_capacity(obstacles.len() + 1);
         paths.push(ReferencePath::centreline(course));
         for k in 1..=obstacles.len() {
-            let mut spec = course.spec().clone();
-            spec.obstacles.truncate(k);
-            let prefix = Course::new(spec)?;
+            let prefix = course.with_first_obstacles(k);
             paths.push(ReferencePath::around_obstacles(
                 &prefix,
                 &sides[..k],

@@ -380,6 +380,16 @@ impl Course {
         })
     }
 
+    /// The course with only its first `k` obstacles (all of them if it has fewer): what
+    /// [`Course::new`] gives for the spec with the obstacles truncated to `k`, without
+    /// checking again what the truncation cannot change (the geometry, the band, the
+    /// remaining obstacles' order).
+    pub fn with_first_obstacles(&self, k: usize) -> Course {
+        let mut c = self.clone();
+        c.spec.obstacles.truncate(k);
+        c
+    }
+
     /// What the course is made of.
     pub fn spec(&self) -> &CourseSpec {
         &self.spec

@@ -2,7 +2,7 @@
 //! the cached point equals `point_at` at stations across the whole course (on and off the
 //! arcs, straights and turns, beyond both ends), and `goal_station` equals the search as
 //! first written (a full bracket walk, 48 halvings, `hypot >= L_d`) from rear axles on and
-//! off the path.
+//! off the path; a course cut to its first obstacles is the course of the cut spec.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -111,5 +111,19 @@ fn the_goal_search_is_the_plain_search_bit_for_bit() {
                 "look-ahead {look_ahead}, rear {rear:?}, from {from}: {want} != {got}"
             );
         }
+    }
+}
+
+#[test]
+fn a_course_with_its_first_obstacles_is_the_course_of_the_truncated_spec() {
+    let course = Course::generate(&cfg().course, 1).unwrap();
+    for k in 0..=course.obstacles().len() + 1 {
+        let mut spec = course.spec().clone();
+        spec.obstacles.truncate(k);
+        assert_eq!(
+            course.with_first_obstacles(k),
+            Course::new(spec).unwrap(),
+            "k = {k}"
+        );
     }
 }
