@@ -560,14 +560,38 @@ impl Course {
         self.project_range(p, hint_m - w, hint_m + w)
     }
 
+    /// [`Course::pose_at`] and its pose's forward vector (a straight segment's computed
+    /// with the course).
+    fn pose_and_forward_at(&self, s: f64) -> (Pose, Vec2) {
+        if s > 0.0 && s < self.length_m {
+            let i = self.segment_at(s);
+            let seg = &self.spec.segments[i];
+            if seg.curvature_per_m == 0.0 {
+                let (s0, p0) = self.starts[i];
+                let f = self.start_forward[i];
+                let t = s - s0;
+                // Segment::advance on a straight.
+                let pose = Pose {
+                    x: p0.x + t * f.x,
+                    y: p0.y + t * f.y,
+                    heading: p0.heading,
+                };
+                return (pose, f);
+            }
+        }
+        let pose = self.pose_at(s);
+        (pose, pose.forward())
+    }
+
     fn project_range(&self, p: Vec2, lo: f64, hi: f64) -> Projection {
         let mut best: Option<Projection> = None;
         let mut consider = |s: f64| {
-            let pose = self.pose_at(s);
+            let (pose, f) = self.pose_and_forward_at(s);
             let d = p - pose.position();
+            // pose.left() = (−f.y, f.x).
             let cand = Projection {
                 station_m: s,
-                lateral_m: pose.left().dot(d),
+                lateral_m: Vec2::new(-f.y, f.x).dot(d),
                 distance_m: d.norm(),
             };
             if best.is_none_or(|b| cand.distance_m < b.distance_m) {
@@ -585,7 +609,7 @@ impl Course {
             if a > b {
                 continue;
             }
-            let t = closest_on_segment(seg, p0, p) + s0;
+            let t = closest_on_segment(seg, p0, self.start_forward[i], p) + s0;
             consider(t.clamp(a, b));
         }
         if hi > self.length_m {
@@ -681,13 +705,14 @@ pub fn is_visible(obstacle_m: f64, vehicle_m: f64, visibility_m: f64) -> bool {
 
 /// Arc length along `seg` (starting at `p0`) of the point closest to `p`, unclamped for a
 /// straight, clamped to the arc for a turn (a turn spans at most π).
-fn closest_on_segment(seg: &Segment, p0: Pose, p: Vec2) -> f64 {
+/// `forward` is `p0.forward()` (computed with the course).
+fn closest_on_segment(seg: &Segment, p0: Pose, forward: Vec2, p: Vec2) -> f64 {
     let k = seg.curvature_per_m;
     if k == 0.0 {
-        return p0.forward().dot(p - p0.position()).clamp(0.0, seg.length_m);
+        return forward.dot(p - p0.position()).clamp(0.0, seg.length_m);
     }
-    // Centre of the turn: 1/κ to the left of the start.
-    let centre = p0.position() + p0.left() * (1.0 / k);
+    // Centre of the turn: 1/κ to the left of the start (p0.left() = (−f.y, f.x)).
+    let centre = p0.position() + Vec2::new(-forward.y, forward.x) * (1.0 / k);
     let v = p - centre;
     if v.norm() == 0.0 {
         return 0.0;

@@ -2,7 +2,8 @@
 //! the cached point equals `point_at` at stations across the whole course (on and off the
 //! arcs, straights and turns, beyond both ends), and `goal_station` equals the search as
 //! first written (a full bracket walk, 48 halvings, `hypot >= L_d`) from rear axles on and
-//! off the path; a course cut to its first obstacles is the course of the cut spec.
+//! off the path; the projection equals the one first written; a course cut to its first
+//! obstacles is the course of the cut spec.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -10,9 +11,10 @@ mod common;
 
 use common::cfg;
 use rig_config::Side;
+use rig_world::course::wrap_angle;
 use rig_world::path::PathCursor;
 use rig_world::rng::SplitMix64;
-use rig_world::{Course, PurePursuit, ReferencePath, Vec2};
+use rig_world::{Course, Pose, Projection, PurePursuit, ReferencePath, Segment, Vec2};
 
 /// The course of seed 1 with an arc around every obstacle, alternating sides.
 fn path() -> ReferencePath {
@@ -124,6 +126,89 @@ fn a_course_with_its_first_obstacles_is_the_course_of_the_truncated_spec() {
             course.with_first_obstacles(k),
             Course::new(spec).unwrap(),
             "k = {k}"
+        );
+    }
+}
+
+/// The closest station on one segment, as first written.
+fn closest_on_segment_plain(seg: &Segment, p0: Pose, p: Vec2) -> f64 {
+    let k = seg.curvature_per_m;
+    if k == 0.0 {
+        return p0.forward().dot(p - p0.position()).clamp(0.0, seg.length_m);
+    }
+    let centre = p0.position() + p0.left() * (1.0 / k);
+    let v = p - centre;
+    if v.norm() == 0.0 {
+        return 0.0;
+    }
+    let sg = k.signum();
+    let target = (sg * v.x).atan2(-sg * v.y);
+    let mid_heading = p0.heading + 0.5 * k * seg.length_m;
+    let dpsi = wrap_angle(target - mid_heading);
+    (0.5 * seg.length_m + dpsi / k).clamp(0.0, seg.length_m)
+}
+
+/// `project_near` as first written.
+fn project_near_plain(c: &Course, p: Vec2, hint_m: f64, window_m: f64) -> Projection {
+    let w = window_m.abs();
+    let (lo, hi) = (hint_m - w, hint_m + w);
+    let mut best: Option<Projection> = None;
+    let mut consider = |s: f64| {
+        let pose = c.pose_at(s);
+        let d = p - pose.position();
+        let cand = Projection {
+            station_m: s,
+            lateral_m: pose.left().dot(d),
+            distance_m: d.norm(),
+        };
+        if best.is_none_or(|b| cand.distance_m < b.distance_m) {
+            best = Some(cand);
+        }
+    };
+    if lo < 0.0 {
+        consider(p.x.min(0.0).clamp(lo, 0.0));
+    }
+    for (seg, &(s0, p0)) in c.segments().iter().zip(c.segment_starts()) {
+        let (a, b) = (s0.max(lo), (s0 + seg.length_m).min(hi));
+        if a > b {
+            continue;
+        }
+        consider((closest_on_segment_plain(seg, p0, p) + s0).clamp(a, b));
+    }
+    if hi > c.length_m() {
+        let end = c.end_pose();
+        let along = end.forward().dot(p - end.position());
+        consider((c.length_m() + along.max(0.0)).clamp(lo.max(c.length_m()), hi));
+    }
+    best.unwrap_or(Projection {
+        station_m: lo.max(0.0).min(c.length_m()),
+        lateral_m: 0.0,
+        distance_m: f64::INFINITY,
+    })
+}
+
+#[test]
+fn the_projection_is_the_plain_projection_bit_for_bit() {
+    let path = path();
+    let course = path.course();
+    let len = course.length_m();
+    let mut rng = SplitMix64::new(13);
+    for i in 0..50_000 {
+        let s = -15.0 + (len + 30.0) * rng.next_f64();
+        let off = if i % 5 == 0 { 12.0 } else { 2.0 };
+        let base = path.point_at(s);
+        let p = Vec2::new(
+            base.x + off * (2.0 * rng.next_f64() - 1.0),
+            base.y + off * (2.0 * rng.next_f64() - 1.0),
+        );
+        let hint = s + 3.0 * (2.0 * rng.next_f64() - 1.0);
+        let window = [5.0, 10.0, 0.5][i % 3];
+        let want = project_near_plain(course, p, hint, window);
+        let got = course.project_near(p, hint, window);
+        assert_eq!(
+            [want.station_m, want.lateral_m, want.distance_m].map(f64::to_bits),
+            [got.station_m, got.lateral_m, got.distance_m].map(f64::to_bits),
+            "{p:?} near {hint} ± {window}: {want:?} != {got:?}"
         );
     }
 }
