@@ -144,6 +144,33 @@ impl Default for PathCursor {
 pub struct ReferencePath {
     course: Course,
     arcs: Vec<AvoidArc>,
+    /// [`ReferencePath::slope_bound`].
+    slope_bound: f64,
+}
+
+/// A bound on |dP/ds| of the path P(s) = c(s) + d(s)·n(s): |dP/ds| = |(1 − κd)·t + d'·n|
+/// ≤ √((1 + κ_max·d_max)² + d'_max²), with |d'| largest at an arc's ends (|u − u_c| =
+/// (a+b)/2, where √(ρ² − (a+b)²/4) = |k|), 1 % added for the rounding of the arcs'
+/// parameters; infinite when an arc meets the centreline (nearly) square. Beyond the course's
+/// ends the path is the centreline's straight continuation (|dP/ds| = 1).
+fn slope_bound(course: &Course, arcs: &[AvoidArc]) -> f64 {
+    let kappa = course
+        .segments()
+        .iter()
+        .fold(0.0_f64, |m, s| m.max(s.curvature_per_m.abs()));
+    let (mut d_max, mut slope_max) = (0.0_f64, 0.0_f64);
+    for a in arcs {
+        let sh = &a.shape;
+        let half = 0.5 * (sh.before_m + sh.after_m);
+        let rest = sh.rho2 - half * half;
+        if !rest.is_finite() || rest <= 1e-6 * sh.rho2 {
+            return f64::INFINITY;
+        }
+        d_max = d_max.max(sh.top().abs());
+        slope_max = slope_max.max(half / rest.sqrt());
+    }
+    let b = ((1.0 + kappa * d_max).powi(2) + slope_max * slope_max).sqrt() * 1.01;
+    if b.is_finite() { b } else { f64::INFINITY }
 }
 
 impl ReferencePath {
@@ -152,6 +179,7 @@ impl ReferencePath {
         Self {
             course: course.clone(),
             arcs: Vec::new(),
+            slope_bound: slope_bound(course, &[]),
         }
     }
 
@@ -229,6 +257,7 @@ impl ReferencePath {
         }
         Ok(Self {
             course: course.clone(),
+            slope_bound: slope_bound(course, &arcs),
             arcs,
         })
     }
@@ -236,6 +265,12 @@ impl ReferencePath {
     /// The course the path runs on.
     pub fn course(&self) -> &Course {
         &self.course
+    }
+
+    /// A bound on how fast the path's point moves with the centreline's station, |dP/ds|
+    /// (m/m; about 1 on the centreline, infinite when no bound is known).
+    pub fn slope_bound(&self) -> f64 {
+        self.slope_bound
     }
 
     /// The arcs, in station order.

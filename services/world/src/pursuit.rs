@@ -130,38 +130,92 @@ impl PurePursuit {
         // about 10³ ulps either way. Only q within that band (or not normal) needs the hypot.
         let ld2 = ld * ld;
         let (above, below) = (ld2 * (1.0 + 1e-12), ld2 * (1.0 - 1e-12));
+        // The decision at s and the squared distance behind it (NaN when not normal).
         let mut far_enough = |s: f64| {
             let d = path.point_at_cached(s, cursor) - rear;
             let q = d.x * d.x + d.y * d.y;
             if (1e-290..=1e290).contains(&q) {
                 if q >= above {
-                    return true;
+                    return (true, q);
                 }
                 if q <= below {
-                    return false;
+                    return (false, q);
                 }
+                return (d.norm() >= ld, q);
             }
-            d.norm() >= ld
+            (d.norm() >= ld, f64::NAN)
         };
-        if far_enough(from_m) {
+        let (far, mut q_a) = far_enough(from_m);
+        if far {
             return (from_m, from_m);
         }
         let step = ld / 8.0;
         let (mut lo, mut hi) = (from_m, from_m);
+        // The walk needs the decision at each station, not always its path point: from the
+        // station `a` last computed (its computed point's squared distance q_a), the computed
+        // distance at s ≥ a is at most √q_a + L·(s − a) + ε, with L the path's bound on
+        // |dP/ds| ([`ReferencePath::slope_bound`]) and ε = 10⁻⁸ m covering the rounding of
+        // the two computed points (≲ 10⁻¹⁰ m on a course within 10 km). While that stays
+        // below L_d·(1 − 10⁻⁹) the computed point would be decided near (its squared
+        // distance below the hypot band above), so it is not computed.
+        const SLACK_M: f64 = 1e-8;
+        let slope = path.slope_bound();
+        let sure_below = ld * (1.0 - 1e-9);
+        let mut a = from_m;
+        let (mut b, mut q_b, mut computed_b) = (from_m, f64::NAN, false);
         // The path continues straight beyond the course, so the search ends; it is bounded
         // anyway (a path point is at most `ld + |step|` farther per step).
         for _ in 0..4096 {
             hi += step;
-            if far_enough(hi) {
-                break;
+            let near = q_a.is_finite()
+                && slope.is_finite()
+                && q_a.sqrt() * (1.0 + 1e-12) + slope * (hi - a) + SLACK_M < sure_below;
+            if !near {
+                let (far, q) = far_enough(hi);
+                if far {
+                    (b, q_b, computed_b) = (hi, q, true);
+                    break;
+                }
+                (a, q_a) = (hi, q);
             }
             lo = hi;
         }
         let walked = hi;
+        // The halving likewise: between the stations last computed on either side (a with
+        // its decision near, b far), the computed distance at s is at most
+        // √q_a + L·(s − a) + ε and at least √q_b − L·(b − s) − ε, and a midpoint outside
+        // L_d·(1 ± 10⁻⁹) by those bounds has the decision the computed point would give.
+        let sure_above = ld * (1.0 + 1e-9);
         for _ in 0..48 {
             let mid = 0.5 * (lo + hi);
             let (was_lo, was_hi) = (lo.to_bits(), hi.to_bits());
-            if far_enough(mid) {
+            let known = if !slope.is_finite() {
+                None
+            } else if q_a.is_finite()
+                && q_a.sqrt() * (1.0 + 1e-12) + slope * (mid - a) + SLACK_M < sure_below
+            {
+                Some(false)
+            } else if computed_b
+                && q_b.is_finite()
+                && q_b.sqrt() * (1.0 - 1e-12) - slope * (b - mid) - SLACK_M > sure_above
+            {
+                Some(true)
+            } else {
+                None
+            };
+            let far = match known {
+                Some(far) => far,
+                None => {
+                    let (far, q) = far_enough(mid);
+                    if far {
+                        (b, q_b, computed_b) = (mid, q, true);
+                    } else {
+                        (a, q_a) = (mid, q);
+                    }
+                    far
+                }
+            };
+            if far {
                 hi = mid;
             } else {
                 lo = mid;

@@ -2,8 +2,9 @@
 //! the cached point equals `point_at` at stations across the whole course (on and off the
 //! arcs, straights and turns, beyond both ends), and `goal_station` equals the search as
 //! first written (a full bracket walk, 48 halvings, `hypot >= L_d`) from rear axles on and
-//! off the path; the projection equals the one first written; a course cut to its first
-//! obstacles is the course of the cut spec.
+//! off the path (also where a bound on the path's slope settles a decision without the
+//! point); the projection equals the one first written; a course cut to its first obstacles
+//! is the course of the cut spec; the slope bound bounds the path's slope.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -211,4 +212,28 @@ fn the_projection_is_the_plain_projection_bit_for_bit() {
             "{p:?} near {hint} ± {window}: {want:?} != {got:?}"
         );
     }
+}
+
+#[test]
+fn the_slope_bound_bounds_how_fast_the_path_point_moves() {
+    let path = path();
+    let bound = path.slope_bound();
+    assert!(bound.is_finite() && bound >= 1.0, "{bound}");
+    let len = path.course().length_m();
+    let h = 1e-3;
+    let mut steepest = 0.0_f64;
+    let mut s = -10.0;
+    while s < len + 10.0 {
+        let v = (path.point_at(s + h) - path.point_at(s)).norm() / h;
+        steepest = steepest.max(v);
+        s += 0.01;
+    }
+    assert!(steepest <= bound, "{steepest} > {bound}");
+    // Not loose by much: the arcs' ends move the point at about 1.05 m/m.
+    assert!(
+        steepest > 1.0 && bound < 1.2 * steepest,
+        "{steepest} vs {bound}"
+    );
+    let centreline = ReferencePath::centreline(path.course());
+    assert!((1.0..1.02).contains(&centreline.slope_bound()));
 }
