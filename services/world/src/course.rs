@@ -183,8 +183,32 @@ pub enum GenerateError {
 pub struct Course {
     spec: CourseSpec,
     starts: Vec<(f64, Pose)>,
+    /// `starts[i].1.forward()`: the unit vector of each segment's start heading (a straight
+    /// segment's heading throughout), computed once for [`Course::offset_point_cached`].
+    start_forward: Vec<Vec2>,
     length_m: f64,
     min_radius_m: f64,
+}
+
+/// The segment of the last station looked up through it (see
+/// [`Course::offset_point_cached`]): segment `index` holds the stations in `[lo, hi)`.
+/// A miss (the initial state) looks the segment up as [`Course::pose_at`] does.
+#[derive(Debug, Clone, Copy)]
+pub struct SegmentCursor {
+    index: usize,
+    lo: f64,
+    hi: f64,
+}
+
+impl Default for SegmentCursor {
+    fn default() -> Self {
+        // An empty interval: the first lookup misses.
+        Self {
+            index: 0,
+            lo: f64::INFINITY,
+            hi: f64::NEG_INFINITY,
+        }
+    }
 }
 
 impl Course {
@@ -320,9 +344,11 @@ impl Course {
             }
             prev = v;
         }
+        let start_forward = starts.iter().map(|(_, p)| p.forward()).collect();
         let course = Course {
             spec,
             starts,
+            start_forward,
             length_m: s,
             min_radius_m: min_radius,
         };
@@ -352,6 +378,16 @@ impl Course {
             attempts: cfg.max_attempts,
             last,
         })
+    }
+
+    /// The course with only its first `k` obstacles (all of them if it has fewer): what
+    /// [`Course::new`] gives for the spec with the obstacles truncated to `k`, without
+    /// checking again what the truncation cannot change (the geometry, the band, the
+    /// remaining obstacles' order).
+    pub fn with_first_obstacles(&self, k: usize) -> Course {
+        let mut c = self.clone();
+        c.spec.obstacles.truncate(k);
+        c
     }
 
     /// What the course is made of.
@@ -466,6 +502,46 @@ impl Course {
         p.position() + p.left() * lateral_m
     }
 
+    /// [`Course::offset_point`], bit for bit, for many stations close together (a search
+    /// along the road): the segment is looked up through `cursor` (the last lookup's
+    /// segment when `s` is still on it), a straight segment's heading vector is the one
+    /// computed with the course, and on a turn the left vector is not formed for a zero
+    /// offset (it would add ±0 to non-zero coordinates).
+    pub fn offset_point_cached(&self, s: f64, lateral_m: f64, cursor: &mut SegmentCursor) -> Vec2 {
+        // Stations outside the course (or NaN): the plain path.
+        if !(s > 0.0 && s < self.length_m) {
+            return self.offset_point(s, lateral_m);
+        }
+        let i = if cursor.lo <= s && s < cursor.hi {
+            cursor.index
+        } else {
+            // starts ascends (every length > 0), so `segment_at(s)` is the segment whose
+            // [start, next start) holds s.
+            let i = self.segment_at(s);
+            *cursor = SegmentCursor {
+                index: i,
+                lo: self.starts[i].0,
+                hi: self.starts.get(i + 1).map_or(f64::INFINITY, |n| n.0),
+            };
+            i
+        };
+        let (s0, p0) = self.starts[i];
+        let seg = &self.spec.segments[i];
+        let t = s - s0;
+        if seg.curvature_per_m == 0.0 {
+            // Segment::advance on a straight, and the left vector of its (unchanged) heading.
+            let f = self.start_forward[i];
+            let p = Vec2::new(p0.x + t * f.x, p0.y + t * f.y);
+            return p + Vec2::new(-f.y, f.x) * lateral_m;
+        }
+        let p = seg.advance(p0, t);
+        if lateral_m == 0.0 && p.x != 0.0 && p.y != 0.0 && p.heading.is_finite() {
+            // x + (±0) = x for x ≠ 0: the sum below, without its sine and cosine.
+            return p.position();
+        }
+        p.position() + p.left() * lateral_m
+    }
+
     /// Projects `p` onto the whole centreline, stations 0 to the length: the closest point
     /// over every segment (exact for lines and arcs). Inside the road and shoulder band the
     /// closest point is unique, because the band does not overlap itself (checked at
@@ -484,14 +560,38 @@ impl Course {
         self.project_range(p, hint_m - w, hint_m + w)
     }
 
+    /// [`Course::pose_at`] and its pose's forward vector (a straight segment's computed
+    /// with the course).
+    fn pose_and_forward_at(&self, s: f64) -> (Pose, Vec2) {
+        if s > 0.0 && s < self.length_m {
+            let i = self.segment_at(s);
+            let seg = &self.spec.segments[i];
+            if seg.curvature_per_m == 0.0 {
+                let (s0, p0) = self.starts[i];
+                let f = self.start_forward[i];
+                let t = s - s0;
+                // Segment::advance on a straight.
+                let pose = Pose {
+                    x: p0.x + t * f.x,
+                    y: p0.y + t * f.y,
+                    heading: p0.heading,
+                };
+                return (pose, f);
+            }
+        }
+        let pose = self.pose_at(s);
+        (pose, pose.forward())
+    }
+
     fn project_range(&self, p: Vec2, lo: f64, hi: f64) -> Projection {
         let mut best: Option<Projection> = None;
         let mut consider = |s: f64| {
-            let pose = self.pose_at(s);
+            let (pose, f) = self.pose_and_forward_at(s);
             let d = p - pose.position();
+            // pose.left() = (−f.y, f.x).
             let cand = Projection {
                 station_m: s,
-                lateral_m: pose.left().dot(d),
+                lateral_m: Vec2::new(-f.y, f.x).dot(d),
                 distance_m: d.norm(),
             };
             if best.is_none_or(|b| cand.distance_m < b.distance_m) {
@@ -509,7 +609,7 @@ impl Course {
             if a > b {
                 continue;
             }
-            let t = closest_on_segment(seg, p0, p) + s0;
+            let t = closest_on_segment(seg, p0, self.start_forward[i], p) + s0;
             consider(t.clamp(a, b));
         }
         if hi > self.length_m {
@@ -605,13 +705,14 @@ pub fn is_visible(obstacle_m: f64, vehicle_m: f64, visibility_m: f64) -> bool {
 
 /// Arc length along `seg` (starting at `p0`) of the point closest to `p`, unclamped for a
 /// straight, clamped to the arc for a turn (a turn spans at most π).
-fn closest_on_segment(seg: &Segment, p0: Pose, p: Vec2) -> f64 {
+/// `forward` is `p0.forward()` (computed with the course).
+fn closest_on_segment(seg: &Segment, p0: Pose, forward: Vec2, p: Vec2) -> f64 {
     let k = seg.curvature_per_m;
     if k == 0.0 {
-        return p0.forward().dot(p - p0.position()).clamp(0.0, seg.length_m);
+        return forward.dot(p - p0.position()).clamp(0.0, seg.length_m);
     }
-    // Centre of the turn: 1/κ to the left of the start.
-    let centre = p0.position() + p0.left() * (1.0 / k);
+    // Centre of the turn: 1/κ to the left of the start (p0.left() = (−f.y, f.x)).
+    let centre = p0.position() + Vec2::new(-forward.y, forward.x) * (1.0 / k);
     let v = p - centre;
     if v.norm() == 0.0 {
         return 0.0;

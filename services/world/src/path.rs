@@ -16,7 +16,7 @@
 //! obstacle the arc is concave (it bends around it). With a = b it is symmetric and its
 //! apex is at the obstacle.
 
-use crate::course::Course;
+use crate::course::{Course, SegmentCursor};
 use crate::geometry::Vec2;
 use rig_config::{ArcShape, PursuitSection, Side};
 
@@ -108,11 +108,69 @@ pub enum PathError {
     },
 }
 
+/// The arc of the last station looked up through it: arc `index` (or none, past the
+/// last) is the first ending at or after every station in `(lo, hi]`.
+#[derive(Debug, Clone, Copy)]
+struct ArcCursor {
+    index: usize,
+    lo: f64,
+    hi: f64,
+}
+
+/// Lookups of [`ReferencePath::point_at_cached`] kept between calls on one path (start each
+/// search with `PathCursor::default()`).
+#[derive(Debug, Clone, Copy)]
+pub struct PathCursor {
+    arc: ArcCursor,
+    segment: SegmentCursor,
+}
+
+impl Default for PathCursor {
+    fn default() -> Self {
+        Self {
+            // An empty interval: the first lookup misses.
+            arc: ArcCursor {
+                index: 0,
+                lo: f64::INFINITY,
+                hi: f64::NEG_INFINITY,
+            },
+            segment: SegmentCursor::default(),
+        }
+    }
+}
+
 /// The centreline with an arc around each obstacle (or none: the lane-keeping path).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReferencePath {
     course: Course,
     arcs: Vec<AvoidArc>,
+    /// [`ReferencePath::slope_bound`].
+    slope_bound: f64,
+}
+
+/// A bound on |dP/ds| of the path P(s) = c(s) + d(s)·n(s): |dP/ds| = |(1 − κd)·t + d'·n|
+/// ≤ √((1 + κ_max·d_max)² + d'_max²), with |d'| largest at an arc's ends (|u − u_c| =
+/// (a+b)/2, where √(ρ² − (a+b)²/4) = |k|), 1 % added for the rounding of the arcs'
+/// parameters; infinite when an arc meets the centreline (nearly) square. Beyond the course's
+/// ends the path is the centreline's straight continuation (|dP/ds| = 1).
+fn slope_bound(course: &Course, arcs: &[AvoidArc]) -> f64 {
+    let kappa = course
+        .segments()
+        .iter()
+        .fold(0.0_f64, |m, s| m.max(s.curvature_per_m.abs()));
+    let (mut d_max, mut slope_max) = (0.0_f64, 0.0_f64);
+    for a in arcs {
+        let sh = &a.shape;
+        let half = 0.5 * (sh.before_m + sh.after_m);
+        let rest = sh.rho2 - half * half;
+        if !rest.is_finite() || rest <= 1e-6 * sh.rho2 {
+            return f64::INFINITY;
+        }
+        d_max = d_max.max(sh.top().abs());
+        slope_max = slope_max.max(half / rest.sqrt());
+    }
+    let b = ((1.0 + kappa * d_max).powi(2) + slope_max * slope_max).sqrt() * 1.01;
+    if b.is_finite() { b } else { f64::INFINITY }
 }
 
 impl ReferencePath {
@@ -121,6 +179,7 @@ impl ReferencePath {
         Self {
             course: course.clone(),
             arcs: Vec::new(),
+            slope_bound: slope_bound(course, &[]),
         }
     }
 
@@ -198,6 +257,7 @@ impl ReferencePath {
         }
         Ok(Self {
             course: course.clone(),
+            slope_bound: slope_bound(course, &arcs),
             arcs,
         })
     }
@@ -205,6 +265,12 @@ impl ReferencePath {
     /// The course the path runs on.
     pub fn course(&self) -> &Course {
         &self.course
+    }
+
+    /// A bound on how fast the path's point moves with the centreline's station, |dP/ds|
+    /// (m/m; about 1 on the centreline, infinite when no bound is known).
+    pub fn slope_bound(&self) -> f64 {
+        self.slope_bound
     }
 
     /// The arcs, in station order.
@@ -225,6 +291,34 @@ impl ReferencePath {
     /// straight continuation).
     pub fn point_at(&self, s: f64) -> Vec2 {
         self.course.offset_point(s, self.offset_at(s))
+    }
+
+    /// [`Self::point_at`], bit for bit, for many stations close together (a search along
+    /// the path): the arc and the course's segment are looked up through `cursor`.
+    pub fn point_at_cached(&self, s: f64, cursor: &mut PathCursor) -> Vec2 {
+        let c = &mut cursor.arc;
+        // The arc lookup of `offset_at`: the first arc ending at or after s. The arcs
+        // ascend (they do not overlap, each ends after it starts), so that is arc i exactly
+        // when s lies in (end of arc i−1, end of arc i].
+        let i = if c.lo < s && s <= c.hi {
+            c.index
+        } else {
+            let i = self.arcs.partition_point(|a| a.end_m < s);
+            *c = ArcCursor {
+                index: i,
+                lo: i
+                    .checked_sub(1)
+                    .and_then(|j| self.arcs.get(j))
+                    .map_or(f64::NEG_INFINITY, |a| a.end_m),
+                hi: self.arcs.get(i).map_or(f64::INFINITY, |a| a.end_m),
+            };
+            i
+        };
+        let d = match self.arcs.get(i) {
+            Some(a) if a.start_m <= s => a.offset_at(s),
+            _ => 0.0,
+        };
+        self.course.offset_point_cached(s, d, &mut cursor.segment)
     }
 
     /// The path sampled every `step_m` from the start to the end of the course.

@@ -32,7 +32,7 @@
 
 use crate::course::{Course, wrap_angle};
 use crate::geometry::{Pose, Rect, Vec2};
-use crate::path::ReferencePath;
+use crate::path::{PathCursor, ReferencePath};
 use rig_config::{PursuitSection, Vehicle};
 
 /// Why a pursuit controller, a vehicle or a simulation cannot be set up.
@@ -108,31 +108,126 @@ impl PurePursuit {
     /// The goal point's station: the first station at or after `from_m` whose path point is
     /// L_d from `rear` (the path point at `from_m` if it already is farther).
     pub fn goal_station(&self, path: &ReferencePath, rear: Vec2, from_m: f64) -> f64 {
+        self.goal_search(path, rear, from_m, &mut PathCursor::default())
+            .0
+    }
+
+    /// [`Self::goal_station`] with the path's lookups through `cursor`, and the last station
+    /// of the bracket walk: every station the search looks at lies from `from_m` to it.
+    fn goal_search(
+        &self,
+        path: &ReferencePath,
+        rear: Vec2,
+        from_m: f64,
+        cursor: &mut PathCursor,
+    ) -> (f64, f64) {
         let ld = self.look_ahead_m;
-        let dist = |s: f64| (path.point_at(s) - rear).norm();
-        if dist(from_m) >= ld {
-            return from_m;
+        // `|g − r| ≥ L_d` exactly as `hypot(..) >= ld` decides it, without the hypot when
+        // the squared distance settles it: with q = dx² + dy² rounded (within 2.001 u of the
+        // true square, u = 2⁻⁵³, when q is a normal number far from overflow) and hypot within
+        // a few ulps of the true length (glibc: at most 1 ulp), q above ld²·(1 + 10⁻¹²) puts
+        // the hypot above ld and q below ld²·(1 − 10⁻¹²) puts it below, with a margin of
+        // about 10³ ulps either way. Only q within that band (or not normal) needs the hypot.
+        let ld2 = ld * ld;
+        let (above, below) = (ld2 * (1.0 + 1e-12), ld2 * (1.0 - 1e-12));
+        // The decision at s and the squared distance behind it (NaN when not normal).
+        let mut far_enough = |s: f64| {
+            let d = path.point_at_cached(s, cursor) - rear;
+            let q = d.x * d.x + d.y * d.y;
+            if (1e-290..=1e290).contains(&q) {
+                if q >= above {
+                    return (true, q);
+                }
+                if q <= below {
+                    return (false, q);
+                }
+                return (d.norm() >= ld, q);
+            }
+            (d.norm() >= ld, f64::NAN)
+        };
+        let (far, mut q_a) = far_enough(from_m);
+        if far {
+            return (from_m, from_m);
         }
         let step = ld / 8.0;
         let (mut lo, mut hi) = (from_m, from_m);
+        // The walk needs the decision at each station, not always its path point: from the
+        // station `a` last computed (its computed point's squared distance q_a), the computed
+        // distance at s ≥ a is at most √q_a + L·(s − a) + ε, with L the path's bound on
+        // |dP/ds| ([`ReferencePath::slope_bound`]) and ε = 10⁻⁸ m covering the rounding of
+        // the two computed points (≲ 10⁻¹⁰ m on a course within 10 km). While that stays
+        // below L_d·(1 − 10⁻⁹) the computed point would be decided near (its squared
+        // distance below the hypot band above), so it is not computed.
+        const SLACK_M: f64 = 1e-8;
+        let slope = path.slope_bound();
+        let sure_below = ld * (1.0 - 1e-9);
+        let mut a = from_m;
+        let (mut b, mut q_b, mut computed_b) = (from_m, f64::NAN, false);
         // The path continues straight beyond the course, so the search ends; it is bounded
         // anyway (a path point is at most `ld + |step|` farther per step).
         for _ in 0..4096 {
             hi += step;
-            if dist(hi) >= ld {
-                break;
+            let near = q_a.is_finite()
+                && slope.is_finite()
+                && q_a.sqrt() * (1.0 + 1e-12) + slope * (hi - a) + SLACK_M < sure_below;
+            if !near {
+                let (far, q) = far_enough(hi);
+                if far {
+                    (b, q_b, computed_b) = (hi, q, true);
+                    break;
+                }
+                (a, q_a) = (hi, q);
             }
             lo = hi;
         }
+        let walked = hi;
+        // The halving likewise: between the stations last computed on either side (a with
+        // its decision near, b far), the computed distance at s is at most
+        // √q_a + L·(s − a) + ε and at least √q_b − L·(b − s) − ε, and a midpoint outside
+        // L_d·(1 ± 10⁻⁹) by those bounds has the decision the computed point would give.
+        let sure_above = ld * (1.0 + 1e-9);
         for _ in 0..48 {
             let mid = 0.5 * (lo + hi);
-            if dist(mid) >= ld {
+            let (was_lo, was_hi) = (lo.to_bits(), hi.to_bits());
+            let known = if !slope.is_finite() {
+                None
+            } else if q_a.is_finite()
+                && q_a.sqrt() * (1.0 + 1e-12) + slope * (mid - a) + SLACK_M < sure_below
+            {
+                Some(false)
+            } else if computed_b
+                && q_b.is_finite()
+                && q_b.sqrt() * (1.0 - 1e-12) - slope * (b - mid) - SLACK_M > sure_above
+            {
+                Some(true)
+            } else {
+                None
+            };
+            let far = match known {
+                Some(far) => far,
+                None => {
+                    let (far, q) = far_enough(mid);
+                    if far {
+                        (b, q_b, computed_b) = (mid, q, true);
+                    } else {
+                        (a, q_a) = (mid, q);
+                    }
+                    far
+                }
+            };
+            if far {
                 hi = mid;
             } else {
                 lo = mid;
             }
+            // A halving that changed nothing (the bracket is down to adjacent floats) is a
+            // fixed point: every further one would compute the same midpoint and again
+            // change nothing, so stopping here gives the same `hi`.
+            if lo.to_bits() == was_lo && hi.to_bits() == was_hi {
+                break;
+            }
         }
-        hi
+        (hi, walked)
     }
 
     /// One step of the law for the rear axle's pose; `hint_m` is the rear axle's station of
@@ -142,21 +237,38 @@ impl PurePursuit {
             .course()
             .project_near(rear.position(), hint_m, window_m)
             .station_m;
-        let goal_station = self.goal_station(path, rear.position(), station);
-        let goal = path.point_at(goal_station);
+        self.steer_from(path, rear, station).0
+    }
+
+    /// [`Self::steer`] from the rear axle's station `station_m` (the projection done), and
+    /// the span of stations `[from, to]` whose path points it used: a path with the same
+    /// course and the same offset at every station of the span gives the same steering.
+    pub fn steer_from(
+        &self,
+        path: &ReferencePath,
+        rear: Pose,
+        station_m: f64,
+    ) -> (Steering, [f64; 2]) {
+        let mut cursor = PathCursor::default();
+        let (goal_station, walked) =
+            self.goal_search(path, rear.position(), station_m, &mut cursor);
+        let goal = path.point_at_cached(goal_station, &mut cursor);
         let d = goal - rear.position();
         let l = d.norm().max(1e-9);
         let alpha = wrap_angle(d.y.atan2(d.x) - rear.heading);
         let kappa = 2.0 * alpha.sin() / l;
         let delta = (kappa * self.wheelbase_m).atan();
-        Steering {
-            road_wheel_angle_rad: delta,
-            column_angle_rad: self.column_angle(delta),
-            curvature_per_m: kappa,
-            goal,
-            goal_station_m: goal_station,
-            station_m: station,
-        }
+        (
+            Steering {
+                road_wheel_angle_rad: delta,
+                column_angle_rad: self.column_angle(delta),
+                curvature_per_m: kappa,
+                goal,
+                goal_station_m: goal_station,
+                station_m,
+            },
+            [station_m, walked],
+        )
     }
 }
 
