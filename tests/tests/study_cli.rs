@@ -1,7 +1,8 @@
 //! `rig study` (issue #16 item 2-3): the same options give the same metrics and profiles
 //! byte for byte (with or without `--keep-recordings`); shards merged give the unsharded
 //! study's files; a killed study, started again, runs only what it had not finished and ends
-//! with the same files; a kept recording gives its run's metrics under `rig metrics`;
+//! with the same files; a kept recording gives its run's metrics under `rig metrics`, and
+//! `rig study analyze` of all of them the study's tables and tests;
 //! `rig study plot` draws the figures and the tables' bar charts and refuses a missing or
 //! malformed profiles.csv (or a missing metrics.csv) naming it; bad options are refused
 //! naming them. Timeouts bound a hang only; the speed is `rig study`'s own report, not
@@ -132,6 +133,41 @@ fn a_study_is_deterministic_and_its_shards_merge_into_the_same_file() {
         .collect();
     assert!(!want.is_empty());
     assert_eq!(got, want, "rig metrics on the kept recording of {first}");
+    // The analysis of every kept recording's `rig metrics` (as of real runs) is the study's:
+    // the same tables and tests.
+    let recorded = d.join("recorded.csv");
+    let o = Command::new(bin_path("rig"))
+        .arg("metrics")
+        .args(summary.iter().map(|r| a.join("recordings").join(&r[0])))
+        .arg("--out")
+        .arg(&recorded)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let analyze = |input: &Path, out: &Path| {
+        let o = Command::new(bin_path("rig"))
+            .args(["study", "analyze"])
+            .arg(input)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let (from_study, from_recordings) = (d.join("an-study"), d.join("an-recorded"));
+    analyze(&a, &from_study);
+    analyze(&recorded, &from_recordings);
+    for f in ["tables.csv", "tests.csv"] {
+        let (x, y) = (
+            std::fs::read_to_string(from_study.join(f)).unwrap(),
+            std::fs::read_to_string(from_recordings.join(f)).unwrap(),
+        );
+        assert!(x.lines().count() > 10, "{f}: {x}");
+        assert_eq!(
+            x, y,
+            "{f} of the recordings' metrics differs from the study's"
+        );
+    }
     // The figures.
     let figs = d.join("figs");
     let st = Command::new(bin_path("rig"))
