@@ -138,7 +138,7 @@ fn a_study_is_deterministic_and_its_shards_merge_into_the_same_file() {
     let recorded = d.join("recorded.csv");
     let o = Command::new(bin_path("rig"))
         .arg("metrics")
-        .args(summary.iter().map(|r| a.join("recordings").join(&r[0])))
+        .args(summary.iter().map(|r| a.join("recordings").join(r[0])))
         .arg("--out")
         .arg(&recorded)
         .output()
