@@ -661,6 +661,25 @@ pub fn tables_csv(a: &Analysis) -> String {
     out
 }
 
+/// The scheme pairs as a markdown table under `header` (the statistic with `digits`).
+fn pairwise_table(o: &mut String, header: &str, pairs: &[Pairwise], digits: usize) {
+    let _ = writeln!(o, "{header}");
+    let _ = writeln!(o, "|---|---|---|---|---|---|");
+    for pw in pairs {
+        let _ = writeln!(
+            o,
+            "| {} − {} | {:.3} | {:.digits$} | {} | {} | {:.2} |",
+            SCHEMES[pw.a],
+            SCHEMES[pw.b],
+            pw.estimate,
+            pw.statistic,
+            fmt_p(pw.p),
+            fmt_p(pw.p_holm),
+            pw.effect
+        );
+    }
+}
+
 /// An ANOVA's effects as a markdown table, or why it was not computed.
 fn anova_table(o: &mut String, anova: &Result<stats::RmAnova, StatsError>) {
     match anova {
@@ -846,21 +865,12 @@ pub fn report_markdown(a: &Analysis, source: &str) -> String {
                 o,
                 "\nPost-hoc (paired t on the same scheme totals, Holm over the 3 pairs):\n"
             );
-            let _ = writeln!(o, "| pair | difference | t | p | p (Holm) | d_z |");
-            let _ = writeln!(o, "|---|---|---|---|---|---|");
-            for pw in &ma.pairwise {
-                let _ = writeln!(
-                    o,
-                    "| {} − {} | {:.3} | {:.3} | {} | {} | {:.2} |",
-                    SCHEMES[pw.a],
-                    SCHEMES[pw.b],
-                    pw.estimate,
-                    pw.statistic,
-                    fmt_p(pw.p),
-                    fmt_p(pw.p_holm),
-                    pw.effect
-                );
-            }
+            pairwise_table(
+                &mut o,
+                "| pair | difference | t | p | p (Holm) | d_z |",
+                &ma.pairwise,
+                3,
+            );
         }
         o.push('\n');
     }
@@ -913,24 +923,13 @@ pub fn report_markdown(a: &Analysis, source: &str) -> String {
                     fmt_p(lr.p)
                 );
             }
-            let _ = writeln!(
-                o,
-                "\n| pair | log-odds difference | z | p | p (Holm) | odds ratio |"
+            o.push('\n');
+            pairwise_table(
+                &mut o,
+                "| pair | log-odds difference | z | p | p (Holm) | odds ratio |",
+                &h.pairwise,
+                2,
             );
-            let _ = writeln!(o, "|---|---|---|---|---|---|");
-            for pw in &h.pairwise {
-                let _ = writeln!(
-                    o,
-                    "| {} − {} | {:.3} | {:.2} | {} | {} | {:.2} |",
-                    SCHEMES[pw.a],
-                    SCHEMES[pw.b],
-                    pw.estimate,
-                    pw.statistic,
-                    fmt_p(pw.p),
-                    fmt_p(pw.p_holm),
-                    pw.effect
-                );
-            }
         }
         Err(e) => {
             let _ = writeln!(o, "Not fitted: {e}.");
