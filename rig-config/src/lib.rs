@@ -17,6 +17,7 @@
 //! The rig's CAN protocol is written once, as a DBC file, in `dbc/rig.dbc` ([`RIG_DBC`]).
 
 pub mod calibration;
+mod conventions;
 mod error;
 pub mod faults;
 pub mod host;
@@ -31,6 +32,7 @@ mod validate;
 mod world;
 
 pub use calibration::{CalibrationError, CalibrationMethod, CalibrationStore, GripCalibration};
+pub use conventions::{ConventionsSection, InteractionMode};
 pub use error::{ConfigError, Issue};
 pub use host::Host;
 pub use nmpc::*;
@@ -81,6 +83,9 @@ pub struct RigConfig {
     pub protocol: ProtocolSection,
     /// The per-obstacle metrics of seed §3.2.5 (Fig. 3.4).
     pub metrics: MetricsSection,
+    /// Chapter 4's convention formation: interaction modes, higher-level problems, Nash
+    /// iteration, classification, obstacle scenario, map grid (seed §4.2-4.4, Table 4.1).
+    pub conventions: ConventionsSection,
     /// The host processes: staleness bounds, limits, loop periods (the rig's own choices).
     pub host: Host,
 }
@@ -194,6 +199,7 @@ impl Validate for RigConfig {
         c.section("pursuit", |c| self.pursuit.validate(c));
         c.section("protocol", |c| self.protocol.validate(c));
         c.section("metrics", |c| self.metrics.validate(c));
+        c.section("conventions", |c| self.conventions.validate(c));
         c.section("host", |c| {
             self.host.validate(c);
             c.section("safety", |c| self.check_safety_bounds(c));

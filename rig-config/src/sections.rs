@@ -918,6 +918,45 @@ pub struct Vehicle {
     pub speed_m_per_s: f64,
 }
 
+impl Vehicle {
+    /// A_V and B_V of the linear bicycle model, seed Eq. 4.4-4.6 with row 2's signs
+    /// corrected (rig-plant's `vehicle` module docs give the derivation), for the state
+    /// `[v_y, r, y, ψ]` and the column angle θ_S as input (B_V already divides by r_sw).
+    /// The one definition the plant's vehicle and chapter 4's coupled model share.
+    pub fn lateral_matrices(&self) -> ([[f64; 4]; 4], [f64; 4]) {
+        let (m, iz, lf, lr) = (
+            self.mass_kg,
+            self.yaw_inertia_kg_m2,
+            self.cg_to_front_axle_m,
+            self.cg_to_rear_axle_m,
+        );
+        let (cf, cr, vx, rsw) = (
+            self.front_cornering_stiffness_n_per_rad,
+            self.rear_cornering_stiffness_n_per_rad,
+            self.speed_m_per_s,
+            self.steering_ratio,
+        );
+        let a = [
+            [
+                -(cf + cr) / (m * vx),
+                (-lf * cf + lr * cr) / (m * vx) - vx,
+                0.0,
+                0.0,
+            ],
+            [
+                (-lf * cf + lr * cr) / (iz * vx),
+                -(lf * lf * cf + lr * lr * cr) / (iz * vx),
+                0.0,
+                0.0,
+            ],
+            [1.0, 0.0, 0.0, vx],
+            [0.0, 1.0, 0.0, 0.0],
+        ];
+        let b = [cf / (m * rsw), lf * cf / (iz * rsw), 0.0, 0.0];
+        (a, b)
+    }
+}
+
 impl Validate for Vehicle {
     fn validate(&self, c: &mut Checker) {
         c.range(

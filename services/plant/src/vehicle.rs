@@ -95,35 +95,7 @@ impl Bicycle {
                 return Err(PlantLoopError::invalid(name, value, "finite and > 0"));
             }
         }
-        let (m, iz, lf, lr) = (
-            v.mass_kg,
-            v.yaw_inertia_kg_m2,
-            v.cg_to_front_axle_m,
-            v.cg_to_rear_axle_m,
-        );
-        let (cf, cr, vx, rsw) = (
-            v.front_cornering_stiffness_n_per_rad,
-            v.rear_cornering_stiffness_n_per_rad,
-            v.speed_m_per_s,
-            v.steering_ratio,
-        );
-        let a = [
-            [
-                -(cf + cr) / (m * vx),
-                (-lf * cf + lr * cr) / (m * vx) - vx,
-                0.0,
-                0.0,
-            ],
-            [
-                (-lf * cf + lr * cr) / (iz * vx),
-                -(lf * lf * cf + lr * lr * cr) / (iz * vx),
-                0.0,
-                0.0,
-            ],
-            [1.0, 0.0, 0.0, vx],
-            [0.0, 1.0, 0.0, 0.0],
-        ];
-        let b = [cf / (m * rsw), lf * cf / (iz * rsw), 0.0, 0.0];
+        let (a, b) = v.lateral_matrices();
         let norm = a
             .iter()
             .map(|row| row.iter().map(|x| x.abs()).sum::<f64>())
@@ -140,7 +112,7 @@ impl Bicycle {
         Ok(Self {
             a,
             b,
-            speed_m_per_s: vx,
+            speed_m_per_s: v.speed_m_per_s,
             max_substep_s,
             x: [0.0; 4],
             distance_m: 0.0,

@@ -44,7 +44,7 @@ pub mod offline;
 pub mod record;
 pub mod run;
 
-use offline::{course, metrics, participant, recording, replay, report, sim, study};
+use offline::{conventions, course, metrics, participant, recording, replay, report, sim, study};
 use run::{down, safety, status, up};
 
 use std::path::PathBuf;
@@ -193,6 +193,9 @@ pub enum Command {
     /// The chapter-3 study without hardware: participants × 3 schemes × 2 runs in lock-step,
     /// in parallel, resumable, shardable; their metrics in one CSV (docs/study.md).
     Study(study::StudyArgs),
+    /// Chapter 4 offline: the convention map (Fig. 4.4) and the encounters of Fig. 4.5-4.7,
+    /// from both agents' Nash solutions (docs/conventions.md).
+    Conventions(conventions::ConventionsArgs),
 }
 
 /// `--domain` of `rig status` and `rig down`.
@@ -261,6 +264,7 @@ pub fn main() -> ExitCode {
         Command::Participant(a) => participant::participant(&a),
         Command::Metrics(a) => metrics::metrics(&a),
         Command::Study(a) => study::study(&a),
+        Command::Conventions(a) => conventions::conventions(&a),
     };
     match result {
         Ok(code) => code,

@@ -293,7 +293,7 @@ pub const PROFILE_SIZE: (u32, u32) = (1600, 1200);
 pub const BAR_SIZE: (u32, u32) = (900, 600);
 
 /// The colours of the schemes (and of the bars, in order).
-const PALETTE: [RGBColor; 6] = [
+pub(crate) const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(44, 160, 44),
     RGBColor(214, 39, 40),
@@ -302,14 +302,14 @@ const PALETTE: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
-const FONT_PX: f32 = 13.0;
-const TITLE_PX: f32 = 17.0;
-const BLACK_RGB: [u8; 3] = [0, 0, 0];
+pub(crate) const FONT_PX: f32 = 13.0;
+pub(crate) const TITLE_PX: f32 = 17.0;
+pub(crate) const BLACK_RGB: [u8; 3] = [0, 0, 0];
 const OBSTACLE: RGBColor = RGBColor(200, 0, 0);
 
-type Texts = Vec<(String, f32, f32, f32, Anchor, [u8; 3])>;
+pub(crate) type Texts = Vec<(String, f32, f32, f32, Anchor, [u8; 3])>;
 
-fn range_of(bands: &[&Band]) -> (f64, f64) {
+pub(crate) fn range_of(bands: &[&Band]) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for b in bands {
         for p in &b.points {
@@ -324,7 +324,7 @@ fn range_of(bands: &[&Band]) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-fn draw_err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+pub(crate) fn draw_err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
     move |message| PlotError::Draw {
         path: path.to_path_buf(),
         message,
@@ -333,7 +333,7 @@ fn draw_err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
 
 /// One panel: bands (each a colour) on `area`, the axes' ticks into `texts`.
 #[allow(clippy::too_many_arguments)]
-fn panel<DB: DrawingBackend>(
+pub(crate) fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     path: &Path,
     bands: &[(&Band, RGBColor)],
@@ -447,7 +447,7 @@ fn panel<DB: DrawingBackend>(
     Ok(())
 }
 
-fn font_or_warn() -> Option<FontVec> {
+pub(crate) fn font_or_warn() -> Option<FontVec> {
     let font = find_font();
     if font.is_none() {
         tracing::warn!(
@@ -457,12 +457,17 @@ fn font_or_warn() -> Option<FontVec> {
     font
 }
 
-fn save(path: &Path, buf: &[u8], (w, h): (u32, u32)) -> Result<(), PlotError> {
+pub(crate) fn save(path: &Path, buf: &[u8], (w, h): (u32, u32)) -> Result<(), PlotError> {
     image::save_buffer(path, buf, w, h, image::ColorType::Rgb8)
         .map_err(|e| draw_err(path)(e.to_string()))
 }
 
-fn draw_texts(buf: &mut [u8], (w, h): (u32, u32), font: Option<&FontVec>, texts: &Texts) {
+pub(crate) fn draw_texts(
+    buf: &mut [u8],
+    (w, h): (u32, u32),
+    font: Option<&FontVec>,
+    texts: &Texts,
+) {
     let mut canvas = Canvas { buf, w, h, font };
     for (s, x, y, px, a, rgb) in texts {
         canvas.text(s, *x, *y, *px, *a, *rgb);

@@ -1,0 +1,119 @@
+//! `rig conventions` (issue #17 item 4) from the command line: `map` writes map.csv with one
+//! row per grid point and mode and a PNG heat map, with a progress line; `encounters` writes
+//! Fig. 4.5-4.7's CSV and PNGs and says which encounter hit; bad options and configuration
+//! keys are refused naming them, before anything runs.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use rig_tests::{fresh_dir, rig_ok, rig_refused};
+
+fn is_png(path: &std::path::Path) -> bool {
+    std::fs::read(path)
+        .map(|b| b.starts_with(b"\x89PNG\r\n\x1a\n") && b.len() > 1000)
+        .unwrap_or(false)
+}
+
+#[test]
+fn map_writes_the_grid_and_its_heat_map() {
+    let dir = fresh_dir("conv-map", "a");
+    let out = dir.join("m");
+    let text = rig_ok(&[
+        "conventions",
+        "map",
+        "--points",
+        "2",
+        "--modes",
+        "neutral,active-safety",
+        "--jobs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(text.contains("8/8 encounters"), "{text}");
+    let csv = std::fs::read_to_string(out.join("map.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 9, "{csv}");
+    assert!(rows[0].starts_with("mode,w_hr,w_ar,v_coop,v_comp,interaction,hit"));
+    assert!(rows[1].starts_with("neutral,0,0,"), "{}", rows[1]);
+    // Neutral, reverse intent: the commands cancel, the car hits; agreement clears.
+    let hit = |r: &str| r.split(',').nth(6).unwrap() == "true";
+    let neutral_conflict = rows.iter().find(|r| r.starts_with("neutral,1,0,")).unwrap();
+    let neutral_agree = rows.iter().find(|r| r.starts_with("neutral,1,1,")).unwrap();
+    assert!(hit(neutral_conflict) && !hit(neutral_agree), "{csv}");
+    assert!(
+        neutral_conflict.contains(",uncooperative,"),
+        "{neutral_conflict}"
+    );
+    assert!(is_png(&out.join("fig4-4-map.png")));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn encounters_write_the_figures_of_4_5_to_4_7() {
+    let dir = fresh_dir("conv-enc", "a");
+    let out = dir.join("e");
+    let text = rig_ok(&["conventions", "encounters", "--out", out.to_str().unwrap()]);
+    assert!(text.contains("neutral w_AR = 0: HIT"), "{text}");
+    assert!(text.contains("assistive w_AR = 0: clear"), "{text}");
+    assert!(text.contains("active-safety w_AR = 0: clear"), "{text}");
+    for f in [
+        "fig4-5-neutral.png",
+        "fig4-6-assistive.png",
+        "fig4-7-active-safety.png",
+    ] {
+        assert!(is_png(&out.join(f)), "{f}");
+    }
+    let csv = std::fs::read_to_string(out.join("encounters.csv")).unwrap();
+    assert!(csv.starts_with("mode,w_hr,w_ar,t_s,station_m,lateral_m"));
+    // 9 encounters, each every step of its run.
+    assert!(csv.lines().count() > 9 * 1000, "{}", csv.lines().count());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_options_and_keys_are_refused_naming_them() {
+    let dir = fresh_dir("conv-bad", "a");
+    let out = dir.join("x");
+    let o = out.to_str().unwrap();
+    let e = rig_refused(&["conventions", "map", "--modes", "fast", "--out", o]);
+    assert!(e.contains("--modes fast") && e.contains("neutral"), "{e}");
+    let e = rig_refused(&["conventions", "map", "--points", "1", "--out", o]);
+    assert!(e.contains("--points 1"), "{e}");
+    let e = rig_refused(&["conventions", "map", "--jobs", "0", "--out", o]);
+    assert!(e.contains("--jobs 0"), "{e}");
+    let e = rig_refused(&[
+        "conventions",
+        "encounters",
+        "--set",
+        "conventions.control_horizon_steps=7",
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("conventions.control_horizon_steps"), "{e}");
+    let e = rig_refused(&[
+        "conventions",
+        "map",
+        "--set",
+        "conventions.path_offset_m=1.0",
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("conventions.path_offset_m"), "{e}");
+    let cfg = dir.join("bad.toml");
+    std::fs::write(
+        &cfg,
+        "preset = \"seed-ch4-assistive\"\n[conventions]\nsample_time_s = -1\n",
+    )
+    .unwrap();
+    let e = rig_refused(&[
+        "conventions",
+        "map",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("conventions.sample_time_s"), "{e}");
+    assert!(!out.exists(), "nothing is written for a refused run");
+    let _ = std::fs::remove_dir_all(&dir);
+}
