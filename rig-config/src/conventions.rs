@@ -72,6 +72,96 @@ pub struct ConventionsSection {
     pub run_after_obstacle_m: f64,
     /// Grid points per axis of the convention map over w_HR, w_AR ∈ [0, 1] (Fig. 4.4).
     pub map_points: u32,
+    /// The automation's intent adaptation (§4.3.3): `[conventions.adaptation]`.
+    pub adaptation: AdaptationSection,
+}
+
+/// `[conventions.adaptation]`: the environment the DDPG agent of §4.3.3 learns in, and the
+/// case of Fig. 4.9.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptationSection {
+    /// The lower-level mode (Fig. 4.9: equal impedances, neutral).
+    pub mode: InteractionMode,
+    /// The drivers' w_HR an episode draws from (not in seed; Fig. 4.9's driver has 0.2, its
+    /// mirror 0.8).
+    pub driver_right_weights: Vec<f64>,
+    /// s in `r = s · Eq. 4.21` (not in seed: Eq. 4.21 reaches 10⁵ in a conflict).
+    pub reward_scale: f64,
+    /// Training episodes of `rig conventions train` (not in seed).
+    pub training_episodes: u32,
+    /// The training's seed.
+    pub training_seed: u64,
+    /// Fig. 4.9's driver: w_HR (w_HL = 1 − w_HR): [0.2, 0.8].
+    pub figure_driver_right: f64,
+    /// Fig. 4.9's automation before adaptation: w_AR: [0.8, 0.2].
+    pub figure_automation_right: f64,
+}
+
+impl Default for AdaptationSection {
+    fn default() -> Self {
+        Self {
+            mode: InteractionMode::Neutral,
+            driver_right_weights: vec![0.2, 0.8],
+            reward_scale: 1e-4,
+            training_episodes: 60,
+            training_seed: 1,
+            figure_driver_right: 0.2,
+            figure_automation_right: 0.8,
+        }
+    }
+}
+
+impl Validate for AdaptationSection {
+    fn validate(&self, c: &mut Checker) {
+        c.rule(
+            !self.driver_right_weights.is_empty()
+                && self.driver_right_weights.len() <= 100
+                && self
+                    .driver_right_weights
+                    .iter()
+                    .all(|w| w.is_finite() && (0.0..=1.0).contains(w)),
+            "driver_right_weights",
+            format!("{:?}", self.driver_right_weights),
+            "1 to 100 weights in [0, 1]",
+            "w_HR of §4.3.1",
+        );
+        c.range(
+            "reward_scale",
+            self.reward_scale,
+            1e-12,
+            1.0,
+            "brings Eq. 4.21's 10²-10⁵ to a network's range",
+        );
+        c.int_range(
+            "training_episodes",
+            self.training_episodes.into(),
+            1,
+            100_000,
+            "episodes of one encounter each",
+        );
+        c.int_range(
+            "training_seed",
+            self.training_seed,
+            0,
+            i64::MAX as u64,
+            "any seed TOML can hold",
+        );
+        c.range(
+            "figure_driver_right",
+            self.figure_driver_right,
+            0.0,
+            1.0,
+            "Fig. 4.9: 0.2",
+        );
+        c.range(
+            "figure_automation_right",
+            self.figure_automation_right,
+            0.0,
+            1.0,
+            "Fig. 4.9: 0.8",
+        );
+    }
 }
 
 impl Default for ConventionsSection {
@@ -101,9 +191,10 @@ impl Default for ConventionsSection {
             vehicle_width_m: 1.8,
             path_before_m: 40.0,
             path_after_m: 30.0,
-            path_offset_m: 3.0,
+            path_offset_m: 3.5,
             run_after_obstacle_m: 30.0,
             map_points: 11,
+            adaptation: AdaptationSection::default(),
         }
     }
 }
@@ -364,5 +455,6 @@ impl Validate for ConventionsSection {
             201,
             "Fig. 4.4's grid over [0, 1]",
         );
+        c.section("adaptation", |c| self.adaptation.validate(c));
     }
 }

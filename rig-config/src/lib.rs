@@ -32,7 +32,7 @@ mod validate;
 mod world;
 
 pub use calibration::{CalibrationError, CalibrationMethod, CalibrationStore, GripCalibration};
-pub use conventions::{ConventionsSection, InteractionMode};
+pub use conventions::{AdaptationSection, ConventionsSection, InteractionMode};
 pub use error::{ConfigError, Issue};
 pub use host::Host;
 pub use nmpc::*;

@@ -53,9 +53,15 @@ fn encounters_write_the_figures_of_4_5_to_4_7() {
     let dir = fresh_dir("conv-enc", "a");
     let out = dir.join("e");
     let text = rig_ok(&["conventions", "encounters", "--out", out.to_str().unwrap()]);
-    assert!(text.contains("neutral w_AR = 0: HIT"), "{text}");
-    assert!(text.contains("assistive w_AR = 0: clear"), "{text}");
-    assert!(text.contains("active-safety w_AR = 0: clear"), "{text}");
+    assert!(text.contains("neutral w_HR = 1 w_AR = 0: HIT"), "{text}");
+    assert!(
+        text.contains("assistive w_HR = 1 w_AR = 0: clear"),
+        "{text}"
+    );
+    assert!(
+        text.contains("active-safety w_HR = 1 w_AR = 0: clear"),
+        "{text}"
+    );
     for f in [
         "fig4-5-neutral.png",
         "fig4-6-assistive.png",
@@ -71,6 +77,36 @@ fn encounters_write_the_figures_of_4_5_to_4_7() {
 }
 
 #[test]
+fn encounters_take_any_weights_and_modes() {
+    let dir = fresh_dir("conv-enc", "b");
+    let out = dir.join("e");
+    let text = rig_ok(&[
+        "conventions",
+        "encounters",
+        "--modes",
+        "neutral",
+        "--human-right",
+        "0.2",
+        "--automation-right",
+        "0.2,0.8",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    // Fig. 4.9's pair before adaptation hits; agreeing on the driver's weights clears.
+    assert!(
+        text.contains("neutral w_HR = 0.2 w_AR = 0.8: HIT"),
+        "{text}"
+    );
+    assert!(
+        text.contains("neutral w_HR = 0.2 w_AR = 0.2: clear"),
+        "{text}"
+    );
+    assert!(is_png(&out.join("fig4-5-neutral.png")));
+    assert!(!out.join("fig4-6-assistive.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn bad_options_and_keys_are_refused_naming_them() {
     let dir = fresh_dir("conv-bad", "a");
     let out = dir.join("x");
@@ -81,6 +117,24 @@ fn bad_options_and_keys_are_refused_naming_them() {
     assert!(e.contains("--points 1"), "{e}");
     let e = rig_refused(&["conventions", "map", "--jobs", "0", "--out", o]);
     assert!(e.contains("--jobs 0"), "{e}");
+    let e = rig_refused(&[
+        "conventions",
+        "encounters",
+        "--human-right",
+        "1.5",
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("--human-right 1.5"), "{e}");
+    let e = rig_refused(&[
+        "conventions",
+        "encounters",
+        "--automation-right",
+        "0.2,-1",
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("--automation-right -1"), "{e}");
     let e = rig_refused(&[
         "conventions",
         "encounters",

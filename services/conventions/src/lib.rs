@@ -8,10 +8,12 @@
 //!   the cooperative / competitive split (Eq. 4.15);
 //! * [`classify`]: §4.3.1's cooperative / undecided / uncooperative automation;
 //! * [`encounter`]: a closed-loop pass of the obstacle with both agents re-solving every T_s;
-//! * [`map`]: convention maps (Fig. 4.4) over a grid of (w_HR, w_AR), in parallel.
+//! * [`map`]: convention maps (Fig. 4.4) over a grid of (w_HR, w_AR), in parallel;
+//! * [`adapt`]: the automation's intent adaptation as an environment (§4.3.3, Eq. 4.21).
 //!
 //! Pure library: no IPC, no clock. Derivations and results: docs/conventions.md.
 
+pub mod adapt;
 pub mod agent;
 pub mod classify;
 pub mod encounter;

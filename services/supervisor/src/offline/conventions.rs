@@ -5,7 +5,8 @@
 //!   lower-level modes, on every core, with a progress bar; writes `DIR/map.csv` and
 //!   `DIR/fig4-4-map.png` (heat maps, 2 rows × 3 modes).
 //! * `rig conventions encounters --out DIR` runs Fig. 4.5-4.7's encounters (the driver
-//!   right, w_HR = 1; the automation left, undecided, right: w_AR = 0, ½, 1) in each mode and
+//!   right, w_HR = 1; the automation left, undecided, right: w_AR = 0, ½, 1; other weights
+//!   with `--human-right W --automation-right W,...`, other modes with `--modes`) in each mode and
 //!   writes `DIR/encounters.csv` (every step) and `DIR/fig4-5-neutral.png`,
 //!   `fig4-6-assistive.png`, `fig4-7-active-safety.png` (lateral position with r_R, r_L;
 //!   τ_T; per row one automation).
@@ -91,6 +92,15 @@ pub struct EncountersArgs {
     /// Output directory (created).
     #[arg(long)]
     pub out: PathBuf,
+    /// The driver's w_HR.
+    #[arg(long, default_value_t = 1.0)]
+    pub human_right: f64,
+    /// The automations' w_AR, comma-separated: one row of each figure per value.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.5, 1.0])]
+    pub automation_right: Vec<f64>,
+    /// Modes, comma-separated [default: neutral,assistive,active-safety].
+    #[arg(long, value_delimiter = ',')]
+    pub modes: Vec<String>,
     /// The configuration.
     #[command(flatten)]
     pub config: ConfigOptions,
@@ -404,13 +414,6 @@ pub fn map_figure(
     save(path, &buf, (w, h))
 }
 
-/// The automation's weights of Fig. 4.5-4.7's rows, with the driver right (w_HR = 1).
-pub const ENCOUNTER_ROWS: [(f64, &str); 3] = [
-    (0.0, "automation left (w_AR = 0): uncooperative"),
-    (0.5, "automation undecided (w_AR = 0.5)"),
-    (1.0, "automation right (w_AR = 1): cooperative"),
-];
-
 /// The figures' file names, mode by mode.
 pub fn encounter_file(mode: InteractionMode) -> &'static str {
     match mode {
@@ -426,16 +429,38 @@ pub const ENCOUNTER_CSV_HEADER: &str = "mode,w_hr,w_ar,t_s,station_m,lateral_m,r
 /// `rig conventions encounters`: returns the files written.
 pub fn encounters(args: &EncountersArgs) -> Result<Vec<PathBuf>, SupervisorError> {
     let cfg = load_config(&args.config)?;
+    let weight_ok = |w: f64| w.is_finite() && (0.0..=1.0).contains(&w);
+    if !weight_ok(args.human_right) {
+        return Err(setup(
+            format!("--human-right {}", args.human_right),
+            "expected a weight in [0, 1]",
+        ));
+    }
+    if args.automation_right.is_empty() || args.automation_right.len() > 10 {
+        return Err(setup("--automation-right", "expected 1 to 10 weights"));
+    }
+    if let Some(w) = args.automation_right.iter().find(|w| !weight_ok(**w)) {
+        return Err(setup(
+            format!("--automation-right {w}"),
+            "expected weights in [0, 1]",
+        ));
+    }
+    let modes = if args.modes.is_empty() {
+        vec![
+            InteractionMode::Neutral,
+            InteractionMode::Assistive,
+            InteractionMode::ActiveSafety,
+        ]
+    } else {
+        modes(&args.modes)?
+    };
     create_dir(&args.out)?;
     let effort = cfg.conventions.effort_weight_per_rad2;
-    let jobs: Vec<(InteractionMode, f64)> = [
-        InteractionMode::Neutral,
-        InteractionMode::Assistive,
-        InteractionMode::ActiveSafety,
-    ]
-    .into_iter()
-    .flat_map(|m| ENCOUNTER_ROWS.iter().map(move |(ar, _)| (m, *ar)))
-    .collect();
+    let hr = args.human_right;
+    let jobs: Vec<(InteractionMode, f64)> = modes
+        .iter()
+        .flat_map(|&m| args.automation_right.iter().map(move |&ar| (m, ar)))
+        .collect();
     let start = Instant::now();
     let results: Vec<Result<Outcome, SupervisorError>> = std::thread::scope(|s| {
         let handles: Vec<_> = jobs
@@ -446,7 +471,7 @@ pub fn encounters(args: &EncountersArgs) -> Result<Vec<PathBuf>, SupervisorError
                     Encounter::new(
                         cfg,
                         mode,
-                        Weights::from_right(1.0, effort),
+                        Weights::from_right(hr, effort),
                         Weights::from_right(ar, effort),
                     )
                     .and_then(|e| e.run())
@@ -473,7 +498,7 @@ pub fn encounters(args: &EncountersArgs) -> Result<Vec<PathBuf>, SupervisorError
     for ((mode, ar), o) in jobs.iter().zip(&outcomes) {
         for s in &o.samples {
             text.push_str(&format!(
-                "{},1,{ar},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                "{},{hr},{ar},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
                 mode.name(),
                 s.t_s,
                 s.station_m,
@@ -497,25 +522,21 @@ pub fn encounters(args: &EncountersArgs) -> Result<Vec<PathBuf>, SupervisorError
     let font = font_or_warn();
     let mut written = vec![csv];
     let obstacle = cfg.conventions.obstacle_station_m;
-    for mode in [
-        InteractionMode::Neutral,
-        InteractionMode::Assistive,
-        InteractionMode::ActiveSafety,
-    ] {
-        let rows: Vec<&Outcome> = jobs
+    for &mode in &modes {
+        let rows: Vec<(f64, &Outcome)> = jobs
             .iter()
             .zip(&outcomes)
             .filter(|((m, _), _)| *m == mode)
-            .map(|(_, o)| o)
+            .map(|((_, ar), o)| (*ar, o))
             .collect();
         let path = args.out.join(encounter_file(mode));
-        encounter_figure(&path, mode, &rows, obstacle, font.as_ref())
+        encounter_figure(&path, mode, hr, &rows, obstacle, font.as_ref())
             .map_err(|e| setup("rig conventions encounters", e))?;
         written.push(path);
     }
     for ((mode, ar), o) in jobs.iter().zip(&outcomes) {
         eprintln!(
-            "rig conventions encounters: {} w_AR = {ar}: {}, y at the obstacle {:+.2} m, peak |τ_T| {:.2} N·m, V_coop {:.1}, V_comp {:.1}",
+            "rig conventions encounters: {} w_HR = {hr} w_AR = {ar}: {}, y at the obstacle {:+.2} m, peak |τ_T| {:.2} N·m, V_coop {:.1}, V_comp {:.1}",
             mode.name(),
             if o.hit { "HIT" } else { "clear" },
             o.lateral_at_obstacle_m,
@@ -549,7 +570,8 @@ fn line(points: impl Iterator<Item = (f64, f64)>) -> Band {
 pub fn encounter_figure(
     path: &Path,
     mode: InteractionMode,
-    rows: &[&Outcome],
+    human_right: f64,
+    rows: &[(f64, &Outcome)],
     obstacle_station_m: f64,
     font: Option<&FontVec>,
 ) -> Result<(), PlotError> {
@@ -559,7 +581,7 @@ pub fn encounter_figure(
     let rel = |s: f64| s - obstacle_station_m;
     let lat: Vec<[Band; 3]> = rows
         .iter()
-        .map(|o| {
+        .map(|(_, o)| {
             [
                 line(o.samples.iter().map(|s| (rel(s.station_m), s.lateral_m))),
                 line(o.samples.iter().map(|s| (rel(s.station_m), s.right_path_m))),
@@ -569,7 +591,7 @@ pub fn encounter_figure(
         .collect();
     let tau: Vec<Band> = rows
         .iter()
-        .map(|o| {
+        .map(|(_, o)| {
             line(
                 o.samples
                     .iter()
@@ -599,9 +621,9 @@ pub fn encounter_figure(
     let yt = range_of(&tau.iter().collect::<Vec<_>>());
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        let body = root.margin(60, 30, 190, 10);
+        let body = root.margin(60, 30, 170, 10);
         let areas = body.split_evenly((rows.len().max(1), 2));
-        for (i, o) in rows.iter().enumerate() {
+        for (i, (_, o)) in rows.iter().enumerate() {
             let l = &lat[i];
             panel(
                 &areas[i * 2],
@@ -640,7 +662,7 @@ pub fn encounter_figure(
     let (wf, hf) = (w as f32, h as f32);
     texts.push((
         format!(
-            "{} mode: driver right (w_HR = 1), three automations (seed Fig. 4.{})",
+            "{} mode: driver w_HR = {human_right}, one automation per row (seed Fig. 4.{})",
             mode.name(),
             match mode {
                 InteractionMode::Neutral => 5,
@@ -665,10 +687,16 @@ pub fn encounter_figure(
     ));
     let body_h = hf - 90.0;
     let n = rows.len().max(1) as f32;
-    for (i, (_, label)) in ENCOUNTER_ROWS.iter().enumerate().take(rows.len()) {
+    for (i, (ar, _)) in rows.iter().enumerate() {
         let yc = 60.0 + body_h * (i as f32 + 0.5) / n;
-        let short: String = label.split(':').next().unwrap_or(label).to_string();
-        texts.push((short, 8.0, yc, FONT_PX, Anchor::Left, BLACK_RGB));
+        texts.push((
+            format!("automation w_AR = {ar}"),
+            8.0,
+            yc,
+            FONT_PX,
+            Anchor::Left,
+            BLACK_RGB,
+        ));
     }
     texts.push((
         "station from the obstacle [m]".into(),
