@@ -211,6 +211,9 @@ impl IntentEnv {
     }
 }
 
+/// A policy: an observation to an action, or an error.
+pub type PolicyFn<'a, E> = dyn FnMut(&[f32]) -> Result<Vec<f32>, E> + 'a;
+
 /// One encounter of Fig. 4.9's kind: the driver's w_HR and the automation's first w_AR, the
 /// automation's weights set every M_sub steps by `policy` (observation → action), or held if
 /// `policy` is `None`. Returns the steps (each with the w_AR in force) and the outcome.
@@ -219,7 +222,7 @@ pub fn adapted_encounter<E>(
     steps_per_action: usize,
     human_right: f64,
     automation_right: f64,
-    mut policy: Option<&mut dyn FnMut(&[f32]) -> Result<Vec<f32>, E>>,
+    mut policy: Option<&mut PolicyFn<'_, E>>,
 ) -> Result<crate::Outcome, AdaptError<E>>
 where
     E: std::error::Error,
