@@ -18,6 +18,7 @@
 
 pub mod calibration;
 mod conventions;
+pub mod ddpg;
 mod error;
 pub mod faults;
 pub mod host;
@@ -33,6 +34,7 @@ mod world;
 
 pub use calibration::{CalibrationError, CalibrationMethod, CalibrationStore, GripCalibration};
 pub use conventions::{AdaptationSection, ConventionsSection, InteractionMode};
+pub use ddpg::DdpgConfig;
 pub use error::{ConfigError, Issue};
 pub use host::Host;
 pub use nmpc::*;
