@@ -34,7 +34,9 @@ pub use env::{Environment, Step};
 pub use error::DdpgError;
 pub use net::soft_update;
 pub use noise::OuNoise;
-pub use policy::{CANDLE_VERSION, POLICY_FORMAT_VERSION, Policy, PolicyError, PolicyMeta, sidecar_path};
+pub use policy::{
+    CANDLE_VERSION, POLICY_FORMAT_VERSION, Policy, PolicyError, PolicyMeta, sidecar_path,
+};
 pub use replay::{Batch, ReplayBuffer, Transition};
 pub use rig_config::DdpgConfig;
 pub use rng::Rng;

@@ -82,7 +82,9 @@ impl Mlp {
 
     pub(crate) fn forward(&self, x: &Tensor) -> Result<Tensor, DdpgError> {
         Ok(forward(
-            self.layers.iter().map(|(w, b)| (w.as_tensor(), b.as_tensor())),
+            self.layers
+                .iter()
+                .map(|(w, b)| (w.as_tensor(), b.as_tensor())),
             self.layers.len(),
             self.output,
             x,

@@ -257,12 +257,13 @@ impl Policy {
             action: "read",
             source,
         })?;
-        let mut tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(
-            |e| PolicyError::Corrupt {
-                file: file(),
-                reason: e.to_string(),
-            },
-        )?;
+        let mut tensors =
+            candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| {
+                PolicyError::Corrupt {
+                    file: file(),
+                    reason: e.to_string(),
+                }
+            })?;
         let c = &meta.config;
         let dims: Vec<usize> = [meta.observation_dim]
             .into_iter()
@@ -346,7 +347,12 @@ fn read_sidecar(path: &Path) -> Result<PolicyMeta, PolicyError> {
     Ok(meta)
 }
 
-fn check_tensor(t: &Tensor, name: &str, expected: &[usize], file: &Path) -> Result<(), PolicyError> {
+fn check_tensor(
+    t: &Tensor,
+    name: &str,
+    expected: &[usize],
+    file: &Path,
+) -> Result<(), PolicyError> {
     if t.dtype() != DType::F32 {
         return Err(PolicyError::DType {
             file: file.to_path_buf(),

@@ -48,7 +48,9 @@ impl ReplayBuffer {
     /// An empty buffer for `capacity` (≥ 1) transitions of the given dimensions.
     pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Result<Self, DdpgError> {
         if capacity == 0 {
-            return Err(DdpgError::Invalid("replay buffer capacity must be at least 1".into()));
+            return Err(DdpgError::Invalid(
+                "replay buffer capacity must be at least 1".into(),
+            ));
         }
         Ok(Self {
             capacity,
@@ -156,7 +158,8 @@ impl ReplayBuffer {
             let i = rng.below(self.len);
             b.observations
                 .extend_from_slice(&self.observations[i * o..(i + 1) * o]);
-            b.actions.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
+            b.actions
+                .extend_from_slice(&self.actions[i * a..(i + 1) * a]);
             b.rewards.push(self.rewards[i]);
             b.next_observations
                 .extend_from_slice(&self.next_observations[i * o..(i + 1) * o]);

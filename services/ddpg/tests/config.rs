@@ -35,7 +35,10 @@ fn invalid_configs_are_refused_naming_the_key() {
     });
     assert!(msg.contains("target_smoothing"), "{msg}");
     assert!(Agent::new(&d(), 2, 1, 0).is_ok());
-    assert!(matches!(Agent::new(&d(), 0, 1, 0), Err(DdpgError::Invalid(_))));
+    assert!(matches!(
+        Agent::new(&d(), 0, 1, 0),
+        Err(DdpgError::Invalid(_))
+    ));
 }
 
 #[test]

@@ -39,7 +39,11 @@ fn same_seed_same_bits() {
     assert_eq!(a.report.gradient_steps, 101);
     assert_eq!(bits(&a), bits(&b));
     let curve = |t: &Trained| -> Vec<u32> {
-        t.report.episode_returns.iter().map(|x| x.to_bits()).collect()
+        t.report
+            .episode_returns
+            .iter()
+            .map(|x| x.to_bits())
+            .collect()
     };
     assert_eq!(curve(&a), curve(&b));
     let c = run(6);

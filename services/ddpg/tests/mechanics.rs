@@ -18,12 +18,19 @@ fn no_gradient_step_before_replay_start_size() {
     let before = agent.parameters(Network::Actor).unwrap();
     for i in 0..299 {
         agent.remember(&[0.1], &[0.2], -1.0, &[0.1], true).unwrap();
-        assert!(agent.train_step().unwrap().is_none(), "step at {} transitions", i + 1);
+        assert!(
+            agent.train_step().unwrap().is_none(),
+            "step at {} transitions",
+            i + 1
+        );
     }
     assert_eq!(agent.gradient_steps(), 0);
     assert_eq!(agent.parameters(Network::Actor).unwrap(), before);
     agent.remember(&[0.1], &[0.2], -1.0, &[0.1], true).unwrap();
-    let stats = agent.train_step().unwrap().expect("a step at 300 transitions");
+    let stats = agent
+        .train_step()
+        .unwrap()
+        .expect("a step at 300 transitions");
     assert!(stats.critic_loss.is_finite() && stats.actor_loss.is_finite());
     assert_eq!(agent.gradient_steps(), 1);
     assert_ne!(agent.parameters(Network::Actor).unwrap(), before);
@@ -61,7 +68,10 @@ fn soft_update_on_a_known_tensor() {
     // τ·online + (1 − τ)·target
     let want = [0.01f32, -0.02 + 3.96, 0.5, 1.0 - 99.0];
     for (g, w) in got.iter().zip(want) {
-        assert!((g - w).abs() <= 1e-5 * w.abs().max(1.0), "{got:?} vs {want:?}");
+        assert!(
+            (g - w).abs() <= 1e-5 * w.abs().max(1.0),
+            "{got:?} vs {want:?}"
+        );
     }
     // Bit-exactly the f32 formula online·(τ as f32) + target·((1 − τ) as f32).
     let exact: Vec<f32> = [1.0f32, -2.0, 0.5, 100.0]
@@ -139,7 +149,10 @@ fn buffer_wraps_at_capacity() {
     assert_eq!(s1, s2);
     assert!(s1.rewards.iter().all(|r| [2.0, 3.0, 4.0].contains(r)));
     for r in [2.0, 3.0, 4.0] {
-        assert!(s1.rewards.contains(&r), "uniform sampling reaches every slot");
+        assert!(
+            s1.rewards.contains(&r),
+            "uniform sampling reaches every slot"
+        );
     }
 }
 

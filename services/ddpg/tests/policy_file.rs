@@ -132,7 +132,11 @@ fn wrong_dims_are_refused() {
             ..
         })
     ));
-    std::fs::write(&side, text.replace("hidden_units = 16", "hidden_units = 17")).unwrap();
+    std::fs::write(
+        &side,
+        text.replace("hidden_units = 16", "hidden_units = 17"),
+    )
+    .unwrap();
     assert!(matches!(expect_err(&path), PolicyError::Shape { .. }));
     std::fs::write(&side, text.replace("discount = 0.9", "discount = 1.5")).unwrap();
     match expect_err(&path) {
@@ -183,12 +187,20 @@ fn nan_missing_extra_and_wrong_dtype_tensors_are_refused() {
     ));
     std::fs::write(&path, &good).unwrap();
     rewrite(&path, |t| {
-        t.insert("layer9.bias".into(), Tensor::zeros(3, candle_core::DType::F32, &Device::Cpu).unwrap());
+        t.insert(
+            "layer9.bias".into(),
+            Tensor::zeros(3, candle_core::DType::F32, &Device::Cpu).unwrap(),
+        );
     });
-    assert!(matches!(expect_err(&path), PolicyError::UnexpectedTensor { .. }));
+    assert!(matches!(
+        expect_err(&path),
+        PolicyError::UnexpectedTensor { .. }
+    ));
     std::fs::write(&path, &good).unwrap();
     rewrite(&path, |t| {
-        let w = t["layer0.weight"].to_dtype(candle_core::DType::F64).unwrap();
+        let w = t["layer0.weight"]
+            .to_dtype(candle_core::DType::F64)
+            .unwrap();
         t.insert("layer0.weight".into(), w);
     });
     assert!(matches!(expect_err(&path), PolicyError::DType { .. }));
@@ -225,6 +237,9 @@ fn bad_observations_and_toml_names_are_refused() {
 #[test]
 fn candle_version_constant_matches_the_pin() {
     let manifest = include_str!("../../../Cargo.toml");
-    let pin = format!("candle-core = {{ version = \"={}\"", rig_ddpg::CANDLE_VERSION);
+    let pin = format!(
+        "candle-core = {{ version = \"={}\"",
+        rig_ddpg::CANDLE_VERSION
+    );
     assert!(manifest.contains(&pin), "workspace Cargo.toml pins {pin}");
 }

@@ -22,7 +22,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let cfg = DdpgConfig::default();
     let mut agent = Agent::new(&cfg, od, ad, 1)?;
     let mut rng = Rng::new(2);
-    let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect() };
+    let mut draw =
+        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect() };
     for _ in 0..cfg.replay_start_size.max(1000) {
         let (s, a, s2) = (draw(od), draw(ad), draw(od));
         agent.remember(&s, &a, -s[0].abs(), &s2, false)?;
@@ -32,6 +33,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let t = Instant::now();
         agent.train_step()?;
         train.push(t.elapsed().as_secs_f64());
+    }
+    // A fingerprint of the trained weights: equal across runs (and thread counts) when the
+    // arithmetic is deterministic.
+    let mut fingerprint = 0u64;
+    for v in agent.parameters(rig_ddpg::Network::Critic)? {
+        for x in v {
+            fingerprint = fingerprint.rotate_left(5) ^ u64::from(x.to_bits());
+        }
     }
     let dir = std::env::temp_dir().join(format!("ddpg-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -56,6 +65,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "train_step median {:.1} us over {iters}",
         median(train) * 1e6
     );
+    println!("critic weights fingerprint {fingerprint:016x}");
     println!("Policy::load {:.1} us (once)", load * 1e6);
     println!(
         "Policy::act median {:.1} us over {}",
