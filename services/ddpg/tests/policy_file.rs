@@ -243,3 +243,11 @@ fn candle_version_constant_matches_the_pin() {
     );
     assert!(manifest.contains(&pin), "workspace Cargo.toml pins {pin}");
 }
+
+#[test]
+fn policy_and_agent_can_move_to_another_thread() {
+    fn send_sync<T: Send + Sync>() {}
+    fn send<T: Send>() {}
+    send_sync::<Policy>();
+    send::<rig_ddpg::Agent>();
+}
