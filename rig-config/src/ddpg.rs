@@ -1,7 +1,8 @@
 //! Hyperparameters of the chapter-4 DDPG agent (seed §4.3.3, Table 4.1).
 //!
-//! The agent itself lives in `rig-ddpg`; this is only its configuration, so that a rig
-//! configuration file can carry it and `rig config reference` can list its bounds.
+//! The agent itself lives in `rig-ddpg`; this is only its configuration, checked like every
+//! other section. It is not (yet) a section of `RigConfig`: the chapter-4 environment that
+//! trains with it is a later step.
 
 use crate::{Checker, Validate};
 use serde::{Deserialize, Serialize};
