@@ -96,6 +96,8 @@ pub struct AdaptationSection {
     pub figure_driver_right: f64,
     /// Fig. 4.9's automation before adaptation: w_AR: [0.8, 0.2].
     pub figure_automation_right: f64,
+    /// The DDPG agent (Table 4.1): `[conventions.adaptation.ddpg]`.
+    pub ddpg: crate::DdpgConfig,
 }
 
 impl Default for AdaptationSection {
@@ -108,24 +110,29 @@ impl Default for AdaptationSection {
             training_seed: 1,
             figure_driver_right: 0.2,
             figure_automation_right: 0.8,
+            ddpg: crate::DdpgConfig::default(),
         }
     }
 }
 
 impl Validate for AdaptationSection {
     fn validate(&self, c: &mut Checker) {
-        c.rule(
-            !self.driver_right_weights.is_empty()
-                && self.driver_right_weights.len() <= 100
-                && self
-                    .driver_right_weights
-                    .iter()
-                    .all(|w| w.is_finite() && (0.0..=1.0).contains(w)),
-            "driver_right_weights",
-            format!("{:?}", self.driver_right_weights),
-            "1 to 100 weights in [0, 1]",
-            "w_HR of §4.3.1",
+        c.int_range(
+            "driver_right_weights.len",
+            self.driver_right_weights.len() as u64,
+            1,
+            100,
+            "the drivers an episode draws from",
         );
+        for (i, w) in self.driver_right_weights.iter().enumerate() {
+            c.range(
+                &format!("driver_right_weights[{i}]"),
+                *w,
+                0.0,
+                1.0,
+                "w_HR of §4.3.1",
+            );
+        }
         c.range(
             "reward_scale",
             self.reward_scale,
@@ -161,6 +168,7 @@ impl Validate for AdaptationSection {
             1.0,
             "Fig. 4.9: 0.8",
         );
+        c.section("ddpg", |c| self.ddpg.validate(c));
     }
 }
 

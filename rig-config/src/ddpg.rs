@@ -1,8 +1,7 @@
 //! Hyperparameters of the chapter-4 DDPG agent (seed §4.3.3, Table 4.1).
 //!
 //! The agent itself lives in `rig-ddpg`; this is only its configuration, checked like every
-//! other section. It is not (yet) a section of `RigConfig`: the chapter-4 environment that
-//! trains with it is a later step.
+//! other section: `[conventions.adaptation.ddpg]` of the rig's configuration.
 
 use crate::{Checker, Validate};
 use serde::{Deserialize, Serialize};

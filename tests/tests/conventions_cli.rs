@@ -171,3 +171,92 @@ fn bad_options_and_keys_are_refused_naming_them() {
     assert!(!out.exists(), "nothing is written for a refused run");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn train_writes_a_policy_that_adapt_runs_against_the_held_weights() {
+    let dir = fresh_dir("conv-train", "a");
+    let pol = dir.join("p");
+    let small = [
+        "--set",
+        "conventions.adaptation.ddpg.hidden_units=8",
+        "--set",
+        "conventions.adaptation.ddpg.replay_start_size=4",
+        "--set",
+        "conventions.adaptation.ddpg.minibatch_size=4",
+        "--set",
+        "conventions.adaptation.ddpg.steps_per_action=1000",
+    ];
+    let mut args = vec![
+        "conventions",
+        "train",
+        "--episodes",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+    ];
+    args.push(pol.to_str().unwrap());
+    args.extend(small);
+    let text = rig_ok(&args);
+    assert!(text.contains("2 episodes (6 actions"), "{text}");
+    for f in [
+        "policy.safetensors",
+        "policy.toml",
+        "config.toml",
+        "training.csv",
+    ] {
+        assert!(pol.join(f).exists(), "{f}");
+    }
+    let curve = std::fs::read_to_string(pol.join("training.csv")).unwrap();
+    assert_eq!(curve.lines().count(), 3, "{curve}");
+    let out = dir.join("a");
+    let mut args = vec!["conventions", "adapt", "--policy"];
+    let p = pol.join("policy.safetensors");
+    args.push(p.to_str().unwrap());
+    args.extend(["--out", out.to_str().unwrap()]);
+    args.extend(small);
+    let text = rig_ok(&args);
+    // Fig. 4.9's pair with the weights held: reverse intents at equal impedance hit.
+    assert!(text.contains("held: HIT"), "{text}");
+    assert!(text.contains("adapted: "), "{text}");
+    assert!(is_png(&out.join("fig4-9-adaptation.png")));
+    let csv = std::fs::read_to_string(out.join("adapt.csv")).unwrap();
+    assert!(
+        csv.lines().any(|l| l.starts_with("held,"))
+            && csv.lines().any(|l| l.starts_with("adapted,"))
+    );
+
+    // A policy of other dimensions, a missing one, a bad weight: refused, naming them.
+    let bad = dir.join("bad.safetensors");
+    std::fs::write(&bad, b"not a policy").unwrap();
+    let e = rig_refused(&[
+        "conventions",
+        "adapt",
+        "--policy",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(e.contains("bad"), "{e}");
+    let e = rig_refused(&[
+        "conventions",
+        "adapt",
+        "--policy",
+        p.to_str().unwrap(),
+        "--human-right",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(e.contains("--human-right 2"), "{e}");
+    let e = rig_refused(&[
+        "conventions",
+        "train",
+        "--episodes",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(e.contains("--episodes 0"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

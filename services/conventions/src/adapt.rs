@@ -12,7 +12,8 @@
 //!
 //! **Observation** (the seed's S_k = [xᵀ pᵀ]ᵀ plus what the higher level knows): the ten
 //! model states (θ_SW, θ̇_SW, θ_S, θ̇_S, v_y, ω, y_V, ψ, θ_H, θ_A; y_V in units of the paths'
-//! offset), z_H and z_A (b, k), the automation's w_AR in force, the station relative to the
+//! offset, the others as `sign(v)·ln(1 + |v|)`: the intents' rates reach tens of rad/s in a
+//! conflict), z_H and z_A (b, k), the automation's w_AR in force, the station relative to the
 //! obstacle in units of `path_before_m`, and the last M_sub steps' mean τ_T, J_coop and J_comp
 //! as `sign(v)·ln(1 + |v|)` (scale-free; the costs span five decades).
 //!
@@ -189,7 +190,7 @@ impl IntentEnv {
             o.push(if i == LATERAL {
                 v / c.path_offset_m
             } else {
-                *v
+                squash(*v)
             });
         }
         let ratio = c.impedance_ratio(self.mode);
@@ -264,4 +265,30 @@ pub enum AdaptError<E: std::error::Error> {
     /// The encounter was never started (cannot happen after `start`).
     #[error("the encounter did not start")]
     NotStarted,
+}
+
+impl rig_ddpg::Environment for IntentEnv {
+    type Error = NashError;
+
+    fn observation_dim(&self) -> usize {
+        OBSERVATION_DIM
+    }
+
+    fn action_dim(&self) -> usize {
+        ACTION_DIM
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>, NashError> {
+        self.reset_with(seed)
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<rig_ddpg::Step, NashError> {
+        let (observation, reward, done) = self.act(action)?;
+        Ok(rig_ddpg::Step {
+            observation,
+            reward: reward as f32,
+            terminal: done,
+            truncated: false,
+        })
+    }
 }

@@ -11,7 +11,13 @@
 //!   `fig4-6-assistive.png`, `fig4-7-active-safety.png` (lateral position with r_R, r_L;
 //!   τ_T; per row one automation).
 //!
-//! Both take `--config FILE` (a rig configuration; default the `seed-ch4-assistive`
+//! * `rig conventions train --out DIR` trains the DDPG intent adaptation of §4.3.3 on
+//!   encounters (progress bar, seed), writes the policy (safetensors + TOML sidecar with the
+//!   hyperparameters, seed and training curve), the configuration and the curve as CSV.
+//! * `rig conventions adapt --policy FILE --out DIR` runs Fig. 4.9's case with the policy
+//!   adapting w_A and with w_A held, and draws `fig4-9-adaptation.png`.
+//!
+//! All take `--config FILE` (a rig configuration; default the `seed-ch4-assistive`
 //! preset, Table 4.1's vehicle at 20 m/s) and `--set KEY=VALUE` overrides, validated before
 //! anything runs.
 
@@ -25,8 +31,10 @@ use crate::SupervisorError;
 use ab_glyph::FontVec;
 use plotters::prelude::*;
 use rig_config::{InteractionMode, RigConfig};
+use rig_conventions::adapt::{ACTION_DIM, IntentEnv, OBSERVATION_DIM, adapted_encounter};
 use rig_conventions::map::{MapRequest, convention_map, write_csv};
 use rig_conventions::{Encounter, MapPoint, Outcome, Weights};
+use rig_ddpg::{Policy, TrainOptions};
 use rig_repro::plot::{Anchor, fmt_tick};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -51,6 +59,50 @@ pub enum ConventionsCommand {
     Map(MapArgs),
     /// Fig. 4.5-4.7's encounters: encounters.csv and fig4-5/6/7 PNGs.
     Encounters(EncountersArgs),
+    /// Train the DDPG intent adaptation (§4.3.3): DIR/policy.safetensors (+ .toml sidecar
+    /// with the hyperparameters, seed and training curve), DIR/config.toml, DIR/training.csv.
+    Train(TrainArgs),
+    /// Fig. 4.9: the encounter with a trained policy adapting w_A, beside the same encounter
+    /// with w_A held: adapt.csv and fig4-9-adaptation.png.
+    Adapt(AdaptArgs),
+}
+
+/// `rig conventions train`.
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Output directory (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Episodes [default: conventions.adaptation.training_episodes].
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Seed [default: conventions.adaptation.training_seed].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// The configuration.
+    #[command(flatten)]
+    pub config: ConfigOptions,
+}
+
+/// `rig conventions adapt`.
+#[derive(Debug, clap::Args)]
+pub struct AdaptArgs {
+    /// A policy's weights file (`rig conventions train`'s DIR/policy.safetensors).
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// Output directory (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The driver's w_HR [default: conventions.adaptation.figure_driver_right, 0.2].
+    #[arg(long)]
+    pub human_right: Option<f64>,
+    /// The automation's first w_AR [default: conventions.adaptation.figure_automation_right,
+    /// 0.8].
+    #[arg(long)]
+    pub automation_right: Option<f64>,
+    /// The configuration.
+    #[command(flatten)]
+    pub config: ConfigOptions,
 }
 
 /// The configuration options both subcommands share.
@@ -163,6 +215,8 @@ pub fn conventions(args: &ConventionsArgs) -> Result<std::process::ExitCode, Sup
     match &args.command {
         ConventionsCommand::Map(a) => map(a).map(|_| std::process::ExitCode::SUCCESS),
         ConventionsCommand::Encounters(a) => encounters(a).map(|_| std::process::ExitCode::SUCCESS),
+        ConventionsCommand::Train(a) => train(a).map(|_| std::process::ExitCode::SUCCESS),
+        ConventionsCommand::Adapt(a) => adapt(a).map(|_| std::process::ExitCode::SUCCESS),
     }
 }
 
@@ -708,4 +762,358 @@ pub fn encounter_figure(
     ));
     draw_texts(&mut buf, (w, h), font, &texts);
     save(path, &buf, (w, h))
+}
+
+/// The policy file `rig conventions train` writes in its output directory.
+pub const POLICY_FILE: &str = "policy.safetensors";
+
+/// `rig conventions train`: returns the files written.
+pub fn train(args: &TrainArgs) -> Result<Vec<PathBuf>, SupervisorError> {
+    let cfg = load_config(&args.config)?;
+    let a = &cfg.conventions.adaptation;
+    let episodes = args.episodes.unwrap_or(a.training_episodes as usize);
+    if !(1..=100_000).contains(&episodes) {
+        return Err(setup(
+            format!("--episodes {episodes}"),
+            "expected 1 to 100000",
+        ));
+    }
+    let seed = args.seed.unwrap_or(a.training_seed);
+    create_dir(&args.out)?;
+    let ddpg = &a.ddpg;
+    let mut env = IntentEnv::new(&cfg, ddpg.steps_per_action);
+    let start = Instant::now();
+    let tty = std::io::stderr().is_terminal();
+    let mut rows = String::from(TRAINING_CSV_HEADER);
+    rows.push('\n');
+    // One action per M_sub steps: an encounter has ceil(steps / M_sub) of them.
+    let options = TrainOptions {
+        episodes,
+        max_steps_per_episode: 100_000,
+        seed,
+    };
+    let trained = rig_ddpg::train(&mut env, ddpg, &options, |p| {
+        let elapsed = start.elapsed().as_secs_f64();
+        rows.push_str(&format!(
+            "{},{},{},{},{},{elapsed:.3}\n",
+            p.episode,
+            p.total_reward,
+            p.steps,
+            p.gradient_steps,
+            p.critic_loss.map_or(String::new(), |l| l.to_string())
+        ));
+        let done = p.episode + 1;
+        let line = format!(
+            "{} return {:.3}",
+            progress_line(done, p.episodes, elapsed).replace("encounters", "episodes"),
+            p.total_reward
+        );
+        if tty {
+            eprint!("\r{line}\x1b[K");
+            if done == p.episodes {
+                eprintln!();
+            }
+        } else if done * 10 / p.episodes.max(1) > (done - 1) * 10 / p.episodes.max(1) {
+            eprintln!("{line}");
+        }
+    })
+    .map_err(|e| setup("rig conventions train", e))?;
+    let policy = trained
+        .policy()
+        .map_err(|e| setup("rig conventions train", e))?;
+    let weights = args.out.join(POLICY_FILE);
+    policy
+        .save(&weights)
+        .map_err(|e| setup("rig conventions train", e))?;
+    let config = args.out.join("config.toml");
+    let text = toml::to_string(&cfg).map_err(|e| setup("rig conventions train", e))?;
+    std::fs::write(&config, text).map_err(|e| setup(config.display().to_string(), e))?;
+    let curve = args.out.join("training.csv");
+    std::fs::write(&curve, rows).map_err(|e| setup(curve.display().to_string(), e))?;
+    eprintln!(
+        "rig conventions train: {episodes} episodes ({} actions, {} gradient steps) in {:.1} s, seed {seed}; wrote {}",
+        trained.report.environment_steps,
+        trained.report.gradient_steps,
+        start.elapsed().as_secs_f64(),
+        weights.display()
+    );
+    Ok(vec![
+        weights,
+        rig_ddpg::sidecar_path(&args.out.join(POLICY_FILE)),
+        config,
+        curve,
+    ])
+}
+
+/// The CSV header of training.csv.
+pub const TRAINING_CSV_HEADER: &str = "episode,return,actions,gradient_steps,critic_loss,elapsed_s";
+
+/// Fig. 4.9's numbers of one encounter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdaptSummary {
+    /// Hit the obstacle.
+    pub hit: bool,
+    /// w_AR at the end.
+    pub final_weight: f64,
+    /// Time (s) from which w_AR stays within ε_coop of w_HR (NaN: never).
+    pub settled_s: f64,
+    /// Mean |τ_T| from the settling time on (over the whole run if it never settles).
+    pub mean_abs_tau_after_nm: f64,
+    /// Mean |J_comp| over the same steps.
+    pub mean_abs_comp_after: f64,
+    /// RMS τ_T over the run.
+    pub rms_tau_nm: f64,
+    /// y_V at the obstacle.
+    pub lateral_at_obstacle_m: f64,
+}
+
+/// The summary of `o` against the driver's `human_right` with `eps_coop`; `window_from_s`
+/// overrides the window's start (to compare a held run over the adapted run's window).
+pub fn adapt_summary(
+    o: &Outcome,
+    human_right: f64,
+    eps_coop: f64,
+    window_from_s: Option<f64>,
+) -> AdaptSummary {
+    let settled = o
+        .samples
+        .iter()
+        .rposition(|s| (s.automation_right_weight - human_right).abs() > eps_coop)
+        .map_or(0, |i| i + 1);
+    let settled_s = o.samples.get(settled).map_or(f64::NAN, |s| s.t_s);
+    let from = window_from_s.unwrap_or(if settled_s.is_nan() { 0.0 } else { settled_s });
+    let win: Vec<_> = o.samples.iter().filter(|s| s.t_s >= from).collect();
+    let n = win.len().max(1) as f64;
+    AdaptSummary {
+        hit: o.hit,
+        final_weight: o
+            .samples
+            .last()
+            .map_or(f64::NAN, |s| s.automation_right_weight),
+        settled_s,
+        mean_abs_tau_after_nm: win.iter().map(|s| s.sensor_torque_nm.abs()).sum::<f64>() / n,
+        mean_abs_comp_after: win.iter().map(|s| s.nash.competitive().abs()).sum::<f64>() / n,
+        rms_tau_nm: o.rms_sensor_torque_nm,
+        lateral_at_obstacle_m: o.lateral_at_obstacle_m,
+    }
+}
+
+/// `rig conventions adapt`: returns the files written and both summaries (held, adapted).
+pub fn adapt(args: &AdaptArgs) -> Result<(Vec<PathBuf>, [AdaptSummary; 2]), SupervisorError> {
+    let cfg = load_config(&args.config)?;
+    let a = &cfg.conventions.adaptation;
+    let hr = args.human_right.unwrap_or(a.figure_driver_right);
+    let ar = args.automation_right.unwrap_or(a.figure_automation_right);
+    for (name, w) in [("--human-right", hr), ("--automation-right", ar)] {
+        if !(w.is_finite() && (0.0..=1.0).contains(&w)) {
+            return Err(setup(format!("{name} {w}"), "expected a weight in [0, 1]"));
+        }
+    }
+    let policy = Policy::load_for(&args.policy, OBSERVATION_DIM, ACTION_DIM)
+        .map_err(|e| setup("rig conventions adapt --policy", e))?;
+    create_dir(&args.out)?;
+    let m_sub = a.ddpg.steps_per_action;
+    let held = adapted_encounter::<rig_ddpg::PolicyError>(&cfg, m_sub, hr, ar, None)
+        .map_err(|e| setup("rig conventions adapt", e))?;
+    let mut act = |o: &[f32]| policy.act(o);
+    let adapted = adapted_encounter(&cfg, m_sub, hr, ar, Some(&mut act))
+        .map_err(|e| setup("rig conventions adapt", e))?;
+    let eps = cfg.conventions.epsilon_cooperative;
+    let after = adapt_summary(&adapted, hr, eps, None);
+    let from = if after.settled_s.is_nan() {
+        0.0
+    } else {
+        after.settled_s
+    };
+    let before = adapt_summary(&held, hr, eps, Some(from));
+    let csv = args.out.join("adapt.csv");
+    let mut text = String::from(
+        "run,t_s,station_m,lateral_m,right_path_m,left_path_m,tau_t_nm,w_hr,w_ar,j_coop,j_comp\n",
+    );
+    for (name, o) in [("held", &held), ("adapted", &adapted)] {
+        for s in &o.samples {
+            text.push_str(&format!(
+                "{name},{},{},{},{},{},{},{hr},{},{},{}\n",
+                s.t_s,
+                s.station_m,
+                s.lateral_m,
+                s.right_path_m,
+                s.left_path_m,
+                s.sensor_torque_nm,
+                s.automation_right_weight,
+                s.nash.cooperative(),
+                s.nash.competitive()
+            ));
+        }
+    }
+    std::fs::write(&csv, text).map_err(|e| setup(csv.display().to_string(), e))?;
+    let png = args.out.join("fig4-9-adaptation.png");
+    let font = font_or_warn();
+    adapt_figure(
+        &png,
+        &held,
+        &adapted,
+        hr,
+        cfg.conventions.obstacle_station_m,
+        font.as_ref(),
+    )
+    .map_err(|e| setup("rig conventions adapt", e))?;
+    for (name, s) in [("held", before), ("adapted", after)] {
+        eprintln!(
+            "rig conventions adapt: {name}: {}, y at the obstacle {:+.2} m, final w_AR {:.2}, RMS τ_T {:.2} N·m; from t = {from:.2} s mean |τ_T| {:.3} N·m, mean |J_comp| {:.2}",
+            if s.hit { "HIT" } else { "clear" },
+            s.lateral_at_obstacle_m,
+            s.final_weight,
+            s.rms_tau_nm,
+            s.mean_abs_tau_after_nm,
+            s.mean_abs_comp_after
+        );
+    }
+    eprintln!(
+        "rig conventions adapt: driver w_HR = {hr}, automation from w_AR = {ar}; w_AR within ε_coop = {eps} of the driver's from t = {} s; wrote {}",
+        if after.settled_s.is_nan() {
+            "never".to_string()
+        } else {
+            format!("{:.2}", after.settled_s)
+        },
+        args.out.display()
+    );
+    Ok((vec![csv, png], [before, after]))
+}
+
+/// Fig. 4.9's analogue: y_V with r_R and r_L, τ_T, and the weights (w_AR adapted, w_AR held,
+/// w_HR), against the station from the obstacle; adapted black, held grey.
+pub fn adapt_figure(
+    path: &Path,
+    held: &Outcome,
+    adapted: &Outcome,
+    human_right: f64,
+    obstacle_station_m: f64,
+    font: Option<&FontVec>,
+) -> Result<(), PlotError> {
+    let (w, h) = ENCOUNTER_SIZE;
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let mut texts: Texts = Vec::new();
+    let rel = |s: f64| s - obstacle_station_m;
+    let pick = |o: &Outcome, f: fn(&rig_conventions::Sample) -> f64| {
+        line(o.samples.iter().map(|s| (rel(s.station_m), f(s))))
+    };
+    let y = [
+        pick(adapted, |s| s.right_path_m),
+        pick(adapted, |s| s.left_path_m),
+        pick(held, |s| s.lateral_m),
+        pick(adapted, |s| s.lateral_m),
+    ];
+    let tau = [
+        pick(held, |s| s.sensor_torque_nm),
+        pick(adapted, |s| s.sensor_torque_nm),
+    ];
+    let weights = [
+        pick(adapted, |_| 0.0).with_value(human_right),
+        pick(held, |s| s.automation_right_weight),
+        pick(adapted, |s| s.automation_right_weight),
+    ];
+    if y.iter().chain(&tau).chain(&weights).any(|b| {
+        b.points
+            .iter()
+            .any(|p| !(p.0.is_finite() && p.1.is_finite()))
+    }) {
+        return Err(PlotError::Data {
+            path: path.to_path_buf(),
+            reason: "an encounter has a non-finite sample".into(),
+        });
+    }
+    let x = y[3]
+        .points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, p| {
+            (a.0.min(p.0), a.1.max(p.0))
+        });
+    let x = if x.1 > x.0 { x } else { (-1.0, 1.0) };
+    let grey = RGBColor(170, 170, 170);
+    let black = RGBColor(20, 20, 20);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let body = root.margin(60, 30, 20, 10);
+        let areas = body.split_evenly((3, 1));
+        panel(
+            &areas[0],
+            path,
+            &[
+                (&y[0], PALETTE[0]),
+                (&y[1], PALETTE[1]),
+                (&y[2], grey),
+                (&y[3], black),
+            ],
+            x,
+            range_of(&y.iter().collect::<Vec<_>>()),
+            Some(ProfileFigure::Lateral),
+            format!(
+                "y_V [m]: adapted {} (black), held {} (grey); r_R blue, r_L green",
+                if adapted.hit { "hits" } else { "clears" },
+                if held.hit { "hits" } else { "clears" }
+            ),
+            &mut texts,
+        )?;
+        panel(
+            &areas[1],
+            path,
+            &[(&tau[0], grey), (&tau[1], black)],
+            x,
+            range_of(&tau.iter().collect::<Vec<_>>()),
+            Some(ProfileFigure::Torque),
+            "τ_T [N·m]: adapted (black), held (grey)".into(),
+            &mut texts,
+        )?;
+        panel(
+            &areas[2],
+            path,
+            &[
+                (&weights[0], PALETTE[2]),
+                (&weights[1], grey),
+                (&weights[2], black),
+            ],
+            x,
+            (-0.05, 1.05),
+            None,
+            "w_AR adapted (black), held (grey); the driver's w_HR (red)".into(),
+            &mut texts,
+        )?;
+        root.present().map_err(|e| draw_err(path)(e.to_string()))?;
+    }
+    let (wf, hf) = (w as f32, h as f32);
+    texts.push((
+        format!(
+            "Intent adaptation (seed Fig. 4.9): driver w_HR = {human_right}, neutral impedances, a trained DDPG policy sets w_AR every M_sub steps"
+        ),
+        wf / 2.0,
+        20.0,
+        TITLE_PX,
+        Anchor::Center,
+        BLACK_RGB,
+    ));
+    texts.push((
+        "station from the obstacle [m]".into(),
+        wf / 2.0,
+        hf - 14.0,
+        FONT_PX,
+        Anchor::Center,
+        BLACK_RGB,
+    ));
+    draw_texts(&mut buf, (w, h), font, &texts);
+    save(path, &buf, (w, h))
+}
+
+trait WithValue {
+    fn with_value(self, v: f64) -> Self;
+}
+
+impl WithValue for Band {
+    /// The same x with a constant y.
+    fn with_value(mut self, v: f64) -> Self {
+        for p in &mut self.points {
+            *p = (p.0, v, v, v, p.4);
+        }
+        self
+    }
 }
