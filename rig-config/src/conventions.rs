@@ -106,7 +106,7 @@ impl Default for AdaptationSection {
             mode: InteractionMode::Neutral,
             driver_right_weights: vec![0.2, 0.8],
             reward_scale: 1e-4,
-            training_episodes: 60,
+            training_episodes: 100,
             training_seed: 1,
             figure_driver_right: 0.2,
             figure_automation_right: 0.8,
