@@ -919,6 +919,33 @@ pub struct Vehicle {
 }
 
 impl Vehicle {
+    /// Every parameter with its dotted key (all must be finite and > 0 for the model).
+    pub fn parameters(&self) -> [(&'static str, f64); 8] {
+        [
+            ("vehicle.mass_kg", self.mass_kg),
+            ("vehicle.yaw_inertia_kg_m2", self.yaw_inertia_kg_m2),
+            ("vehicle.cg_to_front_axle_m", self.cg_to_front_axle_m),
+            ("vehicle.cg_to_rear_axle_m", self.cg_to_rear_axle_m),
+            ("vehicle.steering_ratio", self.steering_ratio),
+            (
+                "vehicle.front_cornering_stiffness_n_per_rad",
+                self.front_cornering_stiffness_n_per_rad,
+            ),
+            (
+                "vehicle.rear_cornering_stiffness_n_per_rad",
+                self.rear_cornering_stiffness_n_per_rad,
+            ),
+            ("vehicle.speed_m_per_s", self.speed_m_per_s),
+        ]
+    }
+
+    /// The first parameter that is not finite and > 0, if any.
+    pub fn first_non_positive(&self) -> Option<(&'static str, f64)> {
+        self.parameters()
+            .into_iter()
+            .find(|(_, v)| !(v.is_finite() && *v > 0.0))
+    }
+
     /// A_V and B_V of the linear bicycle model, seed Eq. 4.4-4.6 with row 2's signs
     /// corrected (rig-plant's `vehicle` module docs give the derivation), for the state
     /// `[v_y, r, y, ψ]` and the column angle θ_S as input (B_V already divides by r_sw).

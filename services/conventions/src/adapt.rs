@@ -28,11 +28,15 @@ use crate::encounter::{Encounter, Sample};
 use crate::model::{LATERAL, NX};
 use crate::nash::NashError;
 use rig_config::{InteractionMode, RigConfig};
+use rig_world::rng::SplitMix64;
 
 /// Values in an observation.
 pub const OBSERVATION_DIM: usize = NX + 4 + 1 + 1 + 3;
 /// Values in an action.
 pub const ACTION_DIM: usize = 1;
+
+/// Mixed into an episode's seed before its draws (rig-world's splitmix64 generator).
+const EPISODE_STREAM: u64 = 0x5EED_C0DE_0000_0004;
 
 /// `sign(v)·ln(1 + |v|)`.
 fn squash(v: f64) -> f64 {
@@ -75,19 +79,6 @@ pub struct IntentEnv {
     pub samples: Vec<Sample>,
 }
 
-/// A small deterministic generator (splitmix64) for the episode's draws.
-fn splitmix(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-fn unit(state: &mut u64) -> f64 {
-    (splitmix(state) >> 11) as f64 / (1u64 << 53) as f64
-}
-
 impl IntentEnv {
     /// On a validated configuration, in `[conventions.adaptation]`'s mode, holding each action
     /// `steps_per_action` steps (M_sub).
@@ -128,14 +119,14 @@ impl IntentEnv {
 
     /// Starts an episode drawn from `seed` (module docs).
     pub fn reset_with(&mut self, seed: u64) -> Result<Vec<f32>, NashError> {
-        let mut s = seed ^ 0x5EED_C0DE_0000_0004;
+        let mut rng = SplitMix64::new(seed ^ EPISODE_STREAM);
         let drivers = &self.cfg.conventions.adaptation.driver_right_weights;
         let h = if drivers.is_empty() {
             1.0
         } else {
-            drivers[(splitmix(&mut s) % drivers.len() as u64) as usize]
+            drivers[(rng.next_u64() % drivers.len() as u64) as usize]
         };
-        let a = unit(&mut s);
+        let a = rng.next_f64();
         self.start(h, a)
     }
 

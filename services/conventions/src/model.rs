@@ -180,23 +180,12 @@ impl CoupledModel {
             automation.stiffness_nm_per_rad,
             false,
         )?;
-        for (name, v) in [
-            ("vehicle.mass_kg", vehicle.mass_kg),
-            ("vehicle.yaw_inertia_kg_m2", vehicle.yaw_inertia_kg_m2),
-            ("vehicle.cg_to_front_axle_m", vehicle.cg_to_front_axle_m),
-            ("vehicle.cg_to_rear_axle_m", vehicle.cg_to_rear_axle_m),
-            ("vehicle.steering_ratio", vehicle.steering_ratio),
-            (
-                "vehicle.front_cornering_stiffness_n_per_rad",
-                vehicle.front_cornering_stiffness_n_per_rad,
-            ),
-            (
-                "vehicle.rear_cornering_stiffness_n_per_rad",
-                vehicle.rear_cornering_stiffness_n_per_rad,
-            ),
-            ("vehicle.speed_m_per_s", vehicle.speed_m_per_s),
-        ] {
-            check(name, v, true)?;
+        if let Some((name, value)) = vehicle.first_non_positive() {
+            return Err(ModelError::Parameter {
+                name,
+                value,
+                allowed: "> 0",
+            });
         }
         let (av, bv) = vehicle.lateral_matrices();
 

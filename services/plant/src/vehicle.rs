@@ -75,25 +75,8 @@ pub struct Bicycle {
 impl Bicycle {
     /// From the `[vehicle]` section (every parameter finite and > 0, checked here).
     pub fn from_config(v: &Vehicle) -> Result<Self, PlantLoopError> {
-        for (name, value) in [
-            ("vehicle.mass_kg", v.mass_kg),
-            ("vehicle.yaw_inertia_kg_m2", v.yaw_inertia_kg_m2),
-            ("vehicle.cg_to_front_axle_m", v.cg_to_front_axle_m),
-            ("vehicle.cg_to_rear_axle_m", v.cg_to_rear_axle_m),
-            ("vehicle.steering_ratio", v.steering_ratio),
-            (
-                "vehicle.front_cornering_stiffness_n_per_rad",
-                v.front_cornering_stiffness_n_per_rad,
-            ),
-            (
-                "vehicle.rear_cornering_stiffness_n_per_rad",
-                v.rear_cornering_stiffness_n_per_rad,
-            ),
-            ("vehicle.speed_m_per_s", v.speed_m_per_s),
-        ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(PlantLoopError::invalid(name, value, "finite and > 0"));
-            }
+        if let Some((name, value)) = v.first_non_positive() {
+            return Err(PlantLoopError::invalid(name, value, "finite and > 0"));
         }
         let (a, b) = v.lateral_matrices();
         let norm = a
