@@ -259,8 +259,22 @@ impl AgentProblem {
         own: f64,
         grad: Option<(&mut [f64; NX], &mut f64)>,
     ) -> (f64, Features) {
-        let u = self.inputs(k, own);
+        self.block_with(k, t, x, &self.inputs(k, own), true, grad)
+    }
+
+    /// [`Self::block`] at the inputs `u` (own and other), the references from the grid's
+    /// cache (`cached`) or from the scenario.
+    fn block_with(
+        &self,
+        k: usize,
+        t: f64,
+        x: &[f64; NX],
+        u: &[f64; NU],
+        cached: bool,
+        grad: Option<(&mut [f64; NX], &mut f64)>,
+    ) -> (f64, Features) {
         let me = self.agent.input();
+        let own = u[me];
         let w = self.weights;
         let mut f = Features::default();
         let mut gx = [0.0; NX];
@@ -268,7 +282,11 @@ impl AgentProblem {
         for (j, s) in self.sub.iter().enumerate() {
             let y = dot(&s.phi_y, x) + s.gamma_y[0] * u[0] + s.gamma_y[1] * u[1];
             let th = dot(&s.phi_th, x) + s.gamma_th[0] * u[0] + s.gamma_th[1] * u[1];
-            let [rr, rl] = self.refs_at(k, j, t);
+            let [rr, rl] = if cached {
+                self.refs_at(k, j, t)
+            } else {
+                self.scenario.references(t + (j + 1) as f64 * self.step_s)
+            };
             let (er, el) = (y - rr, y - rl);
             f.right += er * er;
             f.left += el * el;
@@ -295,18 +313,18 @@ impl AgentProblem {
     pub fn plan_cost(&self, t: f64, x0: &[f64; NX], own: &[f64], other: &[f64]) -> (f64, Features) {
         let mut x = *x0;
         let mut total = Features::default();
-        let mut probe = self.clone();
-        probe.grid_t0 = f64::NAN; // references from the scenario, not a cached grid
-        probe.set_other_plan(other.iter().copied());
         for k in 0..self.n_stages {
-            let u = own.get(k).copied().unwrap_or(0.0);
+            let mut u = [0.0; NU];
+            u[self.agent.input()] = own.get(k).copied().unwrap_or(0.0);
+            u[self.agent.other().input()] = other.get(k).copied().unwrap_or(0.0);
             let tk = t + k as f64 * self.dtau;
-            let (_, f) = probe.block(k, tk, &x, u, None);
+            // References from the scenario: the plan may be on another grid than the cache's.
+            let (_, f) = self.block_with(k, tk, &x, &u, false, None);
             total.right += f.right;
             total.left += f.left;
             total.effort += f.effort;
             total.rate += f.rate;
-            x = self.mv.step(&x, &probe.inputs(k, u));
+            x = self.mv.step(&x, &u);
         }
         (total.cost(&self.weights, self.rate_penalty), total)
     }

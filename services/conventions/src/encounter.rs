@@ -5,9 +5,7 @@
 
 use crate::agent::{Agent, Weights};
 use crate::classify::{Interaction, classify};
-use crate::model::{
-    AUTOMATION_INTENT, COLUMN, CoupledModel, Discrete, HUMAN_INTENT, Impedance, LATERAL, NX,
-};
+use crate::model::{AUTOMATION_INTENT, COLUMN, CoupledModel, Discrete, HUMAN_INTENT, LATERAL, NX};
 use crate::nash::{NashError, NashReport, NashSolver};
 use crate::scenario::Scenario;
 use rig_config::{InteractionMode, RigConfig};
@@ -88,17 +86,7 @@ impl Encounter {
         automation: Weights,
     ) -> Result<Self, NashError> {
         let c = &cfg.conventions;
-        let z_h = Impedance {
-            damping_nms_per_rad: c.driver_damping_nms_per_rad,
-            stiffness_nm_per_rad: c.driver_stiffness_nm_per_rad,
-        };
-        let model = CoupledModel::new(
-            &cfg.mechanics,
-            cfg.driver.arm_inertia_kg_m2,
-            &cfg.vehicle,
-            z_h,
-            z_h.scaled(c.impedance_ratio(mode)),
-        )?;
+        let model = CoupledModel::for_mode(cfg, mode)?;
         let scenario = Scenario::new(c, model.speed_m_per_s());
         let step_map = model.discretise(c.sample_time_s)?;
         let nash = NashSolver::new(c, &model, &scenario, human, automation)?;

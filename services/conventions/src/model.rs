@@ -39,7 +39,7 @@
 //! step, and its spectral radius at 2 ms and at one move of 10 ms).
 
 use nalgebra::{SMatrix, SVector};
-use rig_config::{Mechanics, Vehicle};
+use rig_config::{InteractionMode, Mechanics, RigConfig, Vehicle};
 
 /// States of the coupled model.
 pub const NX: usize = 10;
@@ -223,6 +223,23 @@ impl CoupledModel {
             torque_sensor_stiffness_nm_per_rad: kt,
             speed_m_per_s: vehicle.speed_m_per_s,
         })
+    }
+
+    /// The model of a rig configuration's `[conventions]` in `mode`: z_H from
+    /// `driver_*`, z_A = the mode's ratio × z_H (§4.4), the rig's mechanics, J_H and vehicle.
+    pub fn for_mode(cfg: &RigConfig, mode: InteractionMode) -> Result<Self, ModelError> {
+        let c = &cfg.conventions;
+        let z_h = Impedance {
+            damping_nms_per_rad: c.driver_damping_nms_per_rad,
+            stiffness_nm_per_rad: c.driver_stiffness_nm_per_rad,
+        };
+        Self::new(
+            &cfg.mechanics,
+            cfg.driver.arm_inertia_kg_m2,
+            &cfg.vehicle,
+            z_h,
+            z_h.scaled(c.impedance_ratio(mode)),
+        )
     }
 
     /// A.

@@ -5,25 +5,13 @@ use rig_cgmres::{Cgmres, CgmresConfig, Horizon};
 use rig_config::{InteractionMode, RigConfig};
 use rig_conventions::model::NX;
 use rig_conventions::{
-    Agent, AgentProblem, CoupledModel, Encounter, Impedance, NashSolver, Scenario, Weights,
+    Agent, AgentProblem, CoupledModel, Encounter, NashSolver, Scenario, Weights,
 };
 
-fn setup(ratio: f64) -> (RigConfig, CoupledModel, Scenario) {
+fn setup(mode: InteractionMode) -> (RigConfig, CoupledModel, Scenario) {
     let cfg = RigConfig::preset("seed-ch4-assistive").unwrap();
-    let c = &cfg.conventions;
-    let z = Impedance {
-        damping_nms_per_rad: c.driver_damping_nms_per_rad,
-        stiffness_nm_per_rad: c.driver_stiffness_nm_per_rad,
-    };
-    let m = CoupledModel::new(
-        &cfg.mechanics,
-        cfg.driver.arm_inertia_kg_m2,
-        &cfg.vehicle,
-        z,
-        z.scaled(ratio),
-    )
-    .unwrap();
-    let s = Scenario::new(c, m.speed_m_per_s());
+    let m = CoupledModel::for_mode(&cfg, mode).unwrap();
+    let s = Scenario::new(&cfg.conventions, m.speed_m_per_s());
     (cfg, m, s)
 }
 
@@ -34,7 +22,7 @@ fn some_state() -> [f64; NX] {
 
 #[test]
 fn the_kkt_vector_is_the_cost_gradient_over_the_move() {
-    let (cfg, m, s) = setup(1.0);
+    let (cfg, m, s) = setup(InteractionMode::Neutral);
     let c = &cfg.conventions;
     let step = m.discretise(c.prediction_step_s).unwrap();
     let moves = c.control_horizon_steps as usize;
@@ -87,15 +75,19 @@ fn the_kkt_vector_is_the_cost_gradient_over_the_move() {
 
 #[test]
 fn the_nash_pair_is_a_best_response_for_both_agents() {
-    for (ratio, hr, ar) in [(1.0, 1.0, 0.0), (0.1, 0.8, 0.2), (10.0, 0.3, 1.0)] {
-        let (cfg, m, s) = setup(ratio);
+    for (mode, hr, ar) in [
+        (InteractionMode::Neutral, 1.0, 0.0),
+        (InteractionMode::Assistive, 0.8, 0.2),
+        (InteractionMode::ActiveSafety, 0.3, 1.0),
+    ] {
+        let (cfg, m, s) = setup(mode);
         let c = &cfg.conventions;
         let (wh, wa) = (Weights::from_right(hr, 1.0), Weights::from_right(ar, 1.0));
         let mut nash = NashSolver::new(c, &m, &s, wh, wa).unwrap();
         let (t, x) = (1.7, some_state());
         let r = nash.solve(t, &x).unwrap();
         assert!(r.iterations >= 1 && r.iterations <= c.nash_max_iterations);
-        assert!(r.converged, "ratio {ratio}: {r:?}");
+        assert!(r.converged, "{mode:?}: {r:?}");
         assert!(r.residual.is_finite() && r.residual < 1.0, "{r:?}");
         assert!((r.cooperative() + r.competitive() - r.j_human).abs() < 1e-9);
         assert!((r.cooperative() - r.competitive() - r.j_automation).abs() < 1e-9);
@@ -131,14 +123,14 @@ fn the_nash_pair_is_a_best_response_for_both_agents() {
                 let j = ph.plan_cost(t, &x, &dev, &ua).0;
                 assert!(
                     j >= jh - 1e-3 * jh.max(1.0),
-                    "ratio {ratio} H move {k}: {j} < {jh}"
+                    "{mode:?} H move {k}: {j} < {jh}"
                 );
                 let mut dev = ua.clone();
                 dev[k] += d;
                 let j = pa.plan_cost(t, &x, &dev, &uh).0;
                 assert!(
                     j >= ja - 1e-3 * ja.max(1.0),
-                    "ratio {ratio} A move {k}: {j} < {ja}"
+                    "{mode:?} A move {k}: {j} < {ja}"
                 );
             }
         }
@@ -147,7 +139,7 @@ fn the_nash_pair_is_a_best_response_for_both_agents() {
 
 #[test]
 fn plain_alternation_crawls_in_a_symmetric_conflict_and_the_joint_step_lands() {
-    let (cfg, m, s) = setup(1.0);
+    let (cfg, m, s) = setup(InteractionMode::Neutral);
     let c = &cfg.conventions;
     let (wh, wa) = (Weights::from_right(1.0, 1.0), Weights::from_right(0.0, 1.0));
     let (t, x) = (1.7, some_state());
