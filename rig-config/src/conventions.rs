@@ -74,6 +74,72 @@ pub struct ConventionsSection {
     pub map_points: u32,
     /// The automation's intent adaptation (§4.3.3): `[conventions.adaptation]`.
     pub adaptation: AdaptationSection,
+    /// The higher level inside the rig (`host.modulator.policy = "conventions"`):
+    /// `[conventions.online]`.
+    pub online: OnlineSection,
+}
+
+/// `[conventions.online]`: chapter 4's higher level inside the rig's processes. The
+/// modulator (`host.modulator.policy = "conventions"`) plays the automation's half of the
+/// Nash game every `sample_time_s` on the rig's measured state and publishes its intent and
+/// the mode's impedance; a scenario's `driver.higher_level = "nash"` makes the emulated
+/// driver play the driver's half (docs/conventions.md §11).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OnlineSection {
+    /// The lower-level mode: Z_A = ratio · z_H (`[conventions].driver_*`).
+    pub mode: InteractionMode,
+    /// The driver's w_HR: the automation's model of the driver, and the emulated Nash
+    /// driver's own weight (Fig. 4.9: 0.2).
+    pub driver_right_weight: f64,
+    /// The automation's w_AR at the start (Fig. 4.9: 0.8).
+    pub automation_right_weight: f64,
+    /// The intent-adaptation policy (§4.3.3) that re-weights w_A online: "" none (w_A held),
+    /// `"fig4-9"` the shipped policy, or a path to a `rig conventions train` policy file
+    /// (`.safetensors`, with its `.toml` sidecar; relative to the current directory).
+    pub policy: String,
+    /// τ_obs of the automation's observer of θ_H (not in seed: §4.4 gives both agents the
+    /// full state): θ̂_H follows the game's predicted u_H and is pulled towards the
+    /// quasi-static measurement θ_SW + τ_T / k_H with this time constant (s).
+    pub intent_observer_time_constant_s: f64,
+}
+
+impl Default for OnlineSection {
+    fn default() -> Self {
+        Self {
+            mode: InteractionMode::Neutral,
+            driver_right_weight: 0.2,
+            automation_right_weight: 0.8,
+            policy: String::new(),
+            intent_observer_time_constant_s: 0.1,
+        }
+    }
+}
+
+impl Validate for OnlineSection {
+    fn validate(&self, c: &mut Checker) {
+        c.range(
+            "driver_right_weight",
+            self.driver_right_weight,
+            0.0,
+            1.0,
+            "w_HR of §4.3.1",
+        );
+        c.range(
+            "automation_right_weight",
+            self.automation_right_weight,
+            0.0,
+            1.0,
+            "w_AR of §4.3.1",
+        );
+        c.range(
+            "intent_observer_time_constant_s",
+            self.intent_observer_time_constant_s,
+            1e-4,
+            100.0,
+            "0.1 s; at least one T_s in effect (the gain T_s/τ is capped at 1)",
+        );
+    }
 }
 
 /// `[conventions.adaptation]`: the environment the DDPG agent of §4.3.3 learns in, and the
@@ -203,6 +269,7 @@ impl Default for ConventionsSection {
             run_after_obstacle_m: 30.0,
             map_points: 11,
             adaptation: AdaptationSection::default(),
+            online: OnlineSection::default(),
         }
     }
 }
@@ -464,5 +531,6 @@ impl Validate for ConventionsSection {
             "Fig. 4.4's grid over [0, 1]",
         );
         c.section("adaptation", |c| self.adaptation.validate(c));
+        c.section("online", |c| self.online.validate(c));
     }
 }

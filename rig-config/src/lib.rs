@@ -33,7 +33,7 @@ mod validate;
 mod world;
 
 pub use calibration::{CalibrationError, CalibrationMethod, CalibrationStore, GripCalibration};
-pub use conventions::{AdaptationSection, ConventionsSection, InteractionMode};
+pub use conventions::{AdaptationSection, ConventionsSection, InteractionMode, OnlineSection};
 pub use ddpg::DdpgConfig;
 pub use error::{ConfigError, Issue};
 pub use host::Host;
@@ -303,6 +303,41 @@ impl RigConfig {
                         &format!(
                             "equal to nmpc.sample_time_s = {} with policy = \"nmpc\" (the prediction step is the update period)",
                             fmt_num(self.nmpc.sample_time_s)
+                        ),
+                    );
+                }
+                if m.policy == ModulatorPolicy::Conventions {
+                    let cv = &self.conventions;
+                    c.require(
+                        (m.period_s - cv.sample_time_s).abs() <= 1e-9 * m.period_s,
+                        "period_s",
+                        fmt_num(m.period_s),
+                        &format!(
+                            "equal to conventions.sample_time_s = {} with policy = \"conventions\" (the Nash game is re-solved every T_s)",
+                            fmt_num(cv.sample_time_s)
+                        ),
+                    );
+                    // Column side: K_A = n² k_A (docs/conventions.md §11).
+                    let r = cv.impedance_ratio(cv.online.mode)
+                        * self.mechanics.belt_ratio
+                        * self.mechanics.belt_ratio;
+                    let z = [
+                        r * cv.driver_damping_nms_per_rad,
+                        r * cv.driver_stiffness_nm_per_rad,
+                    ];
+                    c.require(
+                        impedance_within(
+                            z,
+                            self.automation.impedance_min(),
+                            self.automation.impedance_max(),
+                        ),
+                        "policy",
+                        "conventions",
+                        &format!(
+                            "a mode whose Z_A = [{}, {}] (conventions.online.mode = {}) lies within automation.min_*/max_*",
+                            fmt_num(z[0]),
+                            fmt_num(z[1]),
+                            cv.online.mode.name()
                         ),
                     );
                 }

@@ -81,6 +81,30 @@ pub struct DriverPart {
     /// Mean Z̄_H over time; empty: the preset's `driver.mean_*` for the whole run.
     #[serde(default)]
     pub impedance: Vec<ImpedanceStep>,
+    /// Where the emulated driver's θ_H comes from: its `intent` profile (chapters 2-3), or
+    /// the driver's half of chapter 4's Nash game (`"nash"`, `[conventions.online]`; the
+    /// profile is then unused).
+    #[serde(default, skip_serializing_if = "DriverHigherLevel::is_profile")]
+    pub higher_level: DriverHigherLevel,
+}
+
+/// The emulated driver's higher level (a scenario's `driver.higher_level`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DriverHigherLevel {
+    /// θ_H(t) from the scenario's intent profile.
+    #[default]
+    Profile,
+    /// θ_H from the driver's best response in chapter 4's open-loop Nash game, re-solved
+    /// every `conventions.sample_time_s` on the emulated rig's state (seed §4.4: the driver
+    /// of Fig. 4.5-4.9 is such a player).
+    Nash,
+}
+
+impl DriverHigherLevel {
+    fn is_profile(&self) -> bool {
+        *self == Self::Profile
+    }
 }
 
 /// The automation's part of a scenario.
@@ -110,6 +134,7 @@ impl Default for DriverPart {
         Self {
             intent: still(),
             impedance: Vec::new(),
+            higher_level: DriverHigherLevel::Profile,
         }
     }
 }
@@ -279,6 +304,14 @@ const SHIPPED: &[(&str, &str)] = &[
     ),
     ("four-modes", include_str!("../scenarios/four-modes.toml")),
     ("study-run", include_str!("../scenarios/study-run.toml")),
+    (
+        "conventions-held",
+        include_str!("../scenarios/conventions-held.toml"),
+    ),
+    (
+        "conventions-adapted",
+        include_str!("../scenarios/conventions-adapted.toml"),
+    ),
 ];
 
 /// The scenario `rig up` runs when none is named.
@@ -508,6 +541,15 @@ impl Validate for Scenario {
             c.section("intent", |c| self.automation.intent.validate(c));
             ascending(c, "schemes", self.automation.schemes.iter().map(|s| s.at_s));
         });
+        if self.driver.higher_level == DriverHigherLevel::Nash {
+            c.rule(
+                self.study.is_none(),
+                "driver.higher_level",
+                "nash",
+                "\"profile\" in a study run (its simulated participant drives)",
+                "docs/conventions.md §11",
+            );
+        }
         if let Some(study) = &self.study {
             c.section("study", |c| {
                 c.rule(

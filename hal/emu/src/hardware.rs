@@ -117,6 +117,9 @@ pub struct Hardware {
     participant: Option<Participant>,
     /// What the participant sees (the world state the host published last).
     view: WorldView,
+    /// θ_H and θ̇_H decided outside the emulator (chapter 4's Nash driver in the `rig-emu`
+    /// process), in place of the chapter-2 driver's profile; Z_H stays the driver's.
+    intent_override: Option<rig_config::Intent>,
 }
 
 impl Hardware {
@@ -168,6 +171,7 @@ impl Hardware {
             truth,
             participant: None,
             view: WorldView::default(),
+            intent_override: None,
         })
     }
 
@@ -205,6 +209,13 @@ impl Hardware {
     /// published; in lock-step, the previous step's).
     pub fn set_view(&mut self, view: WorldView) {
         self.view = view;
+    }
+
+    /// The driver's θ_H, θ̇_H from the next tick on, decided by a higher level outside the
+    /// emulator (chapter 4's Nash driver); `None`: the scenario's profile again. A study
+    /// run's participant ignores it.
+    pub fn set_intent_override(&mut self, intent: Option<rig_config::Intent>) {
+        self.intent_override = intent;
     }
 
     /// Hands a frame from the bus to the nodes (only the motor node listens). Frames with
@@ -261,7 +272,13 @@ impl Hardware {
                 let s = p.step(t_s, dt_s, &self.view);
                 (s.driver_sample(), Some(s))
             }
-            None => (self.driver.step(t_s, dt_s), None),
+            None => {
+                let mut d = self.driver.step(t_s, dt_s);
+                if let Some(i) = self.intent_override {
+                    d.intent = i;
+                }
+                (d, None)
+            }
         };
         let mut inputs = PlantInputs {
             bridge: match bridge {

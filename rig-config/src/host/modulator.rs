@@ -9,6 +9,10 @@ pub enum ModulatorPolicy {
     Fixed,
     /// The NMPC of seed §2.3 (nominal or PC as `[nmpc]` says).
     Nmpc,
+    /// Seed chapter 4's automation: its intent θ_A from the open-loop Nash game of
+    /// Eq. 4.9-4.13 re-solved every update on the rig's measured state, w_A re-weighted by
+    /// `conventions.online.policy`, Z_A the mode's (`[conventions.online]`).
+    Conventions,
 }
 
 /// Where the NMPC policy's model of the driver (θ_H over the horizon, Z̄_H and its σ) comes

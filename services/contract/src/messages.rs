@@ -434,6 +434,9 @@ pub enum SchemeCode {
     ActiveSafety = 2,
     /// Adaptive (the weights follow the grip level).
     Adaptive = 3,
+    /// Chapter 4's higher level: the weights are the automation's path weights
+    /// `[w_AR, w_AL, w_Aθ]` (seed Eq. 4.9), re-weighted online by the adaptation policy.
+    Conventions = 4,
 }
 
 impl SchemeCode {
@@ -444,6 +447,7 @@ impl SchemeCode {
             1 => Self::Assistive,
             2 => Self::ActiveSafety,
             3 => Self::Adaptive,
+            4 => Self::Conventions,
             _ => return None,
         })
     }
@@ -455,6 +459,7 @@ impl SchemeCode {
             Self::Assistive => "assistive",
             Self::ActiveSafety => "active-safety",
             Self::Adaptive => "adaptive",
+            Self::Conventions => "conventions",
         }
     }
 }
@@ -469,6 +474,8 @@ pub enum PolicyCode {
     Nmpc = 1,
     /// NMPC with the polynomial-chaos surrogate.
     NmpcPc = 2,
+    /// Chapter 4's automation: the mode's Z_A, θ_A from the open-loop Nash game.
+    Conventions = 3,
 }
 
 /// Why the modulator fell back to its safe impedance (0: it did not).
@@ -502,6 +509,7 @@ impl PolicyCode {
             0 => Self::Fixed,
             1 => Self::Nmpc,
             2 => Self::NmpcPc,
+            3 => Self::Conventions,
             _ => return None,
         })
     }

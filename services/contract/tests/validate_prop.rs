@@ -217,9 +217,9 @@ proptest! {
             && within(c.intent_rad, -100.0, 100.0)
             && c.intent_rate_rad_per_s.is_finite()
             && c.intent_accel_rad_per_s2.is_finite()
-            && c.policy <= 2
+            && c.policy <= 3
             && c.fallback <= 7
-            && c.scheme <= 3;
+            && c.scheme <= 4;
         prop_assert_eq!(c.validate().is_ok(), ok, "{:?}", c);
     }
 

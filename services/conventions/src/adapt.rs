@@ -58,13 +58,54 @@ pub fn action_of_weight(w: f64) -> f32 {
     (2.0 * w.clamp(0.0, 1.0) - 1.0) as f32
 }
 
-/// What the last M_sub steps came to.
+/// What the last M_sub steps came to (the observation's last three values).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-struct Window {
-    mean_tau: f64,
-    mean_coop: f64,
-    mean_comp: f64,
-    reward: f64,
+pub struct Window {
+    /// Mean τ_T (N·m).
+    pub mean_tau: f64,
+    /// Mean J_coop.
+    pub mean_coop: f64,
+    /// Mean J_comp.
+    pub mean_comp: f64,
+    /// Eq. 4.21's reward over the window, scaled.
+    pub reward: f64,
+}
+
+/// The observation of §4.3.3 (module docs) from a state `x`, the automation's w_AR in
+/// force, the station and the last window: one definition for the training environment
+/// and the rig's online adaptation ([`crate::online`]).
+pub fn observation_of(
+    c: &rig_config::ConventionsSection,
+    mode: InteractionMode,
+    x: &[f64; NX],
+    automation_right: f64,
+    station_m: f64,
+    last: &Window,
+) -> [f32; OBSERVATION_DIM] {
+    let mut o = [0.0f32; OBSERVATION_DIM];
+    for (i, v) in x.iter().enumerate() {
+        o[i] = (if i == LATERAL {
+            v / c.path_offset_m
+        } else {
+            squash(*v)
+        }) as f32;
+    }
+    let ratio = c.impedance_ratio(mode);
+    let rest = [
+        c.driver_damping_nms_per_rad,
+        c.driver_stiffness_nm_per_rad,
+        ratio * c.driver_damping_nms_per_rad,
+        ratio * c.driver_stiffness_nm_per_rad,
+        automation_right,
+        (station_m - c.obstacle_station_m) / c.path_before_m,
+        squash(last.mean_tau),
+        squash(last.mean_coop),
+        squash(last.mean_comp),
+    ];
+    for (dst, v) in o[NX..].iter_mut().zip(rest) {
+        *dst = v as f32;
+    }
+    o
 }
 
 /// The environment (see the module docs).
@@ -169,37 +210,22 @@ impl IntentEnv {
         Ok((self.observation(), win.reward, done))
     }
 
-    /// The observation now (module docs).
+    /// The observation now (module docs, [`observation_of`]).
     pub fn observation(&self) -> Vec<f32> {
-        let mut o = Vec::with_capacity(OBSERVATION_DIM);
-        let c = &self.cfg.conventions;
         let Some(e) = self.encounter.as_ref() else {
             return vec![0.0; OBSERVATION_DIM];
         };
-        let x = e.state();
-        for (i, v) in x.iter().enumerate() {
-            o.push(if i == LATERAL {
-                v / c.path_offset_m
-            } else {
-                squash(*v)
-            });
-        }
-        let ratio = c.impedance_ratio(self.mode);
-        o.extend([
-            c.driver_damping_nms_per_rad,
-            c.driver_stiffness_nm_per_rad,
-            ratio * c.driver_damping_nms_per_rad,
-            ratio * c.driver_stiffness_nm_per_rad,
-        ]);
-        o.push(e.weights(Agent::Automation).right);
+        let c = &self.cfg.conventions;
         let t = e.steps_done() as f64 * c.sample_time_s;
-        o.push((e.scenario().station_m(t) - c.obstacle_station_m) / c.path_before_m);
-        o.extend([
-            squash(self.last.mean_tau),
-            squash(self.last.mean_coop),
-            squash(self.last.mean_comp),
-        ]);
-        o.into_iter().map(|v| v as f32).collect()
+        observation_of(
+            c,
+            self.mode,
+            e.state(),
+            e.weights(Agent::Automation).right,
+            e.scenario().station_m(t),
+            &self.last,
+        )
+        .to_vec()
     }
 }
 

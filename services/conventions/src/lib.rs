@@ -9,7 +9,8 @@
 //! * [`classify`]: §4.3.1's cooperative / undecided / uncooperative automation;
 //! * [`encounter`]: a closed-loop pass of the obstacle with both agents re-solving every T_s;
 //! * [`map`]: convention maps (Fig. 4.4) over a grid of (w_HR, w_AR), in parallel;
-//! * [`adapt`]: the automation's intent adaptation as an environment (§4.3.3, Eq. 4.21).
+//! * [`adapt`]: the automation's intent adaptation as an environment (§4.3.3, Eq. 4.21);
+//! * [`online`]: one agent's higher level inside the rig's processes, updated every T_s.
 //!
 //! Pure library: no IPC, no clock. Derivations and results: docs/conventions.md.
 
@@ -20,6 +21,7 @@ pub mod encounter;
 pub mod map;
 pub mod model;
 pub mod nash;
+pub mod online;
 pub mod scenario;
 
 pub use agent::{Agent, AgentProblem, Features, Weights};
@@ -28,4 +30,5 @@ pub use encounter::{Encounter, Outcome, Sample};
 pub use map::{MapPoint, MapRequest, convention_map, map_point, write_csv};
 pub use model::{CoupledModel, Discrete, Impedance, ModelError};
 pub use nash::{NashError, NashReport, NashSolver};
+pub use online::{Decision, Measured, OnlineAgent, OnlineError};
 pub use scenario::Scenario;

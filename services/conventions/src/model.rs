@@ -106,6 +106,10 @@ pub struct CoupledModel {
     b: SMatrix<f64, NX, NU>,
     torque_sensor_stiffness_nm_per_rad: f64,
     speed_m_per_s: f64,
+    human: Impedance,
+    automation: Impedance,
+    wheel_inertia_kg_m2: f64,
+    belt_ratio: f64,
 }
 
 fn check(name: &'static str, value: f64, positive: bool) -> Result<f64, ModelError> {
@@ -222,6 +226,10 @@ impl CoupledModel {
             b,
             torque_sensor_stiffness_nm_per_rad: kt,
             speed_m_per_s: vehicle.speed_m_per_s,
+            human,
+            automation,
+            wheel_inertia_kg_m2: j1,
+            belt_ratio: n,
         })
     }
 
@@ -253,6 +261,31 @@ impl CoupledModel {
     }
 
     /// v_x.
+    /// The driver's impedance z_H of the model.
+    pub fn human_impedance(&self) -> Impedance {
+        self.human
+    }
+
+    /// The automation's impedance z_A of the model (motor side: `n k_A (θ_A − n θ_S)`).
+    pub fn automation_impedance(&self) -> Impedance {
+        self.automation
+    }
+
+    /// J_SW + J_H.
+    pub fn wheel_inertia_kg_m2(&self) -> f64 {
+        self.wheel_inertia_kg_m2
+    }
+
+    /// n = r_S / r_M.
+    pub fn belt_ratio(&self) -> f64 {
+        self.belt_ratio
+    }
+
+    /// K_T.
+    pub fn torque_sensor_stiffness_nm_per_rad(&self) -> f64 {
+        self.torque_sensor_stiffness_nm_per_rad
+    }
+
     pub fn speed_m_per_s(&self) -> f64 {
         self.speed_m_per_s
     }

@@ -88,6 +88,18 @@ pub struct NashSolver {
     moves: usize,
     joint: GmresWorkspace,
     joint_step: bool,
+    /// Scratch of `moves` (an agent's plan before its best response).
+    before: Vec<f64>,
+    /// Scratch of the joint step, `2·moves` each: the stacked plans, F at them, −F, the
+    /// step, a probe and F at the probe.
+    joint_u: Vec<f64>,
+    joint_f0: Vec<f64>,
+    joint_r0: Vec<f64>,
+    joint_d: Vec<f64>,
+    joint_probe: Vec<f64>,
+    /// Scratch of the plans at the pair (`plan_cost`).
+    plan_h: Vec<f64>,
+    plan_a: Vec<f64>,
 }
 
 impl NashSolver {
@@ -130,6 +142,14 @@ impl NashSolver {
             moves,
             joint: GmresWorkspace::new(2 * moves, 2 * moves),
             joint_step: true,
+            before: vec![0.0; moves],
+            joint_u: vec![0.0; 2 * moves],
+            joint_f0: vec![0.0; 2 * moves],
+            joint_r0: vec![0.0; 2 * moves],
+            joint_d: vec![0.0; 2 * moves],
+            joint_probe: vec![0.0; 2 * moves],
+            plan_h: vec![0.0; moves],
+            plan_a: vec![0.0; moves],
         })
     }
 
@@ -182,82 +202,91 @@ impl NashSolver {
         self.moves
     }
 
-    fn best_response(&mut self, agent: Agent, t: f64, x: &[f64; NX]) -> Result<f64, NashError> {
-        let other = self.plan(agent.other());
-        let before = self.plan(agent);
-        let s = self.solver_mut(agent);
-        s.problem_mut().set_other_plan(other);
-        match s.init(t, x) {
-            Ok(_) | Err(CgmresError::InitNotConverged { .. }) => {}
-            Err(source) => return Err(NashError::Solver { agent, source }),
+    /// The agent's solver and the other's (split borrows, no copies).
+    fn pair_mut(
+        &mut self,
+        agent: Agent,
+    ) -> (
+        &mut Cgmres<AgentProblem, NX, 1>,
+        &Cgmres<AgentProblem, NX, 1>,
+    ) {
+        match agent {
+            Agent::Human => (&mut self.human, &self.automation),
+            Agent::Automation => (&mut self.automation, &self.human),
         }
-        let after = self.plan(agent);
-        Ok(before
+    }
+
+    /// Hands the other agent's current plan to `agent`'s problem.
+    fn share_other_plan(&mut self, agent: Agent) {
+        let (s, o) = self.pair_mut(agent);
+        s.problem_mut()
+            .set_other_plan(o.solution().iter().map(|u| u[0]));
+    }
+
+    fn best_response(&mut self, agent: Agent, t: f64, x: &[f64; NX]) -> Result<f64, NashError> {
+        self.share_other_plan(agent);
+        let mut before = std::mem::take(&mut self.before);
+        for (b, u) in before.iter_mut().zip(self.solver(agent).solution()) {
+            *b = u[0];
+        }
+        let s = self.solver_mut(agent);
+        let outcome = s.init(t, x);
+        let change = before
             .iter()
-            .zip(&after)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max))
+            .zip(s.solution())
+            .map(|(a, u)| (a - u[0]).abs())
+            .fold(0.0, f64::max);
+        self.before = before;
+        match outcome {
+            Ok(_) | Err(CgmresError::InitNotConverged { .. }) => Ok(change),
+            Err(source) => Err(NashError::Solver { agent, source }),
+        }
     }
 
     fn kkt_norm(&mut self, agent: Agent, t: f64, x: &[f64; NX]) -> Result<f64, NashError> {
-        let other = self.plan(agent.other());
+        self.share_other_plan(agent);
         let s = self.solver_mut(agent);
-        s.problem_mut().set_other_plan(other);
         let f = s
             .evaluate_kkt(t, x)
             .map_err(|source| NashError::Solver { agent, source })?;
         Ok(f.iter().map(|v| v * v).sum::<f64>().sqrt())
     }
 
-    fn set_plan(&mut self, agent: Agent, plan: &[f64]) {
-        for (u, v) in self.solver_mut(agent).solution_mut().iter_mut().zip(plan) {
-            u[0] = *v;
-        }
-    }
-
-    /// `[F_H; F_A]` at the plans `u = [U_H; U_A]`.
-    fn joint_kkt(
-        &mut self,
-        t: f64,
-        x: &[f64; NX],
-        u: &[f64],
-        out: &mut [f64],
-    ) -> Result<(), NashError> {
-        let n = self.moves;
-        let (uh, ua) = u.split_at(n);
-        self.set_plan(Agent::Human, uh);
-        self.set_plan(Agent::Automation, ua);
-        for (agent, own, other, dst) in [(Agent::Human, uh, ua, 0), (Agent::Automation, ua, uh, n)]
-        {
-            let _ = own;
-            let s = self.solver_mut(agent);
-            s.problem_mut().set_other_plan(other.iter().copied());
-            let f = s
-                .evaluate_kkt(t, x)
-                .map_err(|source| NashError::Solver { agent, source })?;
-            out[dst..dst + n].copy_from_slice(&f[..n]);
-        }
-        Ok(())
-    }
-
-    /// One Newton-GMRES step on `[F_H; F_A] = 0` (module docs).
+    /// One Newton-GMRES step on `[F_H; F_A] = 0` (module docs). Allocation-free: the
+    /// stacked vectors are the solver's scratch.
     fn joint_newton_step(&mut self, t: f64, x: &[f64; NX]) -> Result<(), NashError> {
-        let n = 2 * self.moves;
-        let mut u = self.plan(Agent::Human);
-        u.extend(self.plan(Agent::Automation));
-        let mut f0 = vec![0.0; n];
-        self.joint_kkt(t, x, &u, &mut f0)?;
-        let r0: Vec<f64> = f0.iter().map(|v| -v).collect();
-        let mut d = vec![0.0; n];
+        let Self {
+            human,
+            automation,
+            joint,
+            joint_u: u,
+            joint_f0: f0,
+            joint_r0: r0,
+            joint_d: d,
+            joint_probe: probe,
+            moves,
+            ..
+        } = self;
+        let m = *moves;
+        let n = 2 * m;
+        for (dst, v) in u[..m].iter_mut().zip(human.solution()) {
+            *dst = v[0];
+        }
+        for (dst, v) in u[m..].iter_mut().zip(automation.solution()) {
+            *dst = v[0];
+        }
+        joint_kkt(human, automation, m, t, x, u, f0)?;
+        for (r, f) in r0.iter_mut().zip(f0.iter()) {
+            *r = -f;
+        }
+        d.fill(0.0);
         let h = 1e-6;
-        let mut probe = vec![0.0; n];
         let mut err = None;
-        let mut ws = std::mem::replace(&mut self.joint, GmresWorkspace::new(1, 1));
-        let report = ws.solve_from_residual(&mut d, &r0, n, 1e-10, |v, out| {
+        let report = joint.solve_from_residual(d, r0, n, 1e-10, |v, out| {
             for i in 0..n {
                 probe[i] = u[i] + h * v[i];
             }
-            if let Err(e) = self.joint_kkt(t, x, &probe, out) {
+            if let Err(e) = joint_kkt(human, automation, m, t, x, probe, out) {
                 err = Some(e);
                 out.fill(0.0);
                 return;
@@ -266,21 +295,19 @@ impl NashSolver {
                 out[i] = (out[i] - f0[i]) / h;
             }
         });
-        self.joint = ws;
         if let Some(e) = err {
             return Err(e);
         }
-        let ok = report.finite && d.iter().all(|v| v.is_finite());
-        let next: Vec<f64> = if ok {
-            u.iter().zip(&d).map(|(a, b)| a + b).collect()
-        } else {
-            u
-        };
-        let (uh, ua) = next.split_at(self.moves);
-        self.set_plan(Agent::Human, uh);
-        self.set_plan(Agent::Automation, ua);
+        if report.finite && d.iter().all(|v| v.is_finite()) {
+            for (a, b) in u.iter_mut().zip(d.iter()) {
+                *a += b;
+            }
+        }
+        set_plan(human, &u[..m]);
+        set_plan(automation, &u[m..]);
         Ok(())
     }
+
 
     /// The Nash solution at time `t` from state `x` (see the module docs).
     pub fn solve(&mut self, t: f64, x: &[f64; NX]) -> Result<NashReport, NashError> {
@@ -301,10 +328,21 @@ impl NashSolver {
         let residual =
             self.kkt_norm(Agent::Human, t, x)?
                 .max(self.kkt_norm(Agent::Automation, t, x)?);
-        let (uh, ua) = (self.plan(Agent::Human), self.plan(Agent::Automation));
+        let (mut uh, mut ua) = (
+            std::mem::take(&mut self.plan_h),
+            std::mem::take(&mut self.plan_a),
+        );
+        for (dst, v) in uh.iter_mut().zip(self.human.solution()) {
+            *dst = v[0];
+        }
+        for (dst, v) in ua.iter_mut().zip(self.automation.solution()) {
+            *dst = v[0];
+        }
         let (j_human, human_features) = self.human.problem().plan_cost(t, x, &uh, &ua);
         let (j_automation, automation_features) =
             self.automation.problem().plan_cost(t, x, &ua, &uh);
+        self.plan_h = uh;
+        self.plan_a = ua;
         Ok(NashReport {
             iterations,
             converged: change <= self.tolerance,
@@ -316,4 +354,35 @@ impl NashSolver {
             automation_features,
         })
     }
+}
+
+/// Writes `plan` (one rate per move) into a solver's solution.
+fn set_plan(s: &mut Cgmres<AgentProblem, NX, 1>, plan: &[f64]) {
+    for (u, v) in s.solution_mut().iter_mut().zip(plan) {
+        u[0] = *v;
+    }
+}
+
+/// `[F_H; F_A]` at the plans `u = [U_H; U_A]` (`m` moves each), into `out`.
+fn joint_kkt(
+    human: &mut Cgmres<AgentProblem, NX, 1>,
+    automation: &mut Cgmres<AgentProblem, NX, 1>,
+    m: usize,
+    t: f64,
+    x: &[f64; NX],
+    u: &[f64],
+    out: &mut [f64],
+) -> Result<(), NashError> {
+    let (uh, ua) = u.split_at(m);
+    set_plan(human, uh);
+    set_plan(automation, ua);
+    for (agent, s, other, dst) in [(Agent::Human, &mut *human, ua, 0), (Agent::Automation, &mut *automation, uh, m)]
+    {
+        s.problem_mut().set_other_plan(other.iter().copied());
+        let f = s
+            .evaluate_kkt(t, x)
+            .map_err(|source| NashError::Solver { agent, source })?;
+        out[dst..dst + m].copy_from_slice(&f[..m]);
+    }
+    Ok(())
 }

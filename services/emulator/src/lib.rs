@@ -2,7 +2,10 @@
 //! [`rig_emu::Hardware`]) driven in real time or in lock-step on a CAN bus. The hardware
 //! layer holds the device emulation; this crate is its process shell.
 
+pub mod nash_driver;
 pub mod process;
+
+pub use nash_driver::NashDriver;
 
 use rig_contract::WorldState;
 use rig_emu::WorldView;

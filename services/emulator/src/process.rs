@@ -17,7 +17,8 @@ use rig_can::vbus::{VbusOptions, VirtualBus};
 use rig_can::{BusError, CanBus, CanFrame};
 use rig_config::{BusSection, ConfigError, RigConfig};
 use rig_contract::ipc::Reader;
-use rig_contract::{WORLD_STATE, WorldState};
+use rig_contract::{RIG_STATE, RigState, WORLD_STATE, WorldState};
+use crate::NashDriver;
 use rig_core::Cycle;
 use rig_core::Ticker;
 use rig_emu::{DriverScenario, EmuError, Hardware, HardwarePorts, IntentProfile};
@@ -66,6 +67,14 @@ impl EmuOptions {
         })
     }
 
+    /// Chapter 4's Nash driver, if the scenario's driver plays the game.
+    pub fn nash_driver(&self) -> Result<Option<NashDriver>, ShellError> {
+        match &self.scenario {
+            Some(s) => Ok(NashDriver::for_scenario(&self.config, s)?),
+            None => Ok(None),
+        }
+    }
+
     /// The hardware of the run (with a study's participant, [`Hardware::for_scenario`]).
     pub fn hardware(&self) -> Result<Hardware, EmuError> {
         match &self.scenario {
@@ -75,22 +84,39 @@ impl EmuOptions {
     }
 }
 
-/// Where the participant's views come from: the newest world state on `WORLD_STATE`.
+/// What the emulated driver sees: a study run's participant the newest world state on
+/// `WORLD_STATE`; chapter 4's Nash driver ([`NashDriver`]) the newest rig state on
+/// `RIG_STATE`.
 pub struct Views {
-    reader: Reader<WorldState>,
+    reader: Option<Reader<WorldState>>,
+    nash: Option<(Reader<RigState>, NashDriver)>,
     failed: bool,
     last_seq: Option<u64>,
     seen: u64,
 }
 
 impl Views {
-    /// The views of `shell`'s domain, if `hw` has a participant.
-    pub fn for_hardware(shell: &Shell, hw: &Hardware) -> Result<Option<Self>, ServiceError> {
-        if hw.participant().is_none() {
+    /// The views of `shell`'s domain, if `hw` has a participant or the scenario's driver
+    /// plays the Nash game.
+    pub fn for_hardware(
+        shell: &Shell,
+        hw: &Hardware,
+        nash: Option<NashDriver>,
+    ) -> Result<Option<Self>, ServiceError> {
+        if hw.participant().is_none() && nash.is_none() {
             return Ok(None);
         }
+        let reader = match hw.participant() {
+            Some(_) => Some(shell.reader(WORLD_STATE)?),
+            None => None,
+        };
+        let nash = match nash {
+            Some(d) => Some((shell.reader(RIG_STATE)?, d)),
+            None => None,
+        };
         Ok(Some(Self {
-            reader: shell.reader(WORLD_STATE)?,
+            reader,
+            nash,
             failed: false,
             last_seq: None,
             seen: 0,
@@ -98,38 +124,70 @@ impl Views {
     }
 
     /// Gives `hw` the newest world state received (the old view stays when none arrived;
-    /// an invalid one is ignored, a read error logged once).
+    /// an invalid one is ignored, a read error logged once), and lets the Nash driver
+    /// decide θ_H on the newest rig state.
     pub fn update(&mut self, hw: &mut Hardware) {
-        match self.reader.latest() {
-            Ok(Some(w)) if w.validate().is_ok() => {
-                if self.last_seq != Some(w.stamp.seq) {
-                    self.last_seq = Some(w.stamp.seq);
-                    self.seen += 1;
+        if let Some(reader) = &mut self.reader {
+            match reader.latest() {
+                Ok(Some(w)) if w.validate().is_ok() => {
+                    if self.last_seq != Some(w.stamp.seq) {
+                        self.last_seq = Some(w.stamp.seq);
+                        self.seen += 1;
+                    }
+                    hw.set_view(crate::world_view(&w));
                 }
-                hw.set_view(crate::world_view(&w));
+                Ok(_) => {}
+                Err(e) if !self.failed => {
+                    self.failed = true;
+                    tracing::error!(
+                        "rig-emu: the world state cannot be read ({e}); the participant steers by its last view"
+                    );
+                }
+                Err(_) => {}
             }
-            Ok(_) => {}
-            Err(e) if !self.failed => {
-                self.failed = true;
-                tracing::error!(
-                    "rig-emu: the world state cannot be read ({e}); the participant steers by its last view"
-                );
+        }
+        if let Some((reader, driver)) = &mut self.nash {
+            match reader.latest() {
+                Ok(Some(s)) => {
+                    if self.last_seq != Some(s.stamp.seq) {
+                        self.last_seq = Some(s.stamp.seq);
+                        self.seen += 1;
+                    }
+                    driver.on_rig_state(&s);
+                }
+                Ok(None) => {}
+                Err(e) if !self.failed => {
+                    self.failed = true;
+                    tracing::error!(
+                        "rig-emu: the rig state cannot be read ({e}); the Nash driver plays on its last one"
+                    );
+                }
+                Err(_) => {}
             }
-            Err(_) => {}
+            driver.drive(hw);
         }
     }
 
-    /// World states seen so far (each new one once).
+    /// World (or rig) states seen so far (each new one once).
     pub fn seen(&self) -> u64 {
         self.seen
     }
 
-    /// Says how many world states the participant saw.
+    /// Says how many world states the participant saw (rig states the Nash driver saw).
     fn report(&self) {
-        println!(
-            "rig-emu: the simulated participant saw {} world states",
-            self.seen
-        );
+        match &self.nash {
+            Some((_, d)) => {
+                let (updates, failures) = d.counts();
+                println!(
+                    "rig-emu: the Nash driver saw {} rig states; {updates} updates, {failures} failed",
+                    self.seen
+                );
+            }
+            None => println!(
+                "rig-emu: the simulated participant saw {} world states",
+                self.seen
+            ),
+        }
     }
 }
 
@@ -174,6 +232,9 @@ pub enum ShellError {
     /// The service shell (IPC, lock-step protocol) failed.
     #[error(transparent)]
     Service(#[from] ServiceError),
+    /// Chapter 4's Nash driver could not be built.
+    #[error("the Nash driver: {0}")]
+    NashDriver(#[from] rig_conventions::OnlineError),
 }
 
 /// Summary of a finished run.
@@ -206,7 +267,7 @@ pub fn run_with(
     let cfg = &options.config;
     let hw = options.hardware()?;
     let views = match shell {
-        Some(sh) => Views::for_hardware(sh, &hw)?,
+        Some(sh) => Views::for_hardware(sh, &hw, options.nash_driver()?)?,
         None => None,
     };
     match &cfg.bus {
@@ -442,6 +503,7 @@ pub const LOCKSTEP_PHASE: u8 = rig_core::phase::phase_number(rig_contract::Servi
 pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, ShellError> {
     let cfg = &options.config;
     let hw = options.hardware()?;
+    let nash = options.nash_driver()?;
     let bus_name = rig_service::describe_bus(&cfg.rig.domain, &cfg.bus);
     let open_err = |source: rig_core::Cause| ShellError::Bus {
         bus: bus_name.clone(),
@@ -457,16 +519,16 @@ pub fn run_lockstep(options: &EmuOptions, shell: &Shell) -> Result<RunSummary, S
                     .clock(shell.clock()),
             )
             .map_err(|e| open_err(rig_core::cause(e)))?;
-            lockstep_on(hw, bus, &bus_name, cfg, shell)
+            lockstep_on(hw, nash, bus, &bus_name, cfg, shell)
         }
         BusSection::Socketcan { interface } => {
-            let options = SocketCanOptions {
+            let sc = SocketCanOptions {
                 receive_clock: Some(ReceiveClock(shell.clock())),
                 ..SocketCanOptions::default()
             };
-            let bus = SocketCanBus::open_with(interface, &options)
+            let bus = SocketCanBus::open_with(interface, &sc)
                 .map_err(|e| open_err(rig_core::cause(e)))?;
-            lockstep_on(hw, bus, &bus_name, cfg, shell)
+            lockstep_on(hw, nash, bus, &bus_name, cfg, shell)
         }
         BusSection::Socketcand { .. } => Err(ShellError::Backend(format!(
             "{bus_name} (lock-step runs need the virtual bus or a vcan)"
@@ -517,6 +579,7 @@ impl<B: CanBus> HardwarePorts for BusPorts<'_, B> {
 
 fn lockstep_on<B: CanBus>(
     mut hw: Hardware,
+    nash: Option<NashDriver>,
     mut bus: B,
     bus_name: &str,
     cfg: &RigConfig,
@@ -524,7 +587,7 @@ fn lockstep_on<B: CanBus>(
 ) -> Result<RunSummary, ShellError> {
     // A study run's participant sees the world state of the previous step (the plant's
     // phase 2 comes after this phase 0), as `rig_runner::InProcessRig` gives it.
-    let mut views = Views::for_hardware(shell, &hw)?;
+    let mut views = Views::for_hardware(shell, &hw, nash)?;
     println!(
         "rig-emu: emulated steering, grip and motor nodes on {bus_name} ({}), lock-step phase {LOCKSTEP_PHASE}",
         cfg.rig.name

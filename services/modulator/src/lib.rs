@@ -11,6 +11,7 @@
 //! No IPC, no clock, no allocation per step: the process shell feeds [`Modulator::on_rig_state`]
 //! and calls [`Modulator::step`] every cycle of its own timer (or every lock-step step).
 
+pub mod conventions;
 pub mod cycle;
 pub mod nmpc;
 /// The process shell (the service binary).
@@ -46,6 +47,9 @@ pub enum ModulatorError {
     /// The automation's intent profile is invalid.
     #[error(transparent)]
     Intent(#[from] rig_config::ConfigError),
+    /// The chapter-4 policy could not be built (its model, its policy file).
+    #[error("the conventions policy: {0}")]
+    Conventions(#[from] rig_conventions::OnlineError),
     /// A study run's driver has no intent profile for the NMPC's `scenario` driver model.
     #[error(
         "host.modulator.driver_model = \"scenario\" needs the driver's intent profile, which a \
@@ -87,6 +91,12 @@ pub trait Policy {
     /// without weights).
     fn scheme(&self) -> (SchemeCode, [f64; 3]) {
         (SchemeCode::None, [0.0; 3])
+    }
+    /// The policy's own θ_A and θ̇_A (a policy that is its own higher level, chapter 4's):
+    /// published instead of the intent source's, also in fallback. `None`: the intent
+    /// source's (the scenario's profile, the world's pursuit).
+    fn own_intent(&self) -> Option<rig_config::Intent> {
+        None
     }
 }
 
@@ -164,6 +174,15 @@ impl Modulator {
         let intent = scenario.automation.intent.clone();
         let mut m = match cfg.host.modulator.policy {
             ModulatorPolicy::Fixed => Self::new(cfg, intent)?,
+            ModulatorPolicy::Conventions => {
+                let p = conventions::ConventionsPolicy::new(cfg)?;
+                tracing::info!(
+                    mode = p.agent().mode().name(),
+                    adapts = p.agent().adapts(),
+                    "modulator: chapter 4's conventions policy"
+                );
+                Self::with_policy(cfg, intent, Box::new(p))
+            }
             ModulatorPolicy::Nmpc => {
                 intent.check("automation intent")?;
                 let p = nmpc::NmpcPolicy::new(cfg, scenario)?;
@@ -412,6 +431,10 @@ impl Modulator {
             tracing::debug!(t_s, reason = fallback.name(), "modulator fallback");
         }
         let (scheme, weights) = self.policy.scheme();
+        let (intent, accel) = match self.policy.own_intent() {
+            Some(own) => (own, 0.0),
+            None => (intent, accel),
+        };
         Some(ImpedanceCommand {
             stamp: Stamp {
                 seq: 0,

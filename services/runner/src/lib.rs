@@ -63,6 +63,9 @@ pub enum RunError {
     /// A study run's world could not be built.
     #[error("plant: {0}")]
     World(Box<rig_plant::world::StudyWorldError>),
+    /// Chapter 4's Nash driver could not be built.
+    #[error("the Nash driver: {0}")]
+    NashDriver(#[from] rig_conventions::OnlineError),
 }
 
 /// Everything one step produced.
@@ -112,6 +115,10 @@ pub struct InProcessRig {
     pending_motor: Option<MotorStatus>,
     /// The world state of the previous step: what the participant sees in phase 0.
     pending_world: Option<WorldState>,
+    /// Chapter 4's Nash driver (a scenario's `driver.higher_level = "nash"`).
+    nash: Option<rig_emulator::NashDriver>,
+    /// The rig state of the previous step: what the Nash driver sees in phase 0.
+    pending_state: Option<RigState>,
     seqs: Seqs,
     /// Faults published in earlier phases, not yet read by the motor driver.
     fault_queue: Vec<Fault>,
@@ -158,6 +165,7 @@ impl InProcessRig {
         }
         let mut modulator = Modulator::for_scenario(&cfg, scenario)?;
         modulator.set_start_ns(0);
+        let nash = rig_emulator::NashDriver::for_scenario(&cfg, scenario)?;
         let step_ns = hw.cycle_ns();
         let steps_total = (scenario.duration_s * 1e9 / step_ns as f64).round() as u64;
         let cfg_for_safety = cfg.clone();
@@ -179,6 +187,8 @@ impl InProcessRig {
             pending_impedance: None,
             pending_motor: None,
             pending_world: None,
+            nash,
+            pending_state: None,
             seqs: Seqs::default(),
             fault_queue: Vec::with_capacity(16),
             fault_log: Vec::new(),
@@ -286,6 +296,13 @@ impl InProcessRig {
                     if let Some(w) = &self.pending_world {
                         self.hw.set_view(rig_emulator::world_view(w));
                     }
+                    // The Nash driver sees the previous step's rig state (as the process does).
+                    if let Some(d) = &mut self.nash {
+                        if let Some(s) = &self.pending_state {
+                            d.on_rig_state(s);
+                        }
+                        d.drive(&mut self.hw);
+                    }
                     self.frames.clear();
                     let mut ports = EmulatorPorts {
                         to_emulator: &mut self.to_emulator,
@@ -368,6 +385,7 @@ impl InProcessRig {
         }
         self.pending_impedance = impedance;
         self.pending_world = world;
+        self.pending_state = Some(state);
         self.step += 1;
         StepRecord {
             sample,

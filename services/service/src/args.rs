@@ -47,6 +47,9 @@ pub enum PolicyArg {
     Fixed,
     /// The NMPC of seed §2.3 (C/GMRES; nominal or PC as `[nmpc] variant` says).
     Nmpc,
+    /// Chapter 4's automation: θ_A from the open-loop Nash game, Z_A the mode's
+    /// (`[conventions.online]`).
+    Conventions,
 }
 
 /// `--scheme`: the sharing scheme for the whole run (replaces the scenario's schedule).
@@ -80,6 +83,7 @@ impl ModulationArgs {
             config.host.modulator.policy = match p {
                 PolicyArg::Fixed => rig_config::host::ModulatorPolicy::Fixed,
                 PolicyArg::Nmpc => rig_config::host::ModulatorPolicy::Nmpc,
+                PolicyArg::Conventions => rig_config::host::ModulatorPolicy::Conventions,
             };
         }
         if let Some(s) = self.scheme {
@@ -103,6 +107,7 @@ impl ModulationArgs {
                 match p {
                     PolicyArg::Fixed => "fixed",
                     PolicyArg::Nmpc => "nmpc",
+                    PolicyArg::Conventions => "conventions",
                 }
                 .into(),
             );
