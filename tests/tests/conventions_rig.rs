@@ -71,7 +71,9 @@ fn the_nash_automation_and_driver_run_in_rig_up_at_500_hz_and_equal_the_in_proce
     assert!(column(&imp, "fallback").iter().all(|f| *f == 0.0));
     let residual = column(&imp, "kkt_norm");
     assert!(
-        residual.iter().all(|r| r.is_finite() && *r >= 0.0 && *r < 1.0),
+        residual
+            .iter()
+            .all(|r| r.is_finite() && *r >= 0.0 && *r < 1.0),
         "Nash residual out of range: max {:?}",
         residual.iter().cloned().fold(0.0, f64::max)
     );
@@ -79,19 +81,35 @@ fn the_nash_automation_and_driver_run_in_rig_up_at_500_hz_and_equal_the_in_proce
     assert!(rounds.iter().all(|r| *r >= 1.0 && *r <= 50.0));
     assert!(column(&imp, "solve_ns").iter().all(|s| *s > 0.0));
     // Z_A is the neutral mode's: z_H = [0.5, 3].
-    assert!(column(&imp, "damping_nms_per_rad").iter().all(|b| *b == 0.5));
-    assert!(column(&imp, "stiffness_nm_per_rad").iter().all(|k| *k == 3.0));
+    assert!(
+        column(&imp, "damping_nms_per_rad")
+            .iter()
+            .all(|b| *b == 0.5)
+    );
+    assert!(
+        column(&imp, "stiffness_nm_per_rad")
+            .iter()
+            .all(|k| *k == 3.0)
+    );
 
     // The adaptation acts once per M_sub = 200 updates: w_AR changes only at those
     // updates, and it moves towards the driver's side (w_HR = 0.2) from 0.8.
     let w = column(&imp, "weights[0]");
     for (k, pair) in w.windows(2).enumerate() {
         if (k + 1) % 200 != 0 {
-            assert_eq!(pair[0], pair[1], "w_AR changed between actions at update {}", k + 1);
+            assert_eq!(
+                pair[0],
+                pair[1],
+                "w_AR changed between actions at update {}",
+                k + 1
+            );
         }
     }
     let late_min = w[600..].iter().cloned().fold(1.0, f64::min);
-    assert!(late_min < 0.5, "w_AR stayed on the automation's side: {late_min}");
+    assert!(
+        late_min < 0.5,
+        "w_AR stayed on the automation's side: {late_min}"
+    );
     let wl = column(&imp, "weights[1]");
     assert!(w.iter().zip(&wl).all(|(r, l)| (r + l - 1.0).abs() < 1e-12));
 
@@ -109,7 +127,10 @@ fn the_nash_automation_and_driver_run_in_rig_up_at_500_hz_and_equal_the_in_proce
 
 #[test]
 fn adapting_the_automations_weights_lowers_the_conflict_torque_in_the_rig() {
-    let (held, adapted) = (fresh_dir("rig-conv", "held"), fresh_dir("rig-conv", "adapt"));
+    let (held, adapted) = (
+        fresh_dir("rig-conv", "held"),
+        fresh_dir("rig-conv", "adapt"),
+    );
     sim("conventions-held", "6", &held);
     sim("conventions-adapted", "6", &adapted);
     let tau_held = column(&held.join("rig_state.csv"), "sensor_torque_nm");
@@ -118,10 +139,15 @@ fn adapting_the_automations_weights_lowers_the_conflict_torque_in_the_rig() {
     let ask_adapted = column(&adapted.join("rig_state.csv"), "automation_torque_nm");
     let (th, ta) = (mean_abs(&tau_held), mean_abs(&tau_adapted));
     let (ah, aa) = (mean_abs(&ask_held), mean_abs(&ask_adapted));
-    println!("mean |τ_T|: held {th:.3}, adapted {ta:.3} N·m; mean |τ_A asked|: held {ah:.3}, adapted {aa:.3} N·m");
+    println!(
+        "mean |τ_T|: held {th:.3}, adapted {ta:.3} N·m; mean |τ_A asked|: held {ah:.3}, adapted {aa:.3} N·m"
+    );
     // Held: the reverse-intent conflict escalates (the automation asks for many times what
     // its actuator gives); adapted: it yields and the conflict torque drops.
-    assert!(ah > 5.0 * aa, "the adapted automation still fights: {ah} vs {aa}");
+    assert!(
+        ah > 5.0 * aa,
+        "the adapted automation still fights: {ah} vs {aa}"
+    );
     assert!(ta < 0.8 * th, "τ_T did not drop: held {th}, adapted {ta}");
     // Held w_AR stays 0.8 throughout.
     let w = column(&held.join("impedance.csv"), "weights[0]");
@@ -142,11 +168,20 @@ fn bad_chapter_4_inputs_are_refused_before_anything_runs() {
         &f,
         base.replace(
             "conventions.online.policy = \"\"",
-            &format!("conventions.online.policy = {:?}", missing.to_str().unwrap()),
+            &format!(
+                "conventions.online.policy = {:?}",
+                missing.to_str().unwrap()
+            ),
         ),
     )
     .unwrap();
-    let out = rig_refused(&["sim", "--scenario", f.to_str().unwrap(), "--duration", "0.01"]);
+    let out = rig_refused(&[
+        "sim",
+        "--scenario",
+        f.to_str().unwrap(),
+        "--duration",
+        "0.01",
+    ]);
     assert!(
         out.contains("conventions.online.policy") && out.contains("missing.safetensors"),
         "{out}"
@@ -177,7 +212,10 @@ fn bad_chapter_4_inputs_are_refused_before_anything_runs() {
     )
     .unwrap();
     let out = rig_refused(&["config", "check", f.to_str().unwrap()]);
-    assert!(out.contains("conventions.online.mode = active-safety"), "{out}");
+    assert!(
+        out.contains("conventions.online.mode = active-safety"),
+        "{out}"
+    );
     // A Nash driver in a study run.
     let study = include_str!("../../rig-config/scenarios/study-run.toml");
     let f = dir.join("study.toml");

@@ -308,7 +308,6 @@ impl NashSolver {
         Ok(())
     }
 
-
     /// The Nash solution at time `t` from state `x` (see the module docs).
     pub fn solve(&mut self, t: f64, x: &[f64; NX]) -> Result<NashReport, NashError> {
         let mut iterations = 0;
@@ -376,8 +375,10 @@ fn joint_kkt(
     let (uh, ua) = u.split_at(m);
     set_plan(human, uh);
     set_plan(automation, ua);
-    for (agent, s, other, dst) in [(Agent::Human, &mut *human, ua, 0), (Agent::Automation, &mut *automation, uh, m)]
-    {
+    for (agent, s, other, dst) in [
+        (Agent::Human, &mut *human, ua, 0),
+        (Agent::Automation, &mut *automation, uh, m),
+    ] {
         s.problem_mut().set_other_plan(other.iter().copied());
         let f = s
             .evaluate_kkt(t, x)

@@ -31,9 +31,7 @@
 
 use crate::adapt::{OBSERVATION_DIM, Window, observation_of, weight_of_action};
 use crate::agent::{Agent, Weights};
-use crate::model::{
-    COLUMN, CoupledModel, HUMAN_INTENT, LATERAL, NX, WHEEL, YAW,
-};
+use crate::model::{COLUMN, CoupledModel, HUMAN_INTENT, LATERAL, NX, WHEEL, YAW};
 use crate::nash::{NashError, NashReport, NashSolver};
 use crate::scenario::Scenario;
 use rig_config::{ConventionsSection, InteractionMode, RigConfig};
@@ -62,11 +60,11 @@ pub enum OnlineError {
         /// The file it names.
         file: PathBuf,
         /// What is wrong with it.
-        source: rig_ddpg::PolicyError,
+        source: Box<rig_ddpg::PolicyError>,
     },
     /// The policy's forward pass failed.
     #[error("the adaptation policy: {0}")]
-    Act(rig_ddpg::PolicyError),
+    Act(Box<rig_ddpg::PolicyError>),
     /// Only the automation adapts its intent (§4.3.3).
     #[error("an intent-adaptation policy is the automation's, not the driver's")]
     PolicyForDriver,
@@ -139,7 +137,8 @@ pub fn human_intent_estimate(
     min_stiffness_nm_per_rad: f64,
 ) -> f64 {
     let z = model.human_impedance();
-    let wheel = m.column_angle_rad + m.sensor_torque_nm / model.torque_sensor_stiffness_nm_per_rad();
+    let wheel =
+        m.column_angle_rad + m.sensor_torque_nm / model.torque_sensor_stiffness_nm_per_rad();
     let arm = m.sensor_torque_nm + model.wheel_inertia_kg_m2() * m.column_accel_rad_per_s2
         - z.damping_nms_per_rad * (predicted_rate_rad_per_s - m.column_rate_rad_per_s);
     wheel + arm / z.stiffness_nm_per_rad.max(min_stiffness_nm_per_rad)
@@ -256,10 +255,10 @@ impl OnlineAgent {
         };
         let policy = rig_ddpg::Policy::load_for(&file, OBSERVATION_DIM, crate::adapt::ACTION_DIM)
             .map_err(|source| OnlineError::Policy {
-                spec: spec.to_string(),
-                file: file.clone(),
-                source,
-            })?;
+            spec: spec.to_string(),
+            file: file.clone(),
+            source: Box::new(source),
+        })?;
         let steps_per_action = policy.meta().config.steps_per_action.max(1);
         self.adaptation = Some(Adaptation {
             policy,
@@ -335,7 +334,10 @@ impl OnlineAgent {
     pub fn update(&mut self, mut x: [f64; NX], station_m: f64) -> Result<Decision, OnlineError> {
         let agent = self.agent;
         if !x.iter().all(|v| v.is_finite()) {
-            return Err(OnlineError::NonFinite { agent, what: "state" });
+            return Err(OnlineError::NonFinite {
+                agent,
+                what: "state",
+            });
         }
         if !station_m.is_finite() {
             return Err(OnlineError::NonFinite {
@@ -345,29 +347,32 @@ impl OnlineAgent {
         }
         x[agent.intent_state()] = self.intent_rad;
         let mut adapted = false;
-        if let Some(a) = &mut self.adaptation {
-            if a.n >= a.steps_per_action || self.updates == 0 {
-                if a.n > 0 {
-                    let d = a.n as f64;
-                    a.last = Window {
-                        mean_tau: a.sum.mean_tau / d,
-                        mean_coop: a.sum.mean_coop / d,
-                        mean_comp: a.sum.mean_comp / d,
-                        reward: a.sum.reward / d,
-                    };
-                }
-                a.sum = Window::default();
-                a.n = 0;
-                let w_ar = self.nash.weights(Agent::Automation).right;
-                let obs = observation_of(&self.cfg, self.mode, &x, w_ar, station_m, &a.last);
-                let action = a.policy.act(&obs).map_err(OnlineError::Act)?;
-                let w = weight_of_action(action.first().copied().unwrap_or(0.0));
-                self.nash.set_weights(
-                    Agent::Automation,
-                    Weights::from_right(w, self.cfg.effort_weight_per_rad2),
-                );
-                adapted = true;
+        if let Some(a) = &mut self.adaptation
+            && (a.n >= a.steps_per_action || self.updates == 0)
+        {
+            if a.n > 0 {
+                let d = a.n as f64;
+                a.last = Window {
+                    mean_tau: a.sum.mean_tau / d,
+                    mean_coop: a.sum.mean_coop / d,
+                    mean_comp: a.sum.mean_comp / d,
+                    reward: a.sum.reward / d,
+                };
             }
+            a.sum = Window::default();
+            a.n = 0;
+            let w_ar = self.nash.weights(Agent::Automation).right;
+            let obs = observation_of(&self.cfg, self.mode, &x, w_ar, station_m, &a.last);
+            let action = a
+                .policy
+                .act(&obs)
+                .map_err(|e| OnlineError::Act(Box::new(e)))?;
+            let w = weight_of_action(action.first().copied().unwrap_or(0.0));
+            self.nash.set_weights(
+                Agent::Automation,
+                Weights::from_right(w, self.cfg.effort_weight_per_rad2),
+            );
+            adapted = true;
         }
         let t = station_m / self.model.speed_m_per_s();
         let report = self.nash.solve(t, &x)?;
@@ -399,7 +404,10 @@ impl OnlineAgent {
     /// move; for a process that ticks faster than T_s).
     pub fn intent_at(&self, dt_s: f64) -> (f64, f64) {
         let back = self.cfg.sample_time_s - dt_s.clamp(0.0, self.cfg.sample_time_s);
-        (self.intent_rad - self.rate_rad_per_s * back, self.rate_rad_per_s)
+        (
+            self.intent_rad - self.rate_rad_per_s * back,
+            self.rate_rad_per_s,
+        )
     }
 
     /// The scenario (paths, obstacle).

@@ -11,6 +11,7 @@
 //! the wall clock by the skipped cycles); they are never run as a burst, which would flood
 //! the bus with stale frames.
 
+use crate::NashDriver;
 use rig_can::socketcan::{ReceiveClock, SocketCanBus, SocketCanOptions};
 use rig_can::socketcand::{ServerConfig, ServerError, ServerHandle, SocketcandServer};
 use rig_can::vbus::{VbusOptions, VirtualBus};
@@ -18,7 +19,6 @@ use rig_can::{BusError, CanBus, CanFrame};
 use rig_config::{BusSection, ConfigError, RigConfig};
 use rig_contract::ipc::Reader;
 use rig_contract::{RIG_STATE, RigState, WORLD_STATE, WorldState};
-use crate::NashDriver;
 use rig_core::Cycle;
 use rig_core::Ticker;
 use rig_emu::{DriverScenario, EmuError, Hardware, HardwarePorts, IntentProfile};

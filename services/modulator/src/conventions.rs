@@ -13,7 +13,7 @@
 use crate::{Policy, PolicyOutput};
 use rig_config::{Intent, RigConfig};
 use rig_contract::{FallbackCode, PolicyCode, RigState, SchemeCode};
-use rig_conventions::online::{Measured, human_intent_estimate, automation_view};
+use rig_conventions::online::{Measured, automation_view, human_intent_estimate};
 use rig_conventions::{Agent, OnlineAgent, OnlineError};
 
 /// The chapter-4 automation (module docs).
