@@ -33,10 +33,6 @@ fn sim(scenario: &str, seconds: &str, out: &Path) {
     assert!(o.status.success(), "rig sim: {}", output_text(&o));
 }
 
-fn mean_abs(v: &[f64]) -> f64 {
-    v.iter().map(|x| x.abs()).sum::<f64>() / v.len().max(1) as f64
-}
-
 #[test]
 fn the_nash_automation_and_driver_run_in_rig_up_at_500_hz_and_equal_the_in_process_run() {
     let domain = TestDomain::new("conv-up");
@@ -125,33 +121,119 @@ fn the_nash_automation_and_driver_run_in_rig_up_at_500_hz_and_equal_the_in_proce
     }
 }
 
+/// y_V where the distance travelled passes `station_m` (linear interpolation).
+fn lateral_at(dir: &Path, station_m: f64) -> f64 {
+    let s = column(&dir.join("rig_state.csv"), "vehicle_distance_m");
+    let y = column(&dir.join("rig_state.csv"), "vehicle_lateral_position_m");
+    let k = s
+        .windows(2)
+        .position(|w| w[0] <= station_m && w[1] >= station_m)
+        .unwrap();
+    let f = (station_m - s[k]) / (s[k + 1] - s[k]);
+    y[k] + f * (y[k + 1] - y[k])
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
 #[test]
-fn adapting_the_automations_weights_lowers_the_conflict_torque_in_the_rig() {
+fn the_rig_reproduces_the_models_fig_4_9_held_and_adapted() {
+    use rig_conventions::adapt::{ACTION_DIM, OBSERVATION_DIM, adapted_encounter};
     let (held, adapted) = (
         fresh_dir("rig-conv", "held"),
         fresh_dir("rig-conv", "adapt"),
     );
     sim("conventions-held", "6", &held);
     sim("conventions-adapted", "6", &adapted);
-    let tau_held = column(&held.join("rig_state.csv"), "sensor_torque_nm");
-    let tau_adapted = column(&adapted.join("rig_state.csv"), "sensor_torque_nm");
-    let ask_held = column(&held.join("rig_state.csv"), "automation_torque_nm");
-    let ask_adapted = column(&adapted.join("rig_state.csv"), "automation_torque_nm");
-    let (th, ta) = (mean_abs(&tau_held), mean_abs(&tau_adapted));
-    let (ah, aa) = (mean_abs(&ask_held), mean_abs(&ask_adapted));
+    // The same case in the model alone (rig-conventions' encounter: both agents with the
+    // exact state, the exact zero-order hold, no rig).
+    let scenario = rig_config::Scenario::shipped("conventions-adapted").unwrap();
+    let cfg = scenario.rig_config("conventions-adapted").unwrap();
+    let o = &cfg.conventions.online;
+    let (hr, ar) = (o.driver_right_weight, o.automation_right_weight);
+    let policy = rig_ddpg::Policy::load_for(
+        &rig_conventions::online::shipped_policy_path(),
+        OBSERVATION_DIM,
+        ACTION_DIM,
+    )
+    .unwrap();
+    let m_sub = policy.meta().config.steps_per_action;
+    let held_model = adapted_encounter::<rig_ddpg::PolicyError>(&cfg, m_sub, hr, ar, None).unwrap();
+    let mut act = |o: &[f32]| policy.act(o);
+    let adapted_model = adapted_encounter(&cfg, m_sub, hr, ar, Some(&mut act)).unwrap();
+
+    let c = &cfg.conventions;
+    let clearance = c.clearance_m();
+    let (y_held, y_adapted) = (
+        lateral_at(&held, c.obstacle_station_m),
+        lateral_at(&adapted, c.obstacle_station_m),
+    );
+    let tau_held = rms(&column(&held.join("rig_state.csv"), "sensor_torque_nm"));
+    let tau_adapted = rms(&column(&adapted.join("rig_state.csv"), "sensor_torque_nm"));
     println!(
-        "mean |τ_T|: held {th:.3}, adapted {ta:.3} N·m; mean |τ_A asked|: held {ah:.3}, adapted {aa:.3} N·m"
+        "held: y at the obstacle rig {y_held:+.3} / model {:+.3} m, RMS τ_T rig {tau_held:.2} / model {:.2} N·m",
+        held_model.lateral_at_obstacle_m, held_model.rms_sensor_torque_nm
     );
-    // Held: the reverse-intent conflict escalates (the automation asks for many times what
-    // its actuator gives); adapted: it yields and the conflict torque drops.
+    println!(
+        "adapted: y rig {y_adapted:+.3} / model {:+.3} m, RMS τ_T rig {tau_adapted:.2} / model {:.2} N·m",
+        adapted_model.lateral_at_obstacle_m, adapted_model.rms_sensor_torque_nm
+    );
+    // Held: the reverse-intent conflict hits the obstacle, as in the model.
+    assert!(y_held.abs() < clearance, "held cleared: {y_held}");
+    assert!(held_model.hit);
+    // Adapted: clears on the driver's side (left, y > 0), as in the model.
+    assert!(y_adapted > clearance, "adapted: {y_adapted}");
+    // The rig is not the model (a 1 kHz plant on quantised, filtered sensors, the motor's
+    // electrics, θ_H observed instead of known, θ_A extrapolated between commands): the
+    // tolerances are what those differences may account for, 0.25 m and 15 %.
     assert!(
-        ah > 5.0 * aa,
-        "the adapted automation still fights: {ah} vs {aa}"
+        (y_adapted - adapted_model.lateral_at_obstacle_m).abs() < 0.25,
+        "adapted y: rig {y_adapted}, model {}",
+        adapted_model.lateral_at_obstacle_m
     );
-    assert!(ta < 0.8 * th, "τ_T did not drop: held {th}, adapted {ta}");
+    for (rig, model) in [
+        (tau_held, held_model.rms_sensor_torque_nm),
+        (tau_adapted, adapted_model.rms_sensor_torque_nm),
+    ] {
+        assert!(
+            (rig - model).abs() < 0.15 * model,
+            "RMS τ_T rig {rig}, model {model}"
+        );
+    }
+    // The policy's actions: the rig's w_AR per action against the model's.
+    let w_rig = column(&adapted.join("impedance.csv"), "weights[0]");
+    let w_model: Vec<f64> = adapted_model
+        .samples
+        .iter()
+        .map(|s| s.automation_right_weight)
+        .collect();
+    let worst = w_rig
+        .iter()
+        .zip(&w_model)
+        .step_by(m_sub)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "w_AR per action: rig {:?}",
+        w_rig
+            .iter()
+            .step_by(m_sub)
+            .map(|w| (w * 1000.0).round() / 1000.0)
+            .collect::<Vec<_>>()
+    );
+    println!(
+        "w_AR per action: model {:?}",
+        w_model
+            .iter()
+            .step_by(m_sub)
+            .map(|w| (w * 1000.0).round() / 1000.0)
+            .collect::<Vec<_>>()
+    );
+    assert!(worst < 0.05, "w_AR per action differs by up to {worst}");
     // Held w_AR stays 0.8 throughout.
     let w = column(&held.join("impedance.csv"), "weights[0]");
-    assert!(w.iter().all(|v| (*v - 0.8).abs() < 1e-12));
+    assert!(w.iter().all(|v| (*v - ar).abs() < 1e-12));
     for d in [held, adapted] {
         let _ = std::fs::remove_dir_all(d);
     }

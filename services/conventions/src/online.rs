@@ -144,6 +144,62 @@ pub fn human_intent_estimate(
     wheel + arm / z.stiffness_nm_per_rad.max(min_stiffness_nm_per_rad)
 }
 
+/// The automation's observer of θ_H: predicted with the game's u_H, corrected towards the
+/// measurement of [`human_intent_estimate`] with gain T_s / τ_obs per update
+/// (`conventions.online.intent_observer_time_constant_s`):
+///
+/// ```text
+/// θ̂⁻ = θ̂_H,k−1 + u_H T_s,    θ̂_H,k = θ̂⁻ + (T_s / τ_obs) (θ̂_H,meas − θ̂⁻)
+/// ```
+///
+/// Fed to the game directly, the measurement closes a loop through the automation's own
+/// reaction (its θ_A moves the column, whose acceleration and torque move θ̂_H) that
+/// diverges even against the exact model (`tests/online.rs`); the observer cuts it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntentObserver {
+    estimate: Option<f64>,
+    gain: f64,
+    step_s: f64,
+    min_stiffness_nm_per_rad: f64,
+}
+
+impl IntentObserver {
+    /// From a validated configuration (`[conventions]`, `[conventions.online]`, and the
+    /// modulator's floor on k_H, `host.modulator.intent_estimate_min_stiffness_nm_per_rad`).
+    pub fn new(cfg: &RigConfig) -> Self {
+        let c = &cfg.conventions;
+        Self {
+            estimate: None,
+            gain: (c.sample_time_s / c.online.intent_observer_time_constant_s).clamp(0.0, 1.0),
+            step_s: c.sample_time_s,
+            min_stiffness_nm_per_rad: cfg.host.modulator.intent_estimate_min_stiffness_nm_per_rad,
+        }
+    }
+
+    /// θ̂_H at this update, from the measurement and the rate u_H the last Nash solution
+    /// predicted (the first update takes the measurement as it is).
+    pub fn update(&mut self, model: &CoupledModel, m: &Measured, predicted_rate: f64) -> f64 {
+        let measured =
+            human_intent_estimate(model, m, predicted_rate, self.min_stiffness_nm_per_rad);
+        let next = match self.estimate {
+            Some(prev) => {
+                let predicted = prev + predicted_rate * self.step_s;
+                predicted + self.gain * (measured - predicted)
+            }
+            None => measured,
+        };
+        if next.is_finite() {
+            self.estimate = Some(next);
+        }
+        next
+    }
+
+    /// The estimate now.
+    pub fn estimate(&self) -> Option<f64> {
+        self.estimate
+    }
+}
+
 /// The automation's view of the coupled state from the rig's measurement (module docs);
 /// θ_A is filled in by [`OnlineAgent::update`].
 pub fn automation_view(model: &CoupledModel, m: &Measured, human_intent_rad: f64) -> [f64; NX] {
@@ -303,6 +359,18 @@ impl OnlineAgent {
     /// The agent's weights in force.
     pub fn weights(&self) -> Weights {
         self.nash.weights(self.agent)
+    }
+
+    /// The other agent's weights as this agent's game assumes them (the full-information
+    /// game of §4.4: the emulated driver learns the automation's adapted weights from its
+    /// commands).
+    pub fn set_other_weights(&mut self, w: Weights) {
+        self.nash.set_weights(self.agent.other(), w);
+    }
+
+    /// The other agent's weights as this agent's game assumes them.
+    pub fn other_weights(&self) -> Weights {
+        self.nash.weights(self.agent.other())
     }
 
     /// Updates so far.

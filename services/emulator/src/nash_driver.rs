@@ -7,13 +7,15 @@
 //! What it knows: the wheel and the column exactly (the emulator's physics), the vehicle,
 //! the distance travelled and the automation's intent in force from the newest rig state
 //! (the previous step's in lock-step, as a study run's participant sees the previous step's
-//! world), and its own θ_H. Between updates θ_H follows the held move:
-//! θ_H(t) = θ_H,k + u_H (t − t_k).
+//! world), the automation's path weights from its newest impedance command (scheme
+//! `conventions`: the full-information game of §4.4, in which the driver's game uses the
+//! automation's weights as adapted, as rig-conventions' offline encounter does), and its own
+//! θ_H. Between updates θ_H follows the held move: θ_H(t) = θ_H,k + u_H (t − t_k).
 
 use rig_config::{DriverHigherLevel, Intent, RigConfig, Scenario};
-use rig_contract::RigState;
+use rig_contract::{ImpedanceCommand, RigState, SchemeCode};
 use rig_conventions::model::{AUTOMATION_INTENT, COLUMN, LATERAL, NX, WHEEL, YAW};
-use rig_conventions::{Agent, OnlineAgent, OnlineError};
+use rig_conventions::{Agent, OnlineAgent, OnlineError, Weights};
 use rig_emu::Hardware;
 
 /// The emulated Nash driver (module docs).
@@ -60,6 +62,29 @@ impl NashDriver {
         if used.iter().all(|v| v.is_finite()) {
             self.rig = Some(*s);
         }
+    }
+
+    /// The newest impedance command: a `conventions` command's weights `[w_AR, w_AL, w_Aθ]`
+    /// become the automation's weights in the driver's game (others, and weights out of
+    /// [0, 1] or non-finite, are ignored).
+    pub fn on_command(&mut self, c: &ImpedanceCommand) {
+        let [right, left, effort] = c.weights;
+        let ok = c.scheme == SchemeCode::Conventions as u8
+            && [right, left].iter().all(|w| (0.0..=1.0).contains(w))
+            && effort.is_finite()
+            && effort >= 0.0;
+        if ok {
+            self.agent.set_other_weights(Weights {
+                right,
+                left,
+                effort,
+            });
+        }
+    }
+
+    /// The automation's weights the driver's game assumes.
+    pub fn automation_weights(&self) -> Weights {
+        self.agent.other_weights()
     }
 
     /// Updates so far, and those whose Nash solve failed (θ_H held there).

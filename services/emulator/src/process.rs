@@ -18,7 +18,7 @@ use rig_can::vbus::{VbusOptions, VirtualBus};
 use rig_can::{BusError, CanBus, CanFrame};
 use rig_config::{BusSection, ConfigError, RigConfig};
 use rig_contract::ipc::Reader;
-use rig_contract::{RIG_STATE, RigState, WORLD_STATE, WorldState};
+use rig_contract::{IMPEDANCE, ImpedanceCommand, RIG_STATE, RigState, WORLD_STATE, WorldState};
 use rig_core::Cycle;
 use rig_core::Ticker;
 use rig_emu::{DriverScenario, EmuError, Hardware, HardwarePorts, IntentProfile};
@@ -89,7 +89,7 @@ impl EmuOptions {
 /// `RIG_STATE`.
 pub struct Views {
     reader: Option<Reader<WorldState>>,
-    nash: Option<(Reader<RigState>, NashDriver)>,
+    nash: Option<(Reader<RigState>, Reader<ImpedanceCommand>, NashDriver)>,
     failed: bool,
     last_seq: Option<u64>,
     seen: u64,
@@ -111,7 +111,7 @@ impl Views {
             None => None,
         };
         let nash = match nash {
-            Some(d) => Some((shell.reader(RIG_STATE)?, d)),
+            Some(d) => Some((shell.reader(RIG_STATE)?, shell.reader(IMPEDANCE)?, d)),
             None => None,
         };
         Ok(Some(Self {
@@ -146,7 +146,12 @@ impl Views {
                 Err(_) => {}
             }
         }
-        if let Some((reader, driver)) = &mut self.nash {
+        if let Some((reader, commands, driver)) = &mut self.nash {
+            match commands.latest() {
+                Ok(Some(c)) if c.validate().is_ok() => driver.on_command(&c),
+                Ok(_) => {}
+                Err(e) => tracing::debug!("rig-emu: impedance command: {e}"),
+            }
             match reader.latest() {
                 Ok(Some(s)) => {
                     if self.last_seq != Some(s.stamp.seq) {
@@ -176,7 +181,7 @@ impl Views {
     /// Says how many world states the participant saw (rig states the Nash driver saw).
     fn report(&self) {
         match &self.nash {
-            Some((_, d)) => {
+            Some((_, _, d)) => {
                 let (updates, failures) = d.counts();
                 println!(
                     "rig-emu: the Nash driver saw {} rig states; {updates} updates, {failures} failed",

@@ -13,15 +13,13 @@
 use crate::{Policy, PolicyOutput};
 use rig_config::{Intent, RigConfig};
 use rig_contract::{FallbackCode, PolicyCode, RigState, SchemeCode};
-use rig_conventions::online::{Measured, automation_view, human_intent_estimate};
+use rig_conventions::online::{IntentObserver, Measured, automation_view};
 use rig_conventions::{Agent, OnlineAgent, OnlineError};
 
 /// The chapter-4 automation (module docs).
 #[derive(Debug)]
 pub struct ConventionsPolicy {
     agent: OnlineAgent,
-    /// Floor on k_H in θ̂_H (`host.modulator.intent_estimate_min_stiffness_nm_per_rad`).
-    min_stiffness: f64,
     /// θ_A (column side) and θ̇_A published last.
     intent: Intent,
     /// The mode's Z_A at the column.
@@ -32,12 +30,8 @@ pub struct ConventionsPolicy {
     weights: [f64; 3],
     /// Updates whose Nash solve failed.
     failures: u64,
-    /// θ̂_H of the observer (model coordinates) once started.
-    theta_h: Option<f64>,
-    /// Observer gain per update, T_s / τ_obs.
-    observer_gain: f64,
-    /// T_s.
-    sample_time_s: f64,
+    /// The observer of θ_H.
+    observer: IntentObserver,
 }
 
 impl ConventionsPolicy {
@@ -49,7 +43,6 @@ impl ConventionsPolicy {
         let w = agent.weights();
         Ok(Self {
             agent,
-            min_stiffness: cfg.host.modulator.intent_estimate_min_stiffness_nm_per_rad,
             intent: Intent {
                 angle_rad: 0.0,
                 rate_rad_per_s: 0.0,
@@ -61,11 +54,7 @@ impl ConventionsPolicy {
             ],
             weights: [w.right, w.left, w.effort],
             failures: 0,
-            theta_h: None,
-            sample_time_s: cfg.conventions.sample_time_s,
-            observer_gain: (cfg.conventions.sample_time_s
-                / cfg.conventions.online.intent_observer_time_constant_s)
-                .min(1.0),
+            observer: IntentObserver::new(cfg),
         })
     }
 
@@ -118,17 +107,9 @@ impl Policy for ConventionsPolicy {
             return held(self, FallbackCode::InvalidInput);
         }
         let model = self.agent.model();
-        let u_h = self.agent.predicted_other_rate();
-        let measured_h = human_intent_estimate(model, &m, u_h, self.min_stiffness);
-        // Predict with the game's u_H, correct towards the measurement (module docs).
-        let theta_h = match self.theta_h {
-            Some(prev) => {
-                let predicted = prev + u_h * self.sample_time_s;
-                predicted + self.observer_gain * (measured_h - predicted)
-            }
-            None => measured_h,
-        };
-        self.theta_h = Some(theta_h);
+        let theta_h = self
+            .observer
+            .update(model, &m, self.agent.predicted_other_rate());
         let x = automation_view(model, &m, theta_h);
         match self.agent.update(x, m.station_m) {
             Ok(d) => {

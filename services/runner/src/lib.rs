@@ -301,6 +301,11 @@ impl InProcessRig {
                         if let Some(s) = &self.pending_state {
                             d.on_rig_state(s);
                         }
+                        if let Some(c) = &self.pending_impedance
+                            && c.validate().is_ok()
+                        {
+                            d.on_command(c);
+                        }
                         d.drive(&mut self.hw);
                     }
                     self.frames.clear();
