@@ -306,3 +306,62 @@ fn bad_chapter_4_inputs_are_refused_before_anything_runs() {
     assert!(out.contains("driver.higher_level"), "{out}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn the_conventions_policy_runs_in_real_time_beside_a_cpu_hog() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let domain = TestDomain::new("conv-rt");
+    let rec = fresh_dir("rig-conv", "rt");
+    let stop = Arc::new(AtomicBool::new(false));
+    let hog = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut x = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+            }
+        })
+    };
+    let o = Command::new(bin_path("rig"))
+        .args(["up", "--domain", domain.name(), "--no-socketcand"])
+        .args(["--scenario", "conventions-adapted", "--clock", "real-time"])
+        .args(["--duration", "3", "--record", rec.to_str().unwrap()])
+        .output()
+        .unwrap();
+    stop.store(true, Ordering::Relaxed);
+    hog.join().unwrap();
+    let text = output_text(&o);
+    assert!(o.status.success(), "rig up: {text}");
+    let imp = rec.join("impedance.csv");
+    let policy = column(&imp, "policy");
+    assert!(!policy.is_empty(), "no impedance command in 3 s");
+    assert!(policy.iter().all(|p| *p == 3.0), "policy code conventions");
+    // The only fallback a loaded host may cause is a stale rig state (3); the Nash solve
+    // itself never fails, gives a non-finite value or an out-of-bounds Z_A.
+    let fallback = column(&imp, "fallback");
+    assert!(
+        fallback.iter().all(|f| *f == 0.0 || *f == 3.0),
+        "{fallback:?}"
+    );
+    let solve = column(&imp, "solve_ns");
+    let mut solved: Vec<f64> = solve
+        .iter()
+        .zip(&fallback)
+        .filter(|(_, f)| **f == 0.0)
+        .map(|(s, _)| *s)
+        .collect();
+    assert!(!solved.is_empty() && solved.iter().all(|s| *s > 0.0));
+    solved.sort_by(f64::total_cmp);
+    println!(
+        "{} commands in 3 s beside a CPU hog; solve median {:.0} µs, p99 {:.0} µs (debug build)",
+        policy.len(),
+        solved[solved.len() / 2] * 1e-3,
+        solved[(solved.len() - 1) * 99 / 100] * 1e-3
+    );
+    // The adaptation acted (its first action is at the first update).
+    assert!(column(&imp, "weights[0]").iter().any(|w| *w != 0.8));
+    let left = shm_files(domain.name());
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    let _ = std::fs::remove_dir_all(rec);
+}

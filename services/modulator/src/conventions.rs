@@ -92,9 +92,13 @@ pub fn measured(s: &RigState) -> Measured {
 impl Policy for ConventionsPolicy {
     fn update(&mut self, _t_s: f64, _dt_s: f64, state: &RigState, _intent: f64) -> PolicyOutput {
         let m = measured(state);
+        // θ_A held where the last move brought it (the agent's integrator), rate 0.
         let held = |this: &mut Self, why| {
             this.failures += 1;
-            this.intent.rate_rad_per_s = 0.0;
+            this.intent = Intent {
+                angle_rad: this.agent.column_intent(this.agent.intent_rad()),
+                rate_rad_per_s: 0.0,
+            };
             PolicyOutput {
                 damping_nms_per_rad: this.fallback[0],
                 stiffness_nm_per_rad: this.fallback[1],
