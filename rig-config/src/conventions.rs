@@ -158,6 +158,9 @@ pub struct AdaptationSection {
     pub training_episodes: u32,
     /// The training's seed.
     pub training_seed: u64,
+    /// K encounters stepped at once by `rig conventions train` (not in seed; 1: Algorithm 3
+    /// exactly, the shipped policy's setting; K > 1 uses K cores, one result per seed and K).
+    pub parallel_episodes: u32,
     /// Fig. 4.9's driver: w_HR (w_HL = 1 − w_HR): [0.2, 0.8].
     pub figure_driver_right: f64,
     /// Fig. 4.9's automation before adaptation: w_AR: [0.8, 0.2].
@@ -174,6 +177,7 @@ impl Default for AdaptationSection {
             reward_scale: 1e-4,
             training_episodes: 100,
             training_seed: 1,
+            parallel_episodes: 1,
             figure_driver_right: 0.2,
             figure_automation_right: 0.8,
             ddpg: crate::DdpgConfig::default(),
@@ -219,6 +223,13 @@ impl Validate for AdaptationSection {
             0,
             i64::MAX as u64,
             "any seed TOML can hold",
+        );
+        c.int_range(
+            "parallel_episodes",
+            self.parallel_episodes.into(),
+            1,
+            64,
+            "1: Algorithm 3 as the seed has it (the shipped policy); K > 1: K encounters at once",
         );
         c.range(
             "figure_driver_right",

@@ -258,5 +258,48 @@ fn train_writes_a_policy_that_adapt_runs_against_the_held_weights() {
         out.to_str().unwrap(),
     ]);
     assert!(e.contains("--episodes 0"), "{e}");
+    let e = rig_refused(&[
+        "conventions",
+        "train",
+        "--parallel",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(e.contains("--parallel 0"), "{e}");
+
+    // Two encounters at once: the same policy twice (one result per seed and K), every
+    // episode once in the curve.
+    let par = |tag: &str| {
+        let d = dir.join(tag);
+        let mut args = vec![
+            "conventions",
+            "train",
+            "--episodes",
+            "3",
+            "--seed",
+            "3",
+            "--parallel",
+            "2",
+            "--out",
+        ];
+        args.push(d.to_str().unwrap());
+        args.extend(small);
+        rig_ok(&args);
+        let curve = std::fs::read_to_string(d.join("training.csv")).unwrap();
+        let mut episodes: Vec<&str> = curve
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap())
+            .collect();
+        episodes.sort_unstable();
+        assert_eq!(episodes, ["0", "1", "2"], "{curve}");
+        std::fs::read(d.join("policy.safetensors")).unwrap()
+    };
+    assert_eq!(
+        par("k2a"),
+        par("k2b"),
+        "parallel training is not deterministic"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

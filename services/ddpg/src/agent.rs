@@ -16,6 +16,8 @@ pub(crate) mod stream {
     pub const MINIBATCH: u64 = 3;
     pub const NOISE: u64 = 4;
     pub const EPISODES: u64 = 5;
+    /// The exploration noise of parallel slot k ≥ 1 is stream `PARALLEL_NOISE + k`.
+    pub const PARALLEL_NOISE: u64 = 0x100;
 }
 
 /// One of the agent's four networks.

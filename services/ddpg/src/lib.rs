@@ -40,4 +40,6 @@ pub use policy::{
 pub use replay::{Batch, ReplayBuffer, Transition};
 pub use rig_config::DdpgConfig;
 pub use rng::Rng;
-pub use train::{EpisodeProgress, TrainError, TrainOptions, Trained, TrainingReport, train};
+pub use train::{
+    EpisodeProgress, TrainError, TrainOptions, Trained, TrainingReport, train, train_parallel,
+};

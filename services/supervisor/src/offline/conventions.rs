@@ -79,6 +79,11 @@ pub struct TrainArgs {
     /// Seed [default: conventions.adaptation.training_seed].
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Encounters stepped at once, one thread each [default:
+    /// conventions.adaptation.parallel_episodes, 1: Algorithm 3 exactly]; the result depends
+    /// on K and the seed, not on the machine's cores.
+    #[arg(long)]
+    pub parallel: Option<u32>,
     /// The configuration.
     #[command(flatten)]
     pub config: ConfigOptions,
@@ -780,8 +785,14 @@ pub fn train(args: &TrainArgs) -> Result<Vec<PathBuf>, SupervisorError> {
     }
     let seed = args.seed.unwrap_or(a.training_seed);
     create_dir(&args.out)?;
+    let parallel = args.parallel.unwrap_or(a.parallel_episodes);
+    if !(1..=64).contains(&parallel) {
+        return Err(setup(format!("--parallel {parallel}"), "expected 1 to 64"));
+    }
     let ddpg = &a.ddpg;
-    let mut env = IntentEnv::new(&cfg, ddpg.steps_per_action);
+    let mut envs: Vec<IntentEnv> = (0..parallel)
+        .map(|_| IntentEnv::new(&cfg, ddpg.steps_per_action))
+        .collect();
     let start = Instant::now();
     let tty = std::io::stderr().is_terminal();
     let mut rows = String::from(TRAINING_CSV_HEADER);
@@ -792,7 +803,8 @@ pub fn train(args: &TrainArgs) -> Result<Vec<PathBuf>, SupervisorError> {
         max_steps_per_episode: 100_000,
         seed,
     };
-    let trained = rig_ddpg::train(&mut env, ddpg, &options, |p| {
+    let mut done = 0;
+    let trained = rig_ddpg::train_parallel(&mut envs, ddpg, &options, |p| {
         let elapsed = start.elapsed().as_secs_f64();
         rows.push_str(&format!(
             "{},{},{},{},{},{elapsed:.3}\n",
@@ -802,7 +814,7 @@ pub fn train(args: &TrainArgs) -> Result<Vec<PathBuf>, SupervisorError> {
             p.gradient_steps,
             p.critic_loss.map_or(String::new(), |l| l.to_string())
         ));
-        let done = p.episode + 1;
+        done += 1;
         let line = format!(
             "{} return {:.3}",
             progress_line(done, p.episodes, elapsed).replace("encounters", "episodes"),
