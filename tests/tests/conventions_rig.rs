@@ -51,6 +51,16 @@ fn the_nash_automation_and_driver_run_in_rig_up_at_500_hz_and_equal_the_in_proce
         "the emulator's Nash driver did not play (or failed): {text}"
     );
     sim("conventions-adapted", "3", &simd);
+    // The recording replays bit for bit (the Nash driver and the policy included).
+    let o = Command::new(bin_path("rig"))
+        .args(["replay", rec.to_str().unwrap(), "--verify"])
+        .output()
+        .unwrap();
+    let text = output_text(&o);
+    assert!(
+        o.status.success() && text.contains("bit-identical"),
+        "rig replay: {text}"
+    );
     assert_eq!(
         std::fs::read(rec.join("rig_state.csv")).unwrap(),
         std::fs::read(simd.join("rig_state.csv")).unwrap(),

@@ -142,6 +142,15 @@ impl Policy for ConventionsPolicy {
         PolicyCode::Conventions
     }
 
+    /// The modulator published its fallback (stale rig state, a value out of bounds): θ_A
+    /// held where the last move brought it, rate 0, until the next update.
+    fn on_fallback(&mut self, _z_a: [f64; 2]) {
+        self.intent = Intent {
+            angle_rad: self.agent.column_intent(self.agent.intent_rad()),
+            rate_rad_per_s: 0.0,
+        };
+    }
+
     fn scheme(&self) -> (SchemeCode, [f64; 3]) {
         (SchemeCode::Conventions, self.weights)
     }

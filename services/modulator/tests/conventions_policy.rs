@@ -87,7 +87,21 @@ fn run(c: &RigConfig, s: &Scenario) {
     // And back on a good state.
     let t = 601 * 2 * MS;
     m.on_rig_state(&state(t, 84.04, 1.0), t);
-    assert_eq!(m.step(t).unwrap().fallback, FallbackCode::None as u8);
+    let good = m.step(t).unwrap();
+    assert_eq!(good.fallback, FallbackCode::None as u8);
+    // No rig state for longer than host.modulator.rig_state_stale_after_s: the modulator's
+    // fallback, θ_A held where the last move ended, rate 0.
+    let stale_ns = (c.host.modulator.rig_state_stale_after_s * 1e9) as u64;
+    let t = t + stale_ns + 2 * MS;
+    let stale = m.step(t).unwrap();
+    assert_eq!(stale.fallback, FallbackCode::StaleInput as u8);
+    assert_eq!(stale.intent_rate_rad_per_s, 0.0);
+    let want = good.intent_rad + good.intent_rate_rad_per_s * 0.002;
+    assert!(
+        (stale.intent_rad - want).abs() < 1e-12,
+        "θ_A {} vs {want}",
+        stale.intent_rad
+    );
 }
 
 #[test]
