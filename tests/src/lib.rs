@@ -424,3 +424,22 @@ pub fn rig_refused(args: &[&str]) -> String {
     );
     output_text(&o)
 }
+
+/// Column `name` of a CSV file (a header line, comma-separated numbers) as f64.
+pub fn csv_column(path: &Path, name: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let i = header
+        .iter()
+        .position(|h| *h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {}", path.display()));
+    lines
+        .map(|l| {
+            let v = l.split(',').nth(i).unwrap_or("");
+            v.parse::<f64>()
+                .unwrap_or_else(|e| panic!("{}: {name} = {v:?}: {e}", path.display()))
+        })
+        .collect()
+}

@@ -10,18 +10,8 @@ use rig_tests::{TestDomain, bin_path, fresh_dir, output_text, rig_refused, shm_f
 use std::path::Path;
 use std::process::Command;
 
-/// Column `name` of a CSV file as f64.
 fn column(path: &Path, name: &str) -> Vec<f64> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let i = header
-        .iter()
-        .position(|h| *h == name)
-        .unwrap_or_else(|| panic!("no column {name} in {}", path.display()));
-    lines
-        .map(|l| l.split(',').nth(i).unwrap().parse::<f64>().unwrap())
-        .collect()
+    rig_tests::csv_column(path, name)
 }
 
 fn sim(scenario: &str, seconds: &str, out: &Path) {

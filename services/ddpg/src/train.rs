@@ -226,29 +226,38 @@ where
         steps: usize,
         critic_loss: Option<f32>,
     }
+    // Starts episode `episode` in slot `i`: its environment reset with the episode's seed,
+    // the slot's exploration noise restarted (Algorithm 3, step 1).
+    let start = |i: usize,
+                 episode: usize,
+                 env: &mut E,
+                 agent: &mut Agent,
+                 noises: &mut [OuNoise]|
+     -> Result<Slot, TrainError<E::Error>> {
+        let obs = env
+            .reset(seeds[episode])
+            .map_err(|source| TrainError::Environment { episode, source })?;
+        check_obs(&obs, od).map_err(|source| TrainError::Agent { episode, source })?;
+        if i == 0 {
+            agent.reset_noise();
+        } else {
+            noises[i - 1].reset();
+        }
+        Ok(Slot {
+            episode,
+            obs,
+            total: 0.0,
+            steps: 0,
+            critic_loss: None,
+        })
+    };
     let mut next_episode = 0;
     let mut slots: Vec<Option<Slot>> = Vec::with_capacity(k);
     for (i, env) in envs.iter_mut().enumerate() {
         slots.push(None);
         if next_episode < options.episodes {
-            let episode = next_episode;
+            slots[i] = Some(start(i, next_episode, env, &mut agent, &mut noises)?);
             next_episode += 1;
-            let obs = env
-                .reset(seeds[episode])
-                .map_err(|source| TrainError::Environment { episode, source })?;
-            check_obs(&obs, od).map_err(|source| TrainError::Agent { episode, source })?;
-            if i == 0 {
-                agent.reset_noise();
-            } else {
-                noises[i - 1].reset();
-            }
-            slots[i] = Some(Slot {
-                episode,
-                obs,
-                total: 0.0,
-                steps: 0,
-                critic_loss: None,
-            });
         }
     }
     while slots.iter().any(Option::is_some) {
@@ -330,24 +339,14 @@ where
             });
             slots[i] = None;
             if next_episode < options.episodes {
-                let episode = next_episode;
+                slots[i] = Some(start(
+                    i,
+                    next_episode,
+                    &mut envs[i],
+                    &mut agent,
+                    &mut noises,
+                )?);
                 next_episode += 1;
-                let obs = envs[i]
-                    .reset(seeds[episode])
-                    .map_err(|source| TrainError::Environment { episode, source })?;
-                check_obs(&obs, od).map_err(|source| TrainError::Agent { episode, source })?;
-                if i == 0 {
-                    agent.reset_noise();
-                } else {
-                    noises[i - 1].reset();
-                }
-                slots[i] = Some(Slot {
-                    episode,
-                    obs,
-                    total: 0.0,
-                    steps: 0,
-                    critic_loss: None,
-                });
             }
         }
     }
