@@ -159,7 +159,7 @@ pub struct AdaptationSection {
     /// The training's seed.
     pub training_seed: u64,
     /// K encounters stepped at once by `rig conventions train` (not in seed; 1: Algorithm 3
-    /// exactly, the shipped policy's setting; K > 1 uses K cores, one result per seed and K).
+    /// exactly; the shipped policy: 2; K > 1 uses K cores, one result per seed and K).
     pub parallel_episodes: u32,
     /// Fig. 4.9's driver: w_HR (w_HL = 1 − w_HR): [0.2, 0.8].
     pub figure_driver_right: f64,
@@ -175,9 +175,9 @@ impl Default for AdaptationSection {
             mode: InteractionMode::Neutral,
             driver_right_weights: vec![0.2, 0.8],
             reward_scale: 1e-4,
-            training_episodes: 100,
+            training_episodes: 300,
             training_seed: 1,
-            parallel_episodes: 1,
+            parallel_episodes: 2,
             figure_driver_right: 0.2,
             figure_automation_right: 0.8,
             ddpg: crate::DdpgConfig::default(),
@@ -229,7 +229,7 @@ impl Validate for AdaptationSection {
             self.parallel_episodes.into(),
             1,
             64,
-            "1: Algorithm 3 as the seed has it (the shipped policy); K > 1: K encounters at once",
+            "1: Algorithm 3 as the seed has it; K > 1: K encounters at once (the shipped policy: 2)",
         );
         c.range(
             "figure_driver_right",

@@ -185,19 +185,22 @@ fn the_rig_reproduces_the_models_fig_4_9_held_and_adapted() {
     // Adapted: clears on the driver's side (left, y > 0), as in the model.
     assert!(y_adapted > clearance, "adapted: {y_adapted}");
     // The rig is not the model (a 1 kHz plant on quantised, filtered sensors, the motor's
-    // electrics, θ_H observed instead of known, θ_A extrapolated between commands): the
-    // tolerances are what those differences may account for, 0.25 m and 15 %.
+    // electrics, θ_H observed instead of known, θ_A extrapolated between commands), and the
+    // policy turns small differences of its observation into different actions. The
+    // tolerances: y_V within 0.25 m; RMS τ_T within 5 % held (the conflict's torque is the
+    // mechanics') and 25 % adapted; every action's w_AR within ε_coop / 2 of the model's, and
+    // the last within ε_coop of the driver's w_HR in both (§4.3.1's cooperative automation).
     assert!(
         (y_adapted - adapted_model.lateral_at_obstacle_m).abs() < 0.25,
         "adapted y: rig {y_adapted}, model {}",
         adapted_model.lateral_at_obstacle_m
     );
-    for (rig, model) in [
-        (tau_held, held_model.rms_sensor_torque_nm),
-        (tau_adapted, adapted_model.rms_sensor_torque_nm),
+    for (rig, model, tol) in [
+        (tau_held, held_model.rms_sensor_torque_nm, 0.05),
+        (tau_adapted, adapted_model.rms_sensor_torque_nm, 0.25),
     ] {
         assert!(
-            (rig - model).abs() < 0.15 * model,
+            (rig - model).abs() < tol * model,
             "RMS τ_T rig {rig}, model {model}"
         );
     }
@@ -214,23 +217,22 @@ fn the_rig_reproduces_the_models_fig_4_9_held_and_adapted() {
         .step_by(m_sub)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
-    println!(
-        "w_AR per action: rig {:?}",
-        w_rig
-            .iter()
+    let round = |v: &[f64]| -> Vec<f64> {
+        v.iter()
             .step_by(m_sub)
             .map(|w| (w * 1000.0).round() / 1000.0)
-            .collect::<Vec<_>>()
+            .collect()
+    };
+    println!("w_AR per action: rig {:?}", round(&w_rig));
+    println!("w_AR per action: model {:?}", round(&w_model));
+    let eps = c.epsilon_cooperative;
+    assert!(
+        worst < eps / 2.0,
+        "w_AR per action differs by up to {worst}"
     );
-    println!(
-        "w_AR per action: model {:?}",
-        w_model
-            .iter()
-            .step_by(m_sub)
-            .map(|w| (w * 1000.0).round() / 1000.0)
-            .collect::<Vec<_>>()
-    );
-    assert!(worst < 0.05, "w_AR per action differs by up to {worst}");
+    for w in [w_rig[w_rig.len() - 1], w_model[w_model.len() - 1]] {
+        assert!((w - hr).abs() < eps, "final w_AR {w}, the driver's {hr}");
+    }
     // Held w_AR stays 0.8 throughout.
     let w = column(&held.join("impedance.csv"), "weights[0]");
     assert!(w.iter().all(|v| (*v - ar).abs() < 1e-12));
