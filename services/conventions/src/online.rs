@@ -253,7 +253,6 @@ pub struct OnlineAgent {
     scenario: Scenario,
     nash: NashSolver,
     intent_rad: f64,
-    rate_rad_per_s: f64,
     updates: u64,
     adaptation: Option<Adaptation>,
 }
@@ -282,7 +281,6 @@ impl OnlineAgent {
             scenario,
             nash,
             intent_rad: 0.0,
-            rate_rad_per_s: 0.0,
             updates: 0,
             adaptation: None,
         })
@@ -463,19 +461,8 @@ impl OnlineAgent {
             adapted,
         };
         self.intent_rad += rate * self.cfg.sample_time_s;
-        self.rate_rad_per_s = rate;
         self.updates += 1;
         Ok(decision)
-    }
-
-    /// The agent's intent and rate at `dt_s` after its last update (the ramp of the held
-    /// move; for a process that ticks faster than T_s).
-    pub fn intent_at(&self, dt_s: f64) -> (f64, f64) {
-        let back = self.cfg.sample_time_s - dt_s.clamp(0.0, self.cfg.sample_time_s);
-        (
-            self.intent_rad - self.rate_rad_per_s * back,
-            self.rate_rad_per_s,
-        )
     }
 
     /// The scenario (paths, obstacle).
