@@ -270,35 +270,28 @@ fn bad_chapter_4_inputs_are_refused_before_anything_runs() {
         out.contains("conventions.online.policy") && out.contains("missing.safetensors"),
         "{out}"
     );
+    // `rig config check` of the shipped scenario with `from` replaced by `to`: refused,
+    // naming `named`.
+    let check_refused = |name: &str, from: &str, to: &str, named: &[&str]| {
+        assert!(base.contains(from), "{from}");
+        let f = dir.join(name);
+        std::fs::write(&f, base.replace(from, to)).unwrap();
+        let out = rig_refused(&["config", "check", f.to_str().unwrap()]);
+        assert!(named.iter().all(|n| out.contains(n)), "{name}: {out}");
+    };
     // The Nash game at another period than the modulator's.
-    let f = dir.join("period.toml");
-    std::fs::write(
-        &f,
-        base.replace(
-            "[config]\n",
-            "[config]\nhost.modulator.period_s = 0.01\nhost.modulator.rig_state_stale_after_s = 0.02\nhost.plant.impedance_stale_after_s = 0.05\n",
-        ),
-    )
-    .unwrap();
-    let out = rig_refused(&["config", "check", f.to_str().unwrap()]);
-    assert!(
-        out.contains("period_s") && out.contains("conventions.sample_time_s"),
-        "{out}"
+    check_refused(
+        "period.toml",
+        "[config]\n",
+        "[config]\nhost.modulator.period_s = 0.01\nhost.modulator.rig_state_stale_after_s = 0.02\nhost.plant.impedance_stale_after_s = 0.05\n",
+        &["period_s", "conventions.sample_time_s"],
     );
     // A mode whose Z_A lies outside the automation's bounds.
-    let f = dir.join("mode.toml");
-    std::fs::write(
-        &f,
-        base.replace(
-            "conventions.online.mode = \"neutral\"",
-            "conventions.online.mode = \"active-safety\"\nautomation.max_stiffness_nm_per_rad = 20.0",
-        ),
-    )
-    .unwrap();
-    let out = rig_refused(&["config", "check", f.to_str().unwrap()]);
-    assert!(
-        out.contains("conventions.online.mode = active-safety"),
-        "{out}"
+    check_refused(
+        "mode.toml",
+        "conventions.online.mode = \"neutral\"",
+        "conventions.online.mode = \"active-safety\"\nautomation.max_stiffness_nm_per_rad = 20.0",
+        &["conventions.online.mode = active-safety"],
     );
     // A Nash driver in a study run.
     let study = include_str!("../../rig-config/scenarios/study-run.toml");
