@@ -80,8 +80,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Encounters stepped at once, one thread each [default:
-    /// conventions.adaptation.parallel_episodes, 1: Algorithm 3 exactly]; the result depends
-    /// on K and the seed, not on the machine's cores.
+    /// conventions.adaptation.parallel_episodes = 2, the shipped policy's; 1 is Algorithm 3
+    /// exactly]; the result depends on K and the seed, not on the machine's cores.
     #[arg(long)]
     pub parallel: Option<u32>,
     /// The configuration.
